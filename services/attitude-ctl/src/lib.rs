@@ -1,9 +1,14 @@
 //! attitude-ctl (500 Hz): the paper's inner loop. Attitude error → ν2 = Φ̈_d − K x (H∞ gains) →
 //! body torque by feedback linearisation (13) with the arm's CoM offset → rotor speeds through
 //! the mixer's pseudo-inverse with saturation handling (yaw given up first).
+//!
+//! Every generation publishes its rotor command; consumers use the one in control. A generation
+//! not in control (a standby, or a swap's incoming one) tracks the active one's handover so that
+//! its first command after a flip continues the old one's (bumpless).
 
 use aerograsp_bus::Topic;
-use aerograsp_control::{attitude_law, feedback_linearisation, AttitudeGains};
+use aerograsp_config::Fault;
+use aerograsp_control::{attitude_law, feedback_linearisation, AttitudeGains, Bumpless, Tracked};
 use aerograsp_models::arm::{mass_properties, JointVector};
 use aerograsp_models::mixer::omega_from_omega_sq;
 use aerograsp_models::Mixer;
@@ -40,9 +45,28 @@ pub fn run(args: ServiceArgs) -> Result<()> {
     let mut mp = mass_properties(&posture, &params);
     let mut last_q = posture;
     let mut rejects = RejectCounters::default();
+    let my_slot = ctx.index as u32;
+    let mut handover_sub = ctx.bus.subscriber::<ControllerHandover>()?;
+    let hop_handover = ctx.register_hop(ControllerHandover::NAME);
+    let mut handover_pub = ctx.bus.publisher::<ControllerHandover>()?;
+    let mut bumpless = Bumpless::new(af, ens.control.af_ramp_s, ens.control.bumpless_tau_s);
+    let mut tracked: Option<ControllerHandover> = None;
+    let dt_s = 1.0 / ctx.process.rate_hz;
+    let fault_nan = ctx.variant.as_ref().and_then(|v| v.fault) == Some(Fault::NanOutput);
 
     ctx.run_loop(|ctx, cycle: &Cycle| {
         let now = cycle.now_ns;
+        let active = ctx.is_active(now);
+        // The handover of the generation in control of this slot (others are filtered out).
+        ctx.drain(&mut handover_sub, hop_handover, |h| {
+            if h.header.producer == my_slot && h.validate(now, max_age).is_ok() {
+                tracked = Some(*h);
+            }
+        })?;
+        let tracking = if active { None } else { tracked };
+        if let Some(h) = tracking {
+            bumpless.adopt_weight(h.af_weight);
+        }
         if let Some(js) = ctx.latest(&mut joints_sub, hop_joints)? {
             match js.validate(now, 10 * max_age) {
                 Ok(()) => {
@@ -85,7 +109,7 @@ pub fn run(args: ServiceArgs) -> Result<()> {
         let (rotors, nu2, torque, saturated) = if sp.thrust_n <= 0.0 {
             (idle, Vector3::zeros(), Vector3::zeros(), false)
         } else {
-            let mut nu2 = attitude_law(
+            let mut raw = attitude_law(
                 &euler,
                 &euler_rate,
                 &Vector3::from(sp.euler_d_rad),
@@ -93,15 +117,28 @@ pub fn run(args: ServiceArgs) -> Result<()> {
                 &Vector3::zeros(),
                 &gains,
             );
-            if af {
+            // AF weighted: 1 when on, ramping after a swap that switches it.
+            if bumpless.af_weight > 0.0 {
                 match ctx.latest(&mut af_sub, hop_af)? {
                     Some(d) => match d.validate(now, max_age) {
-                        Ok(()) => nu2 += Vector3::from(d.nu2_af_radps2),
+                        Ok(()) => raw += bumpless.af_weight * Vector3::from(d.nu2_af_radps2),
                         Err(r) => rejects.count(r),
                     },
                     None => rejects.count(Reject::NeverWritten),
                 }
             }
+            if let Some(h) = tracking {
+                let same_input = h.state_t_sample_ns == st.header.t_sample_ns;
+                bumpless.track(
+                    &Tracked {
+                        af_weight: h.af_weight,
+                        offset: Vector3::from(h.nu_offset),
+                        applied_same_input: same_input.then(|| Vector3::from(h.nu_applied)),
+                    },
+                    &raw,
+                );
+            }
+            let nu2 = bumpless.apply(&raw);
             let torque = feedback_linearisation(
                 &nu2,
                 &euler,
@@ -119,6 +156,11 @@ pub fn run(args: ServiceArgs) -> Result<()> {
                 alloc.saturated,
             )
         };
+        let rotors = if fault_nan {
+            [f64::NAN; ROTORS]
+        } else {
+            rotors
+        };
         let msg = RotorCommand {
             rotor_speed_radps: rotors,
             nu2_radps2: nu2.into(),
@@ -128,6 +170,20 @@ pub fn run(args: ServiceArgs) -> Result<()> {
             ..Default::default()
         };
         out.publish(msg, st.header.t_sample_ns, ctx.now_ns())?;
+        if active {
+            let mut last_output = [0.0; 6];
+            last_output.copy_from_slice(&rotors[..6]);
+            let h = ControllerHandover {
+                af_weight: bumpless.af_weight,
+                nu_offset: bumpless.offset.into(),
+                nu_applied: nu2.into(),
+                last_output,
+                state_t_sample_ns: st.header.t_sample_ns,
+                ..Default::default()
+            };
+            handover_pub.publish(h, st.header.t_sample_ns, ctx.now_ns())?;
+            bumpless.advance(dt_s);
+        }
         ctx.rejected_samples = rejects.total();
         Ok(())
     })

@@ -3,6 +3,7 @@
 //! ground truth. In lockstep it is the clock master. It also records the evaluation (ground truth
 //! against setpoint and estimate) for the run's summary; nothing it evaluates feeds back.
 
+mod actuators;
 mod physics;
 
 use aerograsp_bus::Topic;
@@ -22,7 +23,7 @@ use rand_distr::StandardNormal;
 pub use physics::{Plant, PlantConfig};
 
 /// Evaluation points per second.
-const EVAL_RATE_HZ: u64 = 100;
+pub(crate) const EVAL_RATE_HZ: u64 = 100;
 
 struct Ports {
     imu: Publisher<ImuSample>,
@@ -111,6 +112,7 @@ pub fn run(args: ServiceArgs) -> Result<()> {
     let mut next_mocap = 0u64;
     let mut next_eval = 0u64;
     let mut last_now = 0u64;
+    let mut guard = actuators::ActuatorGuard::new(&ens, ctx.index)?;
 
     let mut step = |ctx: &mut ServiceContext, cycle: &Cycle| -> Result<()> {
         // Mission time starts at the first cycle (the supervisor's go).
@@ -135,12 +137,20 @@ pub fn run(args: ServiceArgs) -> Result<()> {
         for latency in &fresh[..n_fresh] {
             ctx.record_end_to_end(*latency);
         }
+        if let Some(table) = ctx.roster() {
+            guard.observe(table, t, t0);
+        }
         if let Some(cmd) = newest {
             match cmd.validate(cycle.now_ns, max_cmd_age) {
-                Ok(()) => plant.set_rotor_command(&cmd.rotor_speed_radps, t),
+                Ok(()) if guard.phase() != aerograsp_control::FailsafePhase::Landed => {
+                    plant.set_rotor_command(&cmd.rotor_speed_radps, t);
+                    guard.command(t);
+                }
+                Ok(()) => {} // Landed by the fail-safe: stays disarmed.
                 Err(r) => rejects.count(r),
             }
         }
+        guard.failsafe(&mut plant, t);
         if let Some(jc) = ctx.latest(&mut ports.joint_cmd, hop_joint_cmd)? {
             match jc.validate(cycle.now_ns, max_cmd_age) {
                 Ok(()) => plant.set_joint_command(&jc.velocity_radps, jc.gripper_close != 0),
@@ -246,6 +256,7 @@ pub fn run(args: ServiceArgs) -> Result<()> {
                     point.has_estimate = true;
                 }
             }
+            guard.monitor.position_error(t_s, e.into());
             recorder.push(point);
             if record_trace && trace.len() < trace.capacity() {
                 let (target_body, inside, held) = match plant.target() {
@@ -291,6 +302,12 @@ pub fn run(args: ServiceArgs) -> Result<()> {
         "sim_seconds": end_s,
         "hover": summary,
         "rotor_commands_rejected": rejects.total(),
+        "transitions": guard.monitor.reports(),
+        "actuator": {
+            "missed_cycles": guard.monitor.missed_total,
+            "max_command_gap_ms": guard.monitor.max_gap_s * 1e3,
+        },
+        "failsafe": guard.failsafe_report(),
     });
     let path = ctx.args.run_dir.join("evaluation.json");
     std::fs::write(&path, serde_json::to_string_pretty(&eval)?)

@@ -25,7 +25,8 @@ pub struct PlantConfig {
     pub mocap_attitude_noise_std_rad: f64,
     pub mocap_latency_ns: u64,
     pub dt_ns: u64,
-    /// A rotor command older than this is not acted on: the rotors spin down to idle.
+    /// A rotor command older than this is not acted on: the rotors spin down to idle. The
+    /// plant's actuator fail-safe normally acts long before (it holds, then descends).
     pub command_timeout_ns: u64,
     pub arm: MultibodyConfig,
     pub wind: WindConfig,
@@ -51,7 +52,8 @@ impl PlantConfig {
             mocap_attitude_noise_std_rad: s.mocap_attitude_noise_std_rad,
             mocap_latency_ns: (s.mocap_latency_ms * 1e6).round() as u64,
             dt_ns: e.physics_dt_ns(),
-            command_timeout_ns: (e.control.max_input_age_ms * 2.0 * 1e6) as u64,
+            // Hold + a descent from any height the scenario flies.
+            command_timeout_ns: ((e.failsafe.hold_s + 120.0) * 1e9) as u64,
             arm: e.arm_dynamics,
             wind: e.wind.clone(),
             drag: e.drag.clone(),

@@ -1,10 +1,15 @@
 //! position-ctl (100 Hz): the paper's outer loop. Setpoint trajectory → error → ν1 = p̈_d − K x
 //! (H∞ gains from the gains file) → collective thrust and desired roll/pitch by the corrected (12),
 //! including the CoM-offset term c of the arm measured through its joint angles.
+//!
+//! A generation not in control tracks the active one's handover (mission epoch, AF weight, ν)
+//! so that a swap or fail-over continues the trajectory and the output without a bump.
 
 use aerograsp_bus::Topic;
+use aerograsp_config::Fault;
 use aerograsp_control::{
-    com_acceleration_term, position_law, quaternion_from_wxyz, thrust_and_attitude, PositionGains,
+    com_acceleration_term, position_law, quaternion_from_wxyz, thrust_and_attitude, Bumpless,
+    PositionGains, Tracked,
 };
 use aerograsp_models::arm::{com_offset, JointVector};
 use aerograsp_runtime::{Cycle, ServiceArgs, ServiceContext};
@@ -41,10 +46,43 @@ pub fn run(args: ServiceArgs) -> Result<()> {
     let mut r_oc = com_offset(&JointVector::from(ens.scenario.arm_posture_rad), &params);
     let mut rejects = RejectCounters::default();
     let mut epoch: Option<u64> = None;
+    let my_slot = ctx.index as u32;
+    let mut handover_sub = ctx.bus.subscriber::<ControllerHandover>()?;
+    let hop_handover = ctx.register_hop(ControllerHandover::NAME);
+    let mut handover_pub = ctx.bus.publisher::<ControllerHandover>()?;
+    let mut bumpless = Bumpless::new(af, ens.control.af_ramp_s, ens.control.bumpless_tau_s);
+    let mut tracked: Option<ControllerHandover> = None;
+    let dt_s = 1.0 / ctx.process.rate_hz;
+    let fault_nan = ctx.variant.as_ref().and_then(|v| v.fault) == Some(Fault::NanOutput);
 
     ctx.run_loop(|ctx, cycle: &Cycle| {
         let now = cycle.now_ns;
-        let t0 = *epoch.get_or_insert(now);
+        let active = ctx.is_active(now);
+        ctx.drain(&mut handover_sub, hop_handover, |h| {
+            if h.header.producer == my_slot && h.validate(now, max_age).is_ok() {
+                tracked = Some(*h);
+            }
+        })?;
+        let tracking = if active { None } else { tracked };
+        if let Some(h) = tracking {
+            bumpless.adopt_weight(h.af_weight);
+            if h.has_epoch != 0 {
+                epoch = Some(h.mission_epoch_ns);
+            }
+        }
+        // The first generation starts the mission; a later one without a handover (a restart)
+        // continues it from the supervisor's go.
+        let t0 = match epoch {
+            Some(t) => t,
+            None => {
+                let t = if ctx.generation() == 1 {
+                    now
+                } else {
+                    ctx.go_epoch_ns()
+                };
+                *epoch.insert(t)
+            }
+        };
         let t_s = (now - t0) as f64 * 1e-9;
         if let Some(js) = ctx.latest(&mut joints_sub, hop_joints)? {
             match js.validate(now, 10 * max_age) {
@@ -71,22 +109,35 @@ pub fn run(args: ServiceArgs) -> Result<()> {
         let p = Vector3::from(st.position_m);
         let v = Vector3::from(st.velocity_mps);
         let (thrust, euler_d, nu1) = if trajectory.armed(t_s) {
-            let mut nu1 = position_law(
+            let mut raw = position_law(
                 &(p - sp.position_m),
                 &(v - sp.velocity_mps),
                 &sp.accel_mps2,
                 &gains,
             );
-            // Acceleration feedback (the paper's AF): add Q(s)·Δ̂ when it is on and fresh.
-            if af {
+            // Acceleration feedback (the paper's AF): add Q(s)·Δ̂ when it is on and fresh,
+            // weighted (it ramps after a swap that switches it).
+            if bumpless.af_weight > 0.0 {
                 match ctx.latest(&mut af_sub, hop_af)? {
                     Some(d) => match d.validate(now, max_age) {
-                        Ok(()) => nu1 += Vector3::from(d.nu1_af_mps2),
+                        Ok(()) => raw += bumpless.af_weight * Vector3::from(d.nu1_af_mps2),
                         Err(r) => rejects.count(r),
                     },
                     None => rejects.count(Reject::NeverWritten),
                 }
             }
+            if let Some(h) = tracking {
+                let same_input = h.state_t_sample_ns == st.header.t_sample_ns;
+                bumpless.track(
+                    &Tracked {
+                        af_weight: h.af_weight,
+                        offset: Vector3::from(h.nu_offset),
+                        applied_same_input: same_input.then(|| Vector3::from(h.nu_applied)),
+                    },
+                    &raw,
+                );
+            }
+            let nu1 = bumpless.apply(&raw);
             let att = quaternion_from_wxyz(&st.attitude_wxyz);
             // ω̇ is not measured; at hover the term is dominated by ω×(ω×r).
             let c = com_acceleration_term(
@@ -101,6 +152,7 @@ pub fn run(args: ServiceArgs) -> Result<()> {
             // Disarmed on the ground: zero thrust, level.
             (0.0, [0.0, 0.0, yaw_d], Vector3::zeros())
         };
+        let thrust = if fault_nan { f64::NAN } else { thrust };
         let msg = AttitudeSetpoint {
             thrust_n: thrust,
             euler_d_rad: euler_d,
@@ -110,6 +162,22 @@ pub fn run(args: ServiceArgs) -> Result<()> {
             ..Default::default()
         };
         out.publish(msg, st.header.t_sample_ns, ctx.now_ns())?;
+        if active {
+            let h = ControllerHandover {
+                mission_epoch_ns: t0,
+                has_epoch: 1,
+                af_weight: bumpless.af_weight,
+                nu_offset: bumpless.offset.into(),
+                nu_applied: nu1.into(),
+                last_output: [thrust, euler_d[0], euler_d[1], euler_d[2], 0.0, 0.0],
+                state_t_sample_ns: st.header.t_sample_ns,
+                ..Default::default()
+            };
+            handover_pub.publish(h, st.header.t_sample_ns, ctx.now_ns())?;
+            if trajectory.armed(t_s) {
+                bumpless.advance(dt_s);
+            }
+        }
         ctx.rejected_samples = rejects.total();
         Ok(())
     })

@@ -35,6 +35,13 @@ enum Command {
     /// Run the reference probe (used by `aerograsp profile`).
     #[command(hide = true)]
     Probe(cmd::service::ProbeCmd),
+    /// Show a running ensemble: processes, generations, roles and their variants, deadline
+    /// figures, restarts, swaps and fail-overs.
+    Status(cmd::control::StatusArgs),
+    /// Hot-swap a role's controller in a running ensemble to another variant, without a bump:
+    /// the new process starts beside the old one and takes over at one cycle boundary, or the
+    /// swap is aborted and the old one keeps control (exit 1).
+    Swap(cmd::control::SwapArgs),
     /// List what iceoryx2 still holds for an ensemble prefix (nodes, services); --clean removes
     /// what dead processes left.
     Resources(cmd::resources::ResourcesArgs),
@@ -52,6 +59,8 @@ fn main() {
         Command::Profile(p) => cmd::profile::run(p),
         Command::Experiment(e) => cmd::experiment::run(e),
         Command::Probe(p) => cmd::service::run_probe(p),
+        Command::Status(s) => cmd::control::status(s),
+        Command::Swap(s) => cmd::control::swap(s),
     };
     std::process::exit(code);
 }

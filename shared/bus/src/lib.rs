@@ -65,6 +65,9 @@ pub fn validate_prefix(prefix: &str) -> Result<()> {
     }
 }
 
+/// Largest event id: lockstep ids encode a process slot and its generation.
+pub const MAX_EVENT_ID: usize = 255;
+
 /// One process's (or thread's) connection to the ensemble.
 pub struct Bus {
     node: Node<ipc::Service>,
@@ -157,11 +160,21 @@ impl Bus {
     }
 
     pub fn subscriber_on<T: Topic>(&self, topic: &str) -> Result<Subscriber<T>> {
+        self.subscriber_sized::<T>(topic, T::SUBSCRIBER_BUFFER)
+    }
+
+    /// A subscriber with a deeper queue (up to the topic's `SERVICE_MAX_BUFFER`), for a
+    /// monitor that reads in bursts (the supervisor checking a swap's trial outputs).
+    pub fn subscriber_deep<T: Topic>(&self) -> Result<Subscriber<T>> {
+        self.subscriber_sized::<T>(T::NAME, T::SERVICE_MAX_BUFFER)
+    }
+
+    fn subscriber_sized<T: Topic>(&self, topic: &str, buffer: usize) -> Result<Subscriber<T>> {
         let (full, name) = self.service_name_checked(topic)?;
         let service = self.open_pubsub::<T>(&full, &name)?;
         let inner = service
             .subscriber_builder()
-            .buffer_size(T::SUBSCRIBER_BUFFER)
+            .buffer_size(buffer.min(T::SERVICE_MAX_BUFFER))
             .create()
             .map_err(|e| BusError::Port {
                 service: full.clone(),
@@ -187,7 +200,7 @@ impl Bus {
             .max_publishers(T::MAX_PUBLISHERS)
             .max_subscribers(T::MAX_SUBSCRIBERS)
             .history_size(T::HISTORY)
-            .subscriber_max_buffer_size(T::SUBSCRIBER_BUFFER)
+            .subscriber_max_buffer_size(T::SERVICE_MAX_BUFFER)
             .enable_safe_overflow(true)
             .open_or_create()
             .map_err(|e| BusError::Service {
@@ -210,6 +223,8 @@ impl Bus {
             .event()
             .max_notifiers(32)
             .max_listeners(8)
+            // Lockstep `done` ids carry slot and generation (see aerograsp-runtime).
+            .event_id_max_value(MAX_EVENT_ID)
             .open_or_create()
             .map_err(|e| BusError::Service {
                 service: full.clone(),
@@ -290,6 +305,19 @@ impl<T: Topic> Publisher<T> {
     pub fn published(&self) -> u64 {
         self.sequence
     }
+
+    /// Connect subscribers that appeared since the last publish and hand them the history: a
+    /// publisher that sends rarely (the supervisor's commands and tables) calls this
+    /// periodically so that a process started later still reads the newest sample at once.
+    pub fn update_connections(&self) -> Result<()> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        self.inner
+            .update_connections()
+            .map_err(|e| BusError::Publish {
+                service: self.service.clone(),
+                reason: format!("{e:?}"),
+            })
+    }
 }
 
 /// Typed subscriber that keeps the newest sample.
@@ -322,6 +350,44 @@ impl<T: Topic> Subscriber<T> {
                 }
             }
         }
+    }
+
+    /// Like `drain`, but only samples for which `accept` holds are handed to `f` and kept as the
+    /// newest (samples of a generation not in control are skipped). Returns (accepted, skipped).
+    pub fn drain_accepted(
+        &mut self,
+        mut accept: impl FnMut(&T) -> bool,
+        mut f: impl FnMut(&T),
+    ) -> Result<(usize, usize)> {
+        let (mut n, mut skipped) = (0, 0);
+        loop {
+            match self.inner.receive() {
+                Ok(Some(sample)) => {
+                    let value: T = *sample.payload();
+                    self.received += 1;
+                    if accept(&value) {
+                        f(&value);
+                        self.latest = Some(value);
+                        n += 1;
+                    } else {
+                        skipped += 1;
+                    }
+                }
+                Ok(None) => return Ok((n, skipped)),
+                Err(e) => {
+                    return Err(BusError::Receive {
+                        service: self.service.clone(),
+                        reason: format!("{e:?}"),
+                    })
+                }
+            }
+        }
+    }
+
+    /// Forget the newest sample (e.g. when the generation in control changes, so that an
+    /// old generation's last sample is not used again).
+    pub fn forget(&mut self) {
+        self.latest = None;
     }
 
     /// Drain the queue and return the newest sample seen so far (possibly from an earlier call).
@@ -546,4 +612,159 @@ pub fn cleanup_dead_nodes(prefix: &str) -> Result<usize> {
         }
     }
     Ok(cleaned)
+}
+
+/// The supervisor's control channel `<prefix>/control` (request-response): the CLI sends a
+/// [`ControlRequest`], the supervisor answers with JSON text.
+pub const CONTROL_SERVICE: &str = "control";
+/// Largest reply, bytes.
+pub const CONTROL_REPLY_MAX: usize = 1 << 20;
+
+type ControlPort = iceoryx2::service::port_factory::request_response::PortFactory<
+    ipc::Service,
+    ControlRequest,
+    (),
+    [u8],
+    (),
+>;
+
+fn open_control(bus: &Bus) -> Result<(String, ControlPort)> {
+    let (full, name) = bus.service_name_checked(CONTROL_SERVICE)?;
+    let factory = bus
+        .node
+        .service_builder(&name)
+        .request_response::<ControlRequest, [u8]>()
+        .max_clients(8)
+        .max_servers(1)
+        .max_active_requests_per_client(2)
+        .open_or_create()
+        .map_err(|e| BusError::Service {
+            service: full.clone(),
+            reason: format!("{e:?}"),
+        })?;
+    Ok((full, factory))
+}
+
+/// An accepted request the server still has to answer.
+pub type ControlCall =
+    iceoryx2::active_request::ActiveRequest<ipc::Service, ControlRequest, (), [u8], ()>;
+
+/// The supervisor's end of the control channel.
+pub struct ControlServer {
+    inner: iceoryx2::port::server::Server<ipc::Service, ControlRequest, (), [u8], ()>,
+    service: String,
+}
+
+impl ControlServer {
+    pub fn new(bus: &Bus) -> Result<Self> {
+        let (service, factory) = open_control(bus)?;
+        let inner = factory
+            .server_builder()
+            .initial_max_slice_len(CONTROL_REPLY_MAX)
+            .create()
+            .map_err(|e| BusError::Port {
+                service: service.clone(),
+                reason: format!("{e:?}"),
+            })?;
+        Ok(Self { inner, service })
+    }
+
+    /// The next pending request, if any.
+    pub fn receive(&self) -> Result<Option<ControlCall>> {
+        self.inner.receive().map_err(|e| BusError::Receive {
+            service: self.service.clone(),
+            reason: format!("{e:?}"),
+        })
+    }
+
+    /// Answer `call` with `text` (truncated at CONTROL_REPLY_MAX, which JSON never reaches).
+    pub fn reply(&self, call: &ControlCall, text: &str) -> Result<()> {
+        let bytes = &text.as_bytes()[..text.len().min(CONTROL_REPLY_MAX)];
+        let response = call
+            .loan_slice_uninit(bytes.len())
+            .map_err(|e| BusError::Publish {
+                service: self.service.clone(),
+                reason: format!("{e:?}"),
+            })?;
+        response
+            .write_from_slice(bytes)
+            .send()
+            .map_err(|e| BusError::Publish {
+                service: self.service.clone(),
+                reason: format!("{e:?}"),
+            })
+    }
+}
+
+/// The CLI's end of the control channel.
+pub struct ControlClient {
+    inner: iceoryx2::port::client::Client<ipc::Service, ControlRequest, (), [u8], ()>,
+    service: String,
+}
+
+impl ControlClient {
+    pub fn new(bus: &Bus) -> Result<Self> {
+        let (service, factory) = open_control(bus)?;
+        let inner = factory
+            .client_builder()
+            .create()
+            .map_err(|e| BusError::Port {
+                service: service.clone(),
+                reason: format!("{e:?}"),
+            })?;
+        Ok(Self { inner, service })
+    }
+
+    /// Send `request` and wait up to `timeout` for the reply text. `Ok(None)`: no reply in
+    /// time (or no supervisor listening).
+    pub fn call(&self, request: ControlRequest, timeout: Duration) -> Result<Option<String>> {
+        let pending = self
+            .inner
+            .send_copy(request)
+            .map_err(|e| BusError::Publish {
+                service: self.service.clone(),
+                reason: format!("{e:?}"),
+            })?;
+        let deadline = std::time::Instant::now() + timeout;
+        loop {
+            match pending.receive() {
+                Ok(Some(r)) => return Ok(Some(String::from_utf8_lossy(r.payload()).into_owned())),
+                Ok(None) => {}
+                Err(e) => {
+                    return Err(BusError::Receive {
+                        service: self.service.clone(),
+                        reason: format!("{e:?}"),
+                    })
+                }
+            }
+            if std::time::Instant::now() > deadline {
+                return Ok(None);
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+}
+
+/// Prefixes of the ensembles whose supervisor is alive on this machine.
+pub fn running_ensembles() -> Result<Vec<String>> {
+    let config = iceoryx_config();
+    let mut found = Vec::new();
+    Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Alive(v) = &state {
+            if let Some(d) = v.details() {
+                let name = d.name().to_string();
+                if let Some(prefix) = name.strip_suffix("/supervisor") {
+                    found.push(prefix.to_string());
+                }
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| BusError::Node {
+        node: "(all)".into(),
+        reason: format!("{e:?}"),
+    })?;
+    found.sort();
+    found.dedup();
+    Ok(found)
 }

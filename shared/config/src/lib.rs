@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 mod locate;
+mod roles;
 pub use aerograsp_disturbance::{
     AccelKalmanConfig, DragConfig, DrydenConfig, FanGustConfig, ObserverConfig,
 };
@@ -15,12 +16,39 @@ pub use aerograsp_hinf::GainsFile;
 pub use aerograsp_manipulation::ArmControllerConfig;
 pub use aerograsp_models::multibody::MultibodyConfig;
 pub use aerograsp_models::VehicleParams;
+pub use roles::{
+    FailsafeSection, Fault, ScheduledSwap, SwapConfig, VariantConfig, MAX_PROCESSES, SWAPPABLE,
+};
 
 /// The default ensemble, embedded so that `aerograsp` runs with no argument.
 pub const DEFAULT_ENSEMBLE: &str = include_str!("../../../deploy/default.toml");
 /// The gains file the default ensemble names (`gains/hinf-s99-wp4.toml` beside it).
 pub const DEFAULT_GAINS: &str = include_str!("../../../deploy/gains/hinf-s99-wp4.toml");
 pub const DEFAULT_GAINS_NAME: &str = "gains/hinf-s99-wp4.toml";
+/// Every gains file the embedded ensembles (and their variants) name, as (relative path, text).
+pub const EMBEDDED_GAINS: &[(&str, &str)] = &[
+    (DEFAULT_GAINS_NAME, DEFAULT_GAINS),
+    (
+        "gains/hinf-s25-wp4.toml",
+        include_str!("../../../deploy/gains/hinf-s25-wp4.toml"),
+    ),
+    (
+        "gains/hinf-s60-wp4.toml",
+        include_str!("../../../deploy/gains/hinf-s60-wp4.toml"),
+    ),
+];
+
+/// Write the embedded gains files under `dir` (beside an embedded ensemble written there).
+pub fn write_embedded_gains(dir: &Path) -> std::io::Result<()> {
+    for (rel, text) in EMBEDDED_GAINS {
+        let path = dir.join(rel);
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent)?;
+        }
+        std::fs::write(path, text)?;
+    }
+    Ok(())
+}
 /// The paper's experiment (`aerograsp experiment wind-grasp`), embedded like the default.
 pub const WIND_GRASP_ENSEMBLE: &str = include_str!("../../../deploy/wind-grasp.toml");
 
@@ -84,6 +112,9 @@ impl Sched {
 pub enum OnMiss {
     #[default]
     Log,
+    /// Hand the role to its standby when the misses in one second exceed `miss_limit`.
+    #[serde(rename = "fail-over")]
+    FailOver,
 }
 
 /// Restart policy (dora-rs vocabulary).
@@ -210,6 +241,44 @@ pub struct ProcessConfig {
     pub on_miss: OnMiss,
     #[serde(default)]
     pub restart: RestartPolicy,
+    /// Deadline misses within one second that count as failing (`on_miss = "fail-over"`).
+    #[serde(default = "default_miss_limit")]
+    pub miss_limit: u64,
+    /// At most this many restarts within `restart_window_s`; then the role stays down.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// First restart delay; doubled after each restart up to `restart_delay_max_s`.
+    #[serde(default = "default_restart_delay")]
+    pub restart_delay_s: f64,
+    #[serde(default = "default_restart_delay_max")]
+    pub restart_delay_max_s: f64,
+    #[serde(default = "default_restart_window")]
+    pub restart_window_s: f64,
+    /// The role this process fills (`attitude`, `position`): what `aerograsp swap` names.
+    #[serde(default)]
+    pub role: Option<String>,
+    /// The variant it starts as (a `[[variant]]` of its role); default: the process as written.
+    #[serde(default)]
+    pub variant: Option<String>,
+    /// Keep a hot standby of the same variant running beside it (takes over when it dies).
+    #[serde(default)]
+    pub standby: bool,
+}
+
+fn default_miss_limit() -> u64 {
+    50
+}
+fn default_max_restarts() -> u32 {
+    5
+}
+fn default_restart_delay() -> f64 {
+    0.2
+}
+fn default_restart_delay_max() -> f64 {
+    5.0
+}
+fn default_restart_window() -> f64 {
+    60.0
 }
 
 /// Topics a loop can be triggered by.
@@ -271,6 +340,9 @@ pub struct ScenarioConfig {
     /// plant-sim records a 100 Hz trace (errors, wind, target in Ω, grasp phase) to
     /// `<run-dir>/trace.jsonl` for `aerograsp experiment`.
     pub record_trace: bool,
+    /// Controller swaps at fixed mission times: `swaps = [{ at_s = 10.0, role = "attitude",
+    /// to = "af-on" }]`.
+    pub swaps: Vec<ScheduledSwap>,
 }
 
 impl ScenarioConfig {
@@ -298,6 +370,7 @@ impl Default for ScenarioConfig {
             arm_posture_rad: [0.0, -0.3, 0.0, 1.5, 0.0, -0.6, 0.0],
             record_trace: false,
             grasp_start_s: None,
+            swaps: Vec::new(),
         }
     }
 }
@@ -420,6 +493,11 @@ pub struct ControlConfig {
     pub max_input_age_ms: f64,
     /// Add the acceleration-feedback terms ν1af, ν2af of wind-observer (the paper's AF).
     pub af: bool,
+    /// When AF is switched on or off by a swap, its weight ramps over this long (bumpless).
+    pub af_ramp_s: f64,
+    /// Bumpless transfer: the difference between the old controller's last ν and the new one's
+    /// first decays with this time constant, s.
+    pub bumpless_tau_s: f64,
 }
 
 impl Default for ControlConfig {
@@ -428,6 +506,8 @@ impl Default for ControlConfig {
             tilt_max_rad: 0.6,
             max_input_age_ms: 50.0,
             af: false,
+            af_ramp_s: 1.0,
+            bumpless_tau_s: 0.3,
         }
     }
 }
@@ -465,6 +545,13 @@ pub struct Ensemble {
     pub arm_ctl: ArmControllerConfig,
     #[serde(rename = "process")]
     pub processes: Vec<ProcessConfig>,
+    /// Interchangeable implementations of roles (`aerograsp swap ROLE --to VARIANT`).
+    #[serde(default, rename = "variant")]
+    pub variants: Vec<VariantConfig>,
+    #[serde(default)]
+    pub swap: SwapConfig,
+    #[serde(default)]
+    pub failsafe: FailsafeSection,
     /// Resolved path of the gains file.
     #[serde(skip)]
     pub gains_path: PathBuf,
@@ -512,6 +599,17 @@ impl Ensemble {
         let gains = GainsFile::load(&ens.gains_path)
             .map_err(|e| err("ensemble.gains_file", format!("{e}").replace('\n', " ")))?;
         ens.gains = Some(gains);
+        for i in 0..ens.variants.len() {
+            if let Some(g) = ens.variants[i].gains_file.clone() {
+                let loaded = GainsFile::load(&base.join(&g)).map_err(|e| {
+                    err(
+                        &format!("variant[{i}].gains_file"),
+                        format!("{e}").replace('\n', " "),
+                    )
+                })?;
+                ens.variants[i].gains = Some(loaded);
+            }
+        }
         Ok(ens)
     }
 
@@ -623,6 +721,7 @@ impl Ensemble {
                 "acceleration feedback needs a wind-observer process".into(),
             ));
         }
+        self.validate_roles()?;
         let plant = self.plant();
         let physics_ns = plant.period_ns();
         if (1.0e9 / plant.rate_hz - physics_ns as f64).abs() > 0.5 {
@@ -728,6 +827,219 @@ impl Ensemble {
                     t.width_m
                 ),
             ));
+        }
+        Ok(())
+    }
+
+    /// Roles, variants, scheduled swaps, restart and fail-safe settings.
+    fn validate_roles(&self) -> Result<(), (String, String)> {
+        if self.processes.len() > MAX_PROCESSES {
+            return Err((
+                "process".into(),
+                format!(
+                    "at most {MAX_PROCESSES} processes, got {}",
+                    self.processes.len()
+                ),
+            ));
+        }
+        let mut roles = std::collections::BTreeSet::new();
+        for (i, p) in self.processes.iter().enumerate() {
+            let f = |k: &str| format!("process[{i}].{k}");
+            for (k, v) in [
+                ("restart_delay_s", p.restart_delay_s),
+                ("restart_delay_max_s", p.restart_delay_max_s),
+                ("restart_window_s", p.restart_window_s),
+            ] {
+                positive(&f(k), v)?;
+            }
+            if p.restart_delay_max_s < p.restart_delay_s {
+                return Err((
+                    f("restart_delay_max_s"),
+                    "must be >= restart_delay_s".into(),
+                ));
+            }
+            if p.miss_limit == 0 {
+                return Err((f("miss_limit"), "must be at least 1".into()));
+            }
+            match &p.role {
+                Some(r) => {
+                    if aerograsp_name_ok(r).is_err() {
+                        return Err((f("role"), format!("{r:?}: use [A-Za-z0-9._-]")));
+                    }
+                    if !roles.insert(r.clone()) {
+                        return Err((f("role"), format!("role {r:?} is filled twice")));
+                    }
+                    if !SWAPPABLE.contains(&p.service) {
+                        return Err((
+                            f("role"),
+                            format!(
+                                "service {:?} cannot fill a swappable role (only {})",
+                                p.service.as_str(),
+                                SWAPPABLE
+                                    .iter()
+                                    .map(|k| k.as_str())
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            ),
+                        ));
+                    }
+                    if let Some(v) = &p.variant {
+                        if self.variant(r, v).is_none() {
+                            return Err((
+                                f("variant"),
+                                format!("no [[variant]] {v:?} for role {r:?}"),
+                            ));
+                        }
+                    }
+                }
+                None => {
+                    if p.standby {
+                        return Err((f("standby"), "a standby needs a role".into()));
+                    }
+                    if p.variant.is_some() {
+                        return Err((f("variant"), "a variant needs a role".into()));
+                    }
+                    if p.on_miss == OnMiss::FailOver {
+                        return Err((f("on_miss"), "fail-over needs a role with a standby".into()));
+                    }
+                }
+            }
+            if p.on_miss == OnMiss::FailOver && !p.standby {
+                return Err((f("on_miss"), "fail-over needs `standby = true`".into()));
+            }
+        }
+        let has_observer = self
+            .processes
+            .iter()
+            .any(|p| p.service == ServiceKind::WindObserver);
+        let mut seen = std::collections::BTreeSet::new();
+        for (i, v) in self.variants.iter().enumerate() {
+            let f = |k: &str| format!("variant[{i}].{k}");
+            if aerograsp_name_ok(&v.name).is_err() {
+                return Err((f("name"), format!("{:?}: use [A-Za-z0-9._-]", v.name)));
+            }
+            if !roles.contains(&v.role) {
+                return Err((f("role"), format!("no [[process]] fills role {:?}", v.role)));
+            }
+            if !seen.insert((v.role.clone(), v.name.clone())) {
+                return Err((
+                    f("name"),
+                    format!("duplicate variant {:?} of role {:?}", v.name, v.role),
+                ));
+            }
+            if v.af == Some(true) && !has_observer {
+                return Err((
+                    f("af"),
+                    "acceleration feedback needs a wind-observer process".into(),
+                ));
+            }
+            if v.command.first().is_some_and(|c| c.is_empty()) {
+                return Err((f("command"), "empty program name".into()));
+            }
+        }
+        let mut last = 0.0;
+        for (i, s) in self.scenario.swaps.iter().enumerate() {
+            let f = |k: &str| format!("scenario.swaps[{i}].{k}");
+            if !(s.at_s.is_finite() && s.at_s > 0.0) {
+                return Err((f("at_s"), format!("must be positive, got {}", s.at_s)));
+            }
+            if s.at_s <= last {
+                return Err((f("at_s"), "swaps must be in increasing time order".into()));
+            }
+            if s.at_s - last < 4.0 * self.swap.lead_s && i > 0 {
+                return Err((
+                    f("at_s"),
+                    format!(
+                        "less than 4 × swap.lead_s ({} s) after the previous swap",
+                        self.swap.lead_s
+                    ),
+                ));
+            }
+            last = s.at_s;
+            if !roles.contains(&s.role) {
+                return Err((f("role"), format!("no [[process]] fills role {:?}", s.role)));
+            }
+            if self.variant(&s.role, &s.to).is_none() {
+                return Err((
+                    f("to"),
+                    format!("no [[variant]] {:?} for role {:?}", s.to, s.role),
+                ));
+            }
+        }
+        let w = &self.swap;
+        positive("swap.ready_timeout_s", w.ready_timeout_s)?;
+        positive("swap.commit_margin_ms", w.commit_margin_ms)?;
+        pos_or_zero("swap.retire_after_ms", w.retire_after_ms)?;
+        positive("swap.lead_s", w.lead_s)?;
+        if w.trial_cycles == 0 {
+            return Err(("swap.trial_cycles".into(), "must be at least 1".into()));
+        }
+        // Lockstep: the trial runs between the join and the flip tick, lead_s long.
+        for s in &self.scenario.swaps {
+            if let Some((_, p)) = self.role(&s.role) {
+                let cycles = (w.lead_s * p.rate_hz).floor() as u32;
+                if cycles < w.trial_cycles {
+                    return Err((
+                        "swap.lead_s".into(),
+                        format!(
+                            "{} s is only {cycles} cycles of role {:?} at {} Hz; a trial needs swap.trial_cycles = {}",
+                            w.lead_s, s.role, p.rate_hz, w.trial_cycles
+                        ),
+                    ));
+                }
+            }
+        }
+        let fs = &self.failsafe;
+        pos_or_zero("failsafe.hold_s", fs.hold_s)?;
+        if !(fs.descent_rate_mps > 0.0 && fs.descent_rate_mps <= 3.0) {
+            return Err((
+                "failsafe.descent_rate_mps".into(),
+                format!("must be in (0, 3] m/s, got {}", fs.descent_rate_mps),
+            ));
+        }
+        positive("failsafe.descent_accel_gain", fs.descent_accel_gain)?;
+        if !(fs.max_tilt_rad > 0.0 && fs.max_tilt_rad <= 1.0) {
+            return Err((
+                "failsafe.max_tilt_rad".into(),
+                format!("must be in (0, 1] rad, got {}", fs.max_tilt_rad),
+            ));
+        }
+        positive("failsafe.ground_altitude_m", fs.ground_altitude_m)?;
+        Ok(())
+    }
+
+    /// The process filling `role`, with its index.
+    pub fn role(&self, role: &str) -> Option<(usize, &ProcessConfig)> {
+        self.processes
+            .iter()
+            .enumerate()
+            .find(|(_, p)| p.role.as_deref() == Some(role))
+    }
+
+    /// The variant `name` of `role`.
+    pub fn variant(&self, role: &str, name: &str) -> Option<&VariantConfig> {
+        self.variants
+            .iter()
+            .find(|v| v.role == role && v.name == name)
+    }
+
+    /// Every variant of `role`, in file order.
+    pub fn variants_of<'a>(&'a self, role: &'a str) -> impl Iterator<Item = &'a VariantConfig> {
+        self.variants.iter().filter(move |v| v.role == role)
+    }
+
+    /// Make this (child's) copy of the ensemble what variant `name` of `role` says: AF and
+    /// gains. The command is the supervisor's business.
+    pub fn apply_variant(&mut self, role: &str, name: &str) -> Result<(), String> {
+        let v = self
+            .variant(role, name)
+            .ok_or_else(|| format!("no variant {name:?} of role {role:?}"))?
+            .clone();
+        if let Some(af) = v.af {
+            self.control.af = af;
+        }
+        if let Some(g) = v.gains {
+            self.gains = Some(g);
         }
         Ok(())
     }

@@ -1,8 +1,7 @@
 use super::*;
 
 fn with_gains(dir: &Path) {
-    std::fs::create_dir_all(dir.join("gains")).expect("mkdir");
-    std::fs::write(dir.join(DEFAULT_GAINS_NAME), DEFAULT_GAINS).expect("write gains");
+    write_embedded_gains(dir).expect("write gains");
 }
 
 fn tmpdir(tag: &str) -> PathBuf {

@@ -6,9 +6,12 @@
 //! Gains are inputs (they come from the gains file); nothing here allocates.
 
 pub mod attitude;
+pub mod bumpless;
 pub mod euler;
+pub mod failsafe;
 pub mod position;
 pub mod trajectory;
+pub use bumpless::{Bumpless, Tracked};
 pub use trajectory::{Setpoint, TakeoffTrajectory};
 
 pub use attitude::{attitude_error, attitude_law, feedback_linearisation, AttitudeGains};
@@ -17,6 +20,7 @@ pub use euler::{
     euler_rate_from_body_rate, quaternion_from_euler, quaternion_from_wxyz, rotation_from_euler,
     t_matrix, w_matrix, w_matrix_dot, wrap_angle, wxyz_from_quaternion, EulerError,
 };
+pub use failsafe::{Failsafe, FailsafeConfig, FailsafeInput, FailsafeOutput, FailsafePhase};
 pub use position::{
     com_acceleration_term, position_law, thrust_and_attitude, PositionGains, ThrustAttitude,
 };

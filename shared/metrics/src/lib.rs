@@ -183,3 +183,6 @@ mod tests {
         assert_eq!(r.summary(4.0).points, 2);
     }
 }
+
+pub mod transitions;
+pub use transitions::{TransitionMonitor, TransitionReport};

@@ -25,6 +25,38 @@ use crate::stats::{CycleStats, FinalStats};
 const HEARTBEAT_NS: u64 = 100_000_000;
 /// How long a blocking wait lasts before the stop flag is checked again.
 const POLL: Duration = Duration::from_millis(50);
+/// Lockstep master: how often it re-reads the member table while waiting for a follower.
+const MEMBER_POLL: Duration = Duration::from_millis(2);
+
+/// The lockstep wake-up event of one generation of a process.
+pub fn lockstep_go_topic(process: &str, generation: u32) -> String {
+    format!("lockstep/go/{process}/g{generation}")
+}
+
+/// The id a follower's `lockstep/done` carries: its slot and generation.
+pub fn lockstep_done_id(slot: usize, generation: u32) -> usize {
+    (generation as usize % 16) * MAX_SLOTS + slot
+}
+
+/// Join and flip ticks (sim ns) of the scenario's scheduled swaps: the flip on the role's
+/// cycle grid at or after `at_s`, the join `swap.lead_s` earlier on the same grid.
+pub fn lockstep_swap_ticks(ens: &Ensemble, physics_dt_ns: u64) -> Vec<(u64, u64)> {
+    ens.scenario
+        .swaps
+        .iter()
+        .map(|s| {
+            let period = ens
+                .role(&s.role)
+                .map(|(_, p)| p.period_ns())
+                .unwrap_or(physics_dt_ns)
+                .max(physics_dt_ns);
+            let at = (s.at_s * 1e9).round() as u64;
+            let flip = at.div_ceil(period) * period;
+            let lead = ((ens.swap.lead_s * 1e9).round() as u64).div_ceil(period) * period;
+            (flip.saturating_sub(lead), flip)
+        })
+        .collect()
+}
 
 /// What the supervisor passes to every child it spawns.
 #[derive(Debug, Clone)]
@@ -41,6 +73,8 @@ pub struct ServiceArgs {
     pub profile: bool,
     /// Scheduling class forced by `aerograsp profile --rt`, overriding the ensemble file.
     pub sched: Option<Sched>,
+    /// The `[[variant]]` of the process's role to run as (AF, gains).
+    pub variant: Option<String>,
 }
 
 impl ServiceArgs {
@@ -71,6 +105,10 @@ impl ServiceArgs {
             v.push("--sched".into());
             v.push(s.as_str().into());
         }
+        if let Some(var) = &self.variant {
+            v.push("--variant".into());
+            v.push(var.clone());
+        }
         v
     }
 }
@@ -80,6 +118,8 @@ impl ServiceArgs {
 pub enum LoopExit {
     /// SIGINT/SIGTERM or the supervisor's stop command.
     Stopped,
+    /// The supervisor removed this generation (it was swapped out): drained and done.
+    Retired,
     /// The lockstep duration was reached (plant-sim).
     Finished,
 }
@@ -104,13 +144,22 @@ pub struct ServiceContext {
     trigger_publish_ns: Option<u64>,
     /// Lockstep: the sim time of the current cycle.
     lockstep_now_ns: u64,
+    /// The supervisor's table of accepted generations (newest read).
+    roster_sub: Subscriber<ActiveGenerations>,
+    roster: Option<ActiveGenerations>,
+    /// This generation has been a live member of its slot (so leaving it means retirement).
+    was_member: bool,
+    /// Samples skipped because their generation is not the one in control.
+    pub foreign_samples: u64,
+    /// The variant this process runs as, if any.
+    pub variant: Option<aerograsp_config::VariantConfig>,
 }
 
 impl ServiceContext {
     /// Load the config, apply scheduling settings, connect to the bus, install signal handling.
     pub fn start(args: ServiceArgs) -> Result<Self> {
         crate::realtime::die_with_parent();
-        let ensemble = Ensemble::load(&args.config).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut ensemble = Ensemble::load(&args.config).map_err(|e| anyhow::anyhow!("{e}"))?;
         let (index, process) = ensemble
             .process(&args.process)
             .map(|(i, p)| (i, p.clone()))
@@ -121,6 +170,16 @@ impl ServiceContext {
                     args.config.display()
                 )
             })?;
+        let variant = match (&args.variant, &process.role) {
+            (Some(v), Some(role)) => {
+                ensemble
+                    .apply_variant(role, v)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", args.config.display()))?;
+                ensemble.variant(role, v).cloned()
+            }
+            (Some(v), None) => bail!("--variant {v:?}: process {:?} has no role", process.name),
+            (None, _) => None,
+        };
         let stop = Arc::new(AtomicBool::new(false));
         {
             let stop = stop.clone();
@@ -140,6 +199,7 @@ impl ServiceContext {
         let bus = Bus::new(&args.prefix, &process.name, index as u32, args.generation)?;
         let heartbeat = bus.publisher::<Heartbeat>()?;
         let command = bus.subscriber::<SupervisorCommand>()?;
+        let roster_sub = bus.subscriber::<ActiveGenerations>()?;
         let profile = (args.profile && args.mode == Mode::Realtime).then(|| {
             // Room for a 10-minute delta-t series; longer runs keep the histograms only.
             let series = (process.rate_hz * 600.0) as usize;
@@ -160,7 +220,65 @@ impl ServiceContext {
             profile,
             trigger_publish_ns: None,
             lockstep_now_ns: 0,
+            roster_sub,
+            roster: None,
+            was_member: false,
+            foreign_samples: 0,
+            variant,
         })
+    }
+
+    pub fn generation(&self) -> u32 {
+        self.args.generation
+    }
+
+    /// Read the supervisor's newest active-generation table. Returns false when this
+    /// generation has been retired (it was a member of its slot and no longer is).
+    pub fn refresh_roster(&mut self) -> Result<bool> {
+        if let Some(r) = self.roster_sub.latest()?.copied() {
+            self.roster = Some(r);
+            let member = r.is_member(self.index, self.args.generation);
+            if member {
+                self.was_member = true;
+            } else if self.was_member {
+                return Ok(false);
+            }
+        }
+        Ok(true)
+    }
+
+    /// The newest active-generation table, if the supervisor published one.
+    pub fn roster(&self) -> Option<&ActiveGenerations> {
+        self.roster.as_ref()
+    }
+
+    /// Whether this generation's output is the one consumers use at `now_ns` (the ensemble
+    /// clock of the cycle). Without a table (a process started by hand) generation 1 is.
+    pub fn is_active(&self, now_ns: u64) -> bool {
+        match &self.roster {
+            Some(r) => r.accepted(self.index, now_ns) == self.args.generation,
+            None => self.args.generation == 1,
+        }
+    }
+
+    /// Whether a sample is from the generation in control of its producer's slot when it was
+    /// published (the flip is a cycle boundary on the producer's clock).
+    pub fn accepts(&self, h: &SampleHeader) -> bool {
+        match &self.roster {
+            Some(r) if (h.producer as usize) < MAX_SLOTS => r.accepts(h, h.t_publish_ns),
+            _ => true,
+        }
+    }
+
+    /// The mission epoch (ensemble clock) the supervisor's go carried; 0 in lockstep.
+    pub fn go_epoch_ns(&mut self) -> u64 {
+        match self.args.mode {
+            Mode::Lockstep => 0,
+            Mode::Realtime => match self.command.latest() {
+                Ok(Some(c)) if c.run_state == RUN_STATE_GO => c.header.t_sample_ns,
+                _ => monotonic_ns(),
+            },
+        }
     }
 
     /// The ensemble clock now, for `t_publish` stamps: CLOCK_MONOTONIC in real time, the
@@ -287,6 +405,9 @@ impl ServiceContext {
             if self.should_stop() {
                 return Ok(LoopExit::Stopped);
             }
+            if !self.refresh_roster()? {
+                return Ok(LoopExit::Retired);
+            }
             let cycle = Cycle {
                 index,
                 now_ns: t0,
@@ -326,6 +447,9 @@ impl ServiceContext {
             if self.should_stop() {
                 return Ok(LoopExit::Stopped);
             }
+            if !self.refresh_roster()? {
+                return Ok(LoopExit::Retired);
+            }
             self.trigger_publish_ns = None;
             let cycle = Cycle {
                 index,
@@ -363,7 +487,7 @@ impl ServiceContext {
     ) -> Result<LoopExit> {
         let go: Listener = self
             .bus
-            .listener(&format!("lockstep/go/{}", self.process.name))?;
+            .listener(&lockstep_go_topic(&self.process.name, self.args.generation))?;
         let done: Notifier = self.bus.notifier("lockstep/done")?;
         let mut clock: Subscriber<SimClock> = self.bus.subscriber()?;
         let wakeset = WakeSet::new()?;
@@ -376,6 +500,9 @@ impl ServiceContext {
             }
             let mut woken = false;
             go.wait(POLL, |_| woken = true)?;
+            if !self.refresh_roster()? {
+                return Ok(LoopExit::Retired);
+            }
             if !woken {
                 continue;
             }
@@ -393,27 +520,34 @@ impl ServiceContext {
             self.stats.record_lockstep();
             self.maybe_heartbeat(c.t_ns)?;
             index += 1;
-            done.notify(self.index)?;
+            done.notify(lockstep_done_id(self.index, self.args.generation))?;
         }
     }
 
     /// Clock master (plant-sim) in lockstep: run `step` at each physics tick, then wake the
-    /// processes due at that tick in order. Returns when the duration is reached or on stop.
+    /// processes due at that tick in order — every live generation of a slot (the active one,
+    /// a standby, an incoming swap), in the supervisor's member order. Returns when the
+    /// duration is reached or on stop.
+    ///
+    /// Scheduled swaps stay deterministic because the clock waits for the supervisor at two
+    /// ticks of each: at the join tick (`at_s − swap.lead_s`) until the new generation is a
+    /// member (or the swap was aborted), and at the flip tick (`at_s`) until the swap is
+    /// settled; while waiting it heart-beats that tick's time so the supervisor knows.
     pub fn run_lockstep_master(
         &mut self,
         mut step: impl FnMut(&mut Self, &Cycle) -> Result<()>,
     ) -> Result<LoopExit> {
         let dt = self.ensemble.physics_dt_ns();
-        let mut followers = Vec::new();
-        for (i, p) in self.ensemble.processes.iter().enumerate() {
-            if i != self.index {
-                followers.push((i, p.name.clone(), p.period_ns()));
-            }
-        }
-        let mut go = Vec::new();
-        for (_, name, _) in &followers {
-            go.push(self.bus.notifier(&format!("lockstep/go/{name}"))?);
-        }
+        let followers: Vec<(usize, String, u64)> = self
+            .ensemble
+            .processes
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != self.index)
+            .map(|(i, p)| (i, p.name.clone(), p.period_ns()))
+            .collect();
+        let schedule = lockstep_swap_ticks(&self.ensemble, dt);
+        let mut go: std::collections::BTreeMap<(usize, u32), Notifier> = Default::default();
         let done_listener = self.bus.listener("lockstep/done")?;
         let wakeset = WakeSet::new()?;
         let done = wakeset.attach(&done_listener)?;
@@ -431,6 +565,17 @@ impl ServiceContext {
             if self.stop.load(Ordering::SeqCst) {
                 return Ok(LoopExit::Stopped);
             }
+            // Scheduled swaps: wait for the supervisor at their join and flip ticks.
+            for (k, (join_ns, flip_ns)) in schedule.iter().enumerate() {
+                let k = k as u32;
+                if now == *join_ns && !self.wait_swap(now, |r| r.swaps_joined > k)? {
+                    return Ok(LoopExit::Stopped);
+                }
+                if now == *flip_ns && !self.wait_swap(now, |r| r.swaps_settled > k)? {
+                    return Ok(LoopExit::Stopped);
+                }
+            }
+            self.refresh_roster()?;
             let cycle = Cycle {
                 index: tick,
                 now_ns: now,
@@ -447,33 +592,76 @@ impl ServiceContext {
                 ..Default::default()
             };
             clock_pub.publish(c, now, now)?;
-            for (k, (index, name, period)) in followers.iter().enumerate() {
+            for (slot, name, period) in &followers {
                 if !now.is_multiple_of(*period) {
                     continue;
                 }
-                go[k].notify(*index)?;
-                let mut waited = Duration::ZERO;
-                loop {
-                    let mut got = false;
-                    done.wait(POLL, |id| got |= id == *index)?;
-                    if got {
-                        break;
+                let members: Vec<u32> = match &self.roster {
+                    Some(r) => r.members[*slot]
+                        .iter()
+                        .copied()
+                        .filter(|g| *g != 0)
+                        .collect(),
+                    None => vec![1],
+                };
+                for generation in members {
+                    if !go.contains_key(&(*slot, generation)) {
+                        let n = self.bus.notifier(&lockstep_go_topic(name, generation))?;
+                        go.insert((*slot, generation), n);
                     }
-                    if self.should_stop() {
-                        return Ok(LoopExit::Stopped);
-                    }
-                    waited += POLL;
-                    if waited.as_secs() >= 10 && waited.as_millis() % 10_000 < POLL.as_millis() {
-                        eprintln!(
-                            "[{}] lockstep: still waiting for {name} at t = {:.3} s",
-                            self.process.name,
-                            now as f64 * 1e-9
-                        );
+                    go[&(*slot, generation)].notify(lockstep_done_id(*slot, generation))?;
+                    let id = lockstep_done_id(*slot, generation);
+                    let mut waited = Duration::ZERO;
+                    loop {
+                        let mut got = false;
+                        done.wait(MEMBER_POLL, |d| got |= d == id)?;
+                        if got {
+                            break;
+                        }
+                        if self.should_stop() {
+                            return Ok(LoopExit::Stopped);
+                        }
+                        // A member that died or was retired is not waited for.
+                        self.refresh_roster()?;
+                        if self.roster.is_some_and(|r| !r.is_member(*slot, generation)) {
+                            break;
+                        }
+                        waited += MEMBER_POLL;
+                        if waited.as_secs() >= 10
+                            && waited.as_millis() % 10_000 < MEMBER_POLL.as_millis()
+                        {
+                            eprintln!(
+                                "[{}] lockstep: still waiting for {name} (generation {generation}) at t = {:.3} s",
+                                self.process.name,
+                                now as f64 * 1e-9
+                            );
+                        }
                     }
                 }
             }
             self.maybe_heartbeat(now)?;
             tick += 1;
+        }
+    }
+
+    /// Block at sim time `now` until the supervisor's table satisfies `ready`, heart-beating
+    /// `now` so that the supervisor sees where the clock stands. False on stop.
+    fn wait_swap(&mut self, now: u64, ready: impl Fn(&ActiveGenerations) -> bool) -> Result<bool> {
+        let mut last = 0;
+        loop {
+            self.refresh_roster()?;
+            if self.roster.as_ref().is_some_and(&ready) {
+                return Ok(true);
+            }
+            if self.should_stop() {
+                return Ok(false);
+            }
+            let t = monotonic_ns();
+            if t >= last + HEARTBEAT_NS / 10 {
+                self.send_heartbeat(ProcessState::Running, now)?;
+                last = t;
+            }
+            std::thread::sleep(Duration::from_micros(200));
         }
     }
 
@@ -543,17 +731,26 @@ impl ServiceContext {
         Ok(sub.last_seen().copied())
     }
 
-    /// Like `latest` but hands every new sample to `f` in arrival order.
+    /// Like `latest` but hands every new sample to `f` in arrival order. Samples from a
+    /// generation not in control of their producer's slot are skipped (and counted).
     pub fn drain<T: aerograsp_bus::Topic>(
         &mut self,
         sub: &mut Subscriber<T>,
         hop: Hop,
         mut f: impl FnMut(&T),
     ) -> Result<usize> {
-        let n = match (self.profile.as_mut(), hop.profiled) {
+        let roster = self.roster;
+        let accept = |s: &T| {
+            let h = s.header();
+            match &roster {
+                Some(r) if (h.producer as usize) < MAX_SLOTS => r.accepts(h, h.t_publish_ns),
+                _ => true,
+            }
+        };
+        let (n, skipped) = match (self.profile.as_mut(), hop.profiled) {
             (Some(p), Some(h)) => {
                 let now = monotonic_ns();
-                let n = sub.drain(|s| {
+                let (n, skipped) = sub.drain_accepted(accept, |s| {
                     p.record_hop(h, now.saturating_sub(s.header().t_publish_ns));
                     f(s)
                 })?;
@@ -562,10 +759,11 @@ impl ServiceContext {
                         p.record_input_age(now.saturating_sub(s.header().t_sample_ns));
                     }
                 }
-                n
+                (n, skipped)
             }
-            _ => sub.drain(f)?,
+            _ => sub.drain_accepted(accept, f)?,
         };
+        self.foreign_samples += skipped as u64;
         if hop.trigger && n > 0 {
             self.trigger_publish_ns = sub.last_seen().map(|s| s.header().t_publish_ns);
         }

@@ -300,6 +300,136 @@ pub const RUN_STATE_WAIT: u32 = 0;
 pub const RUN_STATE_GO: u32 = 1;
 pub const RUN_STATE_STOP: u32 = 2;
 
+/// Size of the active-generation table: one slot per `[[process]]` entry (its index).
+pub const MAX_SLOTS: usize = 16;
+/// Live generations of one slot the lockstep clock master wakes (active, standby, incoming).
+pub const MAX_MEMBERS: usize = 4;
+
+/// Supervisor → ensemble: which generation of each process slot consumers accept, and who is
+/// alive. `history_size(1)`: a process started during a swap reads it at once.
+///
+/// A flip is atomic at one cycle boundary: every consumer accepts `previous[s]` before
+/// `effective_ns[s]` and `active[s]` from then on, whenever it happened to read this sample.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("aerograsp::ActiveGenerations")]
+pub struct ActiveGenerations {
+    pub header: SampleHeader,
+    /// Bumped on every change.
+    pub revision: u64,
+    pub active: [u32; MAX_SLOTS],
+    pub previous: [u32; MAX_SLOTS],
+    /// Ensemble clock (CLOCK_MONOTONIC in real time, sim time in lockstep) of the flip.
+    pub effective_ns: [u64; MAX_SLOTS],
+    /// Live generations per slot, 0 = empty; in file order within a tick they are woken in
+    /// this order (lockstep).
+    pub members: [[u32; MAX_MEMBERS]; MAX_SLOTS],
+    /// Lockstep: scheduled swaps whose new process has joined (or was aborted), and those
+    /// settled (committed or aborted). The clock master waits on these at the swap's ticks.
+    pub swaps_joined: u32,
+    pub swaps_settled: u32,
+}
+
+impl ActiveGenerations {
+    /// The generation of `slot` consumers accept at `now_ns`.
+    pub fn accepted(&self, slot: usize, now_ns: u64) -> u32 {
+        if slot >= MAX_SLOTS {
+            return 0;
+        }
+        if now_ns >= self.effective_ns[slot] {
+            self.active[slot]
+        } else {
+            self.previous[slot]
+        }
+    }
+
+    /// Whether a sample with this header is to be used at `now_ns`.
+    pub fn accepts(&self, header: &SampleHeader, now_ns: u64) -> bool {
+        self.accepted(header.producer as usize, now_ns) == header.generation
+    }
+
+    pub fn is_member(&self, slot: usize, generation: u32) -> bool {
+        slot < MAX_SLOTS && generation != 0 && self.members[slot].contains(&generation)
+    }
+}
+
+/// A controller's state for the one that replaces it (bumpless transfer), published by the
+/// active generation of a role every cycle and tracked by its standby or successor.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("aerograsp::ControllerHandover")]
+pub struct ControllerHandover {
+    pub header: SampleHeader,
+    /// Mission time origin (ensemble clock, ns) of the take-off trajectory.
+    pub mission_epoch_ns: u64,
+    /// Weight of the acceleration feedback now applied, 0..1 (ramps on a swap).
+    pub af_weight: f64,
+    /// Bumpless-transfer offset still being applied to ν, and ν as applied this cycle.
+    pub nu_offset: [f64; 3],
+    pub nu_applied: [f64; 3],
+    /// The last output: thrust + Euler setpoint (position) or rotor speeds (attitude).
+    pub last_output: [f64; 6],
+    /// Vehicle-state sample (t_sample) this cycle's output was computed from.
+    pub state_t_sample_ns: u64,
+    pub has_epoch: u32,
+    pub _pad: u32,
+}
+
+/// CLI → supervisor request on the control channel (`<prefix>/control`, request-response);
+/// the reply is JSON text.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("aerograsp::ControlRequest")]
+pub struct ControlRequest {
+    /// CONTROL_STATUS or CONTROL_SWAP.
+    pub kind: u32,
+    pub role_len: u32,
+    pub role: [u8; 64],
+    pub variant_len: u32,
+    pub _pad: u32,
+    pub variant: [u8; 64],
+}
+
+pub const CONTROL_STATUS: u32 = 1;
+pub const CONTROL_SWAP: u32 = 2;
+
+impl Default for ControlRequest {
+    fn default() -> Self {
+        Self {
+            kind: 0,
+            role_len: 0,
+            role: [0; 64],
+            variant_len: 0,
+            _pad: 0,
+            variant: [0; 64],
+        }
+    }
+}
+
+impl ControlRequest {
+    /// A request; names longer than 64 bytes are refused.
+    pub fn new(kind: u32, role: &str, variant: &str) -> Option<Self> {
+        if role.len() > 64 || variant.len() > 64 {
+            return None;
+        }
+        let mut r = Self {
+            kind,
+            role_len: role.len() as u32,
+            variant_len: variant.len() as u32,
+            ..Default::default()
+        };
+        r.role[..role.len()].copy_from_slice(role.as_bytes());
+        r.variant[..variant.len()].copy_from_slice(variant.as_bytes());
+        Some(r)
+    }
+    pub fn role(&self) -> String {
+        String::from_utf8_lossy(&self.role[..(self.role_len as usize).min(64)]).into_owned()
+    }
+    pub fn variant(&self) -> String {
+        String::from_utf8_lossy(&self.variant[..(self.variant_len as usize).min(64)]).into_owned()
+    }
+}
+
 has_header!(
     SimClock,
     ImuSample,
@@ -315,6 +445,8 @@ has_header!(
     TargetPose,
     ArmStatus,
     DisturbanceEstimate,
+    ActiveGenerations,
+    ControllerHandover,
 );
 
 // Layouts are part of the inter-process contract: pin them.
@@ -335,6 +467,8 @@ const _: () = {
     assert!(size_of::<TargetPose>() == 32 + 24 + 8);
     assert!(size_of::<ArmStatus>() == 32 + 24 + 8 + 8);
     assert!(size_of::<DisturbanceEstimate>() == 32 + 48);
+    assert!(size_of::<ActiveGenerations>() == 32 + 8 + 64 + 64 + 128 + 256 + 8);
+    assert!(size_of::<ControllerHandover>() == 32 + 16 + 48 + 48 + 16);
     assert!(align_of::<ImuSample>() == 8);
     assert!(align_of::<Heartbeat>() == 8);
 };

@@ -244,3 +244,16 @@ mod tests {
         assert_eq!(c.not_finite, 2);
     }
 }
+
+impl Validate for ControllerHandover {
+    fn check_content(&self) -> Result<(), Reject> {
+        finite(&[self.af_weight])?;
+        finite(&self.nu_offset)?;
+        finite(&self.nu_applied)?;
+        finite(&self.last_output)?;
+        if !(0.0..=1.0).contains(&self.af_weight) {
+            return Err(Reject::OutOfRange);
+        }
+        within(&self.nu_offset, MAX_ACCEL_MPS2)
+    }
+}

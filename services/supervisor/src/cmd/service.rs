@@ -30,6 +30,9 @@ pub struct ServiceCmd {
     pub profile: bool,
     #[arg(long, value_parser = parse_sched)]
     pub sched: Option<Sched>,
+    /// Run as this `[[variant]]` of the process's role.
+    #[arg(long)]
+    pub variant: Option<String>,
 }
 
 /// `aerograsp probe ...`: the reference probe (spawned by `aerograsp profile`).
@@ -106,6 +109,7 @@ pub fn run(c: ServiceCmd) -> i32 {
         run_dir: c.run_dir,
         profile: c.profile,
         sched: c.sched,
+        variant: c.variant,
     };
     let result = match kind {
         ServiceKind::PlantSim => plant_sim::run(args),

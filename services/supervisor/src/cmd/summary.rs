@@ -8,15 +8,31 @@ use aerograsp_samples::Heartbeat;
 use anyhow::{Context, Result};
 use serde_json::{json, Map, Value};
 
-/// What the supervisor knows of one process at the end.
+/// What the supervisor knows of one process (one generation of one slot) at the end.
 pub struct ProcessRecord {
     pub name: String,
+    pub slot: usize,
     pub generation: u32,
+    /// active, standby, retiring, exited, ...
+    pub part: String,
+    pub variant: Option<String>,
     pub exit: Option<String>,
     pub last: Option<Heartbeat>,
+    pub restarts: usize,
 }
 
-/// Build `{"mode","seed","sim_seconds","wall_seconds","processes",...,"hover","estimation_error"}`.
+/// The run's swaps and fail-overs.
+#[derive(Default)]
+pub struct Changes<'a> {
+    pub swaps: &'a [Value],
+    pub failovers: &'a [Value],
+}
+
+/// Build `{"mode","seed","sim_seconds","wall_seconds","processes",...,"hover","estimation_error",
+/// "swaps","failovers"}`. `processes` has one entry per `[[process]]`: the counters of the
+/// generation in control at the end (or the last one), with every generation under
+/// `"generations"`.
+#[allow(clippy::too_many_arguments)]
 pub fn build(
     ens: &Ensemble,
     mode: Mode,
@@ -25,9 +41,33 @@ pub fn build(
     procs: &[ProcessRecord],
     wall_seconds: f64,
     wall_run_seconds: f64,
+    changes: &Changes,
 ) -> Result<Value> {
     let mut processes = Map::new();
+    let mut generations: std::collections::BTreeMap<String, Vec<Value>> = Default::default();
     for p in procs {
+        generations.entry(p.name.clone()).or_default().push(json!({
+            "generation": p.generation,
+            "part": p.part,
+            "variant": p.variant,
+            "exit": p.exit,
+            "cycles": p.last.map(|h| h.cycles),
+        }));
+    }
+    // Per name: the generation in control at the end, else the newest.
+    let mut chosen: std::collections::BTreeMap<String, &ProcessRecord> = Default::default();
+    for p in procs {
+        let better = match chosen.get(&p.name) {
+            None => true,
+            Some(q) => (p.part == "active", p.generation) > (q.part == "active", q.generation),
+        };
+        if better {
+            chosen.insert(p.name.clone(), p);
+        }
+    }
+    let mut ordered: Vec<&ProcessRecord> = chosen.into_values().collect();
+    ordered.sort_by_key(|p| p.slot);
+    for p in ordered {
         let path = aerograsp_runtime::service::stats_path(run_dir, &p.name, p.generation);
         // The counters file is written on a clean exit; fall back to the last heartbeat.
         let fin: Option<FinalStats> = std::fs::read_to_string(&path)
@@ -76,6 +116,18 @@ pub fn build(
             if let Some(e) = &p.exit {
                 obj.insert("exit".into(), json!(e));
             }
+            obj.insert("restarts".into(), json!(p.restarts));
+            obj.insert("generation".into(), json!(p.generation));
+            if let Some(v) = &p.variant {
+                obj.insert("variant".into(), json!(v));
+            }
+            if let Some(r) = &c.role {
+                obj.insert("role".into(), json!(r));
+            }
+            obj.insert(
+                "generations".into(),
+                json!(generations.get(&p.name).cloned().unwrap_or_default()),
+            );
         }
         processes.insert(p.name.clone(), entry);
     }
@@ -105,6 +157,10 @@ pub fn build(
             "velocity_rms_mps": hover["estimation_error"]["velocity_rms_mps"],
             "attitude_rms_rad": hover["estimation_error"]["attitude_rms_rad"],
         },
+        "swaps": changes.swaps,
+        "failovers": changes.failovers,
+        "actuator": eval["actuator"],
+        "failsafe": eval["failsafe"],
     }))
 }
 
@@ -133,6 +189,26 @@ pub fn print_table(s: &Value) {
                     .unwrap_or(&Value::Null)
                     .to_string()
             );
+        }
+    }
+    for (key, label) in [("swaps", "swap"), ("failovers", "fail-over")] {
+        if let Some(list) = s[key].as_array() {
+            for r in list {
+                eprintln!(
+                    "  {label} {:<9} g{} → g{} {:<10} at {:>7} s  handover {:>8} ms  missed {:>3}  max dev {} mm",
+                    r["role"].as_str().unwrap_or("?"),
+                    r["from_generation"],
+                    r["to_generation"],
+                    r["result"].as_str().unwrap_or("committed"),
+                    r["committed_s"].as_f64().map(|v| format!("{v:.3}")).unwrap_or("-".into()),
+                    r["handover_ms"].as_f64().map(|v| format!("{v:.1}")).unwrap_or("-".into()),
+                    r["missed_actuator_cycles"],
+                    r["max_position_deviation_m"]
+                        .as_f64()
+                        .map(|v| format!("{:.2}", v * 1e3))
+                        .unwrap_or("-".into()),
+                );
+            }
         }
     }
     let h = &s["hover"]["position_error_m"];

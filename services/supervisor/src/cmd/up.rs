@@ -10,16 +10,15 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use aerograsp_bus::{Bus, Publisher, Subscriber};
-use aerograsp_config::{
-    Ensemble, Mode, Sched, DEFAULT_ENSEMBLE, DEFAULT_GAINS, DEFAULT_GAINS_NAME,
-};
+use aerograsp_config::{Ensemble, Mode, Sched, DEFAULT_ENSEMBLE};
 use aerograsp_runtime::{monotonic_ns, ServiceArgs};
 use aerograsp_samples::*;
 use anyhow::{Context, Result};
 use clap::Args;
 
 use super::service::parse_mode;
-use super::summary::{self, ProcessRecord};
+use super::summary;
+use super::supervise::{Health, Part, Supervisor};
 
 #[derive(Args, Debug, Default)]
 pub struct UpArgs {
@@ -48,17 +47,6 @@ pub struct UpArgs {
     /// No live status line.
     #[arg(long)]
     pub quiet: bool,
-}
-
-/// One supervised child.
-struct Proc {
-    name: String,
-    index: usize,
-    child: Option<Child>,
-    exit: Option<ExitStatus>,
-    ready: bool,
-    last: Option<Heartbeat>,
-    generation: u32,
 }
 
 pub fn run(a: UpArgs) -> i32 {
@@ -155,8 +143,7 @@ pub fn run_ensemble(a: UpArgs, extra: &Extra) -> Result<Outcome> {
     prepare_run_dir(&run_dir)?;
     let config_path = if embedded {
         // The embedded default and its gains file, written beside each other for the children.
-        std::fs::create_dir_all(run_dir.join("gains"))?;
-        std::fs::write(run_dir.join(DEFAULT_GAINS_NAME), DEFAULT_GAINS)?;
+        aerograsp_config::write_embedded_gains(&run_dir)?;
         let p = run_dir.join("ensemble.toml");
         std::fs::write(&p, DEFAULT_ENSEMBLE)?;
         p
@@ -180,53 +167,30 @@ pub fn run_ensemble(a: UpArgs, extra: &Extra) -> Result<Outcome> {
     )?;
 
     let exe = std::env::current_exe().context("locating the aerograsp executable")?;
-    let mut procs: Vec<Proc> = Vec::new();
     eprintln!(
         "aerograsp: ensemble {:?} ({} processes, {}, seed {seed}, prefix {prefix:?})",
         ens.ensemble.name,
         ens.processes.len(),
         mode.as_str()
     );
-    for (index, p) in ens.processes.iter().enumerate() {
-        let sargs = ServiceArgs {
-            config: config_path.clone(),
-            process: p.name.clone(),
-            prefix: prefix.clone(),
-            mode,
-            seed,
-            duration_s,
-            generation: 1,
-            run_dir: run_dir.clone(),
-            profile: extra.profile,
-            sched: extra.sched,
-        };
-        let mut cmd = if p.command.is_empty() {
-            let mut c = Command::new(&exe);
-            c.arg("service").arg(p.service.as_str());
-            c
-        } else {
-            let mut c = Command::new(&p.command[0]);
-            c.args(&p.command[1..]);
-            c
-        };
-        cmd.args(sargs.to_args()).stdin(Stdio::null());
-        let child = match cmd.spawn() {
-            Ok(c) => c,
-            Err(e) => {
-                eprintln!("error: cannot start {}: {e}", p.name);
-                stop_all(&mut procs, &mut command, ens.ensemble.shutdown_timeout_s);
-                return Ok(Outcome::early(1));
-            }
-        };
-        procs.push(Proc {
-            name: p.name.clone(),
-            index,
-            child: Some(child),
-            exit: None,
-            ready: false,
-            last: None,
-            generation: 1,
-        });
+    let base_args = ServiceArgs {
+        config: config_path.clone(),
+        process: String::new(),
+        prefix: prefix.clone(),
+        mode,
+        seed,
+        duration_s,
+        generation: 1,
+        run_dir: run_dir.clone(),
+        profile: extra.profile,
+        sched: extra.sched,
+        variant: None,
+    };
+    let mut sup = Supervisor::new(ens.clone(), mode, exe.clone(), base_args, &bus)?;
+    if let Err(e) = sup.spawn_all() {
+        eprintln!("error: {e:#}");
+        sup.stop_all(&mut command, ens.ensemble.shutdown_timeout_s);
+        return Ok(Outcome::early(1));
     }
 
     let mut probes = if extra.probes {
@@ -239,12 +203,13 @@ pub fn run_ensemble(a: UpArgs, extra: &Extra) -> Result<Outcome> {
     let deadline = Instant::now() + Duration::from_secs_f64(ens.ensemble.ready_timeout_s);
     let mut failure: Option<String> = None;
     loop {
-        read_heartbeats(&mut heartbeats, &mut procs)?;
-        if let Some(dead) = reap(&mut procs) {
+        sup.read_heartbeats(&mut heartbeats)?;
+        if let Some(dead) = sup.startup_death() {
             failure = Some(format!("{dead} during start-up"));
             break;
         }
-        if procs.iter().all(|p| p.ready) {
+        let waiting = sup.not_ready();
+        if waiting.is_empty() {
             break;
         }
         if stop.load(Ordering::SeqCst) {
@@ -252,11 +217,6 @@ pub fn run_ensemble(a: UpArgs, extra: &Extra) -> Result<Outcome> {
             break;
         }
         if Instant::now() > deadline {
-            let waiting: Vec<&str> = procs
-                .iter()
-                .filter(|p| !p.ready)
-                .map(|p| p.name.as_str())
-                .collect();
             failure = Some(format!(
                 "not ready within {} s: {}",
                 ens.ensemble.ready_timeout_s,
@@ -264,41 +224,37 @@ pub fn run_ensemble(a: UpArgs, extra: &Extra) -> Result<Outcome> {
             ));
             break;
         }
-        std::thread::sleep(Duration::from_millis(5));
+        sup.wait(Duration::from_millis(5));
     }
     if let Some(f) = failure {
         eprintln!("error: {f}");
-        stop_all(&mut procs, &mut command, ens.ensemble.shutdown_timeout_s);
+        sup.stop_all(&mut command, ens.ensemble.shutdown_timeout_s);
         stop_probes(&mut probes);
+        drop(sup);
         finish_cleanup(bus, heartbeats, command, &prefix);
         return Ok(Outcome::early(1));
     }
     let epoch = monotonic_ns();
-    command.publish(
-        SupervisorCommand {
-            run_state: RUN_STATE_GO,
-            ..Default::default()
-        },
-        epoch,
-        epoch,
-    )?;
+    sup.epoch_ns = epoch;
+    let go = SupervisorCommand {
+        run_state: RUN_STATE_GO,
+        ..Default::default()
+    };
+    command.publish(go, epoch, epoch)?;
     let t_go = Instant::now();
-    eprintln!("aerograsp: all {} processes ready; running", procs.len());
+    eprintln!(
+        "aerograsp: all {} processes ready; running",
+        sup.members.len()
+    );
 
     // Monitor.
     let tty = std::io::stderr().is_terminal() && !a.quiet;
     let mut last_status = Instant::now();
     let mut exit_code = 0;
-    let plant_index = ens
-        .processes
-        .iter()
-        .position(|p| p.service == aerograsp_config::ServiceKind::PlantSim)
-        .unwrap_or(0);
     let mut last_misses: BTreeMap<String, u64> = BTreeMap::new();
     let mut last_decile = 0u32;
     loop {
-        read_heartbeats(&mut heartbeats, &mut procs)?;
-        if let Some(dead) = reap(&mut procs) {
+        if let Health::Fatal(dead) = sup.tick(&mut heartbeats, &command)? {
             eprintln!("\naerograsp: {dead}; stopping the ensemble");
             exit_code = 1;
             break;
@@ -307,8 +263,8 @@ pub fn run_ensemble(a: UpArgs, extra: &Extra) -> Result<Outcome> {
             eprintln!("\naerograsp: Ctrl-C; stopping");
             break;
         }
-        let plant_state = procs[plant_index]
-            .last
+        let plant_state = sup
+            .plant_last()
             .and_then(|h| ProcessState::from_u32(h.state));
         if mode == Mode::Lockstep && plant_state == Some(ProcessState::Finished) {
             break;
@@ -319,13 +275,13 @@ pub fn run_ensemble(a: UpArgs, extra: &Extra) -> Result<Outcome> {
         }
         if last_status.elapsed() >= Duration::from_secs(1) {
             last_status = Instant::now();
-            let line = status_line(&procs, plant_index, epoch, mode, duration_s);
+            let line = status_line(&sup, epoch, mode, duration_s);
             if tty {
                 eprint!("\r{line}\x1b[K");
             } else if !a.quiet {
                 // Not a terminal: progress every 10 % of a lockstep run.
                 if mode == Mode::Lockstep {
-                    let t = procs[plant_index].last.map(|h| h.clock_ns).unwrap_or(0) as f64 * 1e-9;
+                    let t = sup.plant_last().map(|h| h.clock_ns).unwrap_or(0) as f64 * 1e-9;
                     let decile = (10.0 * t / duration_s).floor() as u32;
                     if decile > last_decile {
                         last_decile = decile;
@@ -334,13 +290,14 @@ pub fn run_ensemble(a: UpArgs, extra: &Extra) -> Result<Outcome> {
                 }
                 // One line a second, only when deadline misses grew.
                 let mut grew = Vec::new();
-                for p in &procs {
-                    if let Some(h) = p.last {
-                        let prev = last_misses.insert(p.name.clone(), h.deadline_misses);
-                        if prev.is_some_and(|m| h.deadline_misses > m) {
+                for m in sup.members.iter().filter(|m| m.alive()) {
+                    if let Some(h) = m.last {
+                        let key = format!("{}.g{}", m.name, m.generation);
+                        let prev = last_misses.insert(key, h.deadline_misses);
+                        if prev.is_some_and(|p| h.deadline_misses > p) {
                             grew.push(format!(
                                 "{} {} ({} overruns, {} slips)",
-                                p.name, h.deadline_misses, h.overruns, h.slips
+                                m.name, h.deadline_misses, h.overruns, h.slips
                             ));
                         }
                     }
@@ -350,31 +307,27 @@ pub fn run_ensemble(a: UpArgs, extra: &Extra) -> Result<Outcome> {
                 }
             }
         }
-        std::thread::sleep(Duration::from_millis(10));
+        sup.wait(Duration::from_millis(5));
     }
     if tty {
         eprintln!();
     }
     let wall_run = t_go.elapsed().as_secs_f64();
-    let deaths = stop_all(&mut procs, &mut command, ens.ensemble.shutdown_timeout_s);
-    if deaths > 0 {
+    let deaths = sup.stop_all(&mut command, ens.ensemble.shutdown_timeout_s);
+    if deaths > 0 || sup.degraded {
         exit_code = 1;
     }
     if stop_probes(&mut probes) > 0 {
         exit_code = 1;
     }
+    sup.attach_transitions(&run_dir);
+    let records = sup.records();
+    let swaps = sup.swap_records.clone();
+    let failovers = sup.failover_records.clone();
+    drop(sup);
     finish_cleanup(bus, heartbeats, command, &prefix);
 
     // Summary.
-    let records: Vec<ProcessRecord> = procs
-        .iter()
-        .map(|p| ProcessRecord {
-            name: p.name.clone(),
-            generation: p.generation,
-            exit: p.exit.map(describe_exit),
-            last: p.last,
-        })
-        .collect();
     let s = summary::build(
         &ens,
         mode,
@@ -383,6 +336,10 @@ pub fn run_ensemble(a: UpArgs, extra: &Extra) -> Result<Outcome> {
         &records,
         t_wall.elapsed().as_secs_f64(),
         wall_run,
+        &summary::Changes {
+            swaps: &swaps,
+            failovers: &failovers,
+        },
     )?;
     summary::print_table(&s);
     if let Some(path) = &a.summary {
@@ -518,9 +475,7 @@ fn load_config(a: &UpArgs) -> Result<(Ensemble, PathBuf, bool), String> {
             let dir =
                 std::env::temp_dir().join(format!("aerograsp-default-{}", std::process::id()));
             let r = (|| {
-                std::fs::create_dir_all(dir.join("gains")).map_err(|e| e.to_string())?;
-                std::fs::write(dir.join(DEFAULT_GAINS_NAME), DEFAULT_GAINS)
-                    .map_err(|e| e.to_string())?;
+                aerograsp_config::write_embedded_gains(&dir).map_err(|e| e.to_string())?;
                 Ensemble::parse(DEFAULT_ENSEMBLE, &dir.join("default.toml"))
                     .map_err(|e| e.to_string())
             })();
@@ -544,42 +499,6 @@ fn prepare_run_dir(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-fn read_heartbeats(sub: &mut Subscriber<Heartbeat>, procs: &mut [Proc]) -> Result<()> {
-    sub.drain(|h| {
-        if let Some(p) = procs
-            .iter_mut()
-            .find(|p| p.index == h.header.producer as usize)
-        {
-            if h.header.generation == p.generation {
-                if let Some(s) = ProcessState::from_u32(h.state) {
-                    if s != ProcessState::Starting {
-                        p.ready = true;
-                    }
-                }
-                p.last = Some(*h);
-            }
-        }
-    })?;
-    Ok(())
-}
-
-/// Collect exited children; returns a description of the first unexpected death.
-fn reap(procs: &mut [Proc]) -> Option<String> {
-    let mut report = None;
-    for p in procs.iter_mut() {
-        if let Some(c) = p.child.as_mut() {
-            if let Ok(Some(status)) = c.try_wait() {
-                p.exit = Some(status);
-                p.child = None;
-                if report.is_none() {
-                    report = Some(format!("{} exited ({})", p.name, describe_exit(status)));
-                }
-            }
-        }
-    }
-    report
-}
-
 pub fn describe_exit(s: ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;
     if let Some(code) = s.code() {
@@ -589,63 +508,6 @@ pub fn describe_exit(s: ExitStatus) -> String {
     } else {
         "unknown status".into()
     }
-}
-
-/// Stop request, SIGTERM, wait, SIGKILL what is left. Returns how many ended abnormally.
-fn stop_all(
-    procs: &mut [Proc],
-    command: &mut Publisher<SupervisorCommand>,
-    timeout_s: f64,
-) -> usize {
-    let t = monotonic_ns();
-    let _ = command.publish(
-        SupervisorCommand {
-            run_state: RUN_STATE_STOP,
-            ..Default::default()
-        },
-        t,
-        t,
-    );
-    for p in procs.iter() {
-        if let Some(c) = &p.child {
-            // SAFETY: kill with a pid we own (our child) and SIGTERM.
-            unsafe {
-                libc::kill(c.id() as i32, libc::SIGTERM);
-            }
-        }
-    }
-    let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
-    loop {
-        for p in procs.iter_mut() {
-            if let Some(c) = p.child.as_mut() {
-                if let Ok(Some(status)) = c.try_wait() {
-                    p.exit = Some(status);
-                    p.child = None;
-                }
-            }
-        }
-        if procs.iter().all(|p| p.child.is_none()) || Instant::now() > deadline {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let mut abnormal = 0;
-    for p in procs.iter_mut() {
-        if let Some(mut c) = p.child.take() {
-            eprintln!(
-                "aerograsp: {} did not stop within {timeout_s} s; killing it",
-                p.name
-            );
-            let _ = c.kill();
-            p.exit = c.wait().ok();
-            abnormal += 1;
-        } else if let Some(s) = p.exit {
-            if !s.success() {
-                abnormal += 1;
-            }
-        }
-    }
-    abnormal
 }
 
 /// Drop the supervisor's own ports and remove whatever killed children left in iceoryx2.
@@ -688,9 +550,9 @@ pub fn progress_bar(t_s: f64, duration_s: f64) -> String {
     )
 }
 
-fn status_line(procs: &[Proc], plant: usize, epoch: u64, mode: Mode, duration_s: f64) -> String {
+fn status_line(sup: &Supervisor, epoch: u64, mode: Mode, duration_s: f64) -> String {
     let t = match mode {
-        Mode::Lockstep => procs[plant].last.map(|h| h.clock_ns).unwrap_or(0) as f64 * 1e-9,
+        Mode::Lockstep => sup.plant_last().map(|h| h.clock_ns).unwrap_or(0) as f64 * 1e-9,
         Mode::Realtime => monotonic_ns().saturating_sub(epoch) as f64 * 1e-9,
     };
     let mut s = if duration_s > 0.0 {
@@ -698,11 +560,15 @@ fn status_line(procs: &[Proc], plant: usize, epoch: u64, mode: Mode, duration_s:
     } else {
         format!("t={t:7.1}s")
     };
-    for p in procs {
-        if let Some(h) = p.last {
+    for m in sup.members.iter().filter(|m| m.alive()) {
+        if let Some(h) = m.last {
+            let tag = match m.part {
+                Part::Active => String::new(),
+                other => format!("[{}]", other.as_str()),
+            };
             s.push_str(&format!(
-                " | {} {}cyc {}miss {}ovr",
-                p.name, h.cycles, h.deadline_misses, h.overruns
+                " | {}{tag} {}cyc {}miss {}ovr",
+                m.name, h.cycles, h.deadline_misses, h.overruns
             ));
         }
     }
