@@ -100,17 +100,17 @@ fn a_dying_child_is_reported_by_name_and_everything_stops() {
     let (mut log, rx) = spawn_until_ready(&mut e, &[], Duration::from_secs(60));
     let deadline = Instant::now() + Duration::from_secs(60);
     std::thread::sleep(Duration::from_millis(500));
-    // SIGKILL the attitude loop, found by its command line.
+    // SIGKILL the state estimator (no role, no standby, no restart), found by its command line.
     let victims: Vec<u32> = e
         .live_children()
         .into_iter()
         .filter(|pid| {
             std::fs::read(format!("/proc/{pid}/cmdline"))
-                .map(|c| c.split(|b| *b == 0).any(|a| a == b"attitude-ctl"))
+                .map(|c| c.split(|b| *b == 0).any(|a| a == b"state-estimator"))
                 .unwrap_or(false)
         })
         .collect();
-    assert_eq!(victims.len(), 1, "attitude-ctl pid");
+    assert_eq!(victims.len(), 1, "state-estimator pid");
     // SAFETY: SIGKILL to a child of the ensemble we started.
     unsafe {
         libc::kill(victims[0] as i32, libc::SIGKILL);
@@ -128,7 +128,7 @@ fn a_dying_child_is_reported_by_name_and_everything_stops() {
     assert_eq!(status.code(), Some(1), "{log:#?}");
     assert!(
         log.iter()
-            .any(|l| l.contains("attitude-ctl exited (killed by signal 9)")),
+            .any(|l| l.contains("state-estimator (generation 1) exited (killed by signal 9)")),
         "{log:#?}"
     );
     assert!(e.live_children().is_empty(), "children left");

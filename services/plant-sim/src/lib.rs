@@ -297,6 +297,7 @@ pub fn run(args: ServiceArgs) -> Result<()> {
         }
     };
     let end_s = last_now as f64 / 1e9;
+    guard.monitor.finish(end_s);
     let summary = recorder.summary(end_s - window_s);
     let eval = serde_json::json!({
         "sim_seconds": end_s,

@@ -169,6 +169,24 @@ impl TransitionMonitor {
         self.open.push(Open { report, before });
     }
 
+    /// The run ended at `t_s`: a gap still open (commands stopped) counts as missed cycles.
+    pub fn finish(&mut self, t_s: f64) {
+        let Some(last) = self.last_command_s else {
+            return;
+        };
+        let gap = t_s - last;
+        let missed = Self::missed_in_gap(gap, self.actuator_period_s);
+        if missed > 0 {
+            self.missed_total += missed;
+            self.max_gap_s = self.max_gap_s.max(gap);
+            for o in &mut self.open {
+                o.report.missed_actuator_cycles += missed;
+                o.report.max_command_gap_ms = o.report.max_command_gap_ms.max(gap * 1e3);
+            }
+        }
+        self.last_command_s = None;
+    }
+
     /// Every transition, finished or not (at the end of a run), in time order.
     pub fn reports(&self) -> Vec<TransitionReport> {
         let mut v = self.done.clone();
@@ -242,6 +260,15 @@ mod tests {
         assert_eq!(r.missed_actuator_cycles, 0);
         assert!((r.max_command_gap_ms - 2.0).abs() < 1e-6);
         assert!((r.max_position_deviation_m - 0.003).abs() < 1e-12);
+    }
+
+    #[test]
+    fn commands_that_never_come_back_count_to_the_end() {
+        let mut m = TransitionMonitor::new(0.002, 100.0);
+        m.command(1.0);
+        m.finish(2.0);
+        assert_eq!(m.missed_total, 499);
+        assert!((m.max_gap_s - 1.0).abs() < 1e-12);
     }
 
     #[test]

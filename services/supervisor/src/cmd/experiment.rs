@@ -170,6 +170,7 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
                 prefix: Some(prefix),
                 run_dir: Some(run_dir.clone()),
                 quiet: a.quiet,
+                kill_at: Vec::new(),
             },
             &Extra::default(),
         )?;

@@ -74,6 +74,7 @@ fn profile(a: ProfileArgs) -> Result<i32> {
             prefix: a.prefix.clone(),
             run_dir: None,
             quiet: a.quiet,
+            kill_at: Vec::new(),
         },
         &Extra {
             profile: !a.no_histograms,

@@ -148,6 +148,9 @@ pub struct Supervisor {
     /// Something failed during the run (exit code 1 at the end).
     pub degraded: bool,
     plant_slot: usize,
+    /// Fault injection (`up --kill-at`): SIGKILL the process in control of a slot at a
+    /// mission time, as `kill -9` would.
+    pub kill_plan: Vec<(f64, String)>,
 }
 
 impl Supervisor {
@@ -204,6 +207,7 @@ impl Supervisor {
             epoch_ns: 0,
             degraded: false,
             plant_slot,
+            kill_plan: Vec::new(),
         };
         s.publish_table()?;
         Ok(s)
@@ -468,6 +472,7 @@ impl Supervisor {
         command.update_connections()?;
         self.table_pub.update_connections()?;
         self.read_heartbeats(heartbeats)?;
+        self.injected_kills();
         self.sync_table_members()?;
         self.check_trial_outputs()?;
         if let Health::Fatal(why) = self.reap()? {
@@ -480,6 +485,36 @@ impl Supervisor {
         self.deadline_policy()?;
         self.linger_check();
         Ok(Health::Fine)
+    }
+
+    fn injected_kills(&mut self) {
+        if self.kill_plan.is_empty() || (self.mode == Mode::Realtime && self.epoch_ns == 0) {
+            return;
+        }
+        let t = self.mission_s(self.clock_ns());
+        let due: Vec<String> = self
+            .kill_plan
+            .iter()
+            .filter(|(at, _)| t >= *at)
+            .map(|(_, n)| n.clone())
+            .collect();
+        self.kill_plan.retain(|(at, _)| t < *at);
+        for name in due {
+            if let Some(m) = self
+                .members
+                .iter()
+                .find(|m| m.name == name && m.part == Part::Active && m.alive())
+            {
+                eprintln!(
+                    "\naerograsp: --kill-at: SIGKILL to {name} (generation {}, pid {}) at t = {t:.3} s",
+                    m.generation, m.pid
+                );
+                // SAFETY: a signal to our own child.
+                unsafe {
+                    libc::kill(m.pid as i32, libc::SIGKILL);
+                }
+            }
+        }
     }
 
     /// Validate what incoming generations publish while on trial.

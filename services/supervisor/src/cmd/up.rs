@@ -47,6 +47,23 @@ pub struct UpArgs {
     /// No live status line.
     #[arg(long)]
     pub quiet: bool,
+    /// Fault injection for fail-over tests: `SECONDS:PROCESS` sends SIGKILL to the process in
+    /// control of that `[[process]]` at that mission time (sim time in lockstep). Repeatable.
+    #[arg(long = "kill-at", value_parser = parse_kill_at, hide = true)]
+    pub kill_at: Vec<(f64, String)>,
+}
+
+fn parse_kill_at(s: &str) -> Result<(f64, String), String> {
+    let (t, name) = s
+        .split_once(':')
+        .ok_or_else(|| format!("{s:?}: expected SECONDS:PROCESS"))?;
+    let t: f64 = t
+        .parse()
+        .map_err(|_| format!("{t:?}: not a number of seconds"))?;
+    if !(t.is_finite() && t >= 0.0) || name.is_empty() {
+        return Err(format!("{s:?}: expected SECONDS:PROCESS with SECONDS >= 0"));
+    }
+    Ok((t, name.to_string()))
 }
 
 pub fn run(a: UpArgs) -> i32 {
@@ -187,6 +204,13 @@ pub fn run_ensemble(a: UpArgs, extra: &Extra) -> Result<Outcome> {
         variant: None,
     };
     let mut sup = Supervisor::new(ens.clone(), mode, exe.clone(), base_args, &bus)?;
+    for (t, name) in &a.kill_at {
+        if ens.process(name).is_none() {
+            eprintln!("error: --kill-at: no process {name:?} in the ensemble");
+            return Ok(Outcome::early(2));
+        }
+        sup.kill_plan.push((*t, name.clone()));
+    }
     if let Err(e) = sup.spawn_all() {
         eprintln!("error: {e:#}");
         sup.stop_all(&mut command, ens.ensemble.shutdown_timeout_s);

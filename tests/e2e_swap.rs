@@ -1,0 +1,525 @@
+//! End-to-end hot swap and fail-over (issue "Hot-swap a controller process while it flies").
+//!
+//! Lockstep (deterministic): fifteen scheduled swaps in the gusty wind-grasp scenario all
+//! commit with no missed actuator cycle, and each adds at most 5 mm of position deviation
+//! within 2 s beyond the same run without that swap (the counterfactual run is the same
+//! scenario with only the swaps before it, which is byte-identical up to the flip); kill -9 of
+//! the active attitude controller with a standby leaves a gap of at most 3 attitude periods;
+//! without a standby the plant's fail-safe holds, descends and lands as configured.
+//! Real time: swaps from the CLI commit; bad variants (crash at start-up, never ready, NaN
+//! output) are aborted with the old controller still in control; a real kill -9 fails over.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use common::{exe, repo_root, spawn_until_ready, Ensemble};
+use serde_json::Value;
+
+/// Real-time tests share this machine's two cores: one at a time.
+static REALTIME: Mutex<()> = Mutex::new(());
+
+/// Attitude period of every ensemble here, s.
+const ATTITUDE_PERIOD_S: f64 = 0.002;
+
+/// A scratch directory with the gains files and `text` as `name`.
+fn ensemble_file(dir: &Path, name: &str, text: &str) -> PathBuf {
+    std::fs::create_dir_all(dir.join("gains")).expect("mkdir");
+    for entry in std::fs::read_dir(repo_root().join("deploy/gains")).expect("gains dir") {
+        let p = entry.expect("entry").path();
+        if p.extension().is_some_and(|e| e == "toml") {
+            std::fs::copy(&p, dir.join("gains").join(p.file_name().unwrap())).expect("copy");
+        }
+    }
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("write ensemble");
+    path
+}
+
+fn deploy(name: &str) -> String {
+    std::fs::read_to_string(repo_root().join("deploy").join(name)).expect("deploy file")
+}
+
+/// `text` with `lines` added at the top of its `[scenario]` table.
+fn with_scenario(text: &str, lines: &str) -> String {
+    assert!(text.contains("[scenario]\n"));
+    text.replacen("[scenario]\n", &format!("[scenario]\n{lines}\n"), 1)
+}
+
+/// (t, position error) of a plant trace.
+fn trace(path: &Path) -> Vec<(f64, [f64; 3])> {
+    std::fs::read_to_string(path)
+        .expect("trace")
+        .lines()
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .filter(|v| v.get("t_s").is_some())
+        .map(|v| {
+            let e = &v["position_error_m"];
+            (
+                v["t_s"].as_f64().unwrap(),
+                [
+                    e[0].as_f64().unwrap(),
+                    e[1].as_f64().unwrap(),
+                    e[2].as_f64().unwrap(),
+                ],
+            )
+        })
+        .collect()
+}
+
+/// max |e(t) − ē| over [t0, t0 + 2 s], ē the mean error over the 0.5 s before t0 — the
+/// plant's `max_position_deviation_m`.
+fn deviation(points: &[(f64, [f64; 3])], t0: f64) -> f64 {
+    let before: Vec<&[f64; 3]> = points
+        .iter()
+        .filter(|(t, _)| *t >= t0 - 0.5 && *t < t0)
+        .map(|(_, e)| e)
+        .collect();
+    let n = before.len() as f64;
+    let mean: Vec<f64> = (0..3)
+        .map(|k| before.iter().map(|e| e[k]).sum::<f64>() / n)
+        .collect();
+    points
+        .iter()
+        .filter(|(t, _)| *t >= t0 && *t <= t0 + 2.0)
+        .map(|(_, e)| {
+            ((e[0] - mean[0]).powi(2) + (e[1] - mean[1]).powi(2) + (e[2] - mean[2]).powi(2)).sqrt()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The fifteen swaps: ten of the attitude loop alternating AF off/on and the σ = 99 / σ = 60
+/// gains files, five of the position loop alternating the two gains files (AF on).
+fn schedule() -> Vec<(f64, &'static str, &'static str)> {
+    let attitude = ["af-off", "s60-af-on", "s60-af-off", "af-on"];
+    let position = ["s60-af-on", "af-on"];
+    let (mut a, mut p) = (0, 0);
+    (0..15)
+        .map(|i| {
+            let t = 8.0 + 2.5 * i as f64;
+            if i % 3 == 2 {
+                p += 1;
+                (t, "position", position[(p - 1) % 2])
+            } else {
+                a += 1;
+                (t, "attitude", attitude[(a - 1) % 4])
+            }
+        })
+        .collect()
+}
+
+fn swaps_line(swaps: &[(f64, &str, &str)]) -> String {
+    let items: Vec<String> = swaps
+        .iter()
+        .map(|(t, r, v)| format!("{{ at_s = {t:.1}, role = \"{r}\", to = \"{v}\" }}"))
+        .collect();
+    format!("swaps = [{}]", items.join(", "))
+}
+
+/// Run the wind-grasp scenario in lockstep with the first `n` scheduled swaps, for
+/// `duration` s; returns the run directory (trace, summary).
+fn wind_run(tag: &str, n: usize, duration: f64) -> (Ensemble, Value) {
+    let e = Ensemble::new(tag);
+    let text = with_scenario(
+        &deploy("wind-grasp.toml"),
+        &format!("record_trace = true\n{}", swaps_line(&schedule()[..n])),
+    );
+    let cfg = ensemble_file(&e.run_dir.join("cfg"), "wind-swaps.toml", &text);
+    let summary = e.summary_path();
+    let out = e.run(&[
+        "--config",
+        cfg.to_str().unwrap(),
+        "--mode",
+        "lockstep",
+        "--duration",
+        &duration.to_string(),
+        "--summary",
+        summary.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{tag}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = e.summary();
+    (e, s)
+}
+
+#[test]
+fn fifteen_scheduled_swaps_in_the_wind_commit_without_a_bump() {
+    let swaps = schedule();
+    let (full, s) = wind_run("swap15", swaps.len(), 46.0);
+    let records = s["swaps"].as_array().expect("swaps");
+    assert_eq!(records.len(), 15, "{records:#?}");
+    for (r, (t, role, to)) in records.iter().zip(&swaps) {
+        assert_eq!(r["result"], "committed", "{r}");
+        assert_eq!(r["role"], *role);
+        assert_eq!(r["to_variant"], *to);
+        assert!((r["committed_s"].as_f64().unwrap() - t).abs() < 1e-9, "{r}");
+        assert_eq!(r["missed_actuator_cycles"], 0, "{r}");
+        assert_eq!(r["window_complete"], true, "{r}");
+    }
+    assert_eq!(s["actuator"]["missed_cycles"], 0, "{}", s["actuator"]);
+    let full_trace = trace(&full.run_dir.join("trace.jsonl"));
+
+    // The counterfactual of swap k: the same run with only the swaps before it, two at a time.
+    let mut worst: f64 = 0.0;
+    for pair in (0..swaps.len()).collect::<Vec<_>>().chunks(2) {
+        let runs: Vec<_> = pair
+            .iter()
+            .map(|&k| {
+                std::thread::spawn(move || {
+                    let t = schedule()[k].0;
+                    let (e, _) = wind_run(&format!("swap15-cf{k}"), k, t + 2.5);
+                    let tr = trace(&e.run_dir.join("trace.jsonl"));
+                    (k, tr)
+                })
+            })
+            .collect();
+        for h in runs {
+            let (k, cf) = h.join().expect("counterfactual run");
+            let (t, role, to) = swaps[k];
+            // Deterministic and no effect before the flip: identical up to it.
+            let before_full: Vec<_> = full_trace.iter().filter(|(x, _)| *x < t).collect();
+            let before_cf: Vec<_> = cf.iter().filter(|(x, _)| *x < t).collect();
+            assert_eq!(
+                before_full, before_cf,
+                "swap {k} changed the flight before its flip"
+            );
+            let with = deviation(&full_trace, t);
+            let without = deviation(&cf, t);
+            let plant = records[k]["max_position_deviation_m"].as_f64().unwrap();
+            // The plant's own figure (its 0.5 s window may differ by one sample at the edge).
+            assert!((plant - with).abs() < 5e-4, "plant {plant} vs trace {with}");
+            let added = with - without;
+            println!(
+                "swap {k:2} {role:8} → {to:10} at {t:4.1} s: deviation {:6.2} mm, without the swap {:6.2} mm, added {:+5.2} mm",
+                with * 1e3,
+                without * 1e3,
+                added * 1e3
+            );
+            worst = worst.max(added);
+        }
+    }
+    println!("largest added deviation: {:.2} mm", worst * 1e3);
+    assert!(worst <= 0.005, "a swap added {:.2} mm", worst * 1e3);
+}
+
+#[test]
+fn kill_9_of_the_active_attitude_controller_fails_over_to_its_standby() {
+    // Lockstep: the gap is measured in sim time, whatever the host did meanwhile.
+    let e = Ensemble::new("killstandby");
+    let text = deploy("default.toml").replace("mode = \"realtime\"", "mode = \"lockstep\"");
+    let cfg = ensemble_file(&e.run_dir.join("cfg"), "default.toml", &text);
+    let summary = e.summary_path();
+    let out = e.run(&[
+        "--config",
+        cfg.to_str().unwrap(),
+        "--duration",
+        "16",
+        "--kill-at",
+        "10:attitude-ctl",
+        "--summary",
+        summary.to_str().unwrap(),
+    ]);
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("standby generation 2 took over"), "{log}");
+    let s = e.summary();
+    let f = &s["failovers"].as_array().expect("failovers")[0];
+    println!("fail-over: {f}");
+    assert_eq!(f["role"], "attitude");
+    assert_eq!(f["from_generation"], 1);
+    assert_eq!(f["to_generation"], 2);
+    let gap_s = f["max_command_gap_ms"].as_f64().unwrap() * 1e-3;
+    assert!(
+        gap_s <= 3.0 * ATTITUDE_PERIOD_S + 1e-9,
+        "gap {gap_s} s > 3 attitude periods"
+    );
+    let dev = f["max_position_deviation_m"].as_f64().unwrap();
+    assert!(dev < 0.05, "deviation {dev} m");
+    assert!(s["hover"]["position_error_m"]["max"].as_f64().unwrap() < 0.05);
+    // A new standby was started per the restart policy.
+    assert_eq!(
+        s["processes"]["attitude-ctl"]["restarts"], 1,
+        "{}",
+        s["processes"]
+    );
+    assert!(e.live_children().is_empty());
+}
+
+#[test]
+fn without_a_standby_the_plant_fail_safe_holds_then_lands() {
+    let e = Ensemble::new("failsafe");
+    let text = deploy("default.toml")
+        .replace("mode = \"realtime\"", "mode = \"lockstep\"")
+        .replace(
+            "standby = true                         # a hot standby takes over at once if it dies",
+            "standby = false",
+        )
+        .replace(
+            "restart = \"on-failure\"                 # ... and a new standby",
+            "restart = \"never\"                 # ... and a new standby",
+        );
+    assert!(text.contains("standby = false") && text.contains("restart = \"never\""));
+    let cfg = ensemble_file(&e.run_dir.join("cfg"), "nostandby.toml", &text);
+    let summary = e.summary_path();
+    let out = e.run(&[
+        "--config",
+        cfg.to_str().unwrap(),
+        "--duration",
+        "20",
+        "--kill-at",
+        "10:attitude-ctl",
+        "--summary",
+        summary.to_str().unwrap(),
+    ]);
+    let log = String::from_utf8_lossy(&out.stderr);
+    // The role was lost: the run says so with exit 1, but the vehicle came down under control.
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(
+        log.contains("the plant's actuator fail-safe is in control"),
+        "{log}"
+    );
+    let s = e.summary();
+    let fs = &s["failsafe"];
+    println!("fail-safe: {fs}");
+    assert_eq!(fs["phase"], "landed");
+    let stopped = fs["commands_stopped_s"].as_f64().unwrap();
+    let descent = fs["descent_started_s"].as_f64().unwrap();
+    let landed = fs["landed_s"].as_f64().unwrap();
+    let hold = fs["hold_s"].as_f64().unwrap();
+    assert!((10.0..10.05).contains(&stopped), "{fs}");
+    assert!((descent - stopped - hold).abs() < 0.002, "{fs}");
+    // 1.5 m at 0.5 m/s after the hold: about 3 s, plus the vertical loop settling.
+    assert!((2.5..5.0).contains(&(landed - descent)), "{fs}");
+    assert!(e.live_children().is_empty());
+}
+
+/// `aerograsp status --json` against `prefix`.
+fn status(prefix: &str) -> Value {
+    let out = Command::new(exe())
+        .args(["status", "--json", "--ensemble", prefix])
+        .output()
+        .expect("status");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("status json")
+}
+
+/// `aerograsp swap ROLE --to VARIANT --json` against `prefix`: (exit code, reply, stderr).
+fn swap(prefix: &str, role: &str, to: &str) -> (i32, Value, String) {
+    let out = Command::new(exe())
+        .args(["swap", role, "--to", to, "--json", "--ensemble", prefix])
+        .output()
+        .expect("swap");
+    let reply = serde_json::from_slice(&out.stdout).unwrap_or(Value::Null);
+    (
+        out.status.code().unwrap_or(-1),
+        reply,
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn active_pid(s: &Value, role: &str) -> u32 {
+    s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["role"] == role && p["active"] == true)
+        .and_then(|p| p["pid"].as_u64())
+        .expect("active process") as u32
+}
+
+fn wait_for_exit(e: &mut Ensemble, limit: Duration) -> i32 {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(st) = e.child.as_mut().unwrap().try_wait().expect("wait") {
+            return st.code().unwrap_or(-1);
+        }
+        assert!(Instant::now() < deadline, "supervisor kept running");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn swaps_from_the_cli_commit_in_real_time_and_status_reports_them() {
+    let _rt = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut e = Ensemble::new("cliswap");
+    let summary = e.summary_path();
+    let (_log, _rx) = spawn_until_ready(
+        &mut e,
+        &["--duration", "26", "--summary", summary.to_str().unwrap()],
+        Duration::from_secs(60),
+    );
+    std::thread::sleep(Duration::from_secs(7));
+    let s = status(&e.prefix);
+    // The contract of `status --json`.
+    for p in s["processes"].as_array().unwrap() {
+        for k in ["name", "role", "generation", "pid", "active"] {
+            assert!(p.get(k).is_some(), "{k} missing in {p}");
+        }
+    }
+    for role in ["attitude", "position"] {
+        let r = &s["roles"][role];
+        assert_eq!(r["active"], "hinf", "{r}");
+        assert!(r["variants"].as_array().unwrap().len() >= 2, "{r}");
+    }
+    assert_eq!(
+        s["roles"]["attitude"]["standby"].as_array().unwrap().len(),
+        1
+    );
+    for (role, to) in [
+        ("attitude", "hinf-af"),
+        ("position", "hinf-af"),
+        ("attitude", "hinf-s60"),
+        ("position", "hinf"),
+        ("attitude", "hinf"),
+    ] {
+        let (code, reply, err) = swap(&e.prefix, role, to);
+        assert_eq!(code, 0, "{role} → {to}: {err} {reply}");
+        assert_eq!(reply["result"], "committed");
+        let now = status(&e.prefix);
+        assert_eq!(now["roles"][role]["active"], to, "{now}");
+        std::thread::sleep(Duration::from_millis(700));
+    }
+    let code = wait_for_exit(&mut e, Duration::from_secs(60));
+    assert_eq!(code, 0);
+    let s = e.summary();
+    let swaps = s["swaps"].as_array().unwrap();
+    assert_eq!(swaps.len(), 5);
+    for r in swaps {
+        println!(
+            "{} → {}: handover {:.1} ms, missed actuator cycles {}, max gap {} ms, max deviation {:.2} mm",
+            r["role"],
+            r["to_variant"],
+            r["handover_ms"].as_f64().unwrap(),
+            r["missed_actuator_cycles"],
+            r["max_command_gap_ms"],
+            r["max_position_deviation_m"].as_f64().unwrap() * 1e3
+        );
+        assert_eq!(r["result"], "committed");
+        // Real time on a shared 2-core machine: bounded, not zero (see the issue note).
+        assert!(
+            r["max_position_deviation_m"].as_f64().unwrap() < 0.05,
+            "{r}"
+        );
+    }
+    println!(
+        "whole run: {} missed actuator cycles, longest gap {} ms",
+        s["actuator"]["missed_cycles"], s["actuator"]["max_command_gap_ms"]
+    );
+    assert!(e.live_children().is_empty());
+}
+
+#[test]
+fn bad_variants_are_aborted_and_the_old_controller_keeps_flying() {
+    let _rt = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut e = Ensemble::new("badswap");
+    let text = deploy("default.toml").replace("ready_timeout_s = 5.0", "ready_timeout_s = 2.0")
+        + r#"
+[[variant]]
+role = "attitude"
+name = "crashes"
+command = ["sh", "-c", "echo 'this controller crashes at start-up' >&2; exit 3"]
+
+[[variant]]
+role = "attitude"
+name = "never-ready"
+command = ["sh", "-c", "exec sleep 3600"]
+
+[[variant]]
+role = "attitude"
+name = "nan"
+fault = "nan-output"
+"#;
+    let cfg = ensemble_file(&e.run_dir.join("cfg"), "bad.toml", &text);
+    let summary = e.summary_path();
+    let (_log, _rx) = spawn_until_ready(
+        &mut e,
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "22",
+            "--summary",
+            summary.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    std::thread::sleep(Duration::from_secs(7));
+    let pid_before = active_pid(&status(&e.prefix), "attitude");
+    for (to, why) in [
+        ("crashes", "exited during start-up"),
+        ("never-ready", "not ready within 2 s"),
+        ("nan", "invalid output"),
+    ] {
+        let (code, reply, err) = swap(&e.prefix, "attitude", to);
+        println!("swap to {to}: exit {code}, {}", reply["reason"]);
+        assert_eq!(code, 1, "{to}: {err}");
+        assert_eq!(reply["result"], "aborted");
+        assert!(reply["reason"].as_str().unwrap().contains(why), "{reply}");
+        let s = status(&e.prefix);
+        assert_eq!(active_pid(&s, "attitude"), pid_before, "{s}");
+        assert_eq!(s["roles"]["attitude"]["active_generation"], 1);
+    }
+    // Unknown names are refused without starting anything.
+    let (code, reply, _) = swap(&e.prefix, "attitude", "no-such-variant");
+    assert_eq!((code, reply["result"].as_str()), (1, Some("refused")));
+    let (code, _, _) = swap(&e.prefix, "no-such-role", "hinf");
+    assert_eq!(code, 1);
+    assert_eq!(wait_for_exit(&mut e, Duration::from_secs(60)), 0);
+    let s = e.summary();
+    let max = s["hover"]["position_error_m"]["max"].as_f64().unwrap();
+    println!("hover max error over the run's window: {:.2} mm", max * 1e3);
+    assert!(max < 0.05, "{}", s["hover"]);
+    assert_eq!(s["processes"]["attitude-ctl"]["generation"], 1);
+    // Nothing of the aborted ones is left (the `sleep` included).
+    assert!(e.live_children().is_empty(), "{:?}", e.live_children());
+    assert!(common::live_processes_with_arg(&e.prefix).is_empty());
+}
+
+#[test]
+fn a_real_kill_9_in_real_time_fails_over() {
+    let _rt = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut e = Ensemble::new("rtkill");
+    let summary = e.summary_path();
+    let (_log, _rx) = spawn_until_ready(
+        &mut e,
+        &["--duration", "16", "--summary", summary.to_str().unwrap()],
+        Duration::from_secs(60),
+    );
+    std::thread::sleep(Duration::from_secs(8));
+    let victim = active_pid(&status(&e.prefix), "attitude");
+    // SAFETY: SIGKILL to a child of the ensemble we started.
+    unsafe {
+        libc::kill(victim as i32, libc::SIGKILL);
+    }
+    std::thread::sleep(Duration::from_secs(1));
+    let s = status(&e.prefix);
+    assert_ne!(active_pid(&s, "attitude"), victim);
+    assert_eq!(wait_for_exit(&mut e, Duration::from_secs(60)), 0);
+    let s = e.summary();
+    let f = &s["failovers"][0];
+    let gap_ms = f["max_command_gap_ms"].as_f64().unwrap();
+    println!(
+        "real-time fail-over: detected → flipped {:.3} ms, longest actuator gap {gap_ms} ms ({} missed cycles in the window), max deviation {:.2} mm",
+        f["handover_ms"].as_f64().unwrap(),
+        f["missed_actuator_cycles"],
+        f["max_position_deviation_m"].as_f64().unwrap() * 1e3
+    );
+    // The bound a shared 2-core VM holds (its own wake-ups reach several ms); lockstep above
+    // checks the protocol's 3 periods.
+    assert!(gap_ms < 50.0, "{f}");
+    assert!(
+        f["max_position_deviation_m"].as_f64().unwrap() < 0.05,
+        "{f}"
+    );
+    assert!(e.live_children().is_empty());
+}
