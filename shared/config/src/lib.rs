@@ -601,7 +601,7 @@ impl Ensemble {
         ens.gains = Some(gains);
         for i in 0..ens.variants.len() {
             if let Some(g) = ens.variants[i].gains_file.clone() {
-                let loaded = GainsFile::load(&base.join(&g)).map_err(|e| {
+                let loaded = GainsFile::load(base.join(&g)).map_err(|e| {
                     err(
                         &format!("variant[{i}].gains_file"),
                         format!("{e}").replace('\n', " "),

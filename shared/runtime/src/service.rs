@@ -605,11 +605,13 @@ impl ServiceContext {
                     None => vec![1],
                 };
                 for generation in members {
-                    if !go.contains_key(&(*slot, generation)) {
-                        let n = self.bus.notifier(&lockstep_go_topic(name, generation))?;
-                        go.insert((*slot, generation), n);
-                    }
-                    go[&(*slot, generation)].notify(lockstep_done_id(*slot, generation))?;
+                    let notifier = match go.entry((*slot, generation)) {
+                        std::collections::btree_map::Entry::Occupied(o) => o.into_mut(),
+                        std::collections::btree_map::Entry::Vacant(v) => {
+                            v.insert(self.bus.notifier(&lockstep_go_topic(name, generation))?)
+                        }
+                    };
+                    notifier.notify(lockstep_done_id(*slot, generation))?;
                     let id = lockstep_done_id(*slot, generation);
                     let mut waited = Duration::ZERO;
                     loop {

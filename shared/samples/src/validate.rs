@@ -194,6 +194,19 @@ impl Validate for GroundTruth {
     }
 }
 
+impl Validate for ControllerHandover {
+    fn check_content(&self) -> Result<(), Reject> {
+        finite(&[self.af_weight])?;
+        finite(&self.nu_offset)?;
+        finite(&self.nu_applied)?;
+        finite(&self.last_output)?;
+        if !(0.0..=1.0).contains(&self.af_weight) {
+            return Err(Reject::OutOfRange);
+        }
+        within(&self.nu_offset, MAX_ACCEL_MPS2)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -242,18 +255,5 @@ mod tests {
         c.count(Reject::NotFinite);
         assert_eq!(c.total(), 3);
         assert_eq!(c.not_finite, 2);
-    }
-}
-
-impl Validate for ControllerHandover {
-    fn check_content(&self) -> Result<(), Reject> {
-        finite(&[self.af_weight])?;
-        finite(&self.nu_offset)?;
-        finite(&self.nu_applied)?;
-        finite(&self.last_output)?;
-        if !(0.0..=1.0).contains(&self.af_weight) {
-            return Err(Reject::OutOfRange);
-        }
-        within(&self.nu_offset, MAX_ACCEL_MPS2)
     }
 }

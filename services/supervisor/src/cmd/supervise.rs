@@ -798,9 +798,9 @@ impl Supervisor {
         &mut self,
         role: &str,
         variant: &str,
-        call: Option<ControlCall>,
+        call: &mut Option<ControlCall>,
         scheduled: Option<usize>,
-    ) -> std::result::Result<(), (String, Option<ControlCall>)> {
+    ) -> std::result::Result<(), String> {
         let Some((slot, _)) = self.ens.role(role) else {
             let roles: Vec<String> = self
                 .ens
@@ -808,12 +808,9 @@ impl Supervisor {
                 .iter()
                 .filter_map(|p| p.role.clone())
                 .collect();
-            return Err((
-                format!(
-                    "no role {role:?} in this ensemble (roles: {})",
-                    roles.join(", ")
-                ),
-                call,
+            return Err(format!(
+                "no role {role:?} in this ensemble (roles: {})",
+                roles.join(", ")
             ));
         };
         if self.ens.variant(role, variant).is_none() {
@@ -822,24 +819,17 @@ impl Supervisor {
                 .variants_of(role)
                 .map(|v| v.name.as_str())
                 .collect();
-            return Err((
-                format!(
-                    "no variant {variant:?} of role {role:?} (variants: {})",
-                    names.join(", ")
-                ),
-                call,
+            return Err(format!(
+                "no variant {variant:?} of role {role:?} (variants: {})",
+                names.join(", ")
             ));
         }
         if self.swaps.iter().any(|o| o.slot == slot) {
-            return Err((
-                format!("a swap of role {role:?} is already in progress"),
-                call,
-            ));
+            return Err(format!("a swap of role {role:?} is already in progress"));
         }
         let Some(active) = self.active_of(slot) else {
-            return Err((
-                format!("role {role:?} has no process in control to swap from"),
-                call,
+            return Err(format!(
+                "role {role:?} has no process in control to swap from"
             ));
         };
         let from = active.generation;
@@ -847,7 +837,7 @@ impl Supervisor {
         let to = self.slots[slot].next_generation;
         self.slots[slot].next_generation += 1;
         if let Err(e) = self.spawn(slot, to, Some(variant.to_string()), Part::Incoming) {
-            return Err((format!("{e:#}"), call));
+            return Err(format!("{e:#}"));
         }
         let requested_ns = match (self.mode, scheduled) {
             (Mode::Lockstep, Some(k)) => self.schedule_ticks[k].0,
@@ -865,7 +855,7 @@ impl Supervisor {
             to_variant: variant.to_string(),
             requested_ns,
             requested_wall: Instant::now(),
-            call,
+            call: call.take(),
             scheduled,
             joined: self.mode == Mode::Realtime,
             phase: SwapPhase::Starting,
@@ -896,7 +886,7 @@ impl Supervisor {
             return Ok(());
         }
         self.next_scheduled += 1;
-        if let Err((msg, _)) = self.start_swap(&s.role, &s.to, None, Some(k)) {
+        if let Err(msg) = self.start_swap(&s.role, &s.to, &mut None, Some(k)) {
             eprintln!(
                 "\naerograsp: scheduled swap {k} at {} s not started: {msg}",
                 s.at_s
@@ -1169,7 +1159,8 @@ impl Supervisor {
                 }
                 CONTROL_SWAP => {
                     let (role, variant) = (req.role(), req.variant());
-                    if let Err((msg, call)) = self.start_swap(&role, &variant, Some(call), None) {
+                    let mut call = Some(call);
+                    if let Err(msg) = self.start_swap(&role, &variant, &mut call, None) {
                         eprintln!("\naerograsp: swap request refused: {msg}");
                         if let Some(call) = call {
                             let reply = json!({"result": "refused", "reason": msg,
