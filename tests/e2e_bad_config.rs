@@ -27,6 +27,26 @@ const CORPUS: &[(&str, &[&str])] = &[
         "bad-sensor-rate.toml",
         &["sensors.mocap_rate_hz", "bad-sensor-rate.toml:11:"],
     ),
+    (
+        "swap-unknown-variant.toml",
+        &[
+            "swap-unknown-variant.toml:32:",
+            "scenario.swaps[0].to",
+            "\"af-on\"",
+        ],
+    ),
+    (
+        "standby-without-role.toml",
+        &["standby-without-role.toml:22:", "process[2].standby"],
+    ),
+    (
+        "variant-missing-gains.toml",
+        &[
+            "variant-missing-gains.toml:34:",
+            "variant[0].gains_file",
+            "no-such-gains.toml",
+        ],
+    ),
 ];
 
 #[test]

@@ -17,7 +17,61 @@ fn default_ensemble_validates() {
     let e = Ensemble::parse(DEFAULT_ENSEMBLE, &d.join("default.toml")).expect("valid");
     assert_eq!(e.plant().rate_hz, 1000.0);
     assert_eq!(e.physics_dt_ns(), 1_000_000);
-    assert_eq!(e.processes.len(), 4);
+    assert_eq!(e.processes.len(), 5);
+    // At least two variants (AF off and on) for each swappable role; a standby for attitude.
+    for role in ["attitude", "position"] {
+        let afs: Vec<Option<bool>> = e.variants_of(role).map(|v| v.af).collect();
+        assert!(afs.len() >= 2, "{role}: {afs:?}");
+        assert!(afs.contains(&Some(true)), "{role}: no AF variant");
+        assert!(e.role(role).is_some());
+    }
+    assert!(e.role("attitude").unwrap().1.standby);
+}
+
+#[test]
+fn a_variant_changes_af_and_gains_of_the_child_copy_only() {
+    let d = tmpdir("variant");
+    let mut e = Ensemble::parse(DEFAULT_ENSEMBLE, &d.join("default.toml")).expect("valid");
+    let k_before = e.gains().rotation.k_p[0];
+    assert!(!e.control.af);
+    e.apply_variant("attitude", "hinf-s60-af").expect("variant");
+    assert!(e.control.af);
+    assert!((e.gains().rotation.k_p[0] - 138.564).abs() < 1e-3);
+    assert!((k_before - 228.631).abs() < 1e-3);
+    assert!(e.apply_variant("attitude", "nope").is_err());
+}
+
+#[test]
+fn role_and_swap_mistakes_name_their_field() {
+    let e = error_of(
+        &DEFAULT_ENSEMBLE.replace(
+            "hover_window_s = 20.0",
+            "hover_window_s = 20.0\nswaps = [{ at_s = 5.0, role = \"attitude\", to = \"nope\" }]",
+        ),
+        "swap-to",
+    );
+    assert_eq!(e.field, "scenario.swaps[0].to", "{e}");
+    let e = error_of(
+        &DEFAULT_ENSEMBLE.replace(
+            "hover_window_s = 20.0",
+            "hover_window_s = 20.0\nswaps = [{ at_s = 5.0, role = \"yaw\", to = \"hinf\" }]",
+        ),
+        "swap-role",
+    );
+    assert_eq!(e.field, "scenario.swaps[0].role", "{e}");
+    let e = error_of(
+        &DEFAULT_ENSEMBLE.replace("role = \"position\"", "role = \"attitude\""),
+        "role-twice",
+    );
+    assert!(e.message.contains("filled twice"), "{e}");
+    let e = error_of(
+        &DEFAULT_ENSEMBLE.replace("lead_s = 0.1", "lead_s = 0.05").replace(
+            "hover_window_s = 20.0",
+            "hover_window_s = 20.0\nswaps = [{ at_s = 8.0, role = \"position\", to = \"hinf-af\" }]",
+        ),
+        "lead",
+    );
+    assert_eq!(e.field, "swap.lead_s", "{e}");
 }
 
 fn error_of(text: &str, tag: &str) -> ConfigError {
