@@ -292,7 +292,8 @@ fn without_a_standby_the_plant_fail_safe_holds_then_lands() {
     let descent = fs["descent_started_s"].as_f64().unwrap();
     let landed = fs["landed_s"].as_f64().unwrap();
     let hold = fs["hold_s"].as_f64().unwrap();
-    assert!((10.0..10.05).contains(&stopped), "{fs}");
+    // The supervisor kills on the plant's heartbeat clock (10 Hz of sim time): a little late.
+    assert!((10.0..10.5).contains(&stopped), "{fs}");
     assert!((descent - stopped - hold).abs() < 0.002, "{fs}");
     // 1.5 m at 0.5 m/s after the hold: about 3 s, plus the vertical loop settling.
     assert!((2.5..5.0).contains(&(landed - descent)), "{fs}");

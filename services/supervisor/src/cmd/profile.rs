@@ -171,6 +171,11 @@ fn producers(ens: &aerograsp_config::Ensemble) -> BTreeMap<String, String> {
         name_of(ServiceKind::AttitudeCtl),
     );
     m.insert(TargetPose::NAME.to_string(), name_of(ServiceKind::PlantSim));
+    // Each controller reads the handover of its own role's generation in control.
+    m.insert(
+        ControllerHandover::NAME.to_string(),
+        "generation in control".to_string(),
+    );
     for t in [JointCommand::NAME, ArmStatus::NAME] {
         m.insert(t.to_string(), name_of(ServiceKind::ArmCtl));
     }
