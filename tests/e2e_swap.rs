@@ -524,3 +524,66 @@ fn a_real_kill_9_in_real_time_fails_over() {
     );
     assert!(e.live_children().is_empty());
 }
+
+#[test]
+fn a_controller_missing_its_deadlines_is_replaced_by_its_fallback_standby() {
+    let _rt = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut e = Ensemble::new("misses");
+    let text = deploy("default.toml").replace(
+        "standby = true                         # a hot standby takes over at once if it dies",
+        "standby = true\nstandby_variant = \"hinf\"\non_miss = \"fail-over\"\nmiss_limit = 50",
+    ) + r#"
+[[variant]]
+role = "attitude"
+name = "overruns"
+fault = "overrun"
+fault_at_s = 10.0
+"#;
+    assert!(text.contains("standby_variant = \"hinf\""));
+    let cfg = ensemble_file(&e.run_dir.join("cfg"), "misses.toml", &text);
+    let summary = e.summary_path();
+    let (_log, _rx) = spawn_until_ready(
+        &mut e,
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "16",
+            "--summary",
+            summary.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    std::thread::sleep(Duration::from_secs(6));
+    let (code, reply, err) = swap(&e.prefix, "attitude", "overruns");
+    assert_eq!(code, 0, "{err} {reply}");
+    // The fixed fallback standby was not replaced by the swap.
+    let s = status(&e.prefix);
+    let standby: Vec<&Value> = s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["role"] == "attitude" && p["state"] == "standby")
+        .collect();
+    assert_eq!(standby.len(), 1, "{s}");
+    assert_eq!(standby[0]["variant"], "hinf");
+    assert_eq!(wait_for_exit(&mut e, Duration::from_secs(60)), 0);
+    let s = e.summary();
+    let f = &s["failovers"].as_array().expect("failovers")[0];
+    println!("deadline fail-over: {f}");
+    assert!(
+        f["cause"]
+            .as_str()
+            .unwrap()
+            .contains("missed more than 50 deadlines"),
+        "{f}"
+    );
+    let t = f["committed_s"].as_f64().unwrap();
+    assert!((10.0..13.0).contains(&t), "{f}");
+    assert!(
+        f["max_position_deviation_m"].as_f64().unwrap() < 0.05,
+        "{f}"
+    );
+    assert_eq!(s["processes"]["attitude-ctl"]["variant"], "hinf");
+    assert!(e.live_children().is_empty());
+}

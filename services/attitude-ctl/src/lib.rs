@@ -52,11 +52,17 @@ pub fn run(args: ServiceArgs) -> Result<()> {
     let mut bumpless = Bumpless::new(af, ens.control.af_ramp_s, ens.control.bumpless_tau_s);
     let mut tracked: Option<ControllerHandover> = None;
     let dt_s = 1.0 / ctx.process.rate_hz;
-    let fault_nan = ctx.variant.as_ref().and_then(|v| v.fault) == Some(Fault::NanOutput);
+    let period = std::time::Duration::from_nanos(ctx.period_ns());
 
     ctx.run_loop(|ctx, cycle: &Cycle| {
         let now = cycle.now_ns;
         let active = ctx.is_active(now);
+        // Fault injection of test variants (none on a vehicle).
+        let fault = ctx.fault_now(now);
+        let fault_nan = fault == Some(Fault::NanOutput);
+        if fault == Some(Fault::Overrun) {
+            std::thread::sleep(period * 3 / 2);
+        }
         // The handover of the generation in control of this slot (others are filtered out).
         ctx.drain(&mut handover_sub, hop_handover, |h| {
             if h.header.producer == my_slot && h.validate(now, max_age).is_ok() {

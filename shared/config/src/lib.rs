@@ -260,9 +260,13 @@ pub struct ProcessConfig {
     /// The variant it starts as (a `[[variant]]` of its role); default: the process as written.
     #[serde(default)]
     pub variant: Option<String>,
-    /// Keep a hot standby of the same variant running beside it (takes over when it dies).
+    /// Keep a hot standby running beside it (takes over when it dies).
     #[serde(default)]
     pub standby: bool,
+    /// The standby's variant: a fixed fallback controller (ros2_control's fallback). Default:
+    /// the variant in control, so a swap replaces the standby too.
+    #[serde(default)]
+    pub standby_variant: Option<String>,
 }
 
 fn default_miss_limit() -> u64 {
@@ -883,13 +887,21 @@ impl Ensemble {
                             ),
                         ));
                     }
-                    if let Some(v) = &p.variant {
-                        if self.variant(r, v).is_none() {
-                            return Err((
-                                f("variant"),
-                                format!("no [[variant]] {v:?} for role {r:?}"),
-                            ));
+                    for (key, v) in [
+                        ("variant", &p.variant),
+                        ("standby_variant", &p.standby_variant),
+                    ] {
+                        if let Some(v) = v {
+                            if self.variant(r, v).is_none() {
+                                return Err((
+                                    f(key),
+                                    format!("no [[variant]] {v:?} for role {r:?}"),
+                                ));
+                            }
                         }
+                    }
+                    if p.standby_variant.is_some() && !p.standby {
+                        return Err((f("standby_variant"), "needs `standby = true`".into()));
                     }
                 }
                 None => {
@@ -933,6 +945,7 @@ impl Ensemble {
                     "acceleration feedback needs a wind-observer process".into(),
                 ));
             }
+            pos_or_zero(&f("fault_at_s"), v.fault_at_s)?;
             if v.command.first().is_some_and(|c| c.is_empty()) {
                 return Err((f("command"), "empty program name".into()));
             }

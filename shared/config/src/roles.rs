@@ -27,9 +27,13 @@ pub struct VariantConfig {
     /// Acceleration feedback on or off; default: the ensemble's `control.af`.
     #[serde(default)]
     pub af: Option<bool>,
-    /// Fault injection, for testing the swap's abort paths: never set on a vehicle.
+    /// Fault injection, for testing the swap's abort and fail-over paths: never set on a
+    /// vehicle.
     #[serde(default)]
     pub fault: Option<Fault>,
+    /// Mission time from which the fault acts, s (default: from the start).
+    #[serde(default)]
+    pub fault_at_s: f64,
     /// Resolved gains file, loaded and checked with the ensemble.
     #[serde(skip)]
     pub gains: Option<aerograsp_hinf::GainsFile>,
@@ -41,6 +45,15 @@ pub struct VariantConfig {
 pub enum Fault {
     /// Every output sample carries NaN.
     NanOutput,
+    /// Every cycle takes 1.5 periods (a controller that misses its deadlines).
+    Overrun,
+}
+
+impl VariantConfig {
+    /// The fault acting at mission time `t_s`, if any.
+    pub fn fault_at(&self, t_s: f64) -> Option<Fault> {
+        self.fault.filter(|_| t_s >= self.fault_at_s)
+    }
 }
 
 /// A swap at a fixed mission time (reproducible in lockstep).

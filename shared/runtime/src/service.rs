@@ -270,6 +270,20 @@ impl ServiceContext {
         }
     }
 
+    /// Mission time (s since the supervisor's go) of an ensemble-clock instant.
+    pub fn mission_s(&mut self, now_ns: u64) -> f64 {
+        let epoch = self.go_epoch_ns();
+        now_ns.saturating_sub(epoch) as f64 * 1e-9
+    }
+
+    /// The fault this process's variant injects at `now_ns`, if any (tests only).
+    pub fn fault_now(&mut self, now_ns: u64) -> Option<aerograsp_config::Fault> {
+        let v = self.variant.as_ref()?;
+        v.fault?;
+        let t = self.mission_s(now_ns);
+        self.variant.as_ref().and_then(|v| v.fault_at(t))
+    }
+
     /// The mission epoch (ensemble clock) the supervisor's go carried; 0 in lockstep.
     pub fn go_epoch_ns(&mut self) -> u64 {
         match self.args.mode {

@@ -70,6 +70,8 @@ pub struct Member {
     /// Listed among its slot's members in the table (only once ready: in lockstep the clock
     /// master waits for every member, so one that cannot answer yet must not be listed).
     in_table: bool,
+    /// Why the supervisor killed it (deadline policy), for the fail-over record.
+    kill_reason: Option<String>,
 }
 
 impl Member {
@@ -224,9 +226,10 @@ impl Supervisor {
     pub fn spawn_all(&mut self) -> Result<()> {
         for slot in 0..self.ens.processes.len() {
             let variant = self.slots[slot].variant.clone();
-            self.spawn(slot, 1, variant.clone(), Part::Active)?;
+            self.spawn(slot, 1, variant, Part::Active)?;
             if self.ens.processes[slot].standby {
-                self.spawn(slot, 2, variant, Part::Standby)?;
+                let v = self.standby_variant(slot);
+                self.spawn(slot, 2, v, Part::Standby)?;
             }
         }
         // The table listed them before they were spawned (the go waits for all of them).
@@ -234,6 +237,15 @@ impl Supervisor {
             m.in_table = true;
         }
         Ok(())
+    }
+
+    /// The variant a new standby of `slot` runs: the fixed fallback if configured, else the
+    /// variant in control.
+    fn standby_variant(&self, slot: usize) -> Option<String> {
+        self.ens.processes[slot]
+            .standby_variant
+            .clone()
+            .or_else(|| self.slots[slot].variant.clone())
     }
 
     fn spawn(
@@ -290,6 +302,7 @@ impl Supervisor {
             spawned_at: Instant::now(),
             stop_sent: None,
             in_table: false,
+            kill_reason: None,
         });
         Ok(())
     }
@@ -572,11 +585,14 @@ impl Supervisor {
                 (m.slot, m.generation, m.part)
             };
             self.members[i].part = Part::Exited;
-            let what = format!(
-                "{} (generation {generation}) exited ({})",
-                self.members[i].name,
-                describe_exit(status)
-            );
+            let what = match self.members[i].kill_reason.take() {
+                Some(why) => format!("{why}; killed"),
+                None => format!(
+                    "{} (generation {generation}) exited ({})",
+                    self.members[i].name,
+                    describe_exit(status)
+                ),
+            };
             match part {
                 Part::Retiring | Part::Exited => {}
                 Part::Incoming => {
@@ -710,12 +726,11 @@ impl Supervisor {
             self.slots[slot].restarts.push(now);
             let generation = self.slots[slot].next_generation;
             self.slots[slot].next_generation += 1;
-            let variant = self.slots[slot].variant.clone();
             let has_active = self.active_of(slot).is_some();
-            let part = if has_active {
-                Part::Standby
+            let (part, variant) = if has_active {
+                (Part::Standby, self.standby_variant(slot))
             } else {
-                Part::Active
+                (Part::Active, self.slots[slot].variant.clone())
             };
             self.spawn(slot, generation, variant, part)?;
             if part == Part::Active {
@@ -749,7 +764,11 @@ impl Supervisor {
             };
             let (generation, misses) = (
                 active.generation,
-                active.last.map(|h| h.deadline_misses).unwrap_or(0),
+                // A triggered loop that runs late shows as overruns rather than late starts.
+                active
+                    .last
+                    .map(|h| h.deadline_misses + h.overruns)
+                    .unwrap_or(0),
             );
             let limit = p.miss_limit;
             let w = &mut self.slots[slot].miss_window;
@@ -758,10 +777,12 @@ impl Supervisor {
                     if misses.saturating_sub(base) > limit {
                         *w = None;
                         if let Some(i) = self.member_index(slot, generation) {
-                            eprintln!(
-                                "\naerograsp: {} (generation {generation}) missed more than {limit} deadlines within 1 s: failing over",
+                            let why = format!(
+                                "{} (generation {generation}) missed more than {limit} deadlines within 1 s",
                                 self.members[i].name
                             );
+                            eprintln!("\naerograsp: {why}: failing over");
+                            self.members[i].kill_reason = Some(why);
                             if let Some(c) = self.members[i].child.as_mut() {
                                 let _ = c.kill();
                             }
@@ -1074,8 +1095,9 @@ impl Supervisor {
             let _ = self.control.reply(&call, &record.to_string());
         }
         self.swap_records.push(record);
-        // A standby of the old variant is replaced by one of the new.
-        if self.ens.processes[slot].standby {
+        // A standby of the old variant is replaced by one of the new (unless it is a fixed
+        // fallback controller).
+        if self.ens.processes[slot].standby && self.ens.processes[slot].standby_variant.is_none() {
             let old_standbys: Vec<u32> = self
                 .members
                 .iter()
