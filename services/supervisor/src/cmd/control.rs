@@ -112,20 +112,26 @@ pub fn status(a: StatusArgs) -> i32 {
         "overruns",
         "restarts"
     );
+    // JSON values do not pad: format each as text first.
+    let text = |v: &Value| match v {
+        Value::String(s) => s.clone(),
+        Value::Null => "-".into(),
+        other => other.to_string(),
+    };
     for p in s["processes"].as_array().into_iter().flatten() {
         println!(
             "  {:<16} {:<9} {:>4} {:>8} {:<9} {:<12} {:>7} {:>10} {:>7} {:>8} {:>9}",
-            p["name"].as_str().unwrap_or("?"),
-            p["role"].as_str().unwrap_or("-"),
-            p["generation"],
-            p["pid"],
-            p["state"].as_str().unwrap_or("?"),
-            p["variant"].as_str().unwrap_or("-"),
-            p["rate_hz"],
-            p["cycles"],
-            p["deadline_misses"],
-            p["overruns"],
-            p["restarts"],
+            text(&p["name"]),
+            text(&p["role"]),
+            text(&p["generation"]),
+            text(&p["pid"]),
+            text(&p["state"]),
+            text(&p["variant"]),
+            text(&p["rate_hz"]),
+            text(&p["cycles"]),
+            text(&p["deadline_misses"]),
+            text(&p["overruns"]),
+            text(&p["restarts"]),
         );
     }
     if let Some(roles) = s["roles"].as_object() {
