@@ -587,3 +587,61 @@ fault_at_s = 10.0
     assert_eq!(s["processes"]["attitude-ctl"]["variant"], "hinf");
     assert!(e.live_children().is_empty());
 }
+
+#[test]
+fn the_fifteen_swaps_from_the_cli_commit_in_real_time_in_the_wind() {
+    let _rt = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut e = Ensemble::new("cliwind");
+    let cfg = ensemble_file(
+        &e.run_dir.join("cfg"),
+        "wind-grasp.toml",
+        &deploy("wind-grasp.toml"),
+    );
+    let summary = e.summary_path();
+    let (_log, _rx) = spawn_until_ready(
+        &mut e,
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "46",
+            "--summary",
+            summary.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    // After take-off, one swap about every 2.5 s (each waits for its commit), so that the
+    // [−0.5 s, +2 s] windows of the summary do not overlap.
+    std::thread::sleep(Duration::from_secs(7));
+    for (_, role, to) in schedule() {
+        let (code, reply, err) = swap(&e.prefix, role, to);
+        assert_eq!(code, 0, "{role} → {to}: {err} {reply}");
+        std::thread::sleep(Duration::from_millis(2400));
+    }
+    assert_eq!(wait_for_exit(&mut e, Duration::from_secs(90)), 0);
+    let s = e.summary();
+    let swaps = s["swaps"].as_array().unwrap();
+    assert_eq!(swaps.len(), 15);
+    let mut missed = 0;
+    for r in swaps {
+        assert_eq!(r["result"], "committed", "{r}");
+        missed += r["missed_actuator_cycles"].as_u64().unwrap_or(0);
+        println!(
+            "{:8} → {:10} at {:6.2} s: handover {:6.1} ms, missed {}, max gap {:.0} ms",
+            r["role"].as_str().unwrap(),
+            r["to_variant"].as_str().unwrap(),
+            r["committed_s"].as_f64().unwrap(),
+            r["handover_ms"].as_f64().unwrap(),
+            r["missed_actuator_cycles"],
+            r["max_command_gap_ms"].as_f64().unwrap_or(0.0)
+        );
+        // The gusts move it by up to ~6 cm within 2 s anyway (lockstep test above).
+        assert!(r["max_position_deviation_m"].as_f64().unwrap() < 0.1, "{r}");
+    }
+    // Not asserted (a shared 2-core VM): the note compares them with a run without swaps.
+    println!(
+        "missed actuator cycles within the swap windows: {missed}; whole run: {} (longest gap {} ms)",
+        s["actuator"]["missed_cycles"], s["actuator"]["max_command_gap_ms"]
+    );
+    assert!(e.live_children().is_empty());
+}
