@@ -31,6 +31,10 @@ pub struct ActuatorGuard {
     revision: Option<u64>,
     plant_slot: usize,
     landed_at_s: Option<f64>,
+    /// Times commands stopped and came back before a landing (the fail-safe let go again),
+    /// and the longest such interruption, s.
+    recovered: u64,
+    longest_interruption_s: f64,
 }
 
 impl ActuatorGuard {
@@ -69,6 +73,8 @@ impl ActuatorGuard {
             revision: None,
             plant_slot,
             landed_at_s: None,
+            recovered: 0,
+            longest_interruption_s: 0.0,
         })
     }
 
@@ -137,7 +143,15 @@ impl ActuatorGuard {
                 com_offset_body_m: truth.r_oc,
             }
         };
-        match self.failsafe.step(t_s, valid, &input) {
+        let before = (self.failsafe.phase(), self.failsafe.started_at_s());
+        let output = self.failsafe.step(t_s, valid, &input);
+        if let (FailsafePhase::Hold | FailsafePhase::Descend, Some(t0)) = before {
+            if self.failsafe.phase() == FailsafePhase::Inactive {
+                self.recovered += 1;
+                self.longest_interruption_s = self.longest_interruption_s.max(t_s - t0);
+            }
+        }
+        match output {
             FailsafeOutput::PassThrough => {}
             FailsafeOutput::Wrench {
                 thrust_n,
@@ -171,6 +185,8 @@ impl ActuatorGuard {
             "commands_stopped_s": self.failsafe.started_at_s(),
             "descent_started_s": self.failsafe.descent_started_at_s(),
             "landed_s": self.landed_at_s,
+            "recovered": self.recovered,
+            "longest_interruption_s": self.longest_interruption_s,
             "hold_s": self.failsafe.config().hold_s,
             "descent_rate_mps": self.failsafe.config().descent_rate_mps,
         })
