@@ -19,7 +19,8 @@ use std::time::{Duration, Instant};
 use common::{exe, repo_root, spawn_until_ready, Ensemble};
 use serde_json::Value;
 
-/// Real-time tests share this machine's two cores: one at a time.
+/// Real-time tests (and the heaviest lockstep one) share this machine's two cores: one at a
+/// time.
 static REALTIME: Mutex<()> = Mutex::new(());
 
 /// Attitude period of every ensemble here, s.
@@ -150,6 +151,8 @@ fn wind_run(tag: &str, n: usize, duration: f64) -> (Ensemble, Value) {
 
 #[test]
 fn fifteen_scheduled_swaps_in_the_wind_commit_without_a_bump() {
+    // Two lockstep ensembles at a time fill both cores: keep the real-time tests away.
+    let _cores = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
     let swaps = schedule();
     let (full, s) = wind_run("swap15", swaps.len(), 46.0);
     let records = s["swaps"].as_array().expect("swaps");
