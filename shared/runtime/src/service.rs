@@ -33,7 +33,9 @@ pub fn lockstep_go_topic(process: &str, generation: u32) -> String {
     format!("lockstep/go/{process}/g{generation}")
 }
 
-/// The id a follower's `lockstep/done` carries: its slot and generation.
+/// The id a follower's `lockstep/done` carries: its slot and generation modulo 16 (the event
+/// id space is kept at 256: larger ones made every wait slower, measured). The supervisor never
+/// gives two live generations of a slot the same residue.
 pub fn lockstep_done_id(slot: usize, generation: u32) -> usize {
     (generation as usize % 16) * MAX_SLOTS + slot
 }

@@ -239,6 +239,23 @@ impl Supervisor {
         Ok(())
     }
 
+    /// The next generation of `slot`. Lockstep `done` event ids carry the generation modulo
+    /// 16, so one that would share them with a live member of the slot is skipped.
+    fn take_generation(&mut self, slot: usize) -> u32 {
+        let live: Vec<u32> = self
+            .members
+            .iter()
+            .filter(|m| m.slot == slot && m.alive())
+            .map(|m| m.generation % 16)
+            .collect();
+        let mut g = self.slots[slot].next_generation;
+        while live.contains(&(g % 16)) {
+            g += 1;
+        }
+        self.slots[slot].next_generation = g + 1;
+        g
+    }
+
     /// The variant a new standby of `slot` runs: the fixed fallback if configured, else the
     /// variant in control.
     fn standby_variant(&self, slot: usize) -> Option<String> {
@@ -724,8 +741,7 @@ impl Supervisor {
             }
             self.slots[slot].pending_restart = None;
             self.slots[slot].restarts.push(now);
-            let generation = self.slots[slot].next_generation;
-            self.slots[slot].next_generation += 1;
+            let generation = self.take_generation(slot);
             let has_active = self.active_of(slot).is_some();
             let (part, variant) = if has_active {
                 (Part::Standby, self.standby_variant(slot))
@@ -855,8 +871,7 @@ impl Supervisor {
         };
         let from = active.generation;
         let from_variant = active.variant.clone();
-        let to = self.slots[slot].next_generation;
-        self.slots[slot].next_generation += 1;
+        let to = self.take_generation(slot);
         if let Err(e) = self.spawn(slot, to, Some(variant.to_string()), Part::Incoming) {
             return Err(format!("{e:#}"));
         }
@@ -1108,8 +1123,7 @@ impl Supervisor {
                 self.retire(slot, g);
                 self.remove_table_member(slot, g);
             }
-            let g = self.slots[slot].next_generation;
-            self.slots[slot].next_generation += 1;
+            let g = self.take_generation(slot);
             self.spawn(slot, g, Some(variant), Part::Standby)?;
             self.publish_table()?;
         }
