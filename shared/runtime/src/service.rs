@@ -263,15 +263,6 @@ impl ServiceContext {
         }
     }
 
-    /// Whether a sample is from the generation in control of its producer's slot when it was
-    /// published (the flip is a cycle boundary on the producer's clock).
-    pub fn accepts(&self, h: &SampleHeader) -> bool {
-        match &self.roster {
-            Some(r) if (h.producer as usize) < MAX_SLOTS => r.accepts(h, h.t_publish_ns),
-            _ => true,
-        }
-    }
-
     /// Mission time (s since the supervisor's go) of an ensemble-clock instant.
     pub fn mission_s(&mut self, now_ns: u64) -> f64 {
         let epoch = self.go_epoch_ns();
@@ -612,15 +603,12 @@ impl ServiceContext {
                 if !now.is_multiple_of(*period) {
                     continue;
                 }
-                let members: Vec<u32> = match &self.roster {
-                    Some(r) => r.members[*slot]
-                        .iter()
-                        .copied()
-                        .filter(|g| *g != 0)
-                        .collect(),
-                    None => vec![1],
+                // A copy of the slot's row (no allocation on the tick path).
+                let members = match &self.roster {
+                    Some(r) => r.members[*slot],
+                    None => [1, 0, 0, 0],
                 };
-                for generation in members {
+                for generation in members.into_iter().filter(|g| *g != 0) {
                     let notifier = match go.entry((*slot, generation)) {
                         std::collections::btree_map::Entry::Occupied(o) => o.into_mut(),
                         std::collections::btree_map::Entry::Vacant(v) => {
@@ -757,14 +745,8 @@ impl ServiceContext {
         hop: Hop,
         mut f: impl FnMut(&T),
     ) -> Result<usize> {
-        let roster = self.roster;
-        let accept = |s: &T| {
-            let h = s.header();
-            match &roster {
-                Some(r) if (h.producer as usize) < MAX_SLOTS => r.accepts(h, h.t_publish_ns),
-                _ => true,
-            }
-        };
+        let roster = &self.roster;
+        let accept = |s: &T| accepted(roster.as_ref(), s.header());
         let (n, skipped) = match (self.profile.as_mut(), hop.profiled) {
             (Some(p), Some(h)) => {
                 let now = monotonic_ns();
@@ -797,6 +779,16 @@ impl ServiceContext {
 
     pub fn stats_path(&self) -> PathBuf {
         stats_path(&self.args.run_dir, &self.process.name, self.args.generation)
+    }
+}
+
+/// Whether a sample is from the generation in control of its producer's slot when it was
+/// published (the flip is a cycle boundary on the producer's clock). Without a table (a
+/// process started by hand) and for producers outside the table, every sample is.
+fn accepted(roster: Option<&ActiveGenerations>, h: &SampleHeader) -> bool {
+    match roster {
+        Some(r) if (h.producer as usize) < MAX_SLOTS => r.accepts(h, h.t_publish_ns),
+        _ => true,
     }
 }
 

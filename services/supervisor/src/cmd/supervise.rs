@@ -549,37 +549,29 @@ impl Supervisor {
 
     /// Validate what incoming generations publish while on trial.
     fn check_trial_outputs(&mut self) -> Result<()> {
-        let mut seen: Vec<(usize, u32, Result<(), Reject>)> = Vec::new();
-        self.rotor_trial.drain(|c| {
-            seen.push((
-                c.header.producer as usize,
-                c.header.generation,
-                c.check_content(),
-            ))
-        })?;
-        self.setpoint_trial.drain(|c| {
-            seen.push((
-                c.header.producer as usize,
-                c.header.generation,
-                c.check_content(),
-            ))
-        })?;
-        for (slot, generation, verdict) in seen {
-            if let Some(op) = self
-                .swaps
-                .iter_mut()
-                .find(|o| o.slot == slot && o.to == generation && o.phase == SwapPhase::Starting)
-            {
-                match verdict {
-                    Ok(()) => op.valid_outputs += 1,
-                    Err(r) => {
-                        if op.invalid.is_none() {
-                            op.invalid = Some(format!("published an invalid output ({r:?})"));
-                        }
+        // Every sample goes straight to its swap (if on trial): nothing is collected per tick.
+        let swaps = &mut self.swaps;
+        let mut judge = |h: &SampleHeader, verdict: Result<(), Reject>| {
+            let Some(op) = swaps.iter_mut().find(|o| {
+                o.slot == h.producer as usize
+                    && o.to == h.generation
+                    && o.phase == SwapPhase::Starting
+            }) else {
+                return;
+            };
+            match verdict {
+                Ok(()) => op.valid_outputs += 1,
+                Err(r) => {
+                    if op.invalid.is_none() {
+                        op.invalid = Some(format!("published an invalid output ({r:?})"));
                     }
                 }
             }
-        }
+        };
+        self.rotor_trial
+            .drain(|c| judge(&c.header, c.check_content()))?;
+        self.setpoint_trial
+            .drain(|c| judge(&c.header, c.check_content()))?;
         Ok(())
     }
 
