@@ -8,11 +8,11 @@
 
 use aerograsp_bus::Topic;
 use aerograsp_config::Fault;
-use aerograsp_control::{attitude_law, feedback_linearisation, AttitudeGains, Bumpless, Tracked};
+use aerograsp_control::{attitude_law, feedback_linearisation, AttitudeGains};
 use aerograsp_models::arm::{mass_properties, JointVector};
 use aerograsp_models::mixer::omega_from_omega_sq;
 use aerograsp_models::Mixer;
-use aerograsp_runtime::{Cycle, ServiceArgs, ServiceContext};
+use aerograsp_runtime::{Cycle, Handover, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
 use anyhow::{anyhow, Result};
 use nalgebra::{Vector3, Vector4};
@@ -45,34 +45,13 @@ pub fn run(args: ServiceArgs) -> Result<()> {
     let mut mp = mass_properties(&posture, &params);
     let mut last_q = posture;
     let mut rejects = RejectCounters::default();
-    let my_slot = ctx.index as u32;
-    let mut handover_sub = ctx.bus.subscriber::<ControllerHandover>()?;
-    let hop_handover = ctx.register_hop(ControllerHandover::NAME);
-    let mut handover_pub = ctx.bus.publisher::<ControllerHandover>()?;
-    let mut bumpless = Bumpless::new(af, ens.control.af_ramp_s, ens.control.bumpless_tau_s);
-    let mut tracked: Option<ControllerHandover> = None;
-    let dt_s = 1.0 / ctx.process.rate_hz;
-    let period = std::time::Duration::from_nanos(ctx.period_ns());
+    let mut handover = Handover::new(&mut ctx, af)?;
 
     ctx.run_loop(|ctx, cycle: &Cycle| {
         let now = cycle.now_ns;
         let active = ctx.is_active(now);
-        // Fault injection of test variants (none on a vehicle).
-        let fault = ctx.fault_now(now);
-        let fault_nan = fault == Some(Fault::NanOutput);
-        if fault == Some(Fault::Overrun) {
-            std::thread::sleep(period * 3 / 2);
-        }
-        // The handover of the generation in control of this slot (others are filtered out).
-        ctx.drain(&mut handover_sub, hop_handover, |h| {
-            if h.header.producer == my_slot && h.validate(now, max_age).is_ok() {
-                tracked = Some(*h);
-            }
-        })?;
-        let tracking = if active { None } else { tracked };
-        if let Some(h) = tracking {
-            bumpless.adopt_weight(h.af_weight);
-        }
+        let fault_nan = ctx.inject_fault(now) == Some(Fault::NanOutput);
+        let tracking = handover.begin(ctx, now, active, max_age)?;
         if let Some(js) = ctx.latest(&mut joints_sub, hop_joints)? {
             match js.validate(now, 10 * max_age) {
                 Ok(()) => {
@@ -124,27 +103,17 @@ pub fn run(args: ServiceArgs) -> Result<()> {
                 &gains,
             );
             // AF weighted: 1 when on, ramping after a swap that switches it.
-            if bumpless.af_weight > 0.0 {
+            let af_weight = handover.bumpless.af_weight;
+            if af_weight > 0.0 {
                 match ctx.latest(&mut af_sub, hop_af)? {
                     Some(d) => match d.validate(now, max_age) {
-                        Ok(()) => raw += bumpless.af_weight * Vector3::from(d.nu2_af_radps2),
+                        Ok(()) => raw += af_weight * Vector3::from(d.nu2_af_radps2),
                         Err(r) => rejects.count(r),
                     },
                     None => rejects.count(Reject::NeverWritten),
                 }
             }
-            if let Some(h) = tracking {
-                let same_input = h.state_t_sample_ns == st.header.t_sample_ns;
-                bumpless.track(
-                    &Tracked {
-                        af_weight: h.af_weight,
-                        offset: Vector3::from(h.nu_offset),
-                        applied_same_input: same_input.then(|| Vector3::from(h.nu_applied)),
-                    },
-                    &raw,
-                );
-            }
-            let nu2 = bumpless.apply(&raw);
+            let nu2 = handover.apply(tracking.as_ref(), &raw, st.header.t_sample_ns);
             let torque = feedback_linearisation(
                 &nu2,
                 &euler,
@@ -179,16 +148,11 @@ pub fn run(args: ServiceArgs) -> Result<()> {
         if active {
             let mut last_output = [0.0; 6];
             last_output.copy_from_slice(&rotors[..6]);
-            let h = ControllerHandover {
-                af_weight: bumpless.af_weight,
-                nu_offset: bumpless.offset.into(),
-                nu_applied: nu2.into(),
+            let state = ControllerHandover {
                 last_output,
-                state_t_sample_ns: st.header.t_sample_ns,
                 ..Default::default()
             };
-            handover_pub.publish(h, st.header.t_sample_ns, ctx.now_ns())?;
-            bumpless.advance(dt_s);
+            handover.publish(ctx, state, &nu2, st.header.t_sample_ns, true)?;
         }
         ctx.rejected_samples = rejects.total();
         Ok(())

@@ -8,11 +8,10 @@
 use aerograsp_bus::Topic;
 use aerograsp_config::Fault;
 use aerograsp_control::{
-    com_acceleration_term, position_law, quaternion_from_wxyz, thrust_and_attitude, Bumpless,
-    PositionGains, Tracked,
+    com_acceleration_term, position_law, quaternion_from_wxyz, thrust_and_attitude, PositionGains,
 };
 use aerograsp_models::arm::{com_offset, JointVector};
-use aerograsp_runtime::{Cycle, ServiceArgs, ServiceContext};
+use aerograsp_runtime::{Cycle, Handover, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
 use anyhow::Result;
 use nalgebra::Vector3;
@@ -46,32 +45,14 @@ pub fn run(args: ServiceArgs) -> Result<()> {
     let mut r_oc = com_offset(&JointVector::from(ens.scenario.arm_posture_rad), &params);
     let mut rejects = RejectCounters::default();
     let mut epoch: Option<u64> = None;
-    let my_slot = ctx.index as u32;
-    let mut handover_sub = ctx.bus.subscriber::<ControllerHandover>()?;
-    let hop_handover = ctx.register_hop(ControllerHandover::NAME);
-    let mut handover_pub = ctx.bus.publisher::<ControllerHandover>()?;
-    let mut bumpless = Bumpless::new(af, ens.control.af_ramp_s, ens.control.bumpless_tau_s);
-    let mut tracked: Option<ControllerHandover> = None;
-    let dt_s = 1.0 / ctx.process.rate_hz;
-    let period = std::time::Duration::from_nanos(ctx.period_ns());
+    let mut handover = Handover::new(&mut ctx, af)?;
 
     ctx.run_loop(|ctx, cycle: &Cycle| {
         let now = cycle.now_ns;
         let active = ctx.is_active(now);
-        // Fault injection of test variants (none on a vehicle).
-        let fault = ctx.fault_now(now);
-        let fault_nan = fault == Some(Fault::NanOutput);
-        if fault == Some(Fault::Overrun) {
-            std::thread::sleep(period * 3 / 2);
-        }
-        ctx.drain(&mut handover_sub, hop_handover, |h| {
-            if h.header.producer == my_slot && h.validate(now, max_age).is_ok() {
-                tracked = Some(*h);
-            }
-        })?;
-        let tracking = if active { None } else { tracked };
-        if let Some(h) = tracking {
-            bumpless.adopt_weight(h.af_weight);
+        let fault_nan = ctx.inject_fault(now) == Some(Fault::NanOutput);
+        let tracking = handover.begin(ctx, now, active, max_age)?;
+        if let Some(h) = &tracking {
             if h.has_epoch != 0 {
                 epoch = Some(h.mission_epoch_ns);
             }
@@ -123,27 +104,17 @@ pub fn run(args: ServiceArgs) -> Result<()> {
             );
             // Acceleration feedback (the paper's AF): add Q(s)·Δ̂ when it is on and fresh,
             // weighted (it ramps after a swap that switches it).
-            if bumpless.af_weight > 0.0 {
+            let af_weight = handover.bumpless.af_weight;
+            if af_weight > 0.0 {
                 match ctx.latest(&mut af_sub, hop_af)? {
                     Some(d) => match d.validate(now, max_age) {
-                        Ok(()) => raw += bumpless.af_weight * Vector3::from(d.nu1_af_mps2),
+                        Ok(()) => raw += af_weight * Vector3::from(d.nu1_af_mps2),
                         Err(r) => rejects.count(r),
                     },
                     None => rejects.count(Reject::NeverWritten),
                 }
             }
-            if let Some(h) = tracking {
-                let same_input = h.state_t_sample_ns == st.header.t_sample_ns;
-                bumpless.track(
-                    &Tracked {
-                        af_weight: h.af_weight,
-                        offset: Vector3::from(h.nu_offset),
-                        applied_same_input: same_input.then(|| Vector3::from(h.nu_applied)),
-                    },
-                    &raw,
-                );
-            }
-            let nu1 = bumpless.apply(&raw);
+            let nu1 = handover.apply(tracking.as_ref(), &raw, st.header.t_sample_ns);
             let att = quaternion_from_wxyz(&st.attitude_wxyz);
             // ω̇ is not measured; at hover the term is dominated by ω×(ω×r).
             let c = com_acceleration_term(
@@ -169,20 +140,15 @@ pub fn run(args: ServiceArgs) -> Result<()> {
         };
         out.publish(msg, st.header.t_sample_ns, ctx.now_ns())?;
         if active {
-            let h = ControllerHandover {
+            let state = ControllerHandover {
                 mission_epoch_ns: t0,
                 has_epoch: 1,
-                af_weight: bumpless.af_weight,
-                nu_offset: bumpless.offset.into(),
-                nu_applied: nu1.into(),
                 last_output: [thrust, euler_d[0], euler_d[1], euler_d[2], 0.0, 0.0],
-                state_t_sample_ns: st.header.t_sample_ns,
                 ..Default::default()
             };
-            handover_pub.publish(h, st.header.t_sample_ns, ctx.now_ns())?;
-            if trajectory.armed(t_s) {
-                bumpless.advance(dt_s);
-            }
+            // On the ground (disarmed) the ramps wait for the flight.
+            let armed = trajectory.armed(t_s);
+            handover.publish(ctx, state, &nu1, st.header.t_sample_ns, armed)?;
         }
         ctx.rejected_samples = rejects.total();
         Ok(())

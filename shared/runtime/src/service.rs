@@ -269,12 +269,17 @@ impl ServiceContext {
         now_ns.saturating_sub(epoch) as f64 * 1e-9
     }
 
-    /// The fault this process's variant injects at `now_ns`, if any (tests only).
-    pub fn fault_now(&mut self, now_ns: u64) -> Option<aerograsp_config::Fault> {
-        let v = self.variant.as_ref()?;
-        v.fault?;
+    /// Fault injection of test variants (none on a vehicle): the fault acting at `now_ns`.
+    /// An overrun is carried out here (the cycle takes 1.5 periods); NaN output is the
+    /// caller's to write.
+    pub fn inject_fault(&mut self, now_ns: u64) -> Option<aerograsp_config::Fault> {
+        self.variant.as_ref()?.fault?;
         let t = self.mission_s(now_ns);
-        self.variant.as_ref().and_then(|v| v.fault_at(t))
+        let fault = self.variant.as_ref().and_then(|v| v.fault_at(t));
+        if fault == Some(aerograsp_config::Fault::Overrun) {
+            std::thread::sleep(Duration::from_nanos(self.period_ns() * 3 / 2));
+        }
+        fault
     }
 
     /// The mission epoch (ensemble clock) the supervisor's go carried; 0 in lockstep.

@@ -1,0 +1,109 @@
+//! A swappable controller's side of the handover (bumpless transfer across processes): the
+//! generation in control publishes its state every cycle; any other generation of the same slot
+//! (a standby, a swap's incoming one, a swapped-out one still draining) tracks it, so that the
+//! first output after a flip continues the old one's.
+
+use aerograsp_bus::{Publisher, Subscriber, Topic};
+use aerograsp_control::{Bumpless, Tracked};
+use aerograsp_samples::{ControllerHandover, Validate};
+use anyhow::Result;
+use nalgebra::Vector3;
+
+use crate::service::{Hop, ServiceContext};
+
+pub struct Handover {
+    sub: Subscriber<ControllerHandover>,
+    publisher: Publisher<ControllerHandover>,
+    hop: Hop,
+    slot: u32,
+    /// The newest valid handover of this slot's generation in control.
+    newest: Option<ControllerHandover>,
+    /// AF weight and transfer offset of this generation.
+    pub bumpless: Bumpless,
+    dt_s: f64,
+}
+
+impl Handover {
+    /// Ports and state; `af_on` is this variant's AF setting (its weight when in control).
+    pub fn new(ctx: &mut ServiceContext, af_on: bool) -> Result<Self> {
+        let c = &ctx.ensemble.control;
+        let bumpless = Bumpless::new(af_on, c.af_ramp_s, c.bumpless_tau_s);
+        Ok(Self {
+            sub: ctx.bus.subscriber()?,
+            publisher: ctx.bus.publisher()?,
+            hop: ctx.register_hop(ControllerHandover::NAME),
+            slot: ctx.index as u32,
+            newest: None,
+            bumpless,
+            dt_s: 1.0 / ctx.process.rate_hz,
+        })
+    }
+
+    /// Start of a cycle: read the generation in control's handover (the context keeps only
+    /// that generation's samples). Returns it when this generation is not in control, having
+    /// taken over its AF weight; `None` when this one is in control (or nothing arrived yet).
+    pub fn begin(
+        &mut self,
+        ctx: &mut ServiceContext,
+        now_ns: u64,
+        active: bool,
+        max_age_ns: u64,
+    ) -> Result<Option<ControllerHandover>> {
+        let (slot, newest) = (self.slot, &mut self.newest);
+        ctx.drain(&mut self.sub, self.hop, |h| {
+            if h.header.producer == slot && h.validate(now_ns, max_age_ns).is_ok() {
+                *newest = Some(*h);
+            }
+        })?;
+        let tracking = if active { None } else { self.newest };
+        if let Some(h) = &tracking {
+            self.bumpless.adopt_weight(h.af_weight);
+        }
+        Ok(tracking)
+    }
+
+    /// The ν to apply for this law's `raw` ν (computed with the current AF weight) from the
+    /// state sample `state_t_sample_ns`; while tracking, the offset makes it the old one's.
+    pub fn apply(
+        &mut self,
+        tracking: Option<&ControllerHandover>,
+        raw: &Vector3<f64>,
+        state_t_sample_ns: u64,
+    ) -> Vector3<f64> {
+        if let Some(h) = tracking {
+            let same_input = h.state_t_sample_ns == state_t_sample_ns;
+            self.bumpless.track(
+                &Tracked {
+                    af_weight: h.af_weight,
+                    offset: Vector3::from(h.nu_offset),
+                    applied_same_input: same_input.then(|| Vector3::from(h.nu_applied)),
+                },
+                raw,
+            );
+        }
+        self.bumpless.apply(raw)
+    }
+
+    /// End of a cycle in control: publish `state` (the service's own fields: output, epoch)
+    /// completed with the AF weight, the offset and the ν applied, then, if `advance`, ramp AF
+    /// and decay the offset for the next cycle.
+    pub fn publish(
+        &mut self,
+        ctx: &ServiceContext,
+        mut state: ControllerHandover,
+        nu_applied: &Vector3<f64>,
+        state_t_sample_ns: u64,
+        advance: bool,
+    ) -> Result<()> {
+        state.af_weight = self.bumpless.af_weight;
+        state.nu_offset = self.bumpless.offset.into();
+        state.nu_applied = (*nu_applied).into();
+        state.state_t_sample_ns = state_t_sample_ns;
+        self.publisher
+            .publish(state, state_t_sample_ns, ctx.now_ns())?;
+        if advance {
+            self.bumpless.advance(self.dt_s);
+        }
+        Ok(())
+    }
+}
