@@ -38,6 +38,45 @@ pub enum BusError {
 
 pub type Result<T> = std::result::Result<T, BusError>;
 
+/// `map_err` adapters: an iceoryx2 error becomes a [`BusError`] naming the service. The name is
+/// copied only when an error happens (never on the publish/receive hot path).
+fn port_err<E: core::fmt::Debug>(service: &str) -> impl FnOnce(E) -> BusError + '_ {
+    move |e| BusError::Port {
+        service: service.to_string(),
+        reason: format!("{e:?}"),
+    }
+}
+fn publish_err<E: core::fmt::Debug>(service: &str) -> impl FnOnce(E) -> BusError + '_ {
+    move |e| BusError::Publish {
+        service: service.to_string(),
+        reason: format!("{e:?}"),
+    }
+}
+fn receive_err<E: core::fmt::Debug>(service: &str) -> impl FnOnce(E) -> BusError + '_ {
+    move |e| BusError::Receive {
+        service: service.to_string(),
+        reason: format!("{e:?}"),
+    }
+}
+fn service_err<E: core::fmt::Debug>(service: &str) -> impl FnOnce(E) -> BusError + '_ {
+    move |e| BusError::Service {
+        service: service.to_string(),
+        reason: format!("{e:?}"),
+    }
+}
+fn node_err<E: core::fmt::Debug>(node: &str) -> impl FnOnce(E) -> BusError + '_ {
+    move |e| BusError::Node {
+        node: node.to_string(),
+        reason: format!("{e:?}"),
+    }
+}
+fn event_err<E: core::fmt::Debug>(service: &str) -> impl FnOnce(E) -> BusError + '_ {
+    move |e| BusError::Event {
+        service: service.to_string(),
+        reason: format!("{e:?}"),
+    }
+}
+
 /// The iceoryx2 configuration every process of the product uses, set in code so that no
 /// process depends on (or warns about) a missing config file.
 pub fn iceoryx_config() -> Config {
@@ -91,10 +130,7 @@ impl Bus {
             .config(&iceoryx_config())
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|e| BusError::Node {
-                node: node_name.clone(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(node_err(&node_name))?;
         Ok(Self {
             node,
             prefix: prefix.to_string(),
@@ -137,10 +173,7 @@ impl Bus {
         let inner = service
             .publisher_builder()
             .create()
-            .map_err(|e| BusError::Port {
-                service: full.clone(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(port_err(&full))?;
         // Every publish also rings `<topic>.wake`, so a consumer can run on new data (an
         // input-triggered loop) instead of polling on a timer.
         let wake = self.notifier(&format!("{topic}.wake"))?;
@@ -176,10 +209,7 @@ impl Bus {
             .subscriber_builder()
             .buffer_size(buffer.min(T::SERVICE_MAX_BUFFER))
             .create()
-            .map_err(|e| BusError::Port {
-                service: full.clone(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(port_err(&full))?;
         Ok(Subscriber {
             inner,
             service: full,
@@ -203,10 +233,7 @@ impl Bus {
             .subscriber_max_buffer_size(T::SERVICE_MAX_BUFFER)
             .enable_safe_overflow(true)
             .open_or_create()
-            .map_err(|e| BusError::Service {
-                service: full.to_string(),
-                reason: format!("{e:?}"),
-            })
+            .map_err(service_err(full))
     }
 
     fn open_event(
@@ -226,10 +253,7 @@ impl Bus {
             // Lockstep `done` ids carry slot and generation (see aerograsp-runtime).
             .event_id_max_value(MAX_EVENT_ID)
             .open_or_create()
-            .map_err(|e| BusError::Service {
-                service: full.clone(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(service_err(&full))?;
         Ok((full, factory))
     }
 
@@ -239,10 +263,7 @@ impl Bus {
         let inner = factory
             .notifier_builder()
             .create()
-            .map_err(|e| BusError::Port {
-                service: full.clone(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(port_err(&full))?;
         Ok(Notifier {
             inner,
             service: full,
@@ -255,10 +276,7 @@ impl Bus {
         let inner = factory
             .listener_builder()
             .create()
-            .map_err(|e| BusError::Port {
-                service: full.clone(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(port_err(&full))?;
         Ok(Listener {
             inner,
             service: full,
@@ -287,17 +305,14 @@ impl<T: Topic> Publisher<T> {
             t_sample_ns,
             t_publish_ns,
         };
-        let sample = self.inner.loan_uninit().map_err(|e| BusError::Publish {
-            service: self.service.clone(),
-            reason: format!("{e:?}"),
-        })?;
+        let sample = self
+            .inner
+            .loan_uninit()
+            .map_err(publish_err(&self.service))?;
         sample
             .write_payload(payload)
             .send()
-            .map_err(|e| BusError::Publish {
-                service: self.service.clone(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(publish_err(&self.service))?;
         self.wake.notify(0)?;
         Ok(())
     }
@@ -313,10 +328,7 @@ impl<T: Topic> Publisher<T> {
         use iceoryx2::port::update_connections::UpdateConnections;
         self.inner
             .update_connections()
-            .map_err(|e| BusError::Publish {
-                service: self.service.clone(),
-                reason: format!("{e:?}"),
-            })
+            .map_err(publish_err(&self.service))
     }
 }
 
@@ -421,10 +433,7 @@ impl Notifier {
         self.inner
             .notify_with_custom_event_id(EventId::new(id))
             .map(|_| ())
-            .map_err(|e| BusError::Event {
-                service: self.service.clone(),
-                reason: format!("{e:?}"),
-            })
+            .map_err(event_err(&self.service))
     }
 }
 
@@ -452,10 +461,7 @@ impl Listener {
     pub fn try_wait(&self, mut f: impl FnMut(usize)) -> Result<u64> {
         self.inner
             .try_wait(|a| f(a.id.as_value()))
-            .map_err(|e| BusError::Event {
-                service: self.service.clone(),
-                reason: format!("{e:?}"),
-            })
+            .map_err(event_err(&self.service))
     }
 }
 
@@ -525,10 +531,7 @@ impl Wakeup<'_, '_> {
                 },
                 timeout,
             )
-            .map_err(|e| BusError::Event {
-                service: self.listener.service.clone(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(event_err(&self.listener.service))?;
         match failure {
             Some(e) => Err(e),
             None => Ok(count),
@@ -554,10 +557,7 @@ pub fn ensemble_nodes(prefix: &str) -> Result<Vec<(String, bool)>> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| BusError::Node {
-        node: prefix.to_string(),
-        reason: format!("{e:?}"),
-    })?;
+    .map_err(node_err(prefix))?;
     Ok(nodes)
 }
 
@@ -573,10 +573,7 @@ pub fn ensemble_services(prefix: &str) -> Result<Vec<String>> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| BusError::Service {
-        service: prefix.to_string(),
-        reason: format!("{e:?}"),
-    })?;
+    .map_err(service_err(prefix))?;
     services.sort();
     services.dedup();
     Ok(services)
@@ -599,10 +596,7 @@ pub fn cleanup_dead_nodes(prefix: &str) -> Result<usize> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| BusError::Node {
-        node: prefix.to_string(),
-        reason: format!("{e:?}"),
-    })?;
+    .map_err(node_err(prefix))?;
     let mut cleaned = 0;
     for v in dead {
         if v.blocking_remove_stale_resources(Duration::from_secs(1))
@@ -638,10 +632,7 @@ fn open_control(bus: &Bus) -> Result<(String, ControlPort)> {
         .max_servers(1)
         .max_active_requests_per_client(2)
         .open_or_create()
-        .map_err(|e| BusError::Service {
-            service: full.clone(),
-            reason: format!("{e:?}"),
-        })?;
+        .map_err(service_err(&full))?;
     Ok((full, factory))
 }
 
@@ -662,19 +653,13 @@ impl ControlServer {
             .server_builder()
             .initial_max_slice_len(CONTROL_REPLY_MAX)
             .create()
-            .map_err(|e| BusError::Port {
-                service: service.clone(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(port_err(&service))?;
         Ok(Self { inner, service })
     }
 
     /// The next pending request, if any.
     pub fn receive(&self) -> Result<Option<ControlCall>> {
-        self.inner.receive().map_err(|e| BusError::Receive {
-            service: self.service.clone(),
-            reason: format!("{e:?}"),
-        })
+        self.inner.receive().map_err(receive_err(&self.service))
     }
 
     /// Answer `call` with `text` (truncated at CONTROL_REPLY_MAX, which JSON never reaches).
@@ -682,17 +667,11 @@ impl ControlServer {
         let bytes = &text.as_bytes()[..text.len().min(CONTROL_REPLY_MAX)];
         let response = call
             .loan_slice_uninit(bytes.len())
-            .map_err(|e| BusError::Publish {
-                service: self.service.clone(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(publish_err(&self.service))?;
         response
             .write_from_slice(bytes)
             .send()
-            .map_err(|e| BusError::Publish {
-                service: self.service.clone(),
-                reason: format!("{e:?}"),
-            })
+            .map_err(publish_err(&self.service))
     }
 }
 
@@ -708,10 +687,7 @@ impl ControlClient {
         let inner = factory
             .client_builder()
             .create()
-            .map_err(|e| BusError::Port {
-                service: service.clone(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(port_err(&service))?;
         Ok(Self { inner, service })
     }
 
@@ -721,10 +697,7 @@ impl ControlClient {
         let pending = self
             .inner
             .send_copy(request)
-            .map_err(|e| BusError::Publish {
-                service: self.service.clone(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(publish_err(&self.service))?;
         let deadline = std::time::Instant::now() + timeout;
         loop {
             match pending.receive() {
@@ -760,10 +733,7 @@ pub fn running_ensembles() -> Result<Vec<String>> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| BusError::Node {
-        node: "(all)".into(),
-        reason: format!("{e:?}"),
-    })?;
+    .map_err(node_err("(all)"))?;
     found.sort();
     found.dedup();
     Ok(found)
