@@ -129,17 +129,7 @@ fn wind_run(tag: &str, n: usize, duration: f64) -> (Ensemble, Value) {
         &format!("record_trace = true\n{}", swaps_line(&schedule()[..n])),
     );
     let cfg = ensemble_file(&e.run_dir.join("cfg"), "wind-swaps.toml", &text);
-    let summary = e.summary_path();
-    let out = e.run(&[
-        "--config",
-        cfg.to_str().unwrap(),
-        "--mode",
-        "lockstep",
-        "--duration",
-        &duration.to_string(),
-        "--summary",
-        summary.to_str().unwrap(),
-    ]);
+    let out = run(&e, &cfg, &duration.to_string(), &["--mode", "lockstep"]);
     assert!(
         out.status.success(),
         "{tag}: {}",
@@ -217,17 +207,7 @@ fn kill_9_of_the_active_attitude_controller_fails_over_to_its_standby() {
     let e = Ensemble::new("killstandby");
     let text = deploy("default.toml").replace("mode = \"realtime\"", "mode = \"lockstep\"");
     let cfg = ensemble_file(&e.run_dir.join("cfg"), "default.toml", &text);
-    let summary = e.summary_path();
-    let out = e.run(&[
-        "--config",
-        cfg.to_str().unwrap(),
-        "--duration",
-        "16",
-        "--kill-at",
-        "10:attitude-ctl",
-        "--summary",
-        summary.to_str().unwrap(),
-    ]);
+    let out = run(&e, &cfg, "16", &["--kill-at", "10:attitude-ctl"]);
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{log}");
     assert!(log.contains("standby generation 2 took over"), "{log}");
@@ -269,17 +249,7 @@ fn without_a_standby_the_plant_fail_safe_holds_then_lands() {
         );
     assert!(text.contains("standby = false") && text.contains("restart = \"never\""));
     let cfg = ensemble_file(&e.run_dir.join("cfg"), "nostandby.toml", &text);
-    let summary = e.summary_path();
-    let out = e.run(&[
-        "--config",
-        cfg.to_str().unwrap(),
-        "--duration",
-        "20",
-        "--kill-at",
-        "10:attitude-ctl",
-        "--summary",
-        summary.to_str().unwrap(),
-    ]);
+    let out = run(&e, &cfg, "20", &["--kill-at", "10:attitude-ctl"]);
     let log = String::from_utf8_lossy(&out.stderr);
     // The role was lost: the run says so with exit 1, but the vehicle came down under control.
     assert_eq!(out.status.code(), Some(1), "{log}");
@@ -301,6 +271,37 @@ fn without_a_standby_the_plant_fail_safe_holds_then_lands() {
     // 1.5 m at 0.5 m/s after the hold: about 3 s, plus the vertical loop settling.
     assert!((2.5..5.0).contains(&(landed - descent)), "{fs}");
     assert!(e.live_children().is_empty());
+}
+
+/// `up` arguments for `e`: an ensemble file (else the default), a duration, its summary.
+fn up_args(e: &Ensemble, cfg: Option<&Path>, duration: &str) -> Vec<String> {
+    let mut v = Vec::new();
+    if let Some(c) = cfg {
+        v.extend(["--config".to_string(), c.display().to_string()]);
+    }
+    v.extend([
+        "--duration".to_string(),
+        duration.to_string(),
+        "--summary".to_string(),
+        e.summary_path().display().to_string(),
+    ]);
+    v
+}
+
+/// Run `e` to completion with `cfg`, `duration` and `extra` arguments.
+fn run(e: &Ensemble, cfg: &Path, duration: &str, extra: &[&str]) -> std::process::Output {
+    let mut args = up_args(e, Some(cfg), duration);
+    args.extend(extra.iter().map(|a| a.to_string()));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    e.run(&args)
+}
+
+/// Start `e` in the background and wait until every process is ready.
+fn start(e: &mut Ensemble, cfg: Option<&Path>, duration: &str) {
+    let args = up_args(e, cfg, duration);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    // The stderr reader keeps draining after the receiver is dropped.
+    let _ = spawn_until_ready(e, &args, Duration::from_secs(60));
 }
 
 /// `aerograsp status --json` against `prefix`.
@@ -356,12 +357,7 @@ fn wait_for_exit(e: &mut Ensemble, limit: Duration) -> i32 {
 fn swaps_from_the_cli_commit_in_real_time_and_status_reports_them() {
     let _rt = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
     let mut e = Ensemble::new("cliswap");
-    let summary = e.summary_path();
-    let (_log, _rx) = spawn_until_ready(
-        &mut e,
-        &["--duration", "26", "--summary", summary.to_str().unwrap()],
-        Duration::from_secs(60),
-    );
+    start(&mut e, None, "26");
     std::thread::sleep(Duration::from_secs(7));
     let s = status(&e.prefix);
     // The contract of `status --json`.
@@ -444,19 +440,7 @@ name = "nan"
 fault = "nan-output"
 "#;
     let cfg = ensemble_file(&e.run_dir.join("cfg"), "bad.toml", &text);
-    let summary = e.summary_path();
-    let (_log, _rx) = spawn_until_ready(
-        &mut e,
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--duration",
-            "22",
-            "--summary",
-            summary.to_str().unwrap(),
-        ],
-        Duration::from_secs(60),
-    );
+    start(&mut e, Some(&cfg), "22");
     std::thread::sleep(Duration::from_secs(7));
     let pid_before = active_pid(&status(&e.prefix), "attitude");
     for (to, why) in [
@@ -493,12 +477,7 @@ fault = "nan-output"
 fn a_real_kill_9_in_real_time_fails_over() {
     let _rt = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
     let mut e = Ensemble::new("rtkill");
-    let summary = e.summary_path();
-    let (_log, _rx) = spawn_until_ready(
-        &mut e,
-        &["--duration", "16", "--summary", summary.to_str().unwrap()],
-        Duration::from_secs(60),
-    );
+    start(&mut e, None, "16");
     std::thread::sleep(Duration::from_secs(8));
     let victim = active_pid(&status(&e.prefix), "attitude");
     // SAFETY: SIGKILL to a child of the ensemble we started.
@@ -544,19 +523,7 @@ fault_at_s = 10.0
 "#;
     assert!(text.contains("standby_variant = \"hinf\""));
     let cfg = ensemble_file(&e.run_dir.join("cfg"), "misses.toml", &text);
-    let summary = e.summary_path();
-    let (_log, _rx) = spawn_until_ready(
-        &mut e,
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--duration",
-            "16",
-            "--summary",
-            summary.to_str().unwrap(),
-        ],
-        Duration::from_secs(60),
-    );
+    start(&mut e, Some(&cfg), "16");
     std::thread::sleep(Duration::from_secs(6));
     let (code, reply, err) = swap(&e.prefix, "attitude", "overruns");
     assert_eq!(code, 0, "{err} {reply}");
@@ -600,19 +567,7 @@ fn the_fifteen_swaps_from_the_cli_commit_in_real_time_in_the_wind() {
         "wind-grasp.toml",
         &deploy("wind-grasp.toml"),
     );
-    let summary = e.summary_path();
-    let (_log, _rx) = spawn_until_ready(
-        &mut e,
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--duration",
-            "46",
-            "--summary",
-            summary.to_str().unwrap(),
-        ],
-        Duration::from_secs(60),
-    );
+    start(&mut e, Some(&cfg), "46");
     // After take-off, one swap about every 2.5 s (each waits for its commit), so that the
     // [−0.5 s, +2 s] windows of the summary do not overlap.
     std::thread::sleep(Duration::from_secs(7));
