@@ -1,15 +1,13 @@
 //! End-to-end: a lockstep ensemble takes off, hovers, and the summary meets issue 2's criteria;
-//! two runs with one seed give identical summaries (but for wall time); another seed differs.
+//! three runs with one seed give identical whole summaries (but for wall-clock measurements),
+//! the standby's and every generation's cycle counts included; another seed differs.
 
 mod common;
 
 use common::Ensemble;
 use serde_json::Value;
 
-fn without_wall_time(mut v: Value) -> Value {
-    v.as_object_mut().expect("object").remove("wall_seconds");
-    v
-}
+use common::without_wall_time;
 
 fn fly(tag: &str, seed: &str) -> Value {
     let e = Ensemble::new(tag);
@@ -39,6 +37,7 @@ fn fly(tag: &str, seed: &str) -> Value {
 fn lockstep_flight_hovers_within_spec_and_is_deterministic() {
     let a = fly("ls-a", "7");
     let b = fly("ls-b", "7");
+    let b2 = fly("ls-b2", "7");
     let c = fly("ls-c", "8");
 
     assert_eq!(a["mode"], "lockstep");
@@ -102,11 +101,21 @@ fn lockstep_flight_hovers_within_spec_and_is_deterministic() {
     println!("estimator position rms {:.2} mm", est * 1e3);
     assert!(est < 0.002, "estimator position RMS {est} m");
 
-    assert_eq!(
-        without_wall_time(a.clone()),
-        without_wall_time(b),
-        "same seed, different summaries"
-    );
+    // The standby flew too, every cycle of it (it joins at tick 0: the go waits for it).
+    let generations = a["processes"]["attitude-ctl"]["generations"]
+        .as_array()
+        .expect("generations");
+    assert_eq!(generations.len(), 2, "{generations:?}");
+    for g in generations {
+        assert_eq!(g["cycles"].as_f64(), Some(500.0 * 30.0 + 1.0), "{g}");
+    }
+    for (other, run) in [(b, "second"), (b2, "third")] {
+        assert_eq!(
+            without_wall_time(a.clone()),
+            without_wall_time(other),
+            "same seed, different summaries (the {run} run)"
+        );
+    }
     assert_ne!(
         without_wall_time(a)["hover"],
         without_wall_time(c)["hover"],

@@ -202,6 +202,50 @@ fn fifteen_scheduled_swaps_in_the_wind_commit_without_a_bump() {
 }
 
 #[test]
+fn the_wind_grasp_scenario_with_swaps_and_a_kill_is_deterministic() {
+    // Two attitude swaps, a position swap and a kill -9 of the attitude controller with its
+    // restart: every generation joins the clock at a tick fixed by the sim clock, so three runs
+    // give the same summary, every generation's cycle count included.
+    let _cores = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
+    let runs: Vec<Value> = (0..3)
+        .map(|k| {
+            let e = Ensemble::new(&format!("det-wind-{k}"));
+            let text = with_scenario(&deploy("wind-grasp.toml"), &swaps_line(&schedule()[..3]));
+            let cfg = ensemble_file(&e.run_dir.join("cfg"), "wind-det.toml", &text);
+            let out = run(
+                &e,
+                &cfg,
+                "18",
+                &["--mode", "lockstep", "--kill-at", "15.0:attitude-ctl"],
+            );
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            e.summary()
+        })
+        .collect();
+    let a = &runs[0];
+    assert_eq!(a["swaps"].as_array().map(Vec::len), Some(3), "{}", a["swaps"]);
+    assert_eq!(a["failovers"].as_array().map(Vec::len), Some(1));
+    let f = &a["failovers"][0];
+    // The kill lands at its tick: the fail-over is recorded there, in sim time.
+    assert_eq!(f["requested_s"].as_f64(), Some(15.0), "{f}");
+    let gens = a["processes"]["attitude-ctl"]["generations"]
+        .as_array()
+        .expect("generations");
+    println!(
+        "attitude generations: {}",
+        serde_json::to_string(gens).unwrap()
+    );
+    assert!(gens.len() >= 6, "{gens:?}");
+    for (k, other) in runs.iter().enumerate().skip(1) {
+        assert_eq!(
+            common::without_wall_time(a.clone()),
+            common::without_wall_time(other.clone()),
+            "run {k} differs from run 0"
+        );
+    }
+}
+
+#[test]
 fn kill_9_of_the_active_attitude_controller_fails_over_to_its_standby() {
     // Lockstep: the gap is measured in sim time, whatever the host did meanwhile.
     let e = Ensemble::new("killstandby");

@@ -169,3 +169,21 @@ pub fn spawn_until_ready(
     }
     (log, rx)
 }
+
+/// A summary without its wall-clock measurements (`wall_seconds`, a swap's `ready_ms`): what
+/// must be byte-identical between two lockstep runs of one file and seed.
+pub fn without_wall_time(mut v: serde_json::Value) -> serde_json::Value {
+    fn strip(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(m) => {
+                m.remove("wall_seconds");
+                m.remove("ready_ms");
+                m.values_mut().for_each(strip);
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    strip(&mut v);
+    v
+}

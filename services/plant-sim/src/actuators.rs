@@ -11,7 +11,8 @@ use aerograsp_metrics::TransitionMonitor;
 use aerograsp_models::arm::{mass_properties, JointVector};
 use aerograsp_models::mixer::omega_from_omega_sq;
 use aerograsp_models::{Mixer, VehicleParams};
-use aerograsp_samples::{ActiveGenerations, MAX_SLOTS, ROTORS};
+use aerograsp_protocol::{ActiveGenerations, MAX_SLOTS};
+use aerograsp_samples::ROTORS;
 use anyhow::{anyhow, Result};
 use nalgebra::{Vector3, Vector4};
 

@@ -2,7 +2,7 @@
 //! deadlines and stops it cleanly; `aerograsp service KIND` is how it runs each built-in service
 //! as a child process of itself, so one `cargo run` builds everything.
 
-mod cmd;
+use aerograsp_supervisor::cli;
 
 use clap::{Parser, Subcommand};
 
@@ -14,7 +14,8 @@ use clap::{Parser, Subcommand};
     long_about = "Starts and supervises the aerograsp ensemble: plant simulator, state estimator, \
                   H-infinity position and attitude loops, each its own process talking over \
                   iceoryx2 shared memory. With no command, runs `aerograsp up` on the default \
-                  ensemble in real time until Ctrl-C."
+                  ensemble in real time until Ctrl-C.",
+    after_help = cli::EXIT_CODES
 )]
 struct Cli {
     #[command(subcommand)]
@@ -24,43 +25,43 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Start an ensemble, monitor it, and stop it on Ctrl-C or after --duration.
-    Up(cmd::up::UpArgs),
+    Up(cli::up::UpArgs),
     /// Run one built-in service (used by the supervisor to spawn its children).
     #[command(hide = true)]
-    Service(cmd::service::ServiceCmd),
+    Service(cli::service::ServiceCmd),
     /// Run an experiment: `wind-grasp` is the paper's comparison with and without AF.
-    Experiment(cmd::experiment::ExperimentArgs),
+    Experiment(cli::experiment::ExperimentArgs),
     /// Profile latency and jitter of every loop and hop in real time, beside a reference probe.
-    Profile(cmd::profile::ProfileArgs),
+    Profile(cli::profile::ProfileArgs),
     /// Run the reference probe (used by `aerograsp profile`).
     #[command(hide = true)]
-    Probe(cmd::service::ProbeCmd),
+    Probe(cli::service::ProbeCmd),
     /// Show a running ensemble: processes, generations, roles and their variants, deadline
     /// figures, restarts, swaps and fail-overs.
-    Status(cmd::control::StatusArgs),
+    Status(cli::status::StatusArgs),
     /// Hot-swap a role's controller in a running ensemble to another variant, without a bump:
     /// the new process starts beside the old one and takes over at one cycle boundary, or the
     /// swap is aborted and the old one keeps control (exit 1).
-    Swap(cmd::control::SwapArgs),
+    Swap(cli::swap::SwapArgs),
     /// List what iceoryx2 still holds for an ensemble prefix (nodes, services); --clean removes
     /// what dead processes left.
-    Resources(cmd::resources::ResourcesArgs),
+    Resources(cli::resources::ResourcesArgs),
 }
 
 fn main() {
     let cli = Cli::parse();
     let code = match cli
         .command
-        .unwrap_or(Command::Up(cmd::up::UpArgs::default()))
+        .unwrap_or(Command::Up(cli::up::UpArgs::default()))
     {
-        Command::Up(a) => cmd::up::run(a),
-        Command::Service(s) => cmd::service::run(s),
-        Command::Resources(r) => cmd::resources::run(r),
-        Command::Profile(p) => cmd::profile::run(p),
-        Command::Experiment(e) => cmd::experiment::run(e),
-        Command::Probe(p) => cmd::service::run_probe(p),
-        Command::Status(s) => cmd::control::status(s),
-        Command::Swap(s) => cmd::control::swap(s),
+        Command::Up(a) => cli::up::run(a),
+        Command::Service(s) => cli::service::run(s),
+        Command::Resources(r) => cli::resources::run(r),
+        Command::Profile(p) => cli::profile::run(p),
+        Command::Experiment(e) => cli::experiment::run(e),
+        Command::Probe(p) => cli::service::run_probe(p),
+        Command::Status(s) => cli::status::status(s),
+        Command::Swap(s) => cli::swap::swap(s),
     };
     std::process::exit(code);
 }

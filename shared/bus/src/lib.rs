@@ -6,6 +6,7 @@
 
 use std::time::Duration;
 
+use aerograsp_protocol::*;
 use aerograsp_samples::*;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener as IoxListener;

@@ -1,5 +1,6 @@
 //! The topic table: each payload type's service name and quality of service, defined once.
 
+use aerograsp_protocol::*;
 use aerograsp_samples::*;
 use iceoryx2::prelude::ZeroCopySend;
 

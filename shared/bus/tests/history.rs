@@ -2,7 +2,7 @@
 //! updates its connections (how processes started mid-run read the supervisor's go).
 
 use aerograsp_bus::Bus;
-use aerograsp_samples::{SupervisorCommand, RUN_STATE_GO};
+use aerograsp_protocol::{SupervisorCommand, RUN_STATE_GO};
 
 #[test]
 fn late_subscriber_gets_the_history_after_update_connections() {

@@ -1,33 +1,13 @@
 //! What a controller swap or fail-over did to the flight: actuator-command gaps at the plant and
 //! the position deviation in the seconds after it, against the hover error just before it.
 
-use serde::Serialize;
 
 /// How long after a transition its effect is measured, s.
 pub const AFTER_S: f64 = 2.0;
 /// The hover error before a transition: mean error vector over this long before it, s.
 pub const BEFORE_S: f64 = 0.5;
 
-/// One change of the generation in control of a process slot, as the plant saw it.
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct TransitionReport {
-    pub slot: u32,
-    pub from_generation: u32,
-    pub to_generation: u32,
-    /// Mission time the new generation's output took effect, s.
-    pub effective_s: f64,
-    /// Actuator periods with no valid command at the plant in [effective − BEFORE_S,
-    /// effective + AFTER_S].
-    pub missed_actuator_cycles: u64,
-    /// Longest time between two valid actuator commands in that window, ms.
-    pub max_command_gap_ms: f64,
-    /// max |e(t) − ē_before| over [effective, effective + AFTER_S], m.
-    pub max_position_deviation_m: f64,
-    /// |ē_before|, m.
-    pub hover_error_before_m: f64,
-    /// Whether the whole AFTER_S window was flown (false when the run ended before).
-    pub complete: bool,
-}
+pub use aerograsp_protocol::TransitionReport;
 
 #[derive(Debug, Clone)]
 struct Open {

@@ -6,6 +6,12 @@
 //! tick *in ensemble-file order* through the event `lockstep/go/<name>` and waits for its
 //! `lockstep/done` event (id = process index) before waking the next one. Each process therefore
 //! sees exactly the inputs its predecessors produced in the same tick.
+//!
+//! Every generation joins the clock at a tick fixed by the sim clock, never by how fast its
+//! process started: the initial ones (and standbys) at tick 0 (the go waits for all of them);
+//! a scheduled swap's new one at its join tick; any other started during the run (a restart, a
+//! replacement standby) at the tick the supervisor announces in the table (`joins`), chosen
+//! while the clock waits at a tick it knows (a swap's flip, a planned fault's hold).
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -15,6 +21,7 @@ use std::time::Duration;
 use aerograsp_bus::{Bus, Listener, Notifier, Publisher, Subscriber, WakeSet};
 use aerograsp_config::{Ensemble, Mode, ProcessConfig, Sched};
 use aerograsp_profiling::ProcessProfile;
+use aerograsp_protocol::*;
 use aerograsp_samples::*;
 use anyhow::{bail, Context, Result};
 
@@ -588,6 +595,19 @@ impl ServiceContext {
                 }
             }
             self.refresh_roster()?;
+            // Planned faults (`up --kill-at`): the supervisor acts while the clock waits here.
+            if let Some(k) = self.roster.and_then(|r| r.hold_at(now)) {
+                if !self.wait_swap(now, |r| r.holds_released > k)? {
+                    return Ok(LoopExit::Stopped);
+                }
+            }
+            // Generations announced to join at this tick (restarts, replacement standbys) join
+            // here however fast they started: the clock waits until they are members.
+            if self.roster.is_some_and(|r| r.join_due(now).is_some())
+                && !self.wait_swap(now, |r| r.join_due(now).is_none())?
+            {
+                return Ok(LoopExit::Stopped);
+            }
             let cycle = Cycle {
                 index: tick,
                 now_ns: now,
@@ -614,6 +634,13 @@ impl ServiceContext {
                     None => [1, 0, 0, 0],
                 };
                 for generation in members.into_iter().filter(|g| *g != 0) {
+                    // A member announced to join later is not woken before its tick.
+                    if self
+                        .roster
+                        .is_some_and(|r| !r.wakes(*slot, generation, now))
+                    {
+                        continue;
+                    }
                     let notifier = match go.entry((*slot, generation)) {
                         std::collections::btree_map::Entry::Occupied(o) => o.into_mut(),
                         std::collections::btree_map::Entry::Vacant(v) => {
@@ -655,8 +682,9 @@ impl ServiceContext {
         }
     }
 
-    /// Block at sim time `now` until the supervisor's table satisfies `ready`, heart-beating
-    /// `now` so that the supervisor sees where the clock stands. False on stop.
+    /// Block at sim time `now` until the supervisor's table satisfies `ready` (a scheduled
+    /// swap's join or flip, a planned fault, a generation joining), heart-beating `now` so that
+    /// the supervisor sees where the clock stands. False on stop.
     fn wait_swap(&mut self, now: u64, ready: impl Fn(&ActiveGenerations) -> bool) -> Result<bool> {
         let mut last = 0;
         loop {

@@ -32,11 +32,14 @@ pub trait HasHeader {
     fn header_mut(&mut self) -> &mut SampleHeader;
 }
 
+/// Implements [`HasHeader`] for payloads whose first field is `header` (used by the protocol
+/// crate too).
+#[macro_export]
 macro_rules! has_header {
     ($($t:ty),* $(,)?) => {$(
-        impl HasHeader for $t {
-            fn header(&self) -> &SampleHeader { &self.header }
-            fn header_mut(&mut self) -> &mut SampleHeader { &mut self.header }
+        impl $crate::HasHeader for $t {
+            fn header(&self) -> &$crate::SampleHeader { &self.header }
+            fn header_mut(&mut self) -> &mut $crate::SampleHeader { &mut self.header }
         }
     )*};
 }
@@ -235,124 +238,6 @@ pub struct DisturbanceEstimate {
     pub nu2_af_radps2: [f64; 3],
 }
 
-/// Life-cycle state reported in heartbeats.
-#[repr(u32)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ProcessState {
-    Starting = 0,
-    Ready = 1,
-    Running = 2,
-    /// plant-sim only: lockstep duration reached, the simulation is halted.
-    Finished = 3,
-    Stopped = 4,
-}
-
-impl ProcessState {
-    pub fn from_u32(v: u32) -> Option<Self> {
-        Some(match v {
-            0 => Self::Starting,
-            1 => Self::Ready,
-            2 => Self::Running,
-            3 => Self::Finished,
-            4 => Self::Stopped,
-            _ => return None,
-        })
-    }
-}
-
-/// Per-process deadline and health counters, published ~10 Hz and once more on exit.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("aerograsp::Heartbeat")]
-pub struct Heartbeat {
-    pub header: SampleHeader,
-    pub state: u32,
-    pub _pad: u32,
-    pub cycles: u64,
-    /// Cycles that started after their deadline (one period after the scheduled start).
-    pub deadline_misses: u64,
-    /// Cycles whose execution exceeded the budget.
-    pub overruns: u64,
-    /// Cycles that started two or more periods late.
-    pub slips: u64,
-    /// Cycles longer than 120 % of the period.
-    pub long_cycles: u64,
-    /// Input samples rejected (non-finite, out of range, stale, wrong generation).
-    pub rejected_samples: u64,
-    pub max_exec_ns: u64,
-    pub max_wake_latency_ns: u64,
-    /// Ensemble clock at the last cycle, ns.
-    pub clock_ns: u64,
-}
-
-/// Supervisor → ensemble: run state. `history_size(1)` so late joiners see it at once.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("aerograsp::SupervisorCommand")]
-pub struct SupervisorCommand {
-    pub header: SampleHeader,
-    /// 1: every process is ready, start (lockstep plant starts ticking). 2: stop.
-    pub run_state: u32,
-    pub _pad: u32,
-}
-
-pub const RUN_STATE_WAIT: u32 = 0;
-pub const RUN_STATE_GO: u32 = 1;
-pub const RUN_STATE_STOP: u32 = 2;
-
-/// Size of the active-generation table: one slot per `[[process]]` entry (its index).
-pub const MAX_SLOTS: usize = 16;
-/// Live generations of one slot the lockstep clock master wakes (active, standby, incoming).
-pub const MAX_MEMBERS: usize = 4;
-
-/// Supervisor → ensemble: which generation of each process slot consumers accept, and who is
-/// alive. `history_size(1)`: a process started during a swap reads it at once.
-///
-/// A flip is atomic at one cycle boundary: every consumer accepts `previous[s]` before
-/// `effective_ns[s]` and `active[s]` from then on, whenever it happened to read this sample.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("aerograsp::ActiveGenerations")]
-pub struct ActiveGenerations {
-    pub header: SampleHeader,
-    /// Bumped on every change.
-    pub revision: u64,
-    pub active: [u32; MAX_SLOTS],
-    pub previous: [u32; MAX_SLOTS],
-    /// Ensemble clock (CLOCK_MONOTONIC in real time, sim time in lockstep) of the flip.
-    pub effective_ns: [u64; MAX_SLOTS],
-    /// Live generations per slot, 0 = empty; in file order within a tick they are woken in
-    /// this order (lockstep).
-    pub members: [[u32; MAX_MEMBERS]; MAX_SLOTS],
-    /// Lockstep: scheduled swaps whose new process has joined (or was aborted), and those
-    /// settled (committed or aborted). The clock master waits on these at the swap's ticks.
-    pub swaps_joined: u32,
-    pub swaps_settled: u32,
-}
-
-impl ActiveGenerations {
-    /// The generation of `slot` consumers accept at `now_ns`.
-    pub fn accepted(&self, slot: usize, now_ns: u64) -> u32 {
-        if slot >= MAX_SLOTS {
-            return 0;
-        }
-        if now_ns >= self.effective_ns[slot] {
-            self.active[slot]
-        } else {
-            self.previous[slot]
-        }
-    }
-
-    /// Whether a sample with this header is to be used at `now_ns`.
-    pub fn accepts(&self, header: &SampleHeader, now_ns: u64) -> bool {
-        self.accepted(header.producer as usize, now_ns) == header.generation
-    }
-
-    pub fn is_member(&self, slot: usize, generation: u32) -> bool {
-        slot < MAX_SLOTS && generation != 0 && self.members[slot].contains(&generation)
-    }
-}
-
 /// A controller's state for the one that replaces it (bumpless transfer), published by the
 /// active generation of a role every cycle and tracked by its standby or successor.
 #[repr(C)]
@@ -375,61 +260,6 @@ pub struct ControllerHandover {
     pub _pad: u32,
 }
 
-/// CLI → supervisor request on the control channel (`<prefix>/control`, request-response);
-/// the reply is JSON text.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("aerograsp::ControlRequest")]
-pub struct ControlRequest {
-    /// CONTROL_STATUS or CONTROL_SWAP.
-    pub kind: u32,
-    pub role_len: u32,
-    pub role: [u8; 64],
-    pub variant_len: u32,
-    pub _pad: u32,
-    pub variant: [u8; 64],
-}
-
-pub const CONTROL_STATUS: u32 = 1;
-pub const CONTROL_SWAP: u32 = 2;
-
-impl Default for ControlRequest {
-    fn default() -> Self {
-        Self {
-            kind: 0,
-            role_len: 0,
-            role: [0; 64],
-            variant_len: 0,
-            _pad: 0,
-            variant: [0; 64],
-        }
-    }
-}
-
-impl ControlRequest {
-    /// A request; names longer than 64 bytes are refused.
-    pub fn new(kind: u32, role: &str, variant: &str) -> Option<Self> {
-        if role.len() > 64 || variant.len() > 64 {
-            return None;
-        }
-        let mut r = Self {
-            kind,
-            role_len: role.len() as u32,
-            variant_len: variant.len() as u32,
-            ..Default::default()
-        };
-        r.role[..role.len()].copy_from_slice(role.as_bytes());
-        r.variant[..variant.len()].copy_from_slice(variant.as_bytes());
-        Some(r)
-    }
-    pub fn role(&self) -> String {
-        String::from_utf8_lossy(&self.role[..(self.role_len as usize).min(64)]).into_owned()
-    }
-    pub fn variant(&self) -> String {
-        String::from_utf8_lossy(&self.variant[..(self.variant_len as usize).min(64)]).into_owned()
-    }
-}
-
 has_header!(
     SimClock,
     ImuSample,
@@ -439,13 +269,10 @@ has_header!(
     VehicleState,
     AttitudeSetpoint,
     RotorCommand,
-    Heartbeat,
-    SupervisorCommand,
     JointCommand,
     TargetPose,
     ArmStatus,
     DisturbanceEstimate,
-    ActiveGenerations,
     ControllerHandover,
 );
 
@@ -461,16 +288,12 @@ const _: () = {
     assert!(size_of::<VehicleState>() == 32 + 8 * 25);
     assert!(size_of::<AttitudeSetpoint>() == 32 + 8 * 13);
     assert!(size_of::<RotorCommand>() == 32 + 8 * 13 + 8);
-    assert!(size_of::<Heartbeat>() == 32 + 8 + 8 * 9);
-    assert!(size_of::<SupervisorCommand>() == 32 + 8);
     assert!(size_of::<JointCommand>() == 32 + 56 + 8);
     assert!(size_of::<TargetPose>() == 32 + 24 + 8);
     assert!(size_of::<ArmStatus>() == 32 + 24 + 8 + 8);
     assert!(size_of::<DisturbanceEstimate>() == 32 + 48);
-    assert!(size_of::<ActiveGenerations>() == 32 + 8 + 64 + 64 + 128 + 256 + 8);
     assert!(size_of::<ControllerHandover>() == 32 + 16 + 48 + 48 + 16);
     assert!(align_of::<ImuSample>() == 8);
-    assert!(align_of::<Heartbeat>() == 8);
 };
 
 /// Helpers for the quaternion layout used in samples.

@@ -9,10 +9,12 @@ use aerograsp_profiling::{build_report, table, write_plots, ProcessProfile};
 use anyhow::{Context, Result};
 use clap::Args;
 
-use super::service::parse_sched;
-use super::up::{probe_path, run_ensemble, Extra, UpArgs};
+use super::SchedArg;
+use crate::ensemble::probes::probe_path;
+use crate::ensemble::run::{run as run_ensemble, RunOptions};
 
 #[derive(Args, Debug)]
+#[command(after_help = super::EXIT_CODES)]
 pub struct ProfileArgs {
     /// Ensemble file (default: the embedded default ensemble).
     #[arg(long)]
@@ -25,14 +27,14 @@ pub struct ProfileArgs {
     pub out: PathBuf,
     /// Scheduling for every process and probe: fifo (SCHED_FIFO at each process's priority) or
     /// other. Default: what the ensemble file says.
-    #[arg(long, value_parser = parse_sched)]
-    pub rt: Option<Sched>,
+    #[arg(long, value_enum)]
+    pub rt: Option<SchedArg>,
     /// Run without the per-cycle histograms (probes and deadline counters only), to show that
     /// profiling does not disturb what it measures.
     #[arg(long)]
     pub no_histograms: bool,
     /// iceoryx2 name prefix (default: the ensemble's name).
-    #[arg(long)]
+    #[arg(long, visible_alias = "ensemble")]
     pub prefix: Option<String>,
     #[arg(long)]
     pub seed: Option<u64>,
@@ -60,28 +62,24 @@ fn profile(a: ProfileArgs) -> Result<i32> {
     eprintln!(
         "aerograsp profile: {} s in real time{}, probes beside it; output in {}",
         a.duration,
-        a.rt.map(|s| format!(" ({})", s.as_str()))
+        a.rt.map(|s| format!(" ({})", Sched::from(s).as_str()))
             .unwrap_or_default(),
         a.out.display()
     );
-    let outcome = run_ensemble(
-        UpArgs {
-            config: a.config.clone(),
-            mode: Some(aerograsp_config::Mode::Realtime),
-            duration: Some(a.duration),
-            seed: a.seed,
-            summary: Some(summary_path),
-            prefix: a.prefix.clone(),
-            run_dir: None,
-            quiet: a.quiet,
-            kill_at: Vec::new(),
-        },
-        &Extra {
-            profile: !a.no_histograms,
-            sched: a.rt,
-            probes: true,
-        },
-    )?;
+    let rt: Option<Sched> = a.rt.map(Into::into);
+    let outcome = run_ensemble(RunOptions {
+        config: a.config.clone(),
+        mode: Some(aerograsp_config::Mode::Realtime),
+        duration: Some(a.duration),
+        seed: a.seed,
+        summary: Some(summary_path),
+        prefix: a.prefix.clone(),
+        quiet: a.quiet,
+        profile: !a.no_histograms,
+        sched: rt,
+        probes: true,
+        ..Default::default()
+    })?;
     let (Some(ens), Some(run_dir), Some(summary)) =
         (outcome.ensemble, outcome.run_dir, outcome.summary)
     else {

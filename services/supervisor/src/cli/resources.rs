@@ -5,7 +5,7 @@ use clap::Args;
 #[derive(Args, Debug)]
 pub struct ResourcesArgs {
     /// The ensemble prefix (the ensemble name unless `up --prefix` set another).
-    #[arg(long)]
+    #[arg(long, visible_alias = "ensemble")]
     pub prefix: String,
     /// Remove what dead nodes of this ensemble left behind.
     #[arg(long)]

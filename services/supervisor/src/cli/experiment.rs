@@ -12,7 +12,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use serde_json::Value;
 
-use super::up::{run_ensemble, Extra, UpArgs};
+use crate::ensemble::run::{run as run_ensemble, RunOptions};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum AfChoice {
@@ -21,10 +21,19 @@ pub enum AfChoice {
     Both,
 }
 
+/// The experiments there are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ExperimentName {
+    /// The paper's comparison with and without AF in gusty fan wind (Figures 7-11).
+    WindGrasp,
+}
+
 #[derive(Args, Debug)]
+#[command(after_help = super::EXIT_CODES)]
 pub struct ExperimentArgs {
-    /// The experiment: `wind-grasp` (the paper's Figures 7-11).
-    pub name: String,
+    /// The experiment to run.
+    #[arg(value_enum)]
+    pub name: ExperimentName,
     /// Which arm(s) of the comparison to fly.
     #[arg(long, value_enum, default_value = "both")]
     pub af: AfChoice,
@@ -43,20 +52,13 @@ pub struct ExperimentArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// iceoryx2 prefix stem (each arm adds -af-on / -af-off).
-    #[arg(long)]
+    #[arg(long, visible_alias = "ensemble")]
     pub prefix: Option<String>,
     #[arg(long)]
     pub quiet: bool,
 }
 
 pub fn run(a: ExperimentArgs) -> i32 {
-    if a.name != "wind-grasp" {
-        eprintln!(
-            "error: unknown experiment {:?}; available: wind-grasp",
-            a.name
-        );
-        return 2;
-    }
     match experiment(a) {
         Ok(code) => code,
         Err(e) => {
@@ -160,20 +162,17 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
                 .unwrap_or_else(|| ens.ensemble.name.clone())
         );
         let run_dir = dir.join("run");
-        let outcome = run_ensemble(
-            UpArgs {
-                config: Some(cfg_path.clone()),
-                mode: Some(Mode::Lockstep),
-                duration: Some(a.duration),
-                seed: Some(a.seed),
-                summary: Some(dir.join("flight-summary.json")),
-                prefix: Some(prefix),
-                run_dir: Some(run_dir.clone()),
-                quiet: a.quiet,
-                kill_at: Vec::new(),
-            },
-            &Extra::default(),
-        )?;
+        let outcome = run_ensemble(RunOptions {
+            config: Some(cfg_path.clone()),
+            mode: Some(Mode::Lockstep),
+            duration: Some(a.duration),
+            seed: Some(a.seed),
+            summary: Some(dir.join("flight-summary.json")),
+            prefix: Some(prefix),
+            run_dir: Some(run_dir.clone()),
+            quiet: a.quiet,
+            ..Default::default()
+        })?;
         if outcome.code != 0 {
             bail!(
                 "the AF-{} flight failed (exit {})",

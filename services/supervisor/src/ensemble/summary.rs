@@ -4,7 +4,7 @@ use std::path::Path;
 
 use aerograsp_config::{Ensemble, Mode};
 use aerograsp_runtime::FinalStats;
-use aerograsp_samples::Heartbeat;
+use aerograsp_protocol::{FailoverRecord, Heartbeat, SwapRecord};
 use anyhow::{Context, Result};
 use serde_json::{json, Map, Value};
 
@@ -24,8 +24,16 @@ pub struct ProcessRecord {
 /// The run's swaps and fail-overs.
 #[derive(Default)]
 pub struct Changes<'a> {
-    pub swaps: &'a [Value],
-    pub failovers: &'a [Value],
+    pub swaps: &'a [SwapRecord],
+    pub failovers: &'a [FailoverRecord],
+}
+
+/// The counters a generation wrote on exit (deterministic in lockstep), if it exited cleanly.
+fn final_stats(run_dir: &Path, p: &ProcessRecord) -> Option<FinalStats> {
+    let path = aerograsp_runtime::service::stats_path(run_dir, &p.name, p.generation);
+    std::fs::read_to_string(&path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
 }
 
 /// Build `{"mode","seed","sim_seconds","wall_seconds","processes",...,"hover","estimation_error",
@@ -46,12 +54,17 @@ pub fn build(
     let mut processes = Map::new();
     let mut generations: std::collections::BTreeMap<String, Vec<Value>> = Default::default();
     for p in procs {
+        // The exit counters where written: the last heartbeat may be up to 100 ms old, and
+        // which one the supervisor read last depends on timing.
+        let cycles = final_stats(run_dir, p)
+            .map(|f| f.cycles)
+            .or(p.last.map(|h| h.cycles));
         generations.entry(p.name.clone()).or_default().push(json!({
             "generation": p.generation,
             "part": p.part,
             "variant": p.variant,
             "exit": p.exit,
-            "cycles": p.last.map(|h| h.cycles),
+            "cycles": cycles,
         }));
     }
     // Per name: the generation in control at the end, else the newest.
@@ -68,11 +81,8 @@ pub fn build(
     let mut ordered: Vec<&ProcessRecord> = chosen.into_values().collect();
     ordered.sort_by_key(|p| p.slot);
     for p in ordered {
-        let path = aerograsp_runtime::service::stats_path(run_dir, &p.name, p.generation);
         // The counters file is written on a clean exit; fall back to the last heartbeat.
-        let fin: Option<FinalStats> = std::fs::read_to_string(&path)
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok());
+        let fin = final_stats(run_dir, p);
         let cfg = ens.process(&p.name).map(|(_, c)| c);
         let mut entry = match (&fin, &p.last) {
             (Some(f), _) => json!({

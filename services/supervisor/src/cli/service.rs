@@ -2,13 +2,15 @@
 
 use std::path::PathBuf;
 
-use aerograsp_config::{Mode, Sched, ServiceKind};
+use aerograsp_config::ServiceKind;
 use aerograsp_runtime::ServiceArgs;
 use clap::Args;
 
+use super::{ModeArg, SchedArg};
+
 #[derive(Args, Debug)]
 pub struct ServiceCmd {
-    /// plant-sim, state-estimator, attitude-ctl or position-ctl
+    /// plant-sim, state-estimator, attitude-ctl, position-ctl, wind-observer or arm-ctl
     pub kind: String,
     #[arg(long)]
     pub config: PathBuf,
@@ -16,8 +18,8 @@ pub struct ServiceCmd {
     pub process: String,
     #[arg(long)]
     pub prefix: String,
-    #[arg(long, value_parser = parse_mode)]
-    pub mode: Mode,
+    #[arg(long, value_enum)]
+    pub mode: ModeArg,
     #[arg(long)]
     pub seed: u64,
     #[arg(long)]
@@ -28,8 +30,8 @@ pub struct ServiceCmd {
     pub run_dir: PathBuf,
     #[arg(long)]
     pub profile: bool,
-    #[arg(long, value_parser = parse_sched)]
-    pub sched: Option<Sched>,
+    #[arg(long, value_enum)]
+    pub sched: Option<SchedArg>,
     /// Run as this `[[variant]]` of the process's role.
     #[arg(long)]
     pub variant: Option<String>,
@@ -40,8 +42,8 @@ pub struct ServiceCmd {
 pub struct ProbeCmd {
     #[arg(long)]
     pub rate_hz: f64,
-    #[arg(long, value_parser = parse_sched, default_value = "other")]
-    pub sched: Sched,
+    #[arg(long, value_enum, default_value = "other")]
+    pub sched: SchedArg,
     #[arg(long, default_value_t = 50)]
     pub priority: i32,
     #[arg(long = "cpu")]
@@ -57,10 +59,6 @@ pub struct ProbeCmd {
     pub prefix: Option<String>,
 }
 
-pub fn parse_sched(s: &str) -> Result<Sched, String> {
-    Sched::parse(s).ok_or_else(|| format!("{s:?}: expected fifo or other"))
-}
-
 pub fn run_probe(c: ProbeCmd) -> i32 {
     if !(c.rate_hz.is_finite() && c.rate_hz > 0.0) {
         eprintln!("error: --rate-hz must be positive");
@@ -68,7 +66,7 @@ pub fn run_probe(c: ProbeCmd) -> i32 {
     }
     let args = aerograsp_runtime::probe::ProbeArgs {
         rate_hz: c.rate_hz,
-        sched: c.sched,
+        sched: c.sched.into(),
         priority: c.priority,
         cpus: c.cpus,
         lock_memory: c.lock_memory,
@@ -84,14 +82,6 @@ pub fn run_probe(c: ProbeCmd) -> i32 {
     }
 }
 
-pub fn parse_mode(s: &str) -> Result<Mode, String> {
-    match s {
-        "realtime" => Ok(Mode::Realtime),
-        "lockstep" => Ok(Mode::Lockstep),
-        _ => Err(format!("{s:?}: expected realtime or lockstep")),
-    }
-}
-
 pub fn run(c: ServiceCmd) -> i32 {
     let Some(kind) = ServiceKind::parse(&c.kind) else {
         eprintln!("error: unknown service {:?}", c.kind);
@@ -102,13 +92,13 @@ pub fn run(c: ServiceCmd) -> i32 {
         config: c.config,
         process: c.process,
         prefix: c.prefix,
-        mode: c.mode,
+        mode: c.mode.into(),
         seed: c.seed,
         duration_s: c.duration,
         generation: c.generation,
         run_dir: c.run_dir,
         profile: c.profile,
-        sched: c.sched,
+        sched: c.sched.map(Into::into),
         variant: c.variant,
     };
     let result = match kind {

@@ -1,0 +1,54 @@
+//! The CLI's side of the supervisor's control channel (iceoryx2 request-response
+//! `<prefix>/control`): find the ensemble, send a request, read the typed reply.
+
+use std::time::Duration;
+
+use aerograsp_bus::{Bus, ControlClient};
+use aerograsp_protocol::{ControlReply, ControlRequest};
+
+/// Find the ensemble to talk to: the one named, or the only one running.
+pub fn pick_ensemble(named: Option<&str>) -> Result<String, String> {
+    let running = aerograsp_bus::running_ensembles().map_err(|e| e.to_string())?;
+    match named {
+        Some(n) if running.iter().any(|r| r == n) => Ok(n.to_string()),
+        Some(n) => Err(format!(
+            "no running ensemble {n:?}{}",
+            if running.is_empty() {
+                String::new()
+            } else {
+                format!(" (running: {})", running.join(", "))
+            }
+        )),
+        None => match running.len() {
+            0 => Err("no ensemble is running (start one with `aerograsp up`)".into()),
+            1 => Ok(running[0].clone()),
+            _ => Err(format!(
+                "{} ensembles are running ({}); pick one with --prefix NAME",
+                running.len(),
+                running.join(", ")
+            )),
+        },
+    }
+}
+
+pub fn call(
+    ensemble: Option<&str>,
+    req: ControlRequest,
+    timeout: Duration,
+) -> Result<ControlReply, String> {
+    let prefix = pick_ensemble(ensemble)?;
+    let bus = Bus::new(&prefix, &format!("cli-{}", std::process::id()), u32::MAX, 0)
+        .map_err(|e| e.to_string())?;
+    let client = ControlClient::new(&bus).map_err(|e| e.to_string())?;
+    let reply = client
+        .call(req, timeout)
+        .map_err(|e| e.to_string())?
+        .ok_or_else(|| {
+            format!(
+                "no answer from the supervisor of {prefix:?} within {:.0} s",
+                timeout.as_secs_f64()
+            )
+        })?;
+    ControlReply::from_json(&reply).map_err(|e| format!("unreadable reply: {e}"))
+}
+

@@ -1,0 +1,114 @@
+//! `aerograsp status`: a running ensemble's processes, generations, roles and their variants,
+//! deadline figures, restarts, swaps and fail-overs (`--json`: the status report).
+
+use std::time::Duration;
+
+use aerograsp_protocol::{ControlReply, ControlRequest, CONTROL_STATUS};
+use clap::Args;
+use serde_json::Value;
+
+use super::control_client::call;
+
+#[derive(Args, Debug)]
+pub struct StatusArgs {
+    /// Print the status as JSON (`{"processes":[...],"roles":{...},"swaps":[...],...}`).
+    #[arg(long)]
+    pub json: bool,
+    /// The ensemble's iceoryx2 prefix; needed when several ensembles run.
+    #[arg(long, visible_alias = "ensemble")]
+    pub prefix: Option<String>,
+}
+
+pub fn status(a: StatusArgs) -> i32 {
+    let req = ControlRequest::new(CONTROL_STATUS, "", "").expect("empty names fit");
+    let s = match call(a.prefix.as_deref(), req, Duration::from_secs(5)) {
+        Ok(ControlReply::Status(s)) => serde_json::to_value(&s).unwrap_or_default(),
+        Ok(other) => {
+            eprintln!("error: unexpected reply {}", other.to_json());
+            return 1;
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            return 1;
+        }
+    };
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&s).unwrap_or_default());
+        return 0;
+    }
+    println!(
+        "ensemble {} (prefix {}, {}), mission time {:.1} s",
+        s["ensemble"].as_str().unwrap_or("?"),
+        s["prefix"].as_str().unwrap_or("?"),
+        s["mode"].as_str().unwrap_or("?"),
+        s["mission_time_s"].as_f64().unwrap_or(0.0)
+    );
+    println!(
+        "  {:<16} {:<9} {:>4} {:>8} {:<9} {:<12} {:>7} {:>10} {:>7} {:>8} {:>9}",
+        "process",
+        "role",
+        "gen",
+        "pid",
+        "state",
+        "variant",
+        "rate",
+        "cycles",
+        "misses",
+        "overruns",
+        "restarts"
+    );
+    // JSON values do not pad: format each as text first.
+    let text = |v: &Value| match v {
+        Value::String(s) => s.clone(),
+        Value::Null => "-".into(),
+        other => other.to_string(),
+    };
+    for p in s["processes"].as_array().into_iter().flatten() {
+        println!(
+            "  {:<16} {:<9} {:>4} {:>8} {:<9} {:<12} {:>7} {:>10} {:>7} {:>8} {:>9}",
+            text(&p["name"]),
+            text(&p["role"]),
+            text(&p["generation"]),
+            text(&p["pid"]),
+            text(&p["state"]),
+            text(&p["variant"]),
+            text(&p["rate_hz"]),
+            text(&p["cycles"]),
+            text(&p["deadline_misses"]),
+            text(&p["overruns"]),
+            text(&p["restarts"]),
+        );
+    }
+    if let Some(roles) = s["roles"].as_object() {
+        for (role, r) in roles {
+            let variants: Vec<&str> = r["variants"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter_map(|v| v.as_str())
+                .collect();
+            println!(
+                "  role {role:<9} active {} (generation {}), standby {}, variants: {}",
+                r["active"].as_str().unwrap_or("none"),
+                r["active_generation"],
+                r["standby"],
+                variants.join(", ")
+            );
+        }
+    }
+    for (key, label) in [("swaps", "swap"), ("failovers", "fail-over")] {
+        for r in s[key].as_array().into_iter().flatten() {
+            println!(
+                "  {label} {} g{} → g{}: {} at {} s ({})",
+                r["role"].as_str().unwrap_or("?"),
+                r["from_generation"],
+                r["to_generation"],
+                r["result"].as_str().unwrap_or("committed"),
+                r["committed_s"],
+                r["reason"].as_str().or(r["cause"].as_str()).unwrap_or("ok")
+            );
+        }
+    }
+    0
+}
+

@@ -1,0 +1,80 @@
+//! `aerograsp up`: start an ensemble, wait until every process is ready, monitor deadlines and
+//! deaths, and stop everything cleanly on Ctrl-C or at the end of `--duration`.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use super::{ModeArg, EXIT_CODES};
+use crate::ensemble::run::{run as run_ensemble, RunOptions};
+
+#[derive(Args, Debug, Default)]
+#[command(after_help = EXIT_CODES)]
+pub struct UpArgs {
+    /// Ensemble file (TOML). Default: the embedded default ensemble (deploy/default.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Clock: realtime (CLOCK_MONOTONIC) or lockstep (sim clock, deterministic, fast).
+    /// Default: the file's.
+    #[arg(long, value_enum)]
+    pub mode: Option<ModeArg>,
+    /// Seconds to run (sim seconds in lockstep). Default: the file's; 0 = until Ctrl-C.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Seed of every random source (sensor noise, wind).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Write the run's summary (JSON) here.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// iceoryx2 name prefix of this ensemble (default: the ensemble's name). Two ensembles with
+    /// different prefixes never meet.
+    #[arg(long, visible_alias = "ensemble")]
+    pub prefix: Option<String>,
+    /// Directory for the run's files (stats, evaluation). Default: $TMPDIR/aerograsp/PREFIX.
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// No live status line.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Fault injection for fail-over tests: `SECONDS:PROCESS` sends SIGKILL to the process in
+    /// control of that `[[process]]` at that mission time (sim time in lockstep, where the
+    /// clock waits at that tick until the fault is handled). Repeatable.
+    #[arg(long = "kill-at", value_parser = parse_kill_at, hide = true)]
+    pub kill_at: Vec<(f64, String)>,
+}
+
+fn parse_kill_at(s: &str) -> Result<(f64, String), String> {
+    let (t, name) = s
+        .split_once(':')
+        .ok_or_else(|| format!("{s:?}: expected SECONDS:PROCESS"))?;
+    let t: f64 = t
+        .parse()
+        .map_err(|_| format!("{t:?}: not a number of seconds"))?;
+    if !(t.is_finite() && t >= 0.0) || name.is_empty() {
+        return Err(format!("{s:?}: expected SECONDS:PROCESS with SECONDS >= 0"));
+    }
+    Ok((t, name.to_string()))
+}
+
+pub fn run(a: UpArgs) -> i32 {
+    let opts = RunOptions {
+        config: a.config,
+        mode: a.mode.map(Into::into),
+        duration: a.duration,
+        seed: a.seed,
+        summary: a.summary,
+        prefix: a.prefix,
+        run_dir: a.run_dir,
+        quiet: a.quiet,
+        kill_at: a.kill_at,
+        ..Default::default()
+    };
+    match run_ensemble(opts) {
+        Ok(o) => o.code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            1
+        }
+    }
+}

@@ -1,0 +1,303 @@
+//! The processes of an ensemble: what the supervisor knows of each spawned generation
+//! ([`Member`]), the [`Children`] it acts on (spawn, kill), and the real implementation
+//! ([`Processes`]): `fork`/`exec` of `aerograsp service KIND` or a variant's own command, pidfds
+//! so that a death wakes the supervisor at once, reaping, and the stop sequence.
+
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use aerograsp_bus::Publisher;
+use aerograsp_config::Ensemble;
+use aerograsp_protocol::{Heartbeat, SupervisorCommand, RUN_STATE_STOP};
+use aerograsp_runtime::{monotonic_ns, ServiceArgs};
+
+/// What one spawned process is to its slot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Part {
+    /// Its output is the one consumers use.
+    Active,
+    /// Tracks the active one; takes over when it dies.
+    Standby,
+    /// A swap's new generation, not yet in control.
+    Incoming,
+    /// Swapped out (or an aborted incoming one): stopping, its exit is expected.
+    Retiring,
+    /// Gone.
+    Exited,
+}
+
+impl Part {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Part::Active => "active",
+            Part::Standby => "standby",
+            Part::Incoming => "incoming",
+            Part::Retiring => "retiring",
+            Part::Exited => "exited",
+        }
+    }
+}
+
+/// How a process ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Exit {
+    Code(i32),
+    Signal(i32),
+    Unknown,
+}
+
+impl Exit {
+    pub fn success(&self) -> bool {
+        *self == Exit::Code(0)
+    }
+}
+
+impl From<ExitStatus> for Exit {
+    fn from(s: ExitStatus) -> Self {
+        use std::os::unix::process::ExitStatusExt;
+        match (s.code(), s.signal()) {
+            (Some(c), _) => Exit::Code(c),
+            (None, Some(sig)) => Exit::Signal(sig),
+            _ => Exit::Unknown,
+        }
+    }
+}
+
+impl std::fmt::Display for Exit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Exit::Code(c) => write!(f, "exit code {c}"),
+            Exit::Signal(s) => write!(f, "killed by signal {s}"),
+            Exit::Unknown => write!(f, "unknown status"),
+        }
+    }
+}
+
+/// `exit code N` / `killed by signal N`.
+pub fn describe_exit(s: ExitStatus) -> String {
+    Exit::from(s).to_string()
+}
+
+/// What the supervisor knows of one generation of one slot.
+#[derive(Debug, Clone)]
+pub struct Member {
+    pub slot: usize,
+    pub name: String,
+    pub generation: u32,
+    pub variant: Option<String>,
+    pub part: Part,
+    pub pid: u32,
+    pub alive: bool,
+    pub exit: Option<Exit>,
+    pub ready: bool,
+    pub last: Option<Heartbeat>,
+    /// Wall clock (CLOCK_MONOTONIC) of the spawn.
+    pub spawned_ns: u64,
+    /// When it was told to go (retired or aborted), to kill it if it lingers.
+    pub stop_sent_ns: Option<u64>,
+    /// Listed among its slot's members in the table (only once ready: in lockstep the clock
+    /// master waits for every member, so one that cannot answer yet must not be listed).
+    pub in_table: bool,
+    /// Why the supervisor killed it (deadline policy, planned fault), for the records.
+    pub kill_reason: Option<String>,
+}
+
+impl Member {
+    pub fn alive(&self) -> bool {
+        self.alive
+    }
+
+    /// Its name with its part, for messages.
+    pub fn label(&self) -> String {
+        match self.part {
+            Part::Standby => format!("{} (standby)", self.name),
+            _ => self.name.clone(),
+        }
+    }
+}
+
+/// A process could not be started.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot start {name} (generation {generation}): {source}")]
+pub struct SpawnError {
+    pub name: String,
+    pub generation: u32,
+    #[source]
+    pub source: std::io::Error,
+}
+
+/// What the supervisor's decisions act on. The real one is [`Processes`]; unit tests use a
+/// fake that records the calls.
+pub trait Children {
+    /// Start generation `generation` of slot `slot`, running `variant` (None: the file's).
+    /// Returns its pid.
+    fn spawn(
+        &mut self,
+        slot: usize,
+        generation: u32,
+        variant: Option<&str>,
+    ) -> Result<u32, SpawnError>;
+    /// SIGKILL, as `kill -9` would.
+    fn kill(&mut self, slot: usize, generation: u32);
+}
+
+struct Running {
+    slot: usize,
+    generation: u32,
+    child: Child,
+    pidfd: Option<OwnedFd>,
+}
+
+/// The ensemble's real child processes.
+pub struct Processes {
+    ens: Ensemble,
+    exe: PathBuf,
+    base_args: ServiceArgs,
+    running: Vec<Running>,
+}
+
+impl Processes {
+    pub fn new(ens: Ensemble, exe: PathBuf, base_args: ServiceArgs) -> Self {
+        Self {
+            ens,
+            exe,
+            base_args,
+            running: Vec::new(),
+        }
+    }
+
+    /// Sleep up to `timeout`, waking as soon as any child exits.
+    pub fn wait(&self, timeout: Duration) {
+        let mut fds: Vec<libc::pollfd> = self
+            .running
+            .iter()
+            .filter_map(|r| r.pidfd.as_ref())
+            .map(|fd| libc::pollfd {
+                fd: fd.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            })
+            .collect();
+        if fds.is_empty() {
+            std::thread::sleep(timeout);
+            return;
+        }
+        // SAFETY: poll on fds we own, for at most `timeout`.
+        unsafe {
+            libc::poll(
+                fds.as_mut_ptr(),
+                fds.len() as libc::nfds_t,
+                timeout.as_millis() as i32,
+            );
+        }
+    }
+
+    /// Children that exited since the last call: (slot, generation, how).
+    pub fn reap(&mut self) -> Vec<(usize, u32, Exit)> {
+        let mut exits = Vec::new();
+        self.running.retain_mut(|r| match r.child.try_wait() {
+            Ok(Some(status)) => {
+                exits.push((r.slot, r.generation, Exit::from(status)));
+                false
+            }
+            _ => true,
+        });
+        exits
+    }
+
+    /// Stop command, SIGTERM, wait up to `timeout_s`, SIGKILL what is left. Returns every
+    /// exit, with whether it had to be killed.
+    pub fn stop_all(
+        &mut self,
+        command: &mut Publisher<SupervisorCommand>,
+        timeout_s: f64,
+    ) -> Vec<(usize, u32, Exit, bool)> {
+        let t = monotonic_ns();
+        let stop = SupervisorCommand {
+            run_state: RUN_STATE_STOP,
+            ..Default::default()
+        };
+        let _ = command.publish(stop, t, t);
+        for r in &self.running {
+            // SAFETY: SIGTERM to our own child.
+            unsafe {
+                libc::kill(r.child.id() as i32, libc::SIGTERM);
+            }
+        }
+        let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
+        let mut exits: Vec<(usize, u32, Exit, bool)> = Vec::new();
+        while !self.running.is_empty() && Instant::now() <= deadline {
+            exits.extend(self.reap().into_iter().map(|(s, g, e)| (s, g, e, false)));
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        for mut r in self.running.drain(..) {
+            let _ = r.child.kill();
+            let exit = r.child.wait().map(Exit::from).unwrap_or(Exit::Unknown);
+            exits.push((r.slot, r.generation, exit, true));
+        }
+        exits
+    }
+}
+
+impl Children for Processes {
+    fn spawn(
+        &mut self,
+        slot: usize,
+        generation: u32,
+        variant: Option<&str>,
+    ) -> Result<u32, SpawnError> {
+        let p = &self.ens.processes[slot];
+        let command: Vec<String> = match (variant, &p.role) {
+            (Some(v), Some(role)) => self
+                .ens
+                .variant(role, v)
+                .map(|v| v.command.clone())
+                .filter(|c| !c.is_empty())
+                .unwrap_or_else(|| p.command.clone()),
+            _ => p.command.clone(),
+        };
+        let mut args = self.base_args.clone();
+        args.process = p.name.clone();
+        args.generation = generation;
+        args.variant = variant.map(str::to_string);
+        let mut cmd = if command.is_empty() {
+            let mut c = Command::new(&self.exe);
+            c.arg("service").arg(p.service.as_str());
+            c
+        } else {
+            let mut c = Command::new(&command[0]);
+            c.args(&command[1..]);
+            c
+        };
+        cmd.args(args.to_args()).stdin(Stdio::null());
+        let child = cmd.spawn().map_err(|source| SpawnError {
+            name: p.name.clone(),
+            generation,
+            source,
+        })?;
+        let pid = child.id();
+        // A pidfd becomes readable the moment the child exits: deaths wake the loop at once.
+        // SAFETY: pidfd_open on our own child's pid; the fd is owned from here on.
+        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid as libc::c_int, 0) };
+        let pidfd = (fd >= 0).then(|| unsafe { OwnedFd::from_raw_fd(fd as i32) });
+        self.running.push(Running {
+            slot,
+            generation,
+            child,
+            pidfd,
+        });
+        Ok(pid)
+    }
+
+    fn kill(&mut self, slot: usize, generation: u32) {
+        if let Some(r) = self
+            .running
+            .iter_mut()
+            .find(|r| r.slot == slot && r.generation == generation)
+        {
+            let _ = r.child.kill();
+        }
+    }
+}

@@ -1,0 +1,28 @@
+//! Running an ensemble, in rooms:
+//!
+//! - [`run`]: one run from file to summary (`RunOptions`), the loop feeding the supervisor;
+//! - [`members`]: spawned processes (`Member`, `Part`), the `Children` trait and the real
+//!   `Processes` (spawn, pidfd wait, reap, stop);
+//! - [`table`]: the active-generation table and how generations are numbered;
+//! - [`supervisor`]: the state and the pass that moves it on, with [`swap`] (hot swap) and
+//!   [`recovery`] (fail-over, restart back-off, deadline policy, planned faults) as its rooms,
+//!   all taking explicit times and returning [`events::Event`]s instead of printing;
+//! - [`control_server`]: the control channel's server side;
+//! - [`probes`]: reference probes for `profile`;
+//! - [`summary`]: the run's summary JSON and table.
+
+pub mod control_server;
+pub mod events;
+pub mod members;
+pub mod probes;
+pub mod recovery;
+pub mod run;
+pub mod summary;
+pub mod supervisor;
+pub mod swap;
+pub mod table;
+
+#[cfg(test)]
+pub(crate) mod testing;
+#[cfg(test)]
+mod tests;

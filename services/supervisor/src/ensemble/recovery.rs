@@ -1,0 +1,449 @@
+//! When a process fails: fail-over to a standby, restarts with capped exponential back-off
+//! within a restart window, the deadline policy (`on_miss = "fail-over"`), retired processes
+//! that linger, and planned faults (`up --kill-at`). Times are explicit: the ensemble clock
+//! (sim time in lockstep, so restarts there are deterministic) and the wall clock.
+
+use aerograsp_config::{Mode, OnMiss, ProcessConfig, RestartPolicy};
+use aerograsp_protocol::{FailoverRecord, FlightEffect};
+
+use super::events::Event;
+use super::members::{Children, Exit, Part};
+use super::supervisor::Supervisor;
+
+/// What the restart policy says after an exit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RestartPlan {
+    /// The policy does not restart after this exit.
+    NotWanted,
+    /// `max_restarts` within the window reached.
+    Exhausted,
+    /// Restart after this long (ns).
+    After(u64),
+}
+
+/// A slot's restart policy and the restarts within its window.
+#[derive(Debug, Clone)]
+pub struct Backoff {
+    policy: RestartPolicy,
+    max_restarts: u32,
+    delay_s: f64,
+    delay_max_s: f64,
+    window_ns: u64,
+    /// Ensemble-clock instants of the restarts still inside the window.
+    history: Vec<u64>,
+}
+
+impl Backoff {
+    pub fn new(p: &ProcessConfig) -> Self {
+        Self {
+            policy: p.restart,
+            max_restarts: p.max_restarts,
+            delay_s: p.restart_delay_s,
+            delay_max_s: p.restart_delay_max_s,
+            window_ns: (p.restart_window_s * 1e9) as u64,
+            history: Vec::new(),
+        }
+    }
+
+    /// After an exit at `now_ns`: restart or not, and after how long — `restart_delay_s`
+    /// doubling with each restart inside the window, capped at `restart_delay_max_s`.
+    pub fn plan(&mut self, exit_success: bool, now_ns: u64) -> RestartPlan {
+        let wanted = match self.policy {
+            RestartPolicy::Never => false,
+            RestartPolicy::OnFailure => !exit_success,
+            RestartPolicy::Always => true,
+        };
+        if !wanted {
+            return RestartPlan::NotWanted;
+        }
+        let window = self.window_ns;
+        self.history.retain(|t| now_ns.saturating_sub(*t) < window);
+        if self.history.len() as u32 >= self.max_restarts {
+            return RestartPlan::Exhausted;
+        }
+        let delay =
+            (self.delay_s * 2f64.powi(self.history.len() as i32)).min(self.delay_max_s);
+        RestartPlan::After((delay * 1e9).round() as u64)
+    }
+
+    /// A restart happened at `at_ns`.
+    pub fn record(&mut self, at_ns: u64) {
+        self.history.push(at_ns);
+    }
+
+    /// Restarts inside the window (as of the last plan).
+    pub fn restarts(&self) -> usize {
+        self.history.len()
+    }
+}
+
+/// `on_miss = "fail-over"`: the active generation's misses at the start of the current
+/// one-second window (wall clock).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MissWindow {
+    pub start_ns: u64,
+    pub generation: u32,
+    pub misses_at_start: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum FaultState {
+    Pending,
+    /// SIGKILL sent; the hold is released once its exit was handled.
+    Killed { slot: usize, generation: u32 },
+    Done,
+}
+
+/// A planned fault (`up --kill-at SECONDS:PROCESS`).
+#[derive(Debug, Clone)]
+pub struct PlannedFault {
+    pub at_s: f64,
+    pub process: String,
+    /// Lockstep: the tick the clock waits at while the fault is carried out.
+    pub hold_ns: Option<u64>,
+    pub(crate) hold_index: Option<u32>,
+    pub(crate) state: FaultState,
+}
+
+impl PlannedFault {
+    /// The faults in time order; in lockstep each gets a hold on the physics grid.
+    pub fn plan(kill_plan: &[(f64, String)], mode: Mode, physics_dt_ns: u64) -> Vec<Self> {
+        let mut plan: Vec<(f64, String)> = kill_plan.to_vec();
+        plan.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let dt = physics_dt_ns.max(1);
+        plan.into_iter()
+            .enumerate()
+            .map(|(k, (at_s, process))| {
+                let hold = (mode == Mode::Lockstep && k < aerograsp_protocol::MAX_HOLDS).then(|| {
+                    let t = (at_s * 1e9).round() as u64;
+                    (t.div_ceil(dt) * dt, k as u32)
+                });
+                PlannedFault {
+                    at_s,
+                    process,
+                    hold_ns: hold.map(|h| h.0),
+                    hold_index: hold.map(|h| h.1),
+                    state: FaultState::Pending,
+                }
+            })
+            .collect()
+    }
+}
+
+impl<C: Children> Supervisor<C> {
+    /// The active generation of `slot` exited (`what` says how).
+    pub(crate) fn active_exited(&mut self, slot: usize, generation: u32, exit: Exit, what: String, wall_ns: u64) {
+        if slot == self.plant_slot {
+            self.event(Event::Fatal(what));
+            return;
+        }
+        let standby = self.members.iter().position(|m| {
+            m.slot == slot && m.part == Part::Standby && m.alive() && m.in_table
+        });
+        if let Some(sb) = standby {
+            self.fail_over(slot, generation, sb, &what, wall_ns);
+            self.plan_restart(slot, exit, wall_ns);
+            return;
+        }
+        self.table.remove_member(slot, generation);
+        let restarting = self.plan_restart(slot, exit, wall_ns);
+        let role = self.slots[slot].role.clone();
+        if role.is_none() && !restarting {
+            self.event(Event::Fatal(what));
+            return;
+        }
+        self.degraded = true;
+        if restarting {
+            self.event(Event::RestartingWithoutStandby { what });
+        } else {
+            self.slots[slot].down = true;
+            self.event(Event::RoleDown {
+                what,
+                role: role.unwrap_or_else(|| "?".into()),
+            });
+        }
+    }
+
+    /// The standby (member index `sb`) takes over `slot` at once.
+    fn fail_over(&mut self, slot: usize, dead: u32, sb: usize, cause: &str, wall_ns: u64) {
+        let t_detect = self.clock_ns(wall_ns);
+        let to = self.members[sb].generation;
+        self.members[sb].part = Part::Active;
+        self.table.take_over(slot, to);
+        self.table.remove_member(slot, dead);
+        let committed = match self.mode {
+            // The decision's own cost, measured.
+            Mode::Realtime => aerograsp_runtime::monotonic_ns().max(t_detect),
+            Mode::Lockstep => t_detect,
+        };
+        let record = FailoverRecord {
+            role: self.slots[slot].role.clone().unwrap_or_default(),
+            process: self.members[sb].name.clone(),
+            from_generation: dead,
+            to_generation: to,
+            cause: cause.to_string(),
+            requested_s: self.mission_s(t_detect),
+            committed_s: self.mission_s(committed),
+            handover_ms: committed.saturating_sub(t_detect) as f64 * 1e-6,
+            effect: FlightEffect::default(),
+        };
+        self.failover_records.push(record.clone());
+        self.event(Event::FailedOver(Box::new(record)));
+    }
+
+    /// Decide whether `slot` is restarted after `exit`; returns whether it is.
+    pub(crate) fn plan_restart(&mut self, slot: usize, exit: Exit, wall_ns: u64) -> bool {
+        if slot == self.plant_slot {
+            return false;
+        }
+        let now = self.clock_ns(wall_ns);
+        match self.slots[slot].backoff.plan(exit.success(), now) {
+            RestartPlan::NotWanted => false,
+            RestartPlan::Exhausted => {
+                let p = &self.ens.processes[slot];
+                let e = Event::RestartsExhausted {
+                    name: p.name.clone(),
+                    max_restarts: p.max_restarts,
+                    window_s: p.restart_window_s,
+                };
+                self.event(e);
+                false
+            }
+            RestartPlan::After(delay_ns) => {
+                self.slots[slot].pending_restart = Some(now + delay_ns);
+                true
+            }
+        }
+    }
+
+    /// Start the restarts that are due. In lockstep the process starts at once and joins the
+    /// clock at the due tick (on its loop's grid), so the back-off is sim time and the join
+    /// does not depend on how fast the process started.
+    pub(crate) fn restarts_due(&mut self, wall_ns: u64) {
+        let clock = self.clock_ns(wall_ns);
+        for slot in 0..self.slots.len() {
+            let Some(due) = self.slots[slot].pending_restart else {
+                continue;
+            };
+            if self.mode == Mode::Realtime && clock < due {
+                continue;
+            }
+            self.slots[slot].pending_restart = None;
+            self.slots[slot].backoff.record(due);
+            let generation = self.take_generation(slot);
+            let has_active = self.active_of(slot).is_some();
+            let (part, variant) = if has_active {
+                (Part::Standby, self.standby_variant(slot))
+            } else {
+                (Part::Active, self.slots[slot].variant.clone())
+            };
+            if let Err(e) = self.spawn(slot, generation, variant, part, wall_ns) {
+                // A restart that cannot start leaves the slot as it is (standby or fail-safe).
+                self.degraded = true;
+                self.event(Event::Warning(format!("{e}; not restarted")));
+                continue;
+            }
+            if part == Part::Active {
+                // Nobody else is in control: the restarted one is, from its first output.
+                self.table.take_over(slot, generation);
+                self.slots[slot].down = false;
+            }
+            if self.mode == Mode::Lockstep {
+                let period = self.ens.processes[slot].period_ns().max(1);
+                let join_ns = due.div_ceil(period) * period;
+                if let Err(e) = self.table.announce_join(slot, generation, join_ns) {
+                    self.event(Event::Warning(e.to_string()));
+                }
+            }
+            self.event(Event::Restarted {
+                name: self.ens.processes[slot].name.clone(),
+                generation,
+                part: part.as_str(),
+            });
+        }
+    }
+
+    /// `on_miss = "fail-over"`: an active process missing more than `miss_limit` deadlines
+    /// (late starts plus overruns) within one second is killed and its standby takes over.
+    pub(crate) fn deadline_policy(&mut self, wall_ns: u64) {
+        for slot in 0..self.slots.len() {
+            let p = &self.ens.processes[slot];
+            if p.on_miss != OnMiss::FailOver {
+                continue;
+            }
+            let limit = p.miss_limit;
+            let Some(active) = self.active_of(slot) else {
+                continue;
+            };
+            // A triggered loop that runs late shows as overruns rather than late starts.
+            let misses = active
+                .last
+                .map(|h| h.deadline_misses + h.overruns)
+                .unwrap_or(0);
+            let generation = active.generation;
+            let fresh = MissWindow {
+                start_ns: wall_ns,
+                generation,
+                misses_at_start: misses,
+            };
+            match self.slots[slot].miss_window {
+                Some(w) if w.generation == generation => {
+                    if misses.saturating_sub(w.misses_at_start) > limit {
+                        self.slots[slot].miss_window = None;
+                        if let Some(i) = self.member_index(slot, generation) {
+                            let why = format!(
+                                "{} (generation {generation}) missed more than {limit} deadlines within 1 s",
+                                self.members[i].name
+                            );
+                            self.members[i].kill_reason = Some(why.clone());
+                            self.children.kill(slot, generation);
+                            self.event(Event::DeadlineKill { why });
+                        }
+                    } else if wall_ns.saturating_sub(w.start_ns) >= 1_000_000_000 {
+                        self.slots[slot].miss_window = Some(fresh);
+                    }
+                }
+                _ => self.slots[slot].miss_window = Some(fresh),
+            }
+        }
+    }
+
+    /// Processes told to go that are still there after the shutdown timeout are killed.
+    pub(crate) fn linger_check(&mut self, wall_ns: u64) {
+        let timeout_ns = (self.ens.ensemble.shutdown_timeout_s * 1e9) as u64;
+        let mut lingering = Vec::new();
+        for m in &mut self.members {
+            if let Some(t) = m.stop_sent_ns {
+                if m.alive() && wall_ns.saturating_sub(t) > timeout_ns {
+                    m.stop_sent_ns = None;
+                    lingering.push((m.slot, m.generation, m.name.clone()));
+                }
+            }
+        }
+        for (slot, generation, name) in lingering {
+            self.children.kill(slot, generation);
+            self.event(Event::Lingered { name, generation });
+        }
+    }
+
+    /// Planned faults that are due: SIGKILL to the process in control, as `kill -9` would. In
+    /// lockstep the clock waits at the fault's tick until its exit has been handled.
+    pub(crate) fn planned_faults(&mut self, wall_ns: u64) {
+        if self.mode == Mode::Realtime && self.epoch_ns == 0 {
+            return;
+        }
+        let clock = self.clock_ns(wall_ns);
+        let t = self.mission_s(clock);
+        for k in 0..self.faults.len() {
+            let f = &self.faults[k];
+            if f.state != FaultState::Pending {
+                continue;
+            }
+            let due = match f.hold_ns {
+                // The clock cannot pass the hold: reaching it means waiting there.
+                Some(h) => self.plant_clock_ns() >= h,
+                None => t >= f.at_s,
+            };
+            if !due {
+                // Holds come in time order: a later one is not due before this one.
+                break;
+            }
+            let victim = self
+                .members
+                .iter()
+                .find(|m| m.name == f.process && m.part == Part::Active && m.alive())
+                .map(|m| (m.slot, m.generation, m.pid));
+            match victim {
+                Some((slot, generation, pid)) => {
+                    self.children.kill(slot, generation);
+                    self.faults[k].state = FaultState::Killed { slot, generation };
+                    let name = self.faults[k].process.clone();
+                    self.event(Event::InjectedKill {
+                        name,
+                        generation,
+                        pid,
+                        at_s: t,
+                    });
+                }
+                None => self.faults[k].state = FaultState::Done,
+            }
+        }
+    }
+
+    /// Release the lockstep holds of faults whose victims' exits were handled (or that had no
+    /// victim), after this pass's fail-over and restart decisions are in the table.
+    pub(crate) fn release_handled_faults(&mut self) {
+        for k in 0..self.faults.len() {
+            if let FaultState::Killed { slot, generation } = self.faults[k].state {
+                let gone = self
+                    .member_index(slot, generation)
+                    .is_none_or(|i| !self.members[i].alive());
+                if gone {
+                    self.faults[k].state = FaultState::Done;
+                }
+            }
+            if self.faults[k].state == FaultState::Done {
+                if let Some(h) = self.faults[k].hold_index.take() {
+                    self.table.release_hold(h);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn backoff(policy: RestartPolicy) -> Backoff {
+        Backoff {
+            policy,
+            max_restarts: 3,
+            delay_s: 0.5,
+            delay_max_s: 1.5,
+            window_ns: 10_000_000_000,
+            history: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn the_back_off_doubles_up_to_its_cap_and_stops_at_max_restarts_in_the_window() {
+        let mut b = backoff(RestartPolicy::OnFailure);
+        let s = 1_000_000_000u64;
+        assert_eq!(b.plan(false, 0), RestartPlan::After(s / 2));
+        b.record(0);
+        assert_eq!(b.plan(false, s), RestartPlan::After(s));
+        b.record(s);
+        // 0.5 · 2² = 2 s, capped at 1.5 s.
+        assert_eq!(b.plan(false, 2 * s), RestartPlan::After(3 * s / 2));
+        b.record(2 * s);
+        assert_eq!(b.plan(false, 3 * s), RestartPlan::Exhausted);
+        // The first restart leaves the 10 s window at t = 10 s: one more is allowed, and the
+        // delay counts only the restarts still inside.
+        assert_eq!(b.plan(false, 10 * s), RestartPlan::After(3 * s / 2));
+        assert_eq!(b.restarts(), 2);
+        assert_eq!(b.plan(false, 13 * s), RestartPlan::After(s / 2));
+    }
+
+    #[test]
+    fn the_policy_decides_which_exits_restart() {
+        assert_eq!(backoff(RestartPolicy::Never).plan(false, 0), RestartPlan::NotWanted);
+        assert_eq!(backoff(RestartPolicy::OnFailure).plan(true, 0), RestartPlan::NotWanted);
+        assert!(matches!(
+            backoff(RestartPolicy::Always).plan(true, 0),
+            RestartPlan::After(_)
+        ));
+    }
+
+    #[test]
+    fn lockstep_faults_hold_the_clock_on_the_physics_grid_in_time_order() {
+        let plan = vec![(10.0004, "b".to_string()), (2.0, "a".to_string())];
+        let f = PlannedFault::plan(&plan, Mode::Lockstep, 1_000_000);
+        assert_eq!(f[0].process, "a");
+        assert_eq!(f[0].hold_ns, Some(2_000_000_000));
+        assert_eq!(f[1].hold_ns, Some(10_001_000_000));
+        assert_eq!(f[1].hold_index, Some(1));
+        let rt = PlannedFault::plan(&plan, Mode::Realtime, 1_000_000);
+        assert!(rt.iter().all(|f| f.hold_ns.is_none()));
+    }
+}

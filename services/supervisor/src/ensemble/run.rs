@@ -1,0 +1,655 @@
+//! Run one ensemble: validate the file (nothing starts if it does not), spawn every process,
+//! wait until each reports ready, give the go, supervise (heartbeats, deaths, trial outputs,
+//! control requests into the [`Supervisor`]; its table out to the bus; its events printed),
+//! stop everything on Ctrl-C or at the end, and write the summary. `up`, `profile` and
+//! `experiment` all run through [`run`].
+
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use aerograsp_bus::{Bus, Publisher, Subscriber};
+use aerograsp_config::{Ensemble, Mode, Sched, DEFAULT_ENSEMBLE};
+use aerograsp_protocol::*;
+use aerograsp_runtime::{monotonic_ns, ServiceArgs};
+use aerograsp_samples::{AttitudeSetpoint, RotorCommand, Validate};
+use anyhow::{Context, Result};
+
+use super::control_server::ControlPort;
+use super::events::Event;
+use super::members::{Part, Processes};
+use super::probes::{spawn_probes, stop_probes};
+use super::summary;
+use super::supervisor::Supervisor;
+
+/// Everything a run of an ensemble can be asked for.
+#[derive(Debug, Default, Clone)]
+pub struct RunOptions {
+    /// Ensemble file (TOML); None: the embedded default ensemble.
+    pub config: Option<PathBuf>,
+    pub mode: Option<Mode>,
+    /// Seconds to run (sim seconds in lockstep); None: the file's; 0 = until Ctrl-C.
+    pub duration: Option<f64>,
+    pub seed: Option<u64>,
+    pub summary: Option<PathBuf>,
+    pub prefix: Option<String>,
+    pub run_dir: Option<PathBuf>,
+    pub quiet: bool,
+    /// Planned faults: SIGKILL to the process in control at a mission time.
+    pub kill_at: Vec<(f64, String)>,
+    /// Children record HDR histograms and write their profiles.
+    pub profile: bool,
+    /// Scheduling forced on every process (and probe), overriding the ensemble file.
+    pub sched: Option<Sched>,
+    /// Run a reference probe at each distinct loop rate beside the ensemble.
+    pub probes: bool,
+}
+
+/// How a run ended.
+pub struct Outcome {
+    /// 0 clean, 1 a process failed, 2 configuration refused (nothing started).
+    pub code: i32,
+    pub summary: Option<serde_json::Value>,
+    pub run_dir: Option<PathBuf>,
+    pub ensemble: Option<Ensemble>,
+}
+
+impl Outcome {
+    fn early(code: i32) -> Self {
+        Self {
+            code,
+            summary: None,
+            run_dir: None,
+            ensemble: None,
+        }
+    }
+}
+
+/// The supervisor's own ports.
+struct Ports {
+    /// The supervisor's iceoryx2 node: its ports live as long as it.
+    _node: Bus,
+    heartbeats: Subscriber<Heartbeat>,
+    command: Publisher<SupervisorCommand>,
+    table: Publisher<ActiveGenerations>,
+    rotor_trial: Subscriber<RotorCommand>,
+    setpoint_trial: Subscriber<AttitudeSetpoint>,
+    control: ControlPort,
+}
+
+impl Ports {
+    fn open(prefix: &str) -> Result<Self> {
+        let bus = Bus::new(prefix, "supervisor", u32::MAX, 0)?;
+        Ok(Self {
+            heartbeats: bus.subscriber()?,
+            command: bus.publisher()?,
+            table: bus.publisher()?,
+            rotor_trial: bus.subscriber_deep()?,
+            setpoint_trial: bus.subscriber_deep()?,
+            control: ControlPort::new(&bus)?,
+            _node: bus,
+        })
+    }
+
+    fn publish_table(&mut self, sup: &mut Supervisor<Processes>) -> Result<()> {
+        if let Some(t) = sup.table.take_dirty() {
+            let now = monotonic_ns();
+            self.table.publish(t, now, now)?;
+        }
+        Ok(())
+    }
+
+    fn read_heartbeats(&mut self, sup: &mut Supervisor<Processes>) -> Result<()> {
+        self.heartbeats.drain(|h| sup.on_heartbeat(h))?;
+        Ok(())
+    }
+
+    /// One pass: everything new goes into the supervisor, its decisions come out. Returns the
+    /// fatal reason if the run must end.
+    fn pass(&mut self, sup: &mut Supervisor<Processes>) -> Result<Option<String>> {
+        // Processes started during the run (swaps, standbys, restarts) get the go and the
+        // table from the publishers' history once these connect to them; they send rarely.
+        self.command.update_connections()?;
+        self.table.update_connections()?;
+        self.read_heartbeats(sup)?;
+        let wall = monotonic_ns();
+        let mut unexpected = false;
+        for (slot, generation, exit) in sup.children.reap() {
+            unexpected |= sup.on_exit(slot, generation, exit, wall);
+        }
+        if unexpected {
+            // A killed process's ports count against the services' limits until removed.
+            let _ = aerograsp_bus::cleanup_dead_nodes(&sup.prefix);
+        }
+        // Trial outputs after the heartbeats: every output published before the plant's
+        // newest heartbeat is in (the lockstep flip tick relies on it).
+        self.rotor_trial
+            .drain(|c| sup.on_trial_output(&c.header, c.check_content()))?;
+        self.setpoint_trial
+            .drain(|c| sup.on_trial_output(&c.header, c.check_content()))?;
+        self.control.serve(sup, wall)?;
+        sup.tick(wall);
+        self.publish_table(sup)?;
+        let mut fatal = None;
+        for e in sup.take_events() {
+            match &e {
+                Event::Reply { call, reply } => self.control.answer(*call, reply),
+                Event::Fatal(what) => {
+                    eprintln!("\naerograsp: {e}");
+                    fatal = Some(what.clone());
+                }
+                _ => eprintln!("\naerograsp: {e}"),
+            }
+        }
+        Ok(fatal)
+    }
+}
+
+/// Start, monitor and stop one ensemble.
+pub fn run(a: RunOptions) -> Result<Outcome> {
+    let t_wall = Instant::now();
+    // Configuration first: nothing starts unless it validates.
+    let (ens, config_path, embedded) = match load_config(a.config.as_deref()) {
+        Ok(v) => v,
+        Err(msg) => {
+            eprintln!("error: {msg}");
+            return Ok(Outcome::early(2));
+        }
+    };
+    let mode = a.mode.unwrap_or(ens.ensemble.mode);
+    let duration_s = a.duration.unwrap_or(ens.ensemble.duration_s);
+    if !(duration_s.is_finite() && duration_s >= 0.0) {
+        eprintln!("error: --duration must be >= 0, got {duration_s}");
+        return Ok(Outcome::early(2));
+    }
+    if mode == Mode::Lockstep && duration_s == 0.0 {
+        eprintln!(
+            "error: lockstep needs a duration (--duration SECONDS): it runs faster than real time"
+        );
+        return Ok(Outcome::early(2));
+    }
+    for (_, name) in &a.kill_at {
+        if ens.process(name).is_none() {
+            eprintln!("error: --kill-at: no process {name:?} in the ensemble");
+            return Ok(Outcome::early(2));
+        }
+    }
+    let seed = a.seed.unwrap_or(ens.ensemble.seed);
+    let prefix = a
+        .prefix
+        .clone()
+        .unwrap_or_else(|| ens.ensemble.name.clone());
+    if let Err(e) = aerograsp_bus::validate_prefix(&prefix) {
+        eprintln!("error: --prefix: {e}");
+        return Ok(Outcome::early(2));
+    }
+    // Leftovers of a crashed earlier run with this prefix go first; a live one is refused.
+    aerograsp_bus::cleanup_dead_nodes(&prefix).context("cleaning dead iceoryx2 nodes")?;
+    let alive: Vec<String> = aerograsp_bus::ensemble_nodes(&prefix)?
+        .into_iter()
+        .filter(|(_, alive)| *alive)
+        .map(|(n, _)| n)
+        .collect();
+    if !alive.is_empty() {
+        eprintln!(
+            "error: an ensemble with prefix {prefix:?} is already running ({}); stop it or pass --prefix",
+            alive.join(", ")
+        );
+        return Ok(Outcome::early(2));
+    }
+    let run_dir = a
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| std::env::temp_dir().join("aerograsp").join(&prefix));
+    prepare_run_dir(&run_dir)?;
+    let config_path = if embedded {
+        // The embedded default and its gains file, written beside each other for the children.
+        aerograsp_config::write_embedded_gains(&run_dir)?;
+        let p = run_dir.join("ensemble.toml");
+        std::fs::write(&p, DEFAULT_ENSEMBLE)?;
+        p
+    } else {
+        config_path
+    };
+
+    let stop = stop_flag()?;
+    // A new run starts un-stopped (experiments run several ensembles one after another).
+    stop.store(false, Ordering::SeqCst);
+    let mut ports = Ports::open(&prefix)?;
+    let wait = SupervisorCommand {
+        run_state: RUN_STATE_WAIT,
+        ..Default::default()
+    };
+    ports.command.publish(wait, 0, 0)?;
+
+    let exe = std::env::current_exe().context("locating the aerograsp executable")?;
+    eprintln!(
+        "aerograsp: ensemble {:?} ({} processes, {}, seed {seed}, prefix {prefix:?})",
+        ens.ensemble.name,
+        ens.processes.len(),
+        mode.as_str()
+    );
+    let base_args = ServiceArgs {
+        config: config_path.clone(),
+        process: String::new(),
+        prefix: prefix.clone(),
+        mode,
+        seed,
+        duration_s,
+        generation: 1,
+        run_dir: run_dir.clone(),
+        profile: a.profile,
+        sched: a.sched,
+        variant: None,
+    };
+    let processes = Processes::new(ens.clone(), exe.clone(), base_args);
+    let mut sup = Supervisor::new(ens.clone(), mode, &prefix, processes, &a.kill_at);
+    ports.publish_table(&mut sup)?;
+    let shutdown_s = ens.ensemble.shutdown_timeout_s;
+    if let Err(e) = sup.spawn_all(monotonic_ns()) {
+        eprintln!("error: {e}");
+        let exits = sup.children.stop_all(&mut ports.command, shutdown_s);
+        sup.record_stop(&exits);
+        return Ok(Outcome::early(1));
+    }
+
+    let mut probes = if a.probes {
+        spawn_probes(&exe, &prefix, &ens, a.sched, &run_dir)?
+    } else {
+        Vec::new()
+    };
+
+    // Wait until every process reports ready.
+    if let Some(f) = wait_until_ready(&mut sup, &mut ports, &stop, ens.ensemble.ready_timeout_s)? {
+        eprintln!("error: {f}");
+        let exits = sup.children.stop_all(&mut ports.command, shutdown_s);
+        sup.record_stop(&exits);
+        stop_probes(&mut probes);
+        drop(sup);
+        finish_cleanup(ports, &prefix);
+        return Ok(Outcome::early(1));
+    }
+    let epoch = monotonic_ns();
+    sup.epoch_ns = epoch;
+    let go = SupervisorCommand {
+        run_state: RUN_STATE_GO,
+        ..Default::default()
+    };
+    ports.command.publish(go, epoch, epoch)?;
+    let t_go = Instant::now();
+    eprintln!(
+        "aerograsp: all {} processes ready; running",
+        sup.members.len()
+    );
+
+    // Monitor.
+    let tty = std::io::stderr().is_terminal() && !a.quiet;
+    let mut progress = Progress::default();
+    let mut exit_code = 0;
+    loop {
+        if ports.pass(&mut sup)?.is_some() {
+            exit_code = 1;
+            break;
+        }
+        if stop.load(Ordering::SeqCst) {
+            eprintln!("\naerograsp: Ctrl-C; stopping");
+            break;
+        }
+        let plant_state = sup
+            .plant_last()
+            .and_then(|h| ProcessState::from_u32(h.state));
+        if mode == Mode::Lockstep && plant_state == Some(ProcessState::Finished) {
+            break;
+        }
+        if mode == Mode::Realtime && duration_s > 0.0 && t_go.elapsed().as_secs_f64() >= duration_s
+        {
+            break;
+        }
+        if !a.quiet {
+            progress.show(&sup, epoch, mode, duration_s, tty);
+        }
+        sup.children.wait(Duration::from_millis(5));
+    }
+    if tty {
+        eprintln!();
+    }
+    let wall_run = t_go.elapsed().as_secs_f64();
+    let exits = sup.children.stop_all(&mut ports.command, shutdown_s);
+    let deaths = sup.record_stop(&exits);
+    for e in sup.take_events() {
+        eprintln!("aerograsp: {e}");
+    }
+    if deaths > 0 || sup.degraded {
+        exit_code = 1;
+    }
+    if stop_probes(&mut probes) > 0 {
+        exit_code = 1;
+    }
+    attach_transitions(&mut sup, &run_dir);
+    let records = process_records(&sup);
+    let swaps = sup.swap_records.clone();
+    let failovers = sup.failover_records.clone();
+    drop(sup);
+    finish_cleanup(ports, &prefix);
+
+    // Summary.
+    let s = summary::build(
+        &ens,
+        mode,
+        seed,
+        &run_dir,
+        &records,
+        t_wall.elapsed().as_secs_f64(),
+        wall_run,
+        &summary::Changes {
+            swaps: &swaps,
+            failovers: &failovers,
+        },
+    )?;
+    summary::print_table(&s);
+    if let Some(path) = &a.summary {
+        std::fs::write(path, serde_json::to_string_pretty(&s)? + "\n")
+            .with_context(|| format!("writing the summary {}", path.display()))?;
+        eprintln!("aerograsp: summary written to {}", path.display());
+    }
+    Ok(Outcome {
+        code: exit_code,
+        summary: Some(s),
+        run_dir: Some(run_dir),
+        ensemble: Some(ens),
+    })
+}
+
+/// Block until every spawned process reports ready; the reason if it failed.
+fn wait_until_ready(
+    sup: &mut Supervisor<Processes>,
+    ports: &mut Ports,
+    stop: &AtomicBool,
+    timeout_s: f64,
+) -> Result<Option<String>> {
+    let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
+    loop {
+        ports.read_heartbeats(sup)?;
+        if let Some((slot, generation, exit)) = sup.children.reap().into_iter().next() {
+            let name = sup
+                .members
+                .iter()
+                .find(|m| m.slot == slot && m.generation == generation)
+                .map(|m| m.name.clone())
+                .unwrap_or_default();
+            sup.on_exit(slot, generation, exit, monotonic_ns());
+            sup.take_events();
+            return Ok(Some(format!("{name} exited ({exit}) during start-up")));
+        }
+        let waiting = sup.not_ready();
+        if waiting.is_empty() {
+            return Ok(None);
+        }
+        if stop.load(Ordering::SeqCst) {
+            return Ok(Some("interrupted during start-up".into()));
+        }
+        if Instant::now() > deadline {
+            return Ok(Some(format!(
+                "not ready within {timeout_s} s: {}",
+                waiting.join(", ")
+            )));
+        }
+        sup.children.wait(Duration::from_millis(5));
+    }
+}
+
+/// Records of every generation for the summary.
+fn process_records(sup: &Supervisor<Processes>) -> Vec<summary::ProcessRecord> {
+    sup.members
+        .iter()
+        .map(|m| summary::ProcessRecord {
+            name: m.name.clone(),
+            slot: m.slot,
+            generation: m.generation,
+            part: m.part.as_str().to_string(),
+            variant: m.variant.clone(),
+            exit: m.exit.map(|e| e.to_string()),
+            last: m.last,
+            restarts: sup.restarts(m.slot),
+        })
+        .collect()
+}
+
+/// Fill the swap and fail-over records' effect on the flight from plant-sim's evaluation.
+fn attach_transitions(sup: &mut Supervisor<Processes>, run_dir: &Path) {
+    let transitions: Vec<TransitionReport> =
+        std::fs::read_to_string(run_dir.join("evaluation.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|v| serde_json::from_value(v["transitions"].clone()).ok())
+            .unwrap_or_default();
+    let slot_of: BTreeMap<String, u32> = sup
+        .ens
+        .processes
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (p.name.clone(), i as u32))
+        .collect();
+    let find = |process: &str, to: u32| {
+        let slot = slot_of.get(process)?;
+        transitions
+            .iter()
+            .find(|t| t.slot == *slot && t.to_generation == to)
+            .map(FlightEffect::from_report)
+    };
+    for r in &mut sup.swap_records {
+        if let (Some(p), Some(to)) = (&r.process, r.to_generation) {
+            if let Some(e) = find(p, to) {
+                r.effect = e;
+            }
+        }
+    }
+    for r in &mut sup.failover_records {
+        if let Some(e) = find(&r.process, r.to_generation) {
+            r.effect = e;
+        }
+    }
+}
+
+/// The process-wide Ctrl-C flag (the handler can be installed once only).
+fn stop_flag() -> Result<Arc<AtomicBool>> {
+    static FLAG: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
+    if let Some(f) = FLAG.get() {
+        return Ok(f.clone());
+    }
+    let flag = Arc::new(AtomicBool::new(false));
+    let handler_flag = flag.clone();
+    ctrlc::set_handler(move || handler_flag.store(true, Ordering::SeqCst))
+        .context("installing the Ctrl-C handler")?;
+    Ok(FLAG.get_or_init(|| flag).clone())
+}
+
+/// The file to run: the one named, or the embedded default (validated against its embedded
+/// gains in a scratch directory). The error is one line naming file, line and field.
+pub fn load_config(config: Option<&Path>) -> Result<(Ensemble, PathBuf, bool), String> {
+    match config {
+        Some(p) => Ensemble::load(p)
+            .map(|e| (e, p.to_path_buf(), false))
+            .map_err(|e| e.to_string()),
+        None => {
+            let dir =
+                std::env::temp_dir().join(format!("aerograsp-default-{}", std::process::id()));
+            let r = (|| {
+                aerograsp_config::write_embedded_gains(&dir).map_err(|e| e.to_string())?;
+                Ensemble::parse(DEFAULT_ENSEMBLE, &dir.join("default.toml"))
+                    .map_err(|e| e.to_string())
+            })();
+            let _ = std::fs::remove_dir_all(&dir);
+            r.map(|e| (e, PathBuf::from("(embedded default)"), true))
+        }
+    }
+}
+
+fn prepare_run_dir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    // Stale files of an earlier run must not leak into this run's summary.
+    for entry in std::fs::read_dir(dir)? {
+        let entry = entry?;
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name.ends_with(".stats.json") || name == "evaluation.json" {
+            std::fs::remove_file(entry.path())?;
+        }
+    }
+    Ok(())
+}
+
+/// Drop the supervisor's own ports and remove whatever killed children left in iceoryx2.
+fn finish_cleanup(ports: Ports, prefix: &str) {
+    drop(ports);
+    match aerograsp_bus::cleanup_dead_nodes(prefix) {
+        Ok(0) => {}
+        Ok(n) => eprintln!("aerograsp: removed the iceoryx2 resources of {n} dead process(es)"),
+        Err(e) => eprintln!("aerograsp: warning: iceoryx2 cleanup: {e}"),
+    }
+    if let Ok(left) = aerograsp_bus::ensemble_services(prefix) {
+        if !left.is_empty() {
+            eprintln!(
+                "aerograsp: warning: iceoryx2 services still present for {prefix:?}: {}",
+                left.join(", ")
+            );
+        }
+    }
+}
+
+/// The live status line (a terminal) or progress lines (not a terminal).
+#[derive(Default)]
+struct Progress {
+    last: Option<Instant>,
+    last_decile: u32,
+    last_misses: BTreeMap<String, u64>,
+}
+
+impl Progress {
+    fn show(&mut self, sup: &Supervisor<Processes>, epoch: u64, mode: Mode, duration_s: f64, tty: bool) {
+        if self.last.is_some_and(|t| t.elapsed() < Duration::from_secs(1)) {
+            return;
+        }
+        self.last = Some(Instant::now());
+        let t = match mode {
+            Mode::Lockstep => sup.plant_last().map(|h| h.clock_ns).unwrap_or(0) as f64 * 1e-9,
+            Mode::Realtime => monotonic_ns().saturating_sub(epoch) as f64 * 1e-9,
+        };
+        if tty {
+            let line = status_line(sup, t, duration_s);
+            eprint!("\r{}\x1b[K", fit(&line, terminal_width()));
+            return;
+        }
+        // Not a terminal: progress every 10 % of a lockstep run.
+        if mode == Mode::Lockstep {
+            let decile = (10.0 * t / duration_s).floor() as u32;
+            if decile > self.last_decile {
+                self.last_decile = decile;
+                eprintln!("aerograsp: {}", progress_bar(t, duration_s));
+            }
+        }
+        // One line a second, only when deadline misses grew.
+        let mut grew = Vec::new();
+        for m in sup.members.iter().filter(|m| m.alive()) {
+            if let Some(h) = m.last {
+                let key = format!("{}.g{}", m.name, m.generation);
+                let prev = self.last_misses.insert(key, h.deadline_misses);
+                if prev.is_some_and(|p| h.deadline_misses > p) {
+                    grew.push(format!(
+                        "{} {} ({} overruns, {} slips)",
+                        m.name, h.deadline_misses, h.overruns, h.slips
+                    ));
+                }
+            }
+        }
+        if !grew.is_empty() {
+            eprintln!("aerograsp: deadline misses so far: {}", grew.join("; "));
+        }
+    }
+}
+
+/// `[#####.....]  45 %  27.0 / 60.0 s`: how far a run of known length is.
+pub fn progress_bar(t_s: f64, duration_s: f64) -> String {
+    const WIDTH: usize = 24;
+    let frac = (t_s / duration_s).clamp(0.0, 1.0);
+    let filled = (frac * WIDTH as f64).round() as usize;
+    format!(
+        "[{}{}] {:3.0} % {:6.1} / {:.1} s",
+        "#".repeat(filled),
+        ".".repeat(WIDTH - filled),
+        frac * 100.0,
+        t_s,
+        duration_s
+    )
+}
+
+/// Progress, then per live process `name[part] cycles/misses/overruns`, compactly.
+fn status_line(sup: &Supervisor<Processes>, t: f64, duration_s: f64) -> String {
+    let mut s = if duration_s > 0.0 {
+        progress_bar(t, duration_s)
+    } else {
+        format!("t={t:7.1}s")
+    };
+    for m in sup.members.iter().filter(|m| m.alive()) {
+        if let Some(h) = m.last {
+            let tag = match m.part {
+                Part::Active => "",
+                Part::Standby => "[sb]",
+                Part::Incoming => "[in]",
+                Part::Retiring | Part::Exited => "[out]",
+            };
+            s.push_str(&format!(
+                " | {}{tag} {}/{}/{}",
+                m.name, h.cycles, h.deadline_misses, h.overruns
+            ));
+        }
+    }
+    s
+}
+
+/// `line` cut to `width` characters (an ellipsis marks the cut), so that the line never wraps.
+pub fn fit(line: &str, width: usize) -> String {
+    let n = line.chars().count();
+    if n <= width {
+        return line.to_string();
+    }
+    let keep = width.saturating_sub(1);
+    let mut out: String = line.chars().take(keep).collect();
+    out.push('…');
+    out
+}
+
+/// Columns of the terminal on stderr (80 when it cannot be read).
+fn terminal_width() -> usize {
+    // SAFETY: TIOCGWINSZ fills a winsize we own.
+    let mut ws: libc::winsize = unsafe { std::mem::zeroed() };
+    let ok = unsafe { libc::ioctl(libc::STDERR_FILENO, libc::TIOCGWINSZ, &mut ws) } == 0;
+    if ok && ws.ws_col > 0 {
+        // The last column is left free: some terminals wrap when it is written.
+        ws.ws_col as usize - 1
+    } else {
+        79
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_status_line_is_cut_to_the_terminal() {
+        let line = "x".repeat(250);
+        assert_eq!(fit(&line, 79).chars().count(), 79);
+        assert!(fit(&line, 79).ends_with('…'));
+        assert_eq!(fit("short", 79), "short");
+    }
+
+    #[test]
+    fn the_progress_bar_is_clamped() {
+        assert!(progress_bar(90.0, 60.0).contains("100 %"));
+        assert!(progress_bar(0.0, 60.0).starts_with("[....."));
+    }
+}

@@ -1,0 +1,396 @@
+//! The supervisor's decisions, driven with a fake [`Children`]: swap commit and the three ways a
+//! swap aborts, fail-over to the standby and its restart, the fixed fallback standby, restart
+//! back-off, the generation residue rule, and the lockstep hold of a planned fault.
+
+use aerograsp_config::{Ensemble, Mode};
+use aerograsp_protocol::{ControlReply, Heartbeat, ProcessState, SwapResult};
+use aerograsp_samples::{Reject, SampleHeader};
+
+use super::events::{CallId, Event};
+use super::members::{Exit, Part};
+use super::supervisor::Supervisor;
+use super::testing::{default_ensemble, ensemble_with, Call, FakeChildren};
+
+const MS: u64 = 1_000_000;
+const S: u64 = 1_000_000_000;
+
+fn heartbeat(slot: usize, generation: u32, state: ProcessState, clock_ns: u64) -> Heartbeat {
+    let mut h = Heartbeat {
+        state: state as u32,
+        clock_ns,
+        ..Default::default()
+    };
+    h.header.producer = slot as u32;
+    h.header.generation = generation;
+    h
+}
+
+/// A supervisor with every initial process spawned and ready, the go given at `t0`.
+fn started(ens: Ensemble, mode: Mode, kill_plan: &[(f64, String)]) -> Supervisor<FakeChildren> {
+    let mut sup = Supervisor::new(ens, mode, "test", FakeChildren::default(), kill_plan);
+    sup.spawn_all(0).unwrap();
+    ready_all(&mut sup, 0);
+    sup.epoch_ns = S;
+    sup.tick(S);
+    sup.take_events();
+    sup.children.calls.clear();
+    sup
+}
+
+fn ready_all(sup: &mut Supervisor<FakeChildren>, clock_ns: u64) {
+    let live: Vec<(usize, u32)> = sup
+        .members
+        .iter()
+        .filter(|m| m.alive())
+        .map(|m| (m.slot, m.generation))
+        .collect();
+    for (slot, g) in live {
+        sup.on_heartbeat(&heartbeat(slot, g, ProcessState::Running, clock_ns));
+    }
+}
+
+fn valid_outputs(sup: &mut Supervisor<FakeChildren>, slot: usize, generation: u32, n: u32) {
+    let h = SampleHeader {
+        producer: slot as u32,
+        generation,
+        ..Default::default()
+    };
+    for _ in 0..n {
+        sup.on_trial_output(&h, Ok(()));
+    }
+}
+
+fn attitude(sup: &Supervisor<FakeChildren>) -> usize {
+    sup.ens.role("attitude").unwrap().0
+}
+
+fn part_of(sup: &Supervisor<FakeChildren>, slot: usize, generation: u32) -> Part {
+    sup.members
+        .iter()
+        .find(|m| m.slot == slot && m.generation == generation)
+        .map(|m| m.part)
+        .unwrap()
+}
+
+fn reply(events: &[Event], call: CallId) -> &ControlReply {
+    events
+        .iter()
+        .find_map(|e| match e {
+            Event::Reply { call: c, reply } if *c == call => Some(reply),
+            _ => None,
+        })
+        .expect("a reply to the call")
+}
+
+#[test]
+fn a_swap_commits_after_its_trial_and_the_old_generation_retires() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let slot = attitude(&sup);
+    let t = 2 * S;
+    sup.request_swap("attitude", "hinf-af", Some(CallId(7)), t);
+    // Generation 1 active, 2 the standby: the incoming one is 3.
+    assert_eq!(
+        sup.children.calls,
+        vec![Call::Spawn {
+            slot,
+            generation: 3,
+            variant: Some("hinf-af".into())
+        }]
+    );
+    sup.on_heartbeat(&heartbeat(slot, 3, ProcessState::Ready, t));
+    sup.tick(t + MS);
+    let trial = sup.ens.swap.trial_cycles;
+    valid_outputs(&mut sup, slot, 3, trial - 1);
+    sup.tick(t + 2 * MS);
+    assert_eq!(sup.table.get().active[slot], 1, "not before the trial is complete");
+    valid_outputs(&mut sup, slot, 3, 1);
+    let now = t + 3 * MS;
+    sup.tick(now);
+    let g = sup.table.get();
+    assert_eq!((g.active[slot], g.previous[slot]), (3, 1));
+    let margin = (sup.ens.swap.commit_margin_ms * 1e6) as u64;
+    assert_eq!(g.effective_ns[slot], now + margin);
+    let events = sup.take_events();
+    match reply(&events, CallId(7)) {
+        ControlReply::Swap(r) => {
+            assert_eq!(r.result, SwapResult::Committed);
+            assert_eq!((r.from_generation, r.to_generation), (Some(1), Some(3)));
+        }
+        other => panic!("{other:?}"),
+    }
+    // The standby of the old variant is replaced by one of the new.
+    assert!(sup.children.calls.contains(&Call::Spawn {
+        slot,
+        generation: 4,
+        variant: Some("hinf-af".into())
+    }));
+    assert_eq!(part_of(&sup, slot, 2), Part::Retiring);
+    // The old generation leaves the members after retire_after_ms.
+    let retire = (sup.ens.swap.retire_after_ms * 1e6) as u64;
+    sup.tick(now + margin + retire - MS);
+    assert!(sup.table.get().is_member(slot, 1));
+    sup.tick(now + margin + retire);
+    assert!(!sup.table.get().is_member(slot, 1));
+    assert_eq!(part_of(&sup, slot, 1), Part::Retiring);
+    assert_eq!(sup.swap_records.len(), 1);
+}
+
+fn aborted_reason(sup: &mut Supervisor<FakeChildren>) -> String {
+    let events = sup.take_events();
+    match reply(&events, CallId(1)) {
+        ControlReply::Swap(r) => {
+            assert_eq!(r.result, SwapResult::Aborted);
+            r.reason.clone().unwrap()
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn a_swap_whose_new_process_exits_is_aborted_and_the_old_keeps_control() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let slot = attitude(&sup);
+    sup.request_swap("attitude", "hinf-af", Some(CallId(1)), 2 * S);
+    sup.on_exit(slot, 3, Exit::Code(3), 2 * S + MS);
+    sup.tick(2 * S + MS);
+    assert_eq!(
+        aborted_reason(&mut sup),
+        "the new process exited during start-up (exit code 3)"
+    );
+    assert_eq!(sup.table.get().active[slot], 1);
+    assert!(sup.active_of(slot).is_some_and(|m| m.generation == 1));
+}
+
+#[test]
+fn a_swap_whose_new_process_is_not_ready_in_time_is_aborted_and_killed() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let slot = attitude(&sup);
+    sup.request_swap("attitude", "hinf-af", Some(CallId(1)), 2 * S);
+    let timeout = (sup.ens.swap.ready_timeout_s * 1e9) as u64;
+    sup.tick(2 * S + timeout);
+    assert!(sup.take_events().iter().all(|e| !matches!(e, Event::Reply { .. })));
+    sup.tick(2 * S + timeout + MS);
+    assert!(aborted_reason(&mut sup).contains("not ready within"));
+    assert!(sup.children.calls.contains(&Call::Kill {
+        slot,
+        generation: 3
+    }));
+    assert_eq!(sup.table.get().active[slot], 1);
+}
+
+#[test]
+fn a_swap_whose_new_process_publishes_an_invalid_output_is_aborted() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let slot = attitude(&sup);
+    sup.request_swap("attitude", "hinf-af", Some(CallId(1)), 2 * S);
+    sup.on_heartbeat(&heartbeat(slot, 3, ProcessState::Ready, 2 * S));
+    valid_outputs(&mut sup, slot, 3, 3);
+    let h = SampleHeader {
+        producer: slot as u32,
+        generation: 3,
+        ..Default::default()
+    };
+    sup.on_trial_output(&h, Err(Reject::NotFinite));
+    valid_outputs(&mut sup, slot, 3, 20);
+    sup.tick(2 * S + MS);
+    assert_eq!(
+        aborted_reason(&mut sup),
+        "published an invalid output (NotFinite)"
+    );
+    assert_eq!(sup.table.get().active[slot], 1);
+}
+
+#[test]
+fn unknown_roles_and_variants_are_refused_without_starting_anything() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    sup.request_swap("yaw", "x", Some(CallId(1)), 2 * S);
+    sup.request_swap("attitude", "nope", Some(CallId(2)), 2 * S);
+    let events = sup.take_events();
+    for call in [CallId(1), CallId(2)] {
+        assert!(matches!(reply(&events, call), ControlReply::Refused(_)));
+    }
+    assert!(sup.children.calls.is_empty());
+}
+
+#[test]
+fn the_death_of_the_active_controller_fails_over_to_the_standby_and_a_new_standby_starts() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let slot = attitude(&sup);
+    let t = 5 * S;
+    assert!(sup.on_exit(slot, 1, Exit::Signal(9), t));
+    let g = sup.table.get();
+    assert_eq!((g.active[slot], g.effective_ns[slot]), (2, 0));
+    assert!(!g.is_member(slot, 1));
+    assert_eq!(sup.failover_records.len(), 1);
+    let r = &sup.failover_records[0];
+    assert_eq!((r.from_generation, r.to_generation), (1, 2));
+    assert!(r.cause.contains("killed by signal 9"), "{}", r.cause);
+    // restart = "on-failure", restart_delay_s = 0.2: the new standby is generation 3.
+    sup.tick(t + 199 * MS);
+    assert!(sup.children.calls.is_empty());
+    sup.tick(t + 200 * MS);
+    assert_eq!(
+        sup.children.calls,
+        vec![Call::Spawn {
+            slot,
+            generation: 3,
+            variant: Some("hinf".into())
+        }]
+    );
+    assert_eq!(part_of(&sup, slot, 3), Part::Standby);
+    assert!(!sup.degraded, "a fail-over to a standby is handled");
+}
+
+#[test]
+fn a_fixed_fallback_standby_is_kept_through_swaps_and_restarted_as_itself() {
+    let text = aerograsp_config::DEFAULT_ENSEMBLE.replace(
+        "standby = true ",
+        "standby = true\nstandby_variant = \"hinf\" ",
+    );
+    assert_ne!(text, aerograsp_config::DEFAULT_ENSEMBLE);
+    let mut sup = started(ensemble_with(&text), Mode::Realtime, &[]);
+    let slot = attitude(&sup);
+    sup.request_swap("attitude", "hinf-af", Some(CallId(1)), 2 * S);
+    sup.on_heartbeat(&heartbeat(slot, 3, ProcessState::Ready, 2 * S));
+    valid_outputs(&mut sup, slot, 3, 10);
+    sup.tick(2 * S + MS);
+    // Committed; the fallback standby (generation 2) is not replaced.
+    assert_eq!(sup.table.get().active[slot], 3);
+    assert_eq!(part_of(&sup, slot, 2), Part::Standby);
+    assert_eq!(sup.children.calls.len(), 1);
+    // The swapped-in controller dies: the fallback takes over, and the new standby runs the
+    // fallback variant, not the one that was in control.
+    sup.on_exit(slot, 3, Exit::Signal(9), 3 * S);
+    assert_eq!(sup.table.get().active[slot], 2);
+    sup.tick(3 * S + 200 * MS);
+    assert_eq!(
+        sup.children.calls.last(),
+        Some(&Call::Spawn {
+            slot,
+            generation: 4,
+            variant: Some("hinf".into())
+        })
+    );
+}
+
+#[test]
+fn restarts_back_off_doubling_and_stop_after_max_restarts_in_the_window() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let slot = attitude(&sup);
+    let mut t = 10 * S;
+    let mut spawned = Vec::new();
+    // Kill the active one each time right after its replacement standby started.
+    for delay_ms in [200u64, 400, 800, 1600, 3200] {
+        let active = sup.active_of(slot).unwrap().generation;
+        sup.on_exit(slot, active, Exit::Signal(9), t);
+        sup.tick(t + delay_ms * MS - MS);
+        let before = sup.children.calls.len();
+        sup.tick(t + delay_ms * MS);
+        assert_eq!(sup.children.calls.len(), before + 1, "restart after {delay_ms} ms");
+        t += delay_ms * MS;
+        let g = sup.members.last().unwrap().generation;
+        sup.on_heartbeat(&heartbeat(slot, g, ProcessState::Running, t));
+        sup.tick(t);
+        spawned.push(g);
+        t += MS;
+    }
+    assert_eq!(spawned, vec![3, 4, 5, 6, 7]);
+    // The sixth death within the 60 s window: no restart.
+    let active = sup.active_of(slot).unwrap().generation;
+    sup.on_exit(slot, active, Exit::Signal(9), t);
+    let events = sup.take_events();
+    assert!(events
+        .iter()
+        .any(|e| matches!(e, Event::RestartsExhausted { max_restarts: 5, .. })));
+    let before = sup.children.calls.len();
+    sup.tick(t + 10 * S);
+    assert_eq!(sup.children.calls.len(), before);
+}
+
+#[test]
+fn generations_skip_residues_of_live_members() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let slot = attitude(&sup);
+    // Generations 1 and 2 live; numbers 3..=16 used and gone: the next candidate is 17 ≡ 1.
+    for g in 3..=16 {
+        sup.request_swap("attitude", "hinf-af", None, 2 * S);
+        sup.on_exit(slot, g, Exit::Code(1), 2 * S);
+        sup.tick(2 * S);
+    }
+    sup.request_swap("attitude", "hinf-af", None, 2 * S);
+    let last = sup.members.last().unwrap().generation;
+    assert_eq!(last, 19, "17 and 18 share residues with the live 1 and 2");
+}
+
+#[test]
+fn a_lockstep_planned_fault_holds_the_clock_until_the_fail_over_and_the_join_are_in_the_table() {
+    let plan = vec![(10.0, "attitude-ctl".to_string())];
+    let mut sup = started(default_ensemble(), Mode::Lockstep, &plan);
+    let slot = attitude(&sup);
+    let plant = sup.plant_slot;
+    assert_eq!(sup.table.get().hold_at(10 * S), Some(0));
+    // The clock runs up to the hold tick: nothing yet.
+    sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, 9_900 * MS));
+    sup.tick(100 * S);
+    assert!(sup.children.calls.is_empty());
+    // Waiting at the hold: the active controller is killed, the hold is not released.
+    sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, 10 * S));
+    sup.tick(101 * S);
+    assert_eq!(
+        sup.children.calls,
+        vec![Call::Kill {
+            slot,
+            generation: 1
+        }]
+    );
+    assert_eq!(sup.table.get().holds_released, 0);
+    // Its death (wall-clock whenever): fail-over, the restart's join announced at the hold
+    // tick + the back-off in sim time, and the hold released in the same table.
+    sup.on_exit(slot, 1, Exit::Signal(9), 105 * S);
+    sup.tick(105 * S);
+    let g = sup.table.get();
+    assert_eq!(g.active[slot], 2);
+    assert_eq!(g.holds_released, 1);
+    assert_eq!(g.join_of(slot, 3), Some(10 * S + 200 * MS));
+    assert!(sup.children.calls.contains(&Call::Spawn {
+        slot,
+        generation: 3,
+        variant: Some("hinf".into())
+    }));
+    // Ready early, it is listed, but the clock does not wake it before its tick.
+    sup.on_heartbeat(&heartbeat(slot, 3, ProcessState::Ready, 0));
+    sup.tick(106 * S);
+    let g = sup.table.get();
+    assert!(g.is_member(slot, 3));
+    assert!(!g.wakes(slot, 3, 10_100 * MS));
+    assert!(g.wakes(slot, 3, 10_200 * MS));
+}
+
+#[test]
+fn a_lockstep_scheduled_swap_retires_the_old_generation_at_its_flip_and_announces_the_new_standby()
+{
+    let text = aerograsp_config::DEFAULT_ENSEMBLE.replace(
+        "[scenario]\n",
+        "[scenario]\nswaps = [{ at_s = 10.0, role = \"attitude\", to = \"hinf-af\" }]\n",
+    );
+    let mut sup = started(ensemble_with(&text), Mode::Lockstep, &[]);
+    let slot = attitude(&sup);
+    let plant = sup.plant_slot;
+    let (join, flip) = sup.schedule_ticks[0];
+    // A lockstep scheduled swap starts at once (the clock waits for it at its join tick).
+    assert_eq!(part_of(&sup, slot, 3), Part::Incoming);
+    sup.on_heartbeat(&heartbeat(slot, 3, ProcessState::Ready, 0));
+    sup.tick(2 * S);
+    assert!(!sup.table.get().is_member(slot, 3), "joins only at its tick");
+    sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, join));
+    sup.tick(3 * S);
+    assert!(sup.table.get().is_member(slot, 3));
+    assert_eq!(sup.table.get().swaps_joined, 1);
+    valid_outputs(&mut sup, slot, 3, 50);
+    sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, flip));
+    sup.tick(4 * S);
+    let g = sup.table.get();
+    assert_eq!((g.active[slot], g.effective_ns[slot], g.swaps_settled), (3, flip, 1));
+    assert!(!g.is_member(slot, 1) && !g.is_member(slot, 2), "old ones leave at the flip");
+    assert_eq!(g.join_of(slot, 4), Some(flip), "the new standby joins at the flip tick");
+}
