@@ -227,7 +227,8 @@ fn the_wind_grasp_scenario_with_swaps_and_a_kill_is_deterministic() {
     assert_eq!(a["failovers"].as_array().map(Vec::len), Some(1));
     let f = &a["failovers"][0];
     // The kill lands at its tick: the fail-over is recorded there, in sim time.
-    assert_eq!(f["requested_s"].as_f64(), Some(15.0), "{f}");
+    let requested = f["requested_s"].as_f64().expect("requested_s");
+    assert!((requested - 15.0).abs() < 1e-9, "{f}");
     let gens = a["processes"]["attitude-ctl"]["generations"]
         .as_array()
         .expect("generations");

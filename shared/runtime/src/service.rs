@@ -385,6 +385,21 @@ impl ServiceContext {
         }
     }
 
+    /// Block until the supervisor's table has arrived (it is published before the go). False
+    /// on stop.
+    fn wait_for_roster(&mut self) -> Result<bool> {
+        loop {
+            self.refresh_roster()?;
+            if self.roster.is_some() {
+                return Ok(true);
+            }
+            if self.should_stop() {
+                return Ok(false);
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+
     /// Run `step` periodically until stopped. Real time: absolute CLOCK_MONOTONIC deadlines.
     /// Lockstep: on each `go` from plant-sim, at the sim time it publishes.
     pub fn run_loop(
@@ -572,6 +587,11 @@ impl ServiceContext {
         let done = wakeset.attach(&done_listener)?;
         let mut clock_pub: Publisher<SimClock> = self.bus.publisher()?;
         if !self.wait_for_go()? {
+            return Ok(LoopExit::Stopped);
+        }
+        // Tick 0 wakes the members the table lists (standbys included): without the table the
+        // first tick would wake generation 1 alone, depending on when its history arrived.
+        if !self.wait_for_roster()? {
             return Ok(LoopExit::Stopped);
         }
         let end_ns = (self.args.duration_s * 1e9).round() as u64;

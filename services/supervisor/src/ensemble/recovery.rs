@@ -308,6 +308,33 @@ impl<C: Children> Supervisor<C> {
         }
     }
 
+    /// Lockstep: a generation announced to join that is not ready within the ensemble's
+    /// `ready_timeout_s` is killed (the clock would otherwise wait for it forever); its death
+    /// is then handled like any other.
+    pub(crate) fn join_timeouts(&mut self, wall_ns: u64) {
+        let timeout_ns = (self.ens.ensemble.ready_timeout_s * 1e9) as u64;
+        let table = self.table.get();
+        let late: Vec<(usize, u32)> = self
+            .members
+            .iter()
+            .filter(|m| m.alive() && !m.ready && m.kill_reason.is_none())
+            .filter(|m| table.join_of(m.slot, m.generation).is_some())
+            .filter(|m| wall_ns.saturating_sub(m.spawned_ns) > timeout_ns)
+            .map(|m| (m.slot, m.generation))
+            .collect();
+        for (slot, generation) in late {
+            if let Some(i) = self.member_index(slot, generation) {
+                let why = format!(
+                    "{} (generation {generation}) was not ready within {} s of its start",
+                    self.members[i].name, self.ens.ensemble.ready_timeout_s
+                );
+                self.members[i].kill_reason = Some(why.clone());
+                self.children.kill(slot, generation);
+                self.event(Event::Warning(why));
+            }
+        }
+    }
+
     /// Processes told to go that are still there after the shutdown timeout are killed.
     pub(crate) fn linger_check(&mut self, wall_ns: u64) {
         let timeout_ns = (self.ens.ensemble.shutdown_timeout_s * 1e9) as u64;

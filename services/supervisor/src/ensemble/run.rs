@@ -121,6 +121,8 @@ impl Ports {
             unexpected |= sup.on_exit(slot, generation, exit, wall);
         }
         if unexpected {
+            // A fail-over reaches the consumers first; the cleanup (milliseconds) after.
+            self.publish_table(sup)?;
             // A killed process's ports count against the services' limits until removed.
             let _ = aerograsp_bus::cleanup_dead_nodes(&sup.prefix);
         }

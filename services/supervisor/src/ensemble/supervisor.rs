@@ -266,6 +266,7 @@ impl<C: Children> Supervisor<C> {
         self.deadline_policy(wall_ns);
         self.linger_check(wall_ns);
         if self.mode == Mode::Lockstep {
+            self.join_timeouts(wall_ns);
             let clock = self.plant_clock_ns();
             let members = &self.members;
             self.table.expire_joins(clock, |slot, g| {

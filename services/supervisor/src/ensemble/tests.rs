@@ -394,3 +394,32 @@ fn a_lockstep_scheduled_swap_retires_the_old_generation_at_its_flip_and_announce
     assert!(!g.is_member(slot, 1) && !g.is_member(slot, 2), "old ones leave at the flip");
     assert_eq!(g.join_of(slot, 4), Some(flip), "the new standby joins at the flip tick");
 }
+
+#[test]
+fn a_lockstep_restart_that_never_gets_ready_is_killed_so_the_clock_does_not_wait_forever() {
+    let plan = vec![(10.0, "attitude-ctl".to_string())];
+    let mut sup = started(default_ensemble(), Mode::Lockstep, &plan);
+    let slot = attitude(&sup);
+    let plant = sup.plant_slot;
+    sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, 10 * S));
+    sup.tick(100 * S);
+    sup.on_exit(slot, 1, Exit::Signal(9), 100 * S);
+    sup.tick(100 * S);
+    assert!(sup.table.get().join_of(slot, 3).is_some());
+    sup.children.calls.clear();
+    let timeout = (sup.ens.ensemble.ready_timeout_s * 1e9) as u64;
+    sup.tick(100 * S + timeout);
+    assert!(sup.children.calls.is_empty());
+    sup.tick(100 * S + timeout + MS);
+    assert_eq!(
+        sup.children.calls,
+        vec![Call::Kill {
+            slot,
+            generation: 3
+        }]
+    );
+    // Its death clears the announcement: the clock goes on.
+    sup.on_exit(slot, 3, Exit::Signal(9), 100 * S + timeout + 2 * MS);
+    sup.tick(100 * S + timeout + 2 * MS);
+    assert_eq!(sup.table.get().join_of(slot, 3), None);
+}
