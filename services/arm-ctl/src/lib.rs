@@ -4,11 +4,12 @@
 //! kinematics compensating the estimated body motion (30) and redundancy resolution (31).
 //! Publishes joint velocity / gripper commands and r_oc(q) with the grasp status.
 
-use aerograsp_bus::Topic;
+use aerograsp_bus::Publisher;
 use aerograsp_control::quaternion_from_wxyz;
 use aerograsp_manipulation::{ArmController, ArmInput, GraspPhase, GripperState};
 use aerograsp_models::arm::{com_offset, JointVector};
-use aerograsp_runtime::{Cycle, ServiceArgs, ServiceContext};
+use aerograsp_models::VehicleParams;
+use aerograsp_runtime::{Counting, Cycle, Input, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
 use anyhow::{anyhow, Result};
 use nalgebra::Vector3;
@@ -28,56 +29,70 @@ pub fn phase_code(p: GraspPhase) -> u32 {
 }
 
 pub fn run(args: ServiceArgs) -> Result<()> {
-    let mut ctx = ServiceContext::start(args)?;
-    let ens = ctx.ensemble.clone();
-    let mut controller = ArmController::new(ens.arm_ctl, ens.vehicle.clone())
-        .map_err(|e| anyhow!("arm_ctl: {e}"))?;
-    let params = ens.vehicle.clone();
-    let max_age = (ens.control.max_input_age_ms * 1e6) as u64;
-    let dt = 1.0 / ctx.process.rate_hz;
-    // The grasp sequence starts once the take-off trajectory has ended.
-    let start_s = ens
-        .scenario
-        .grasp_start_s
-        .unwrap_or(ens.scenario.takeoff_start_s + ens.scenario.takeoff_duration_s + 2.0);
-    let mut state_sub = ctx.bus.subscriber::<VehicleState>()?;
-    let mut joints_sub = ctx.bus.subscriber::<JointState>()?;
-    let mut target_sub = ctx.bus.subscriber::<TargetPose>()?;
-    let mut cmd_pub = ctx.bus.publisher::<JointCommand>()?;
-    let mut status_pub = ctx.bus.publisher::<ArmStatus>()?;
-    let hop_state = ctx.register_hop(VehicleState::NAME);
-    let hop_joints = ctx.register_hop(JointState::NAME);
-    let hop_target = ctx.register_hop(TargetPose::NAME);
-    let mut rejects = RejectCounters::default();
-    let mut epoch: Option<u64> = None;
+    aerograsp_runtime::run::<ArmCtl>(args)
+}
 
-    ctx.run_loop(|ctx, cycle: &Cycle| {
+pub struct ArmCtl {
+    /// The arm's own joints: without a usable joint state the cycle publishes nothing.
+    joints: Input<JointState>,
+    /// Vehicle state and target are optional: without them the arm holds its posture, and
+    /// their refusals are not counted (only the joints' are).
+    state: Input<VehicleState>,
+    target: Input<TargetPose>,
+    cmd_pub: Publisher<JointCommand>,
+    status_pub: Publisher<ArmStatus>,
+    controller: ArmController,
+    params: VehicleParams,
+    dt_s: f64,
+    /// Mission time at which the grasp sequence starts.
+    start_s: f64,
+    epoch_ns: Option<u64>,
+}
+
+impl Service for ArmCtl {
+    fn start(ctx: &mut ServiceContext) -> Result<Self> {
+        let ens = ctx.ensemble.clone();
+        let controller = ArmController::new(ens.arm_ctl, ens.vehicle.clone())
+            .map_err(|e| anyhow!("arm_ctl: {e}"))?;
+        let max_age = ctx.max_input_age_ns();
+        // The grasp sequence starts once the take-off trajectory has ended.
+        let start_s = ens
+            .scenario
+            .grasp_start_s
+            .unwrap_or(ens.scenario.takeoff_start_s + ens.scenario.takeoff_duration_s + 2.0);
+        Ok(Self {
+            state: Input::new(ctx, max_age)?.counting(Counting::Never),
+            joints: Input::new(ctx, max_age)?,
+            // The target moves slowly; an older pose still says where it is.
+            target: Input::new(ctx, 10 * max_age)?.counting(Counting::Never),
+            cmd_pub: ctx.bus.publisher()?,
+            status_pub: ctx.bus.publisher()?,
+            controller,
+            params: ens.vehicle,
+            dt_s: 1.0 / ctx.process.rate_hz,
+            start_s,
+            epoch_ns: None,
+        })
+    }
+
+    fn step(&mut self, ctx: &mut ServiceContext, cycle: &Cycle) -> Result<()> {
         let now = cycle.now_ns;
-        let t0 = *epoch.get_or_insert(cycle.scheduled_ns);
+        let t0 = *self.epoch_ns.get_or_insert(cycle.scheduled_ns);
         let t_s = (cycle.scheduled_ns - t0) as f64 / 1e9;
-        let Some(js) = ctx.latest(&mut joints_sub, hop_joints)? else {
+        let Some(js) = ctx.fresh(&mut self.joints, now)? else {
             return Ok(());
         };
-        if let Err(r) = js.validate(now, max_age) {
-            rejects.count(r);
-            ctx.rejected_samples = rejects.total();
-            return Ok(());
-        }
         let q = JointVector::from(js.position_rad);
-        let state = ctx
-            .latest(&mut state_sub, hop_state)?
-            .filter(|s| s.validate(now, max_age).is_ok());
-        let target = ctx
-            .latest(&mut target_sub, hop_target)?
-            .filter(|t| t.validate(now, 10 * max_age).is_ok());
+        let state = ctx.fresh(&mut self.state, now)?;
+        let target = ctx.fresh(&mut self.target, now)?;
         let (velocity, gripper_close, phase, inside, r_oc) = match (state, target) {
-            (Some(st), Some(tp)) if t_s >= start_s => {
+            (Some(st), Some(tp)) if t_s >= self.start_s => {
                 let attitude = quaternion_from_wxyz(&st.attitude_wxyz);
                 let target_world = Vector3::from(tp.position_m);
                 let target_body = attitude
                     .inverse_transform_vector(&(target_world - Vector3::from(st.position_m)));
-                let cmd = controller.step(
-                    dt,
+                let cmd = self.controller.step(
+                    self.dt_s,
                     &ArmInput {
                         q,
                         q_dot_meas: JointVector::from(js.velocity_radps),
@@ -107,11 +122,11 @@ pub fn run(args: ServiceArgs) -> Result<()> {
                 false,
                 arm_phase::IDLE,
                 false,
-                com_offset(&q, &params),
+                com_offset(&q, &self.params),
             ),
         };
         let stamp = js.header.t_sample_ns;
-        cmd_pub.publish(
+        self.cmd_pub.publish(
             JointCommand {
                 velocity_radps: velocity,
                 gripper_close: gripper_close as u32,
@@ -120,18 +135,17 @@ pub fn run(args: ServiceArgs) -> Result<()> {
             stamp,
             ctx.now_ns(),
         )?;
-        status_pub.publish(
+        self.status_pub.publish(
             ArmStatus {
                 com_offset_m: r_oc.into(),
                 phase,
                 target_in_workspace: inside as u32,
-                workspace_exits: controller.grasp().workspace_exits() as u64,
+                workspace_exits: self.controller.grasp().workspace_exits() as u64,
                 ..Default::default()
             },
             stamp,
             ctx.now_ns(),
         )?;
-        ctx.rejected_samples = rejects.total();
         Ok(())
-    })
+    }
 }

@@ -6,93 +6,104 @@
 //! not in control (a standby, or a swap's incoming one) tracks the active one's handover so that
 //! its first command after a flip continues the old one's (bumpless).
 
-use aerograsp_bus::Topic;
+use aerograsp_bus::Publisher;
 use aerograsp_config::Fault;
 use aerograsp_control::{attitude_law, feedback_linearisation, AttitudeGains};
-use aerograsp_models::arm::{mass_properties, JointVector};
+use aerograsp_models::arm::{mass_properties, JointVector, MassProperties};
 use aerograsp_models::mixer::omega_from_omega_sq;
-use aerograsp_models::Mixer;
-use aerograsp_runtime::{Cycle, Handover, ServiceArgs, ServiceContext};
+use aerograsp_models::{Mixer, VehicleParams};
+use aerograsp_runtime::{af, Cycle, Handover, Input, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
 use anyhow::{anyhow, Result};
 use nalgebra::{Vector3, Vector4};
 
 pub fn run(args: ServiceArgs) -> Result<()> {
-    let mut ctx = ServiceContext::start(args)?;
-    let ens = ctx.ensemble.clone();
-    let g = ens.gains().rotation;
-    let gains = AttitudeGains {
-        k_p: Vector3::from(g.k_p),
-        k_d: Vector3::from(g.k_d),
-    };
-    let params = ens.vehicle.clone();
-    let mixer = Mixer::new(&params).map_err(|e| anyhow!("vehicle parameters: {e}"))?;
-    let idle = [params.rotor_speed_min_radps; ROTORS];
-    let max_age = (ens.control.max_input_age_ms * 1e6) as u64;
-    let mut state_sub = ctx.bus.subscriber::<VehicleState>()?;
-    let mut setpoint_sub = ctx.bus.subscriber::<AttitudeSetpoint>()?;
-    let mut joints_sub = ctx.bus.subscriber::<JointState>()?;
-    let mut out = ctx.bus.publisher::<RotorCommand>()?;
-    let hop_state = ctx.register_hop(VehicleState::NAME);
-    let mut arm_sub = ctx.bus.subscriber::<ArmStatus>()?;
-    let hop_arm = ctx.register_hop(ArmStatus::NAME);
-    let af = ens.control.af;
-    let mut af_sub = ctx.bus.subscriber::<DisturbanceEstimate>()?;
-    let hop_af = ctx.register_hop(DisturbanceEstimate::NAME);
-    let hop_setpoint = ctx.register_hop(AttitudeSetpoint::NAME);
-    let hop_joints = ctx.register_hop(JointState::NAME);
-    let posture = JointVector::from(ens.scenario.arm_posture_rad);
-    let mut mp = mass_properties(&posture, &params);
-    let mut last_q = posture;
-    let mut rejects = RejectCounters::default();
-    let mut handover = Handover::new(&mut ctx, af)?;
+    aerograsp_runtime::run::<AttitudeCtl>(args)
+}
 
-    ctx.run_loop(|ctx, cycle: &Cycle| {
+pub struct AttitudeCtl {
+    state: Input<VehicleState>,
+    /// arm-ctl's r_oc(q), preferred while it runs and is fresh.
+    arm: Input<ArmStatus>,
+    /// The wind-observer's ν2af (acceleration feedback).
+    estimate: Input<DisturbanceEstimate>,
+    setpoint: Input<AttitudeSetpoint>,
+    /// Joint angles, for the inertia (and r_oc when arm-ctl's is not there).
+    joints: Input<JointState>,
+    out: Publisher<RotorCommand>,
+    handover: Handover,
+    gains: AttitudeGains,
+    params: VehicleParams,
+    mixer: Mixer,
+    /// Rotor command while the thrust setpoint is zero (on the ground).
+    idle: [f64; ROTORS],
+    /// Mass properties at `last_q`, recomputed only when the arm moves.
+    mp: MassProperties,
+    last_q: JointVector,
+}
+
+impl Service for AttitudeCtl {
+    fn start(ctx: &mut ServiceContext) -> Result<Self> {
+        let ens = ctx.ensemble.clone();
+        let g = ens.gains().rotation;
+        let params = ens.vehicle.clone();
+        let mixer = Mixer::new(&params).map_err(|e| anyhow!("vehicle parameters: {e}"))?;
+        let max_age = ctx.max_input_age_ns();
+        let posture = JointVector::from(ens.scenario.arm_posture_rad);
+        Ok(Self {
+            state: Input::new(ctx, max_age)?,
+            arm: Input::new(ctx, max_age)?,
+            estimate: af::estimate_input(ctx)?,
+            setpoint: Input::new(ctx, max_age)?,
+            // Joint angles move slowly: an older sample still gives the inertia.
+            joints: Input::new(ctx, 10 * max_age)?,
+            out: ctx.bus.publisher()?,
+            handover: Handover::new(ctx, ens.control.af)?,
+            gains: AttitudeGains {
+                k_p: Vector3::from(g.k_p),
+                k_d: Vector3::from(g.k_d),
+            },
+            idle: [params.rotor_speed_min_radps; ROTORS],
+            mp: mass_properties(&posture, &params),
+            last_q: posture,
+            params,
+            mixer,
+        })
+    }
+
+    fn step(&mut self, ctx: &mut ServiceContext, cycle: &Cycle) -> Result<()> {
         let now = cycle.now_ns;
         let active = ctx.is_active(now);
         let fault_nan = ctx.inject_fault(now) == Some(Fault::NanOutput);
-        let tracking = handover.begin(ctx, now, active, max_age)?;
-        if let Some(js) = ctx.latest(&mut joints_sub, hop_joints)? {
-            match js.validate(now, 10 * max_age) {
-                Ok(()) => {
-                    let q = JointVector::from(js.position_rad);
-                    // Mass properties change only when the arm moves.
-                    if (q - last_q).amax() > 1e-3 {
-                        mp = mass_properties(&q, &params);
-                        last_q = q;
-                    }
-                }
-                Err(r) => rejects.count(r),
+        let tracking = self.handover.begin(ctx, now, active)?;
+        if let Some(js) = ctx.fresh(&mut self.joints, now)? {
+            let q = JointVector::from(js.position_rad);
+            // Mass properties change only when the arm moves.
+            if (q - self.last_q).amax() > 1e-3 {
+                self.mp = mass_properties(&q, &self.params);
+                self.last_q = q;
             }
         }
         // arm-ctl's r_oc(q) when it runs and is fresh; the inertia comes from the joint angles.
-        let mut r_oc = mp.r_oc_body_m;
-        if let Some(a) = ctx.latest(&mut arm_sub, hop_arm)? {
-            match a.validate(now, max_age) {
-                Ok(()) => r_oc = Vector3::from(a.com_offset_m),
-                Err(r) => rejects.count(r),
-            }
+        let mut r_oc = self.mp.r_oc_body_m;
+        if let Some(a) = ctx.fresh(&mut self.arm, now)? {
+            r_oc = Vector3::from(a.com_offset_m);
         }
-        let Some(st) = ctx.latest(&mut state_sub, hop_state)? else {
+        // State and setpoint are both read before either is judged; a refused state leaves the
+        // setpoint unjudged, so a cycle counts at most one of them.
+        let Some(st) = ctx.latest(&mut self.state)? else {
             return Ok(());
         };
-        let Some(sp) = ctx.latest(&mut setpoint_sub, hop_setpoint)? else {
+        let Some(sp) = ctx.latest(&mut self.setpoint)? else {
             return Ok(());
         };
-        if let Err(r) = st.validate(now, max_age) {
-            rejects.count(r);
-            ctx.rejected_samples = rejects.total();
-            return Ok(());
-        }
-        if let Err(r) = sp.validate(now, max_age) {
-            rejects.count(r);
-            ctx.rejected_samples = rejects.total();
+        if !ctx.check(&self.state, &st, now) || !ctx.check(&self.setpoint, &sp, now) {
             return Ok(());
         }
         let euler = Vector3::from(st.euler_rad);
         let euler_rate = Vector3::from(st.euler_rate_radps);
         let (rotors, nu2, torque, saturated) = if sp.thrust_n <= 0.0 {
-            (idle, Vector3::zeros(), Vector3::zeros(), false)
+            (self.idle, Vector3::zeros(), Vector3::zeros(), false)
         } else {
             let mut raw = attitude_law(
                 &euler,
@@ -100,30 +111,27 @@ pub fn run(args: ServiceArgs) -> Result<()> {
                 &Vector3::from(sp.euler_d_rad),
                 &Vector3::zeros(),
                 &Vector3::zeros(),
-                &gains,
+                &self.gains,
             );
-            // AF weighted: 1 when on, ramping after a swap that switches it.
-            let af_weight = handover.bumpless.af_weight;
-            if af_weight > 0.0 {
-                match ctx.latest(&mut af_sub, hop_af)? {
-                    Some(d) => match d.validate(now, max_age) {
-                        Ok(()) => raw += af_weight * Vector3::from(d.nu2_af_radps2),
-                        Err(r) => rejects.count(r),
-                    },
-                    None => rejects.count(Reject::NeverWritten),
-                }
-            }
-            let nu2 = handover.apply(tracking.as_ref(), &raw, st.header.t_sample_ns);
+            let weight = self.handover.bumpless.af_weight;
+            af::add_weighted(ctx, &mut self.estimate, now, weight, &mut raw, |d| {
+                d.nu2_af_radps2
+            })?;
+            let nu2 = self
+                .handover
+                .apply(tracking.as_ref(), &raw, st.header.t_sample_ns);
             let torque = feedback_linearisation(
                 &nu2,
                 &euler,
                 &euler_rate,
                 &Vector3::from(st.body_rate_radps),
-                &mp.inertia_about_c_kgm2,
+                &self.mp.inertia_about_c_kgm2,
                 &r_oc,
                 sp.thrust_n,
             );
-            let alloc = mixer.allocate(&Vector4::new(sp.thrust_n, torque.x, torque.y, torque.z));
+            let alloc = self
+                .mixer
+                .allocate(&Vector4::new(sp.thrust_n, torque.x, torque.y, torque.z));
             (
                 omega_from_omega_sq(&alloc.omega_sq),
                 nu2,
@@ -144,7 +152,7 @@ pub fn run(args: ServiceArgs) -> Result<()> {
             saturated: saturated as u32,
             ..Default::default()
         };
-        out.publish(msg, st.header.t_sample_ns, ctx.now_ns())?;
+        self.out.publish(msg, st.header.t_sample_ns, ctx.now_ns())?;
         if active {
             let mut last_output = [0.0; 6];
             last_output.copy_from_slice(&rotors[..6]);
@@ -152,9 +160,9 @@ pub fn run(args: ServiceArgs) -> Result<()> {
                 last_output,
                 ..Default::default()
             };
-            handover.publish(ctx, state, &nu2, st.header.t_sample_ns, true)?;
+            self.handover
+                .publish(ctx, state, &nu2, st.header.t_sample_ns, true)?;
         }
-        ctx.rejected_samples = rejects.total();
         Ok(())
-    })
+    }
 }

@@ -5,61 +5,89 @@
 //! A generation not in control tracks the active one's handover (mission epoch, AF weight, ν)
 //! so that a swap or fail-over continues the trajectory and the output without a bump.
 
-use aerograsp_bus::Topic;
+use aerograsp_bus::Publisher;
 use aerograsp_config::Fault;
 use aerograsp_control::{
     com_acceleration_term, position_law, quaternion_from_wxyz, thrust_and_attitude, PositionGains,
+    TakeoffTrajectory,
 };
 use aerograsp_models::arm::{com_offset, JointVector};
-use aerograsp_runtime::{Cycle, Handover, ServiceArgs, ServiceContext};
+use aerograsp_models::VehicleParams;
+use aerograsp_runtime::{af, Cycle, Handover, Input, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
 use anyhow::Result;
 use nalgebra::Vector3;
 
 pub fn run(args: ServiceArgs) -> Result<()> {
-    let mut ctx = ServiceContext::start(args)?;
-    let ens = ctx.ensemble.clone();
-    let g = ens.gains().translation;
-    let gains = PositionGains {
-        k_p: Vector3::from(g.k_p),
-        k_d: Vector3::from(g.k_d),
-    };
-    let params = ens.vehicle.clone();
-    let mass = params.total_mass_kg();
-    let gravity = params.gravity_mps2;
-    let trajectory = ens.scenario.takeoff();
-    let yaw_d = ens.scenario.hover_yaw_rad;
-    let tilt_max = ens.control.tilt_max_rad;
-    let max_age = (ens.control.max_input_age_ms * 1e6) as u64;
-    let mut state_sub = ctx.bus.subscriber::<VehicleState>()?;
-    let mut joints_sub = ctx.bus.subscriber::<JointState>()?;
-    let mut out = ctx.bus.publisher::<AttitudeSetpoint>()?;
-    let hop_state = ctx.register_hop(VehicleState::NAME);
-    let mut arm_sub = ctx.bus.subscriber::<ArmStatus>()?;
-    let hop_arm = ctx.register_hop(ArmStatus::NAME);
-    let af = ens.control.af;
-    let mut af_sub = ctx.bus.subscriber::<DisturbanceEstimate>()?;
-    let hop_af = ctx.register_hop(DisturbanceEstimate::NAME);
-    let hop_joints = ctx.register_hop(JointState::NAME);
-    // Until a joint state arrives, the arm is assumed at the scenario posture.
-    let mut r_oc = com_offset(&JointVector::from(ens.scenario.arm_posture_rad), &params);
-    let mut rejects = RejectCounters::default();
-    let mut epoch: Option<u64> = None;
-    let mut handover = Handover::new(&mut ctx, af)?;
+    aerograsp_runtime::run::<PositionCtl>(args)
+}
 
-    ctx.run_loop(|ctx, cycle: &Cycle| {
+pub struct PositionCtl {
+    state: Input<VehicleState>,
+    /// arm-ctl's r_oc(q), preferred while it runs and is fresh.
+    arm: Input<ArmStatus>,
+    /// The wind-observer's ν1af (acceleration feedback).
+    estimate: Input<DisturbanceEstimate>,
+    /// Joint angles, for r_oc(q) when arm-ctl's is not there.
+    joints: Input<JointState>,
+    out: Publisher<AttitudeSetpoint>,
+    handover: Handover,
+    gains: PositionGains,
+    params: VehicleParams,
+    mass_kg: f64,
+    gravity_mps2: f64,
+    trajectory: TakeoffTrajectory,
+    yaw_d_rad: f64,
+    tilt_max_rad: f64,
+    /// The arm's CoM offset; until a joint state arrives, the scenario posture's.
+    r_oc_m: Vector3<f64>,
+    /// Mission epoch (ensemble clock): the first cycle's, or the one the handover carries.
+    epoch_ns: Option<u64>,
+}
+
+impl Service for PositionCtl {
+    fn start(ctx: &mut ServiceContext) -> Result<Self> {
+        let ens = ctx.ensemble.clone();
+        let g = ens.gains().translation;
+        let max_age = ctx.max_input_age_ns();
+        let params = ens.vehicle.clone();
+        let r_oc_m = com_offset(&JointVector::from(ens.scenario.arm_posture_rad), &params);
+        Ok(Self {
+            state: Input::new(ctx, max_age)?,
+            arm: Input::new(ctx, max_age)?,
+            estimate: af::estimate_input(ctx)?,
+            // Joint angles move slowly: an older sample still gives the CoM offset.
+            joints: Input::new(ctx, 10 * max_age)?,
+            out: ctx.bus.publisher()?,
+            handover: Handover::new(ctx, ens.control.af)?,
+            gains: PositionGains {
+                k_p: Vector3::from(g.k_p),
+                k_d: Vector3::from(g.k_d),
+            },
+            mass_kg: params.total_mass_kg(),
+            gravity_mps2: params.gravity_mps2,
+            params,
+            trajectory: ens.scenario.takeoff(),
+            yaw_d_rad: ens.scenario.hover_yaw_rad,
+            tilt_max_rad: ens.control.tilt_max_rad,
+            r_oc_m,
+            epoch_ns: None,
+        })
+    }
+
+    fn step(&mut self, ctx: &mut ServiceContext, cycle: &Cycle) -> Result<()> {
         let now = cycle.now_ns;
         let active = ctx.is_active(now);
         let fault_nan = ctx.inject_fault(now) == Some(Fault::NanOutput);
-        let tracking = handover.begin(ctx, now, active, max_age)?;
+        let tracking = self.handover.begin(ctx, now, active)?;
         if let Some(h) = &tracking {
             if h.has_epoch != 0 {
-                epoch = Some(h.mission_epoch_ns);
+                self.epoch_ns = Some(h.mission_epoch_ns);
             }
         }
         // The first generation starts the mission; a later one without a handover (a restart)
         // continues it from the supervisor's go.
-        let t0 = match epoch {
+        let t0 = match self.epoch_ns {
             Some(t) => t,
             None => {
                 let t = if ctx.generation() == 1 {
@@ -67,63 +95,56 @@ pub fn run(args: ServiceArgs) -> Result<()> {
                 } else {
                     ctx.go_epoch_ns()
                 };
-                *epoch.insert(t)
+                *self.epoch_ns.insert(t)
             }
         };
         let t_s = (now - t0) as f64 * 1e-9;
-        if let Some(js) = ctx.latest(&mut joints_sub, hop_joints)? {
-            match js.validate(now, 10 * max_age) {
-                Ok(()) => r_oc = com_offset(&JointVector::from(js.position_rad), &params),
-                Err(r) => rejects.count(r),
-            }
+        if let Some(js) = ctx.fresh(&mut self.joints, now)? {
+            self.r_oc_m = com_offset(&JointVector::from(js.position_rad), &self.params);
         }
         // arm-ctl's r_oc(q) when it runs and is fresh; otherwise r_oc from the joint angles.
-        if let Some(a) = ctx.latest(&mut arm_sub, hop_arm)? {
-            match a.validate(now, max_age) {
-                Ok(()) => r_oc = Vector3::from(a.com_offset_m),
-                Err(r) => rejects.count(r),
-            }
+        if let Some(a) = ctx.fresh(&mut self.arm, now)? {
+            self.r_oc_m = Vector3::from(a.com_offset_m);
         }
-        let Some(st) = ctx.latest(&mut state_sub, hop_state)? else {
+        let Some(st) = ctx.fresh(&mut self.state, now)? else {
             return Ok(());
         };
-        if let Err(r) = st.validate(now, max_age) {
-            rejects.count(r);
-            ctx.rejected_samples = rejects.total();
-            return Ok(());
-        }
-        let sp = trajectory.at(t_s);
+        let sp = self.trajectory.at(t_s);
         let p = Vector3::from(st.position_m);
         let v = Vector3::from(st.velocity_mps);
-        let (thrust, euler_d, nu1) = if trajectory.armed(t_s) {
+        let yaw_d = self.yaw_d_rad;
+        let armed = self.trajectory.armed(t_s);
+        let (thrust, euler_d, nu1) = if armed {
             let mut raw = position_law(
                 &(p - sp.position_m),
                 &(v - sp.velocity_mps),
                 &sp.accel_mps2,
-                &gains,
+                &self.gains,
             );
-            // Acceleration feedback (the paper's AF): add Q(s)·Δ̂ when it is on and fresh,
-            // weighted (it ramps after a swap that switches it).
-            let af_weight = handover.bumpless.af_weight;
-            if af_weight > 0.0 {
-                match ctx.latest(&mut af_sub, hop_af)? {
-                    Some(d) => match d.validate(now, max_age) {
-                        Ok(()) => raw += af_weight * Vector3::from(d.nu1_af_mps2),
-                        Err(r) => rejects.count(r),
-                    },
-                    None => rejects.count(Reject::NeverWritten),
-                }
-            }
-            let nu1 = handover.apply(tracking.as_ref(), &raw, st.header.t_sample_ns);
+            // Acceleration feedback (the paper's AF): Q(s)·Δ̂ when it is on and fresh.
+            let weight = self.handover.bumpless.af_weight;
+            af::add_weighted(ctx, &mut self.estimate, now, weight, &mut raw, |d| {
+                d.nu1_af_mps2
+            })?;
+            let nu1 = self
+                .handover
+                .apply(tracking.as_ref(), &raw, st.header.t_sample_ns);
             let att = quaternion_from_wxyz(&st.attitude_wxyz);
             // ω̇ is not measured; at hover the term is dominated by ω×(ω×r).
             let c = com_acceleration_term(
-                &r_oc,
+                &self.r_oc_m,
                 &att,
                 &Vector3::from(st.body_rate_radps),
                 &Vector3::zeros(),
             );
-            let ta = thrust_and_attitude(&nu1, yaw_d, &c, mass, gravity, tilt_max);
+            let ta = thrust_and_attitude(
+                &nu1,
+                yaw_d,
+                &c,
+                self.mass_kg,
+                self.gravity_mps2,
+                self.tilt_max_rad,
+            );
             (ta.thrust_n, [ta.roll_d, ta.pitch_d, yaw_d], nu1)
         } else {
             // Disarmed on the ground: zero thrust, level.
@@ -138,7 +159,7 @@ pub fn run(args: ServiceArgs) -> Result<()> {
             velocity_setpoint_mps: sp.velocity_mps.into(),
             ..Default::default()
         };
-        out.publish(msg, st.header.t_sample_ns, ctx.now_ns())?;
+        self.out.publish(msg, st.header.t_sample_ns, ctx.now_ns())?;
         if active {
             let state = ControllerHandover {
                 mission_epoch_ns: t0,
@@ -147,10 +168,9 @@ pub fn run(args: ServiceArgs) -> Result<()> {
                 ..Default::default()
             };
             // On the ground (disarmed) the ramps wait for the flight.
-            let armed = trajectory.armed(t_s);
-            handover.publish(ctx, state, &nu1, st.header.t_sample_ns, armed)?;
+            self.handover
+                .publish(ctx, state, &nu1, st.header.t_sample_ns, armed)?;
         }
-        ctx.rejected_samples = rejects.total();
         Ok(())
-    })
+    }
 }

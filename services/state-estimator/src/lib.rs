@@ -1,88 +1,87 @@
 //! state-estimator: fuses every IMU sample and every (late) motion-capture pose in an error-state
 //! Kalman filter and publishes the vehicle state the controllers fly on. Never reads ground truth.
 
-use aerograsp_bus::Topic;
+use aerograsp_bus::Publisher;
 use aerograsp_control::{
     euler_from_quaternion, euler_rate_from_body_rate, quaternion_from_wxyz, wxyz_from_quaternion,
 };
-use aerograsp_estimation::{Eskf, FuseOutcome};
-use aerograsp_runtime::{Cycle, ServiceArgs, ServiceContext};
+use aerograsp_estimation::Eskf;
+use aerograsp_runtime::{Cycle, Input, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
 use anyhow::{anyhow, Result};
 use nalgebra::Vector3;
 
-pub fn run(args: ServiceArgs) -> Result<()> {
-    let mut ctx = ServiceContext::start(args)?;
-    let mut imu = ctx.bus.subscriber::<ImuSample>()?;
-    let mut mocap = ctx.bus.subscriber::<MocapPose>()?;
-    let mut state_pub = ctx.bus.publisher::<VehicleState>()?;
-    let hop_imu = ctx.register_hop(ImuSample::NAME);
-    let hop_mocap = ctx.register_hop(MocapPose::NAME);
-    let mut eskf = Eskf::new(ctx.ensemble.estimator.clone()).map_err(|e| anyhow!("{e}"))?;
-    let max_age_ns = 200_000_000; // a mocap pose may legitimately be 100 ms late
-    let mut rejects = RejectCounters::default();
-    let mut last_imu: Option<ImuSample> = None;
+/// A motion-capture pose may legitimately be 100 ms late.
+const MAX_AGE_NS: u64 = 200_000_000;
+/// Samples of one topic taken per cycle (more arrive only after a stall; the rest are dropped).
+const BURST: usize = 16;
 
-    ctx.run_loop(|ctx, cycle: &Cycle| {
+pub fn run(args: ServiceArgs) -> Result<()> {
+    aerograsp_runtime::run::<StateEstimator>(args)
+}
+
+pub struct StateEstimator {
+    imu: Input<ImuSample>,
+    mocap: Input<MocapPose>,
+    state_pub: Publisher<VehicleState>,
+    eskf: Eskf,
+    /// The newest IMU sample fused (its specific force goes into the published state).
+    last_imu: Option<ImuSample>,
+}
+
+impl Service for StateEstimator {
+    fn start(ctx: &mut ServiceContext) -> Result<Self> {
+        Ok(Self {
+            imu: Input::new(ctx, MAX_AGE_NS)?,
+            mocap: Input::new(ctx, MAX_AGE_NS)?,
+            state_pub: ctx.bus.publisher()?,
+            eskf: Eskf::new(ctx.ensemble.estimator.clone()).map_err(|e| anyhow!("{e}"))?,
+            last_imu: None,
+        })
+    }
+
+    fn step(&mut self, ctx: &mut ServiceContext, cycle: &Cycle) -> Result<()> {
         let now = cycle.now_ns;
         // Poses first so that a pose taken before the newest IMU sample is fused in order.
-        let mut poses = [MocapPose::default(); 16];
-        let mut n_poses = 0;
-        ctx.drain(&mut mocap, hop_mocap, |p| {
-            if n_poses < poses.len() {
-                poses[n_poses] = *p;
-                n_poses += 1;
-            }
-        })?;
-        let mut imus = [ImuSample::default(); 16];
-        let mut n_imu = 0;
-        ctx.drain(&mut imu, hop_imu, |s| {
-            if n_imu < imus.len() {
-                imus[n_imu] = *s;
-                n_imu += 1;
-            }
-        })?;
-        for s in &imus[..n_imu] {
-            if let Err(r) = s.validate(now, max_age_ns) {
-                rejects.count(r);
+        let poses = take_burst(ctx, &mut self.mocap)?;
+        let imus = take_burst(ctx, &mut self.imu)?;
+        for s in imus.samples() {
+            if !ctx.check(&self.imu, s, now) {
                 continue;
             }
             // Before initialisation the filter keeps the samples and replays them on initialise.
-            eskf.predict(
+            self.eskf.predict(
                 s.header.t_sample_ns,
                 Vector3::from(s.specific_force_mps2),
                 Vector3::from(s.body_rate_radps),
             );
-            last_imu = Some(*s);
+            self.last_imu = Some(*s);
         }
-        for p in &poses[..n_poses] {
-            if let Err(r) = p.validate(now, max_age_ns) {
-                rejects.count(r);
+        for p in poses.samples() {
+            if !ctx.check(&self.mocap, p, now) {
                 continue;
             }
             let q = quaternion_from_wxyz(&p.attitude_wxyz);
             let pos = Vector3::from(p.position_m);
-            if !eskf.is_initialised() {
+            if !self.eskf.is_initialised() {
                 // Start from the first pose at the time it was taken; the filter replays the
                 // IMU samples since, so the next pose fuses in order.
-                eskf.initialise(p.header.t_sample_ns, pos, q);
+                self.eskf.initialise(p.header.t_sample_ns, pos, q);
                 continue;
             }
-            match eskf.fuse_pose(p.header.t_sample_ns, pos, q) {
-                // Every other outcome is counted by the filter (rejected_count).
-                FuseOutcome::Fused | FuseOutcome::Deferred => {}
-                _ => {}
-            }
+            // A pose the filter does not fuse is counted by the filter (rejected_count).
+            self.eskf.fuse_pose(p.header.t_sample_ns, pos, q);
         }
-        ctx.rejected_samples = rejects.total() + eskf.rejected_count();
-        if !eskf.is_initialised() {
+        ctx.set_law_rejects(self.eskf.rejected_count());
+        if !self.eskf.is_initialised() {
             return Ok(());
         }
-        let st = eskf.state();
+        let st = self.eskf.state();
         let euler = euler_from_quaternion(&st.attitude);
         let euler_rate =
             euler_rate_from_body_rate(&euler, &st.body_rate_radps).unwrap_or(Vector3::zeros());
-        let f = last_imu
+        let f = self
+            .last_imu
             .map(|s| Vector3::from(s.specific_force_mps2) - st.accel_bias)
             .unwrap_or(Vector3::zeros());
         let out = VehicleState {
@@ -97,7 +96,36 @@ pub fn run(args: ServiceArgs) -> Result<()> {
             ..Default::default()
         };
         // t_sample is the IMU time the state refers to, carried down the chain.
-        state_pub.publish(out, st.t_ns, ctx.now_ns())?;
+        self.state_pub.publish(out, st.t_ns, ctx.now_ns())?;
         Ok(())
-    })
+    }
+}
+
+/// The new samples of one cycle, in arrival order, in a fixed array (no allocation per cycle).
+struct Burst<T> {
+    items: [T; BURST],
+    len: usize,
+}
+
+impl<T> Burst<T> {
+    fn samples(&self) -> &[T] {
+        &self.items[..self.len]
+    }
+}
+
+fn take_burst<T: aerograsp_bus::Topic + Validate>(
+    ctx: &mut ServiceContext,
+    input: &mut Input<T>,
+) -> Result<Burst<T>> {
+    let mut burst = Burst {
+        items: [T::default(); BURST],
+        len: 0,
+    };
+    ctx.drain(input, |s| {
+        if burst.len < BURST {
+            burst.items[burst.len] = *s;
+            burst.len += 1;
+        }
+    })?;
+    Ok(burst)
 }

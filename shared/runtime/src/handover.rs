@@ -3,18 +3,19 @@
 //! (a standby, a swap's incoming one, a swapped-out one still draining) tracks it, so that the
 //! first output after a flip continues the old one's.
 
-use aerograsp_bus::{Publisher, Subscriber, Topic};
+use aerograsp_bus::Publisher;
 use aerograsp_control::{Bumpless, Tracked};
 use aerograsp_samples::{ControllerHandover, Validate};
 use anyhow::Result;
 use nalgebra::Vector3;
 
-use crate::service::{Hop, ServiceContext};
+use crate::input::{Counting, Input};
+use crate::service::ServiceContext;
 
 pub struct Handover {
-    sub: Subscriber<ControllerHandover>,
+    /// Uncounted: another generation's handover is not an input this one refuses.
+    input: Input<ControllerHandover>,
     publisher: Publisher<ControllerHandover>,
-    hop: Hop,
     slot: u32,
     /// The newest valid handover of this slot's generation in control.
     newest: Option<ControllerHandover>,
@@ -28,10 +29,10 @@ impl Handover {
     pub fn new(ctx: &mut ServiceContext, af_on: bool) -> Result<Self> {
         let c = &ctx.ensemble.control;
         let bumpless = Bumpless::new(af_on, c.af_ramp_s, c.bumpless_tau_s);
+        let max_age_ns = ctx.max_input_age_ns();
         Ok(Self {
-            sub: ctx.bus.subscriber()?,
+            input: Input::new(ctx, max_age_ns)?.counting(Counting::Never),
             publisher: ctx.bus.publisher()?,
-            hop: ctx.register_hop(ControllerHandover::NAME),
             slot: ctx.index as u32,
             newest: None,
             bumpless,
@@ -47,10 +48,10 @@ impl Handover {
         ctx: &mut ServiceContext,
         now_ns: u64,
         active: bool,
-        max_age_ns: u64,
     ) -> Result<Option<ControllerHandover>> {
         let (slot, newest) = (self.slot, &mut self.newest);
-        ctx.drain(&mut self.sub, self.hop, |h| {
+        let max_age_ns = self.input.rule().max_age_ns;
+        ctx.drain(&mut self.input, |h| {
             if h.header.producer == slot && h.validate(now_ns, max_age_ns).is_ok() {
                 *newest = Some(*h);
             }

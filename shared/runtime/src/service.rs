@@ -144,8 +144,10 @@ pub struct ServiceContext {
     heartbeat: Publisher<Heartbeat>,
     command: Subscriber<SupervisorCommand>,
     pub stats: CycleStats,
-    /// Inputs this process refused (set by the service's step).
-    pub rejected_samples: u64,
+    /// Samples this process's inputs refused, by reason (counted by `fresh` / `check`).
+    pub(crate) rejects: RejectCounters,
+    /// Refusals a law or filter counts itself (the estimator's innovation gate), as it reports.
+    law_rejects: u64,
     last_heartbeat_ns: Option<u64>,
     /// Per-cycle histograms when profiling (allocated once at start-up).
     pub profile: Option<ProcessProfile>,
@@ -224,7 +226,8 @@ impl ServiceContext {
             heartbeat,
             command,
             stats: CycleStats::default(),
-            rejected_samples: 0,
+            rejects: RejectCounters::default(),
+            law_rejects: 0,
             last_heartbeat_ns: None,
             profile,
             trigger_publish_ns: None,
@@ -235,6 +238,21 @@ impl ServiceContext {
             foreign_samples: 0,
             variant,
         })
+    }
+
+    /// Inputs this process refused: every input's refusals plus those a law reported.
+    pub fn rejected_samples(&self) -> u64 {
+        self.rejects.total() + self.law_rejects
+    }
+
+    /// The running total of refusals a law or filter counts itself (not at an input).
+    pub fn set_law_rejects(&mut self, total: u64) {
+        self.law_rejects = total;
+    }
+
+    /// The ensemble's `control.max_input_age_ms`, the usual freshness limit of an input.
+    pub fn max_input_age_ns(&self) -> u64 {
+        (self.ensemble.control.max_input_age_ms * 1e6) as u64
     }
 
     pub fn generation(&self) -> u32 {
@@ -344,7 +362,7 @@ impl ServiceContext {
             overruns: s.overruns,
             slips: s.slips,
             long_cycles: s.long_cycles,
-            rejected_samples: self.rejected_samples,
+            rejected_samples: self.rejected_samples(),
             max_exec_ns: s.max_exec_ns,
             max_wake_latency_ns: s.max_wake_latency_ns,
             clock_ns,
@@ -731,7 +749,7 @@ impl ServiceContext {
             overruns: s.overruns,
             slips: s.slips,
             long_cycles: s.long_cycles,
-            rejected_samples: self.rejected_samples,
+            rejected_samples: self.rejected_samples(),
             max_exec_us: s.max_exec_ns as f64 * 1e-3,
             mean_exec_us: if s.cycles > 0 {
                 s.sum_exec_ns as f64 * 1e-3 / s.cycles as f64
@@ -761,18 +779,18 @@ impl ServiceContext {
 
     /// Read the newest sample of `sub`, recording (when profiling) each new sample's hop latency
     /// (now − its t_publish) and the input age of the newest (now − its t_sample).
-    pub fn latest<T: aerograsp_bus::Topic>(
+    pub(crate) fn latest_on<T: aerograsp_bus::Topic>(
         &mut self,
         sub: &mut Subscriber<T>,
         hop: Hop,
     ) -> Result<Option<T>> {
-        self.drain(sub, hop, |_| {})?;
+        self.drain_on(sub, hop, |_| {})?;
         Ok(sub.last_seen().copied())
     }
 
-    /// Like `latest` but hands every new sample to `f` in arrival order. Samples from a
+    /// Like `latest_on` but hands every new sample to `f` in arrival order. Samples from a
     /// generation not in control of their producer's slot are skipped (and counted).
-    pub fn drain<T: aerograsp_bus::Topic>(
+    pub(crate) fn drain_on<T: aerograsp_bus::Topic>(
         &mut self,
         sub: &mut Subscriber<T>,
         hop: Hop,
