@@ -129,9 +129,9 @@ impl Service for AttitudeCtl {
                 &r_oc,
                 sp.thrust_n,
             );
-            let alloc = self
-                .mixer
-                .allocate(&Vector4::new(sp.thrust_n, torque.x, torque.y, torque.z));
+            let alloc =
+                self.mixer
+                    .allocate(&Vector4::new(sp.thrust_n, torque.x, torque.y, torque.z));
             (
                 omega_from_omega_sq(&alloc.omega_sq),
                 nu2,

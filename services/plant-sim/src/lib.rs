@@ -6,13 +6,13 @@
 mod actuators;
 mod physics;
 
-use aerograsp_bus::Topic;
 use aerograsp_bus::{Publisher, Subscriber};
 use aerograsp_control::{
-    euler_from_quaternion, quaternion_from_wxyz, wrap_angle, wxyz_from_quaternion,
+    euler_from_quaternion, quaternion_from_wxyz, wrap_angle, wxyz_from_quaternion, FailsafePhase,
+    TakeoffTrajectory,
 };
 use aerograsp_metrics::{ErrorPoint, ErrorRecorder};
-use aerograsp_runtime::{Cycle, LoopExit, ServiceArgs, ServiceContext};
+use aerograsp_runtime::{Cycle, Input, LoopExit, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
 use anyhow::{Context, Result};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -20,22 +20,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+use physics::Truth;
 pub use physics::{Plant, PlantConfig};
 
 /// Evaluation points per second.
 pub(crate) const EVAL_RATE_HZ: u64 = 100;
-
-struct Ports {
-    imu: Publisher<ImuSample>,
-    mocap: Publisher<MocapPose>,
-    joints: Publisher<JointState>,
-    truth: Publisher<GroundTruth>,
-    rotor_cmd: Subscriber<RotorCommand>,
-    joint_cmd: Subscriber<JointCommand>,
-    target: Publisher<TargetPose>,
-    state: Subscriber<VehicleState>,
-    arm_status: Subscriber<ArmStatus>,
-}
 
 /// One trace point, kept compact (no allocation while flying; converted at the end).
 #[derive(Clone, Copy)]
@@ -59,74 +48,143 @@ struct TruthAt {
     attitude: UnitQuaternion<f64>,
 }
 
+/// plant-sim's own entry: in lockstep it is the clock master, and after the loop it writes the
+/// evaluation (and the trace) the supervisor's summary reads.
 pub fn run(args: ServiceArgs) -> Result<()> {
     let mut ctx = ServiceContext::start(args)?;
-    let ens = ctx.ensemble.clone();
-    let mut cfg = PlantConfig::from_ensemble(&ens)?;
-    cfg.seed = ctx.args.seed;
-    let mut plant = Plant::new(cfg.clone())?;
-    let mut ports = Ports {
-        imu: ctx.bus.publisher()?,
-        mocap: ctx.bus.publisher()?,
-        joints: ctx.bus.publisher()?,
-        truth: ctx.bus.publisher()?,
-        rotor_cmd: ctx.bus.subscriber()?,
-        joint_cmd: ctx.bus.subscriber()?,
-        target: ctx.bus.publisher()?,
-        state: ctx.bus.subscriber()?,
-        arm_status: ctx.bus.subscriber()?,
-    };
-    let record_trace = ens.scenario.record_trace;
-    let omega = ens.arm_ctl.workspace;
-    let mut trace: Vec<TracePoint> = if record_trace {
-        Vec::with_capacity((ctx.args.duration_s.max(1.0) * EVAL_RATE_HZ as f64) as usize + 16)
-    } else {
-        Vec::new()
-    };
-    let hop_cmd = ctx.register_hop(RotorCommand::NAME);
-    let hop_joint_cmd = ctx.register_hop(JointCommand::NAME);
-    let mut rng = ChaCha8Rng::seed_from_u64(ctx.args.seed);
-    let noise6 = |rng: &mut ChaCha8Rng, on: bool| -> [f64; 6] {
-        let mut n = [0.0; 6];
-        if on {
-            for v in &mut n {
-                *v = rng.sample(StandardNormal);
-            }
+    let mut sim = PlantSim::start(&mut ctx)?;
+    let exit = match ctx.mode() {
+        aerograsp_config::Mode::Lockstep => {
+            ctx.run_lockstep_master(|ctx, cycle| sim.step(ctx, cycle))?
         }
-        n
+        aerograsp_config::Mode::Realtime => {
+            ctx.run_loop(|ctx, cycle| sim.step(ctx, cycle))?;
+            LoopExit::Stopped
+        }
     };
-    let noise_on = ens.sensors.noise;
-    let dt_ns = ens.physics_dt_ns();
-    let imu_period = (1e9 / ens.sensors.imu_rate_hz).round() as u64;
-    let mocap_period = (1e9 / ens.sensors.mocap_rate_hz).round() as u64;
-    let eval_period = 1_000_000_000 / EVAL_RATE_HZ;
-    let max_cmd_age = (ens.control.max_input_age_ms * 1e6) as u64;
-    let window_s = ens.scenario.hover_window_s;
-    let mut recorder = ErrorRecorder::new((window_s * EVAL_RATE_HZ as f64) as usize + 1);
-    let trajectory = ens.scenario.takeoff();
-    let hover_yaw = ens.scenario.hover_yaw_rad;
-    let mut truth_ring = [TruthAt::default(); 128];
-    let mut rejects = RejectCounters::default();
-    let mut epoch: Option<u64> = None;
-    let mut next_imu = 0u64;
-    let mut next_mocap = 0u64;
-    let mut next_eval = 0u64;
-    let mut last_now = 0u64;
-    let mut guard = actuators::ActuatorGuard::new(&ens, ctx.index)?;
+    sim.write_evaluation(&ctx)?;
+    if exit == LoopExit::Finished {
+        ctx.idle_until_stopped(sim.last_t_ns)?;
+        ctx.finish()?;
+    }
+    Ok(())
+}
 
-    let mut step = |ctx: &mut ServiceContext, cycle: &Cycle| -> Result<()> {
+pub struct PlantSim {
+    plant: Plant,
+    guard: actuators::ActuatorGuard,
+    imu: Publisher<ImuSample>,
+    mocap: Publisher<MocapPose>,
+    joints: Publisher<JointState>,
+    truth: Publisher<GroundTruth>,
+    rotor_cmd: Input<RotorCommand>,
+    joint_cmd: Input<JointCommand>,
+    target: Publisher<TargetPose>,
+    /// Read for the evaluation only (the estimate against ground truth, the grasp phase).
+    state: Subscriber<VehicleState>,
+    arm_status: Subscriber<ArmStatus>,
+    rng: ChaCha8Rng,
+    noise_on: bool,
+    dt_ns: u64,
+    imu_period_ns: u64,
+    mocap_period_ns: u64,
+    eval_period_ns: u64,
+    next_imu_ns: u64,
+    next_mocap_ns: u64,
+    next_eval_ns: u64,
+    trajectory: TakeoffTrajectory,
+    hover_yaw_rad: f64,
+    window_s: f64,
+    recorder: ErrorRecorder,
+    truth_ring: [TruthAt; 128],
+    record_trace: bool,
+    trace: Vec<TracePoint>,
+    /// Mission epoch: the first cycle's scheduled time (the supervisor's go).
+    epoch_ns: Option<u64>,
+    /// Mission time of the newest cycle.
+    last_t_ns: u64,
+}
+
+impl Service for PlantSim {
+    fn start(ctx: &mut ServiceContext) -> Result<Self> {
+        let ens = ctx.ensemble.clone();
+        let mut cfg = PlantConfig::from_ensemble(&ens)?;
+        cfg.seed = ctx.args.seed;
+        let plant = Plant::new(cfg)?;
+        let max_cmd_age = ctx.max_input_age_ns();
+        let record_trace = ens.scenario.record_trace;
+        let trace = if record_trace {
+            Vec::with_capacity((ctx.args.duration_s.max(1.0) * EVAL_RATE_HZ as f64) as usize + 16)
+        } else {
+            Vec::new()
+        };
+        let window_s = ens.scenario.hover_window_s;
+        Ok(Self {
+            plant,
+            imu: ctx.bus.publisher()?,
+            mocap: ctx.bus.publisher()?,
+            joints: ctx.bus.publisher()?,
+            truth: ctx.bus.publisher()?,
+            rotor_cmd: Input::new(ctx, max_cmd_age)?,
+            joint_cmd: Input::new(ctx, max_cmd_age)?,
+            target: ctx.bus.publisher()?,
+            state: ctx.bus.subscriber()?,
+            arm_status: ctx.bus.subscriber()?,
+            rng: ChaCha8Rng::seed_from_u64(ctx.args.seed),
+            noise_on: ens.sensors.noise,
+            dt_ns: ens.physics_dt_ns(),
+            imu_period_ns: (1e9 / ens.sensors.imu_rate_hz).round() as u64,
+            mocap_period_ns: (1e9 / ens.sensors.mocap_rate_hz).round() as u64,
+            eval_period_ns: 1_000_000_000 / EVAL_RATE_HZ,
+            next_imu_ns: 0,
+            next_mocap_ns: 0,
+            next_eval_ns: 0,
+            trajectory: ens.scenario.takeoff(),
+            hover_yaw_rad: ens.scenario.hover_yaw_rad,
+            window_s,
+            recorder: ErrorRecorder::new((window_s * EVAL_RATE_HZ as f64) as usize + 1),
+            truth_ring: [TruthAt::default(); 128],
+            record_trace,
+            trace,
+            epoch_ns: None,
+            last_t_ns: 0,
+            guard: actuators::ActuatorGuard::new(&ens, ctx.index)?,
+        })
+    }
+
+    fn step(&mut self, ctx: &mut ServiceContext, cycle: &Cycle) -> Result<()> {
         // Mission time starts at the first cycle (the supervisor's go).
         // Physics and sensor stamps run on the scheduled grid: a sample represents the instant the
         // physics was advanced to, whenever the host got round to publishing it (equals the
         // sim time in lockstep).
-        let t0 = *epoch.get_or_insert(cycle.scheduled_ns);
+        let t0 = *self.epoch_ns.get_or_insert(cycle.scheduled_ns);
         let t = cycle.scheduled_ns - t0;
-        last_now = t;
-        // 1. The newest valid rotor command (from the previous tick in lockstep).
+        self.last_t_ns = t;
+        // 1. The commands (from the previous tick in lockstep).
+        self.apply_commands(ctx, cycle.now_ns, t, t0)?;
+        // 2. Physics up to now.
+        self.plant.advance_to(t)?;
+        // 3. Sensors due now, on the shared clock's grid (not on mission time), so that in real
+        // time the consumers' phase offsets put them just after the samples they read.
+        self.publish_sensors(ctx, cycle.scheduled_ns, t)?;
+        Ok(())
+    }
+}
+
+impl PlantSim {
+    /// The newest valid rotor command drives the rotors (unless the fail-safe landed); the
+    /// fail-safe acts on the gap since; the newest joint command drives the arm.
+    fn apply_commands(
+        &mut self,
+        ctx: &mut ServiceContext,
+        now_ns: u64,
+        t: u64,
+        t0: u64,
+    ) -> Result<()> {
         let mut newest = None;
         let mut fresh = [0u64; 8];
         let mut n_fresh = 0;
-        ctx.drain(&mut ports.rotor_cmd, hop_cmd, |c| {
+        ctx.drain(&mut self.rotor_cmd, |c| {
             newest = Some(*c);
             if n_fresh < fresh.len() {
                 // Sensor sample (IMU t_sample, carried down the chain) to actuator command.
@@ -138,189 +196,202 @@ pub fn run(args: ServiceArgs) -> Result<()> {
             ctx.record_end_to_end(*latency);
         }
         if let Some(table) = ctx.roster() {
-            guard.observe(table, t, t0);
+            self.guard.observe(table, t, t0);
         }
         if let Some(cmd) = newest {
-            match cmd.validate(cycle.now_ns, max_cmd_age) {
-                Ok(()) if guard.phase() != aerograsp_control::FailsafePhase::Landed => {
-                    plant.set_rotor_command(&cmd.rotor_speed_radps, t);
-                    guard.command(t);
-                }
-                Ok(()) => {} // Landed by the fail-safe: stays disarmed.
-                Err(r) => rejects.count(r),
+            // Landed by the fail-safe: stays disarmed.
+            if ctx.check(&self.rotor_cmd, &cmd, now_ns)
+                && self.guard.phase() != FailsafePhase::Landed
+            {
+                self.plant.set_rotor_command(&cmd.rotor_speed_radps, t);
+                self.guard.command(t);
             }
         }
-        guard.failsafe(&mut plant, t);
-        if let Some(jc) = ctx.latest(&mut ports.joint_cmd, hop_joint_cmd)? {
-            match jc.validate(cycle.now_ns, max_cmd_age) {
-                Ok(()) => plant.set_joint_command(&jc.velocity_radps, jc.gripper_close != 0),
+        self.guard.failsafe(&mut self.plant, t);
+        if let Some(jc) = ctx.latest(&mut self.joint_cmd)? {
+            if ctx.check(&self.joint_cmd, &jc, now_ns) {
+                self.plant
+                    .set_joint_command(&jc.velocity_radps, jc.gripper_close != 0);
+            } else {
                 // A stale or bad arm command stops the joints (and keeps the gripper as it is).
-                Err(r) => {
-                    rejects.count(r);
-                    plant.set_joint_command(&[0.0; 7], plant.gripper_opening_m() < 0.1);
-                }
+                let keep_closed = self.plant.gripper_opening_m() < 0.1;
+                self.plant.set_joint_command(&[0.0; 7], keep_closed);
             }
         }
-        // 2. Physics up to now.
-        plant.advance_to(t)?;
-        // 3. Sensors due now.
-        let now = cycle.scheduled_ns;
-        // Sensors are due on the shared clock's grid (not on mission time), so that in real time
-        // the consumers' phase offsets put them just after the samples they read.
-        let grid = cycle.scheduled_ns;
-        if grid >= next_imu {
-            let r = plant.imu(&noise6(&mut rng, noise_on));
+        Ok(())
+    }
+
+    fn publish_sensors(&mut self, ctx: &mut ServiceContext, now: u64, t: u64) -> Result<()> {
+        let grid = now;
+        if grid >= self.next_imu_ns {
+            let r = self.plant.imu(&noise6(&mut self.rng, self.noise_on));
             let s = ImuSample {
                 specific_force_mps2: r.specific_force_mps2.into(),
                 body_rate_radps: r.body_rate_radps.into(),
                 ..Default::default()
             };
-            ports.imu.publish(s, now, ctx.now_ns())?;
-            next_imu = (grid / imu_period + 1) * imu_period;
+            self.imu.publish(s, now, ctx.now_ns())?;
+            self.next_imu_ns = (grid / self.imu_period_ns + 1) * self.imu_period_ns;
         }
-        if grid >= next_mocap {
-            let n = noise6(&mut rng, noise_on);
-            plant.take_mocap(now, &n);
-            next_mocap = (grid / mocap_period + 1) * mocap_period;
+        if grid >= self.next_mocap_ns {
+            let n = noise6(&mut self.rng, self.noise_on);
+            self.plant.take_mocap(now, &n);
+            self.next_mocap_ns = (grid / self.mocap_period_ns + 1) * self.mocap_period_ns;
         }
-        while let Some(p) = plant.deliver_mocap(now) {
+        while let Some(p) = self.plant.deliver_mocap(now) {
             let s = MocapPose {
                 position_m: p.position_m.into(),
                 attitude_wxyz: wxyz_from_quaternion(&p.attitude),
                 ..Default::default()
             };
-            ports.mocap.publish(s, p.t_sample_ns, ctx.now_ns())?;
+            self.mocap.publish(s, p.t_sample_ns, ctx.now_ns())?;
         }
         // Ground truth at O, kept for the estimate comparison.
-        let truth = plant.truth();
-        truth_ring[((t / dt_ns) % truth_ring.len() as u64) as usize] = TruthAt {
+        let truth = self.plant.truth();
+        let ring = self.truth_ring.len() as u64;
+        self.truth_ring[((t / self.dt_ns) % ring) as usize] = TruthAt {
             t_ns: now,
             position: truth.position_o,
             velocity: truth.velocity_o,
             attitude: truth.attitude,
         };
-        if grid >= next_eval {
-            next_eval = (grid / eval_period + 1) * eval_period;
-            let gt = GroundTruth {
-                position_m: truth.position_o.into(),
-                velocity_mps: truth.velocity_o.into(),
-                attitude_wxyz: wxyz_from_quaternion(&truth.attitude),
-                body_rate_radps: truth.body_rate.into(),
-                rotor_speed_radps: truth.rotor_speed,
-                com_offset_m: truth.r_oc.into(),
-                wind_mps: truth.wind.into(),
+        if grid >= self.next_eval_ns {
+            self.next_eval_ns = (grid / self.eval_period_ns + 1) * self.eval_period_ns;
+            self.publish_slow(ctx, &truth, now)?;
+            self.evaluate(ctx, &truth, now, t)?;
+        }
+        Ok(())
+    }
+
+    /// Ground truth, joint states and the target, at the evaluation rate.
+    fn publish_slow(&mut self, ctx: &mut ServiceContext, truth: &Truth, now: u64) -> Result<()> {
+        let gt = GroundTruth {
+            position_m: truth.position_o.into(),
+            velocity_mps: truth.velocity_o.into(),
+            attitude_wxyz: wxyz_from_quaternion(&truth.attitude),
+            body_rate_radps: truth.body_rate.into(),
+            rotor_speed_radps: truth.rotor_speed,
+            com_offset_m: truth.r_oc.into(),
+            wind_mps: truth.wind.into(),
+            ..Default::default()
+        };
+        self.truth.publish(gt, now, ctx.now_ns())?;
+        let mut js = JointState {
+            position_rad: self.plant.joint_angles(),
+            velocity_radps: self.plant.joint_velocities(),
+            gripper_opening_m: self.plant.gripper_opening_m(),
+            ..Default::default()
+        };
+        let jn = noise6(&mut self.rng, self.noise_on);
+        let joint_noise = ctx.ensemble.sensors.joint_noise_std_rad;
+        for (i, q) in js.position_rad.iter_mut().enumerate() {
+            *q += jn[i % 6] * joint_noise;
+        }
+        self.joints.publish(js, now, ctx.now_ns())?;
+        if let Some(target) = self.plant.target() {
+            let tp = TargetPose {
+                position_m: target.position_m.into(),
+                held: target.held as u32,
                 ..Default::default()
             };
-            ports.truth.publish(gt, now, ctx.now_ns())?;
-            let mut js = JointState {
-                position_rad: plant.joint_angles(),
-                velocity_radps: plant.joint_velocities(),
-                gripper_opening_m: plant.gripper_opening_m(),
-                ..Default::default()
+            self.target.publish(tp, now, ctx.now_ns())?;
+        }
+        Ok(())
+    }
+
+    /// One evaluation point: ground truth against the setpoint and (at its own sample time)
+    /// the estimate; and a trace point when the scenario records one.
+    fn evaluate(&mut self, ctx: &ServiceContext, truth: &Truth, now: u64, t: u64) -> Result<()> {
+        let t0 = self.epoch_ns.unwrap_or(0);
+        let t_s = t as f64 / 1e9;
+        let sp = self.trajectory.at(t_s);
+        let e = truth.position_o - sp.position_m;
+        let yaw = euler_from_quaternion(&truth.attitude)[2];
+        let mut point = ErrorPoint {
+            t_s,
+            position_error_m: e.into(),
+            yaw_error_rad: wrap_angle(yaw - self.hover_yaw_rad),
+            ..Default::default()
+        };
+        if let Some(st) = self.state.latest()?.copied() {
+            let ts = st.header.t_sample_ns;
+            let ring = self.truth_ring.len() as u64;
+            let slot = self.truth_ring[((ts.saturating_sub(t0) / self.dt_ns) % ring) as usize];
+            if slot.t_ns == ts && st.validate(now, 100_000_000).is_ok() {
+                let qe = quaternion_from_wxyz(&st.attitude_wxyz);
+                point.est_position_error_m = (Vector3::from(st.position_m) - slot.position).into();
+                point.est_velocity_error_mps =
+                    (Vector3::from(st.velocity_mps) - slot.velocity).into();
+                point.est_attitude_error_rad = (qe * slot.attitude.inverse()).angle();
+                point.has_estimate = true;
+            }
+        }
+        self.guard.monitor.position_error(t_s, e.into());
+        self.recorder.push(point);
+        if self.record_trace && self.trace.len() < self.trace.capacity() {
+            let (target_body, inside, held) = match self.plant.target() {
+                Some(tg) => {
+                    let b = truth
+                        .attitude
+                        .inverse_transform_vector(&(tg.position_m - truth.position_o));
+                    (b, ctx.ensemble.arm_ctl.workspace.contains(&b), tg.held)
+                }
+                None => (Vector3::zeros(), false, false),
             };
-            let jn = noise6(&mut rng, noise_on);
-            for (i, q) in js.position_rad.iter_mut().enumerate() {
-                *q += jn[i % 6] * ens.sensors.joint_noise_std_rad;
-            }
-            ports.joints.publish(js, now, ctx.now_ns())?;
-            if let Some(target) = plant.target() {
-                let tp = TargetPose {
-                    position_m: target.position_m.into(),
-                    held: target.held as u32,
-                    ..Default::default()
-                };
-                ports.target.publish(tp, now, ctx.now_ns())?;
-            }
-            // Evaluation point.
-            let t_s = t as f64 / 1e9;
-            let sp = trajectory.at(t_s);
-            let e = truth.position_o - sp.position_m;
-            let yaw = euler_from_quaternion(&truth.attitude)[2];
-            let mut point = ErrorPoint {
+            let phase = self
+                .arm_status
+                .latest()?
+                .map(|a| a.phase)
+                .unwrap_or(arm_phase::IDLE);
+            self.trace.push(TracePoint {
                 t_s,
                 position_error_m: e.into(),
-                yaw_error_rad: wrap_angle(yaw - hover_yaw),
-                ..Default::default()
-            };
-            if let Some(st) = ports.state.latest()?.copied() {
-                let ts = st.header.t_sample_ns;
-                let slot = truth_ring
-                    [((ts.saturating_sub(t0) / dt_ns) % truth_ring.len() as u64) as usize];
-                if slot.t_ns == ts && st.validate(now, 100_000_000).is_ok() {
-                    let qe = quaternion_from_wxyz(&st.attitude_wxyz);
-                    point.est_position_error_m =
-                        (Vector3::from(st.position_m) - slot.position).into();
-                    point.est_velocity_error_mps =
-                        (Vector3::from(st.velocity_mps) - slot.velocity).into();
-                    point.est_attitude_error_rad = (qe * slot.attitude.inverse()).angle();
-                    point.has_estimate = true;
-                }
-            }
-            guard.monitor.position_error(t_s, e.into());
-            recorder.push(point);
-            if record_trace && trace.len() < trace.capacity() {
-                let (target_body, inside, held) = match plant.target() {
-                    Some(tg) => {
-                        let b = truth
-                            .attitude
-                            .inverse_transform_vector(&(tg.position_m - truth.position_o));
-                        (b, omega.contains(&b), tg.held)
-                    }
-                    None => (Vector3::zeros(), false, false),
-                };
-                let phase = ports
-                    .arm_status
-                    .latest()?
-                    .map(|a| a.phase)
-                    .unwrap_or(arm_phase::IDLE);
-                trace.push(TracePoint {
-                    t_s,
-                    position_error_m: e.into(),
-                    yaw_error_rad: wrap_angle(yaw - hover_yaw),
-                    wind_mps: truth.wind.into(),
-                    target_body_m: target_body.into(),
-                    target_in_workspace: inside,
-                    phase,
-                    held,
-                });
-            }
+                yaw_error_rad: wrap_angle(yaw - self.hover_yaw_rad),
+                wind_mps: truth.wind.into(),
+                target_body_m: target_body.into(),
+                target_in_workspace: inside,
+                phase,
+                held,
+            });
         }
-        ctx.rejected_samples = rejects.total();
         Ok(())
-    };
+    }
 
-    let exit = match ctx.mode() {
-        aerograsp_config::Mode::Lockstep => ctx.run_lockstep_master(&mut step)?,
-        aerograsp_config::Mode::Realtime => {
-            ctx.run_loop(&mut step)?;
-            LoopExit::Stopped
+    /// The evaluation the summary reads (and the trace when recorded).
+    fn write_evaluation(&mut self, ctx: &ServiceContext) -> Result<()> {
+        let end_s = self.last_t_ns as f64 / 1e9;
+        self.guard.monitor.finish(end_s);
+        let summary = self.recorder.summary(end_s - self.window_s);
+        let eval = serde_json::json!({
+            "sim_seconds": end_s,
+            "hover": summary,
+            "rotor_commands_rejected": ctx.rejects().total(),
+            "transitions": self.guard.monitor.reports(),
+            "actuator": {
+                "missed_cycles": self.guard.monitor.missed_total,
+                "max_command_gap_ms": self.guard.monitor.max_gap_s * 1e3,
+            },
+            "failsafe": self.guard.failsafe_report(),
+        });
+        let path = ctx.args.run_dir.join("evaluation.json");
+        std::fs::write(&path, serde_json::to_string_pretty(&eval)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+        if self.record_trace {
+            write_trace(ctx, &self.trace, self.plant.fan_cycles())?;
         }
-    };
-    let end_s = last_now as f64 / 1e9;
-    guard.monitor.finish(end_s);
-    let summary = recorder.summary(end_s - window_s);
-    let eval = serde_json::json!({
-        "sim_seconds": end_s,
-        "hover": summary,
-        "rotor_commands_rejected": rejects.total(),
-        "transitions": guard.monitor.reports(),
-        "actuator": {
-            "missed_cycles": guard.monitor.missed_total,
-            "max_command_gap_ms": guard.monitor.max_gap_s * 1e3,
-        },
-        "failsafe": guard.failsafe_report(),
-    });
-    let path = ctx.args.run_dir.join("evaluation.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&eval)?)
-        .with_context(|| format!("writing {}", path.display()))?;
-    if record_trace {
-        write_trace(&ctx, &trace, plant.fan_cycles())?;
+        Ok(())
     }
-    if exit == LoopExit::Finished {
-        ctx.idle_until_stopped(last_now)?;
-        ctx.finish()?;
+}
+
+/// Six standard-normal draws (zeros, drawing nothing, when noise is off).
+fn noise6(rng: &mut ChaCha8Rng, on: bool) -> [f64; 6] {
+    let mut n = [0.0; 6];
+    if on {
+        for v in &mut n {
+            *v = rng.sample(StandardNormal);
+        }
     }
-    Ok(())
+    n
 }
 
 /// Write the flight trace (`aerograsp experiment` reads it) and the fan-cycle count.

@@ -66,9 +66,7 @@ impl Service for WindObserver {
         if cycle.scheduled_ns >= self.next_translational_ns {
             let p = self.trans_period_ns;
             self.next_translational_ns = (cycle.scheduled_ns / p + 1) * p;
-            self.nu1_af = self
-                .translational
-                .step(Vector3::from(st.velocity_mps), nu1);
+            self.nu1_af = self.translational.step(Vector3::from(st.velocity_mps), nu1);
         }
         let nu2_af = self
             .rotational

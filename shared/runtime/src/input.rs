@@ -31,7 +31,12 @@ pub struct InputRule {
 impl InputRule {
     /// Whether `sample` is usable at `now_ns`; a refusal is counted in `rejects` (by its reason)
     /// unless the input counts nothing.
-    pub fn check<T: Validate>(&self, sample: &T, now_ns: u64, rejects: &mut RejectCounters) -> bool {
+    pub fn check<T: Validate>(
+        &self,
+        sample: &T,
+        now_ns: u64,
+        rejects: &mut RejectCounters,
+    ) -> bool {
         match sample.validate(now_ns, self.max_age_ns) {
             Ok(()) => true,
             Err(r) => {
@@ -112,7 +117,12 @@ impl ServiceContext {
 
     /// Whether `sample` (read from `input` with `latest` or `drain`) is usable at `now_ns`;
     /// a refusal is counted as the input says.
-    pub fn check<T: Topic + Validate>(&mut self, input: &Input<T>, sample: &T, now_ns: u64) -> bool {
+    pub fn check<T: Topic + Validate>(
+        &mut self,
+        input: &Input<T>,
+        sample: &T,
+        now_ns: u64,
+    ) -> bool {
         input.rule.check(sample, now_ns, &mut self.rejects)
     }
 
@@ -204,7 +214,9 @@ mod tests {
     fn an_uncounted_input_refuses_without_counting() {
         let mut rejects = RejectCounters::default();
         let never = rule(Counting::Never);
-        assert!(never.admit(Some(state(1_000)), 5_000, &mut rejects).is_none());
+        assert!(never
+            .admit(Some(state(1_000)), 5_000, &mut rejects)
+            .is_none());
         assert!(never
             .admit::<VehicleState>(None, 5_000, &mut rejects)
             .is_none());
