@@ -12,7 +12,8 @@ use aerograsp_control::{attitude_law, feedback_linearisation, AttitudeGains};
 use aerograsp_models::arm::{mass_properties, JointVector, MassProperties};
 use aerograsp_models::mixer::omega_from_omega_sq;
 use aerograsp_models::{Mixer, VehicleParams};
-use aerograsp_runtime::{af, Cycle, Handover, Input, Service, ServiceArgs, ServiceContext};
+use aerograsp_runtime::af::Feedback;
+use aerograsp_runtime::{Cycle, Handover, Input, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
 use anyhow::{anyhow, Result};
 use nalgebra::{Vector3, Vector4};
@@ -26,7 +27,7 @@ pub struct AttitudeCtl {
     /// arm-ctl's r_oc(q), preferred while it runs and is fresh.
     arm: Input<ArmStatus>,
     /// The wind-observer's ν2af (acceleration feedback).
-    estimate: Input<DisturbanceEstimate>,
+    af: Feedback,
     setpoint: Input<AttitudeSetpoint>,
     /// Joint angles, for the inertia (and r_oc when arm-ctl's is not there).
     joints: Input<JointState>,
@@ -48,21 +49,22 @@ impl Service for AttitudeCtl {
         let g = ens.gains().rotation;
         let params = ens.vehicle.clone();
         let mixer = Mixer::new(&params).map_err(|e| anyhow!("vehicle parameters: {e}"))?;
+        let gains = AttitudeGains {
+            k_p: Vector3::from(g.k_p),
+            k_d: Vector3::from(g.k_d),
+        };
         let max_age = ctx.max_input_age_ns();
         let posture = JointVector::from(ens.scenario.arm_posture_rad);
         Ok(Self {
             state: Input::new(ctx, max_age)?,
             arm: Input::new(ctx, max_age)?,
-            estimate: af::estimate_input(ctx)?,
+            af: Feedback::rotational(ctx)?,
             setpoint: Input::new(ctx, max_age)?,
             // Joint angles move slowly: an older sample still gives the inertia.
             joints: Input::new(ctx, 10 * max_age)?,
             out: ctx.bus.publisher()?,
             handover: Handover::new(ctx, ens.control.af)?,
-            gains: AttitudeGains {
-                k_p: Vector3::from(g.k_p),
-                k_d: Vector3::from(g.k_d),
-            },
+            gains,
             idle: [params.rotor_speed_min_radps; ROTORS],
             mp: mass_properties(&posture, &params),
             last_q: posture,
@@ -75,7 +77,7 @@ impl Service for AttitudeCtl {
         let now = cycle.now_ns;
         let active = ctx.is_active(now);
         let fault_nan = ctx.inject_fault(now) == Some(Fault::NanOutput);
-        let tracking = self.handover.begin(ctx, now, active)?;
+        self.handover.begin(ctx, now, active)?;
         if let Some(js) = ctx.fresh(&mut self.joints, now)? {
             let q = JointVector::from(js.position_rad);
             // Mass properties change only when the arm moves.
@@ -105,7 +107,7 @@ impl Service for AttitudeCtl {
         let (rotors, nu2, torque, saturated) = if sp.thrust_n <= 0.0 {
             (self.idle, Vector3::zeros(), Vector3::zeros(), false)
         } else {
-            let mut raw = attitude_law(
+            let raw = attitude_law(
                 &euler,
                 &euler_rate,
                 &Vector3::from(sp.euler_d_rad),
@@ -113,13 +115,9 @@ impl Service for AttitudeCtl {
                 &Vector3::zeros(),
                 &self.gains,
             );
-            let weight = self.handover.bumpless.af_weight;
-            af::add_weighted(ctx, &mut self.estimate, now, weight, &mut raw, |d| {
-                d.nu2_af_radps2
-            })?;
-            let nu2 = self
-                .handover
-                .apply(tracking.as_ref(), &raw, st.header.t_sample_ns);
+            let nu2 =
+                self.handover
+                    .apply_with_af(ctx, &mut self.af, now, raw, st.header.t_sample_ns)?;
             let torque = feedback_linearisation(
                 &nu2,
                 &euler,

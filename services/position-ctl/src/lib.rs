@@ -13,7 +13,8 @@ use aerograsp_control::{
 };
 use aerograsp_models::arm::{com_offset, JointVector};
 use aerograsp_models::VehicleParams;
-use aerograsp_runtime::{af, Cycle, Handover, Input, Service, ServiceArgs, ServiceContext};
+use aerograsp_runtime::af::Feedback;
+use aerograsp_runtime::{Cycle, Handover, Input, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
 use anyhow::Result;
 use nalgebra::Vector3;
@@ -27,7 +28,7 @@ pub struct PositionCtl {
     /// arm-ctl's r_oc(q), preferred while it runs and is fresh.
     arm: Input<ArmStatus>,
     /// The wind-observer's ν1af (acceleration feedback).
-    estimate: Input<DisturbanceEstimate>,
+    af: Feedback,
     /// Joint angles, for r_oc(q) when arm-ctl's is not there.
     joints: Input<JointState>,
     out: Publisher<AttitudeSetpoint>,
@@ -49,21 +50,22 @@ impl Service for PositionCtl {
     fn start(ctx: &mut ServiceContext) -> Result<Self> {
         let ens = ctx.ensemble.clone();
         let g = ens.gains().translation;
+        let gains = PositionGains {
+            k_p: Vector3::from(g.k_p),
+            k_d: Vector3::from(g.k_d),
+        };
         let max_age = ctx.max_input_age_ns();
         let params = ens.vehicle.clone();
         let r_oc_m = com_offset(&JointVector::from(ens.scenario.arm_posture_rad), &params);
         Ok(Self {
             state: Input::new(ctx, max_age)?,
             arm: Input::new(ctx, max_age)?,
-            estimate: af::estimate_input(ctx)?,
+            af: Feedback::translational(ctx)?,
             // Joint angles move slowly: an older sample still gives the CoM offset.
             joints: Input::new(ctx, 10 * max_age)?,
             out: ctx.bus.publisher()?,
             handover: Handover::new(ctx, ens.control.af)?,
-            gains: PositionGains {
-                k_p: Vector3::from(g.k_p),
-                k_d: Vector3::from(g.k_d),
-            },
+            gains,
             mass_kg: params.total_mass_kg(),
             gravity_mps2: params.gravity_mps2,
             params,
@@ -115,20 +117,16 @@ impl Service for PositionCtl {
         let yaw_d = self.yaw_d_rad;
         let armed = self.trajectory.armed(t_s);
         let (thrust, euler_d, nu1) = if armed {
-            let mut raw = position_law(
+            let raw = position_law(
                 &(p - sp.position_m),
                 &(v - sp.velocity_mps),
                 &sp.accel_mps2,
                 &self.gains,
             );
             // Acceleration feedback (the paper's AF): Q(s)·Δ̂ when it is on and fresh.
-            let weight = self.handover.bumpless.af_weight;
-            af::add_weighted(ctx, &mut self.estimate, now, weight, &mut raw, |d| {
-                d.nu1_af_mps2
-            })?;
-            let nu1 = self
-                .handover
-                .apply(tracking.as_ref(), &raw, st.header.t_sample_ns);
+            let nu1 =
+                self.handover
+                    .apply_with_af(ctx, &mut self.af, now, raw, st.header.t_sample_ns)?;
             let att = quaternion_from_wxyz(&st.attitude_wxyz);
             // ω̇ is not measured; at hover the term is dominated by ω×(ω×r).
             let c = com_acceleration_term(

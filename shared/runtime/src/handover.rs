@@ -9,6 +9,7 @@ use aerograsp_samples::{ControllerHandover, Validate};
 use anyhow::Result;
 use nalgebra::Vector3;
 
+use crate::af::Feedback;
 use crate::input::{Counting, Input};
 use crate::service::ServiceContext;
 
@@ -19,6 +20,8 @@ pub struct Handover {
     slot: u32,
     /// The newest valid handover of this slot's generation in control.
     newest: Option<ControllerHandover>,
+    /// This cycle's handover to track (set by `begin`; `None` while in control).
+    tracking: Option<ControllerHandover>,
     /// AF weight and transfer offset of this generation.
     pub bumpless: Bumpless,
     dt_s: f64,
@@ -35,6 +38,7 @@ impl Handover {
             publisher: ctx.bus.publisher()?,
             slot: ctx.index as u32,
             newest: None,
+            tracking: None,
             bumpless,
             dt_s: 1.0 / ctx.process.rate_hz,
         })
@@ -56,22 +60,17 @@ impl Handover {
                 *newest = Some(*h);
             }
         })?;
-        let tracking = if active { None } else { self.newest };
-        if let Some(h) = &tracking {
+        self.tracking = if active { None } else { self.newest };
+        if let Some(h) = &self.tracking {
             self.bumpless.adopt_weight(h.af_weight);
         }
-        Ok(tracking)
+        Ok(self.tracking)
     }
 
     /// The ν to apply for this law's `raw` ν (computed with the current AF weight) from the
     /// state sample `state_t_sample_ns`; while tracking, the offset makes it the old one's.
-    pub fn apply(
-        &mut self,
-        tracking: Option<&ControllerHandover>,
-        raw: &Vector3<f64>,
-        state_t_sample_ns: u64,
-    ) -> Vector3<f64> {
-        if let Some(h) = tracking {
+    pub fn apply(&mut self, raw: &Vector3<f64>, state_t_sample_ns: u64) -> Vector3<f64> {
+        if let Some(h) = &self.tracking {
             let same_input = h.state_t_sample_ns == state_t_sample_ns;
             self.bumpless.track(
                 &Tracked {
@@ -83,6 +82,20 @@ impl Handover {
             );
         }
         self.bumpless.apply(raw)
+    }
+
+    /// The ν to apply for the law's `raw` ν: plus the AF term weighted by this generation's
+    /// current AF weight, then through `apply`.
+    pub fn apply_with_af(
+        &mut self,
+        ctx: &mut ServiceContext,
+        af: &mut Feedback,
+        now_ns: u64,
+        mut raw: Vector3<f64>,
+        state_t_sample_ns: u64,
+    ) -> Result<Vector3<f64>> {
+        af.add_weighted(ctx, now_ns, self.bumpless.af_weight, &mut raw)?;
+        Ok(self.apply(&raw, state_t_sample_ns))
     }
 
     /// End of a cycle in control: publish `state` (the service's own fields: output, epoch)
