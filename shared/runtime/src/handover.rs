@@ -3,21 +3,25 @@
 //! (a standby, a swap's incoming one, a swapped-out one still draining) tracks it, so that the
 //! first output after a flip continues the old one's.
 
-use aerograsp_bus::{Publisher, Subscriber, Topic};
+use aerograsp_bus::Publisher;
 use aerograsp_control::{Bumpless, Tracked};
 use aerograsp_samples::{ControllerHandover, Validate};
 use anyhow::Result;
 use nalgebra::Vector3;
 
-use crate::service::{Hop, ServiceContext};
+use crate::af::Feedback;
+use crate::input::{Counting, Input};
+use crate::service::ServiceContext;
 
 pub struct Handover {
-    sub: Subscriber<ControllerHandover>,
+    /// Uncounted: another generation's handover is not an input this one refuses.
+    input: Input<ControllerHandover>,
     publisher: Publisher<ControllerHandover>,
-    hop: Hop,
     slot: u32,
     /// The newest valid handover of this slot's generation in control.
     newest: Option<ControllerHandover>,
+    /// This cycle's handover to track (set by `begin`; `None` while in control).
+    tracking: Option<ControllerHandover>,
     /// AF weight and transfer offset of this generation.
     pub bumpless: Bumpless,
     dt_s: f64,
@@ -28,12 +32,13 @@ impl Handover {
     pub fn new(ctx: &mut ServiceContext, af_on: bool) -> Result<Self> {
         let c = &ctx.ensemble.control;
         let bumpless = Bumpless::new(af_on, c.af_ramp_s, c.bumpless_tau_s);
+        let max_age_ns = ctx.max_input_age_ns();
         Ok(Self {
-            sub: ctx.bus.subscriber()?,
+            input: Input::new(ctx, max_age_ns)?.counting(Counting::Never),
             publisher: ctx.bus.publisher()?,
-            hop: ctx.register_hop(ControllerHandover::NAME),
             slot: ctx.index as u32,
             newest: None,
+            tracking: None,
             bumpless,
             dt_s: 1.0 / ctx.process.rate_hz,
         })
@@ -47,30 +52,25 @@ impl Handover {
         ctx: &mut ServiceContext,
         now_ns: u64,
         active: bool,
-        max_age_ns: u64,
     ) -> Result<Option<ControllerHandover>> {
         let (slot, newest) = (self.slot, &mut self.newest);
-        ctx.drain(&mut self.sub, self.hop, |h| {
+        let max_age_ns = self.input.rule().max_age_ns;
+        ctx.drain(&mut self.input, |h| {
             if h.header.producer == slot && h.validate(now_ns, max_age_ns).is_ok() {
                 *newest = Some(*h);
             }
         })?;
-        let tracking = if active { None } else { self.newest };
-        if let Some(h) = &tracking {
+        self.tracking = if active { None } else { self.newest };
+        if let Some(h) = &self.tracking {
             self.bumpless.adopt_weight(h.af_weight);
         }
-        Ok(tracking)
+        Ok(self.tracking)
     }
 
     /// The ν to apply for this law's `raw` ν (computed with the current AF weight) from the
     /// state sample `state_t_sample_ns`; while tracking, the offset makes it the old one's.
-    pub fn apply(
-        &mut self,
-        tracking: Option<&ControllerHandover>,
-        raw: &Vector3<f64>,
-        state_t_sample_ns: u64,
-    ) -> Vector3<f64> {
-        if let Some(h) = tracking {
+    pub fn apply(&mut self, raw: &Vector3<f64>, state_t_sample_ns: u64) -> Vector3<f64> {
+        if let Some(h) = &self.tracking {
             let same_input = h.state_t_sample_ns == state_t_sample_ns;
             self.bumpless.track(
                 &Tracked {
@@ -82,6 +82,20 @@ impl Handover {
             );
         }
         self.bumpless.apply(raw)
+    }
+
+    /// The ν to apply for the law's `raw` ν: plus the AF term weighted by this generation's
+    /// current AF weight, then through `apply`.
+    pub fn apply_with_af(
+        &mut self,
+        ctx: &mut ServiceContext,
+        af: &mut Feedback,
+        now_ns: u64,
+        mut raw: Vector3<f64>,
+        state_t_sample_ns: u64,
+    ) -> Result<Vector3<f64>> {
+        af.add_weighted(ctx, now_ns, self.bumpless.af_weight, &mut raw)?;
+        Ok(self.apply(&raw, state_t_sample_ns))
     }
 
     /// End of a cycle in control: publish `state` (the service's own fields: output, epoch)
