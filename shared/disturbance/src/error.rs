@@ -1,5 +1,7 @@
 //! Why a disturbance model, filter or observer refused its parameters.
 
+use aerograsp_models::bounds;
+
 /// One parameter outside its valid range; says which, its value and what it must be.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("parameter {name} = {value} is invalid: it must be {requirement}")]
@@ -60,18 +62,13 @@ pub enum ObserverError {
 
 /// `value` if it is finite and > 0.
 pub(crate) fn positive(name: &'static str, value: f64) -> Result<f64, InvalidParameter> {
-    require(
-        value.is_finite() && value > 0.0,
-        name,
-        value,
-        "finite and > 0",
-    )
+    require(bounds::is_positive(value), name, value, "finite and > 0")
 }
 
 /// `value` if it is finite and ≥ 0.
 pub(crate) fn non_negative(name: &'static str, value: f64) -> Result<f64, InvalidParameter> {
     require(
-        value.is_finite() && value >= 0.0,
+        bounds::is_non_negative(value),
         name,
         value,
         "finite and >= 0",

@@ -50,40 +50,7 @@ impl ConfigError {
     }
 }
 
-pub(crate) fn finite(field: &str, value: f64) -> Result<(), ConfigError> {
-    if value.is_finite() {
-        Ok(())
-    } else {
-        Err(ConfigError::NotFinite {
-            field: field.into(),
-            value,
-        })
-    }
-}
-
-pub(crate) fn positive(field: &str, value: f64) -> Result<(), ConfigError> {
-    finite(field, value)?;
-    if value > 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::NotPositive {
-            field: field.into(),
-            value,
-        })
-    }
-}
-
-pub(crate) fn non_negative(field: &str, value: f64) -> Result<(), ConfigError> {
-    finite(field, value)?;
-    if value >= 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::Negative {
-            field: field.into(),
-            value,
-        })
-    }
-}
+aerograsp_models::field_checks!(ConfigError);
 
 pub(crate) fn inconsistent(field: &str, reason: impl Into<String>) -> ConfigError {
     ConfigError::Inconsistent {

@@ -6,6 +6,7 @@
 //! system CoM C. Thrust F_t ≥ 0 acts along −z_body.
 
 pub mod arm;
+pub mod bounds;
 pub mod mixer;
 pub mod multibody;
 pub mod params;

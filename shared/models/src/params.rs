@@ -263,40 +263,8 @@ impl VehicleParams {
     }
 }
 
-fn finite(field: &str, value: f64) -> Result<(), ParamsError> {
-    if value.is_finite() {
-        Ok(())
-    } else {
-        Err(ParamsError::NotFinite {
-            field: field.into(),
-            value,
-        })
-    }
-}
-
-fn positive(field: &str, value: f64) -> Result<(), ParamsError> {
-    finite(field, value)?;
-    if value > 0.0 {
-        Ok(())
-    } else {
-        Err(ParamsError::NotPositive {
-            field: field.into(),
-            value,
-        })
-    }
-}
-
-fn non_negative(field: &str, value: f64) -> Result<(), ParamsError> {
-    finite(field, value)?;
-    if value >= 0.0 {
-        Ok(())
-    } else {
-        Err(ParamsError::Negative {
-            field: field.into(),
-            value,
-        })
-    }
-}
+// `pub(crate)` so that every parameter check of the crate uses this one rule.
+crate::field_checks!(ParamsError);
 
 #[cfg(test)]
 mod tests {
