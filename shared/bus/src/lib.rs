@@ -88,14 +88,20 @@ pub fn iceoryx_config() -> Config {
     config
 }
 
+/// The one name rule: whether `name` (an ensemble prefix, or a process, role or variant name of an
+/// ensemble file) can be part of iceoryx2 service and node names: 1–48 characters of
+/// `[A-Za-z0-9._-]`.
+pub fn name_ok(name: &str) -> bool {
+    !name.is_empty()
+        && name.len() <= 48
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
+}
+
 /// Check that an ensemble prefix can be part of iceoryx2 service and node names.
 pub fn validate_prefix(prefix: &str) -> Result<()> {
-    let ok = !prefix.is_empty()
-        && prefix.len() <= 48
-        && prefix
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.');
-    if ok {
+    if name_ok(prefix) {
         Ok(())
     } else {
         Err(BusError::InvalidName {
