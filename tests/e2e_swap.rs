@@ -218,12 +218,21 @@ fn the_wind_grasp_scenario_with_swaps_and_a_kill_is_deterministic() {
                 "18",
                 &["--mode", "lockstep", "--kill-at", "15.0:attitude-ctl"],
             );
-            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
             e.summary()
         })
         .collect();
     let a = &runs[0];
-    assert_eq!(a["swaps"].as_array().map(Vec::len), Some(3), "{}", a["swaps"]);
+    assert_eq!(
+        a["swaps"].as_array().map(Vec::len),
+        Some(3),
+        "{}",
+        a["swaps"]
+    );
     assert_eq!(a["failovers"].as_array().map(Vec::len), Some(1));
     let f = &a["failovers"][0];
     // The kill lands at its tick: the fail-over is recorded there, in sim time.

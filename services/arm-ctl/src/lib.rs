@@ -34,7 +34,7 @@ pub fn run(args: ServiceArgs) -> Result<()> {
         .map_err(|e| anyhow!("arm_ctl: {e}"))?;
     let params = ens.vehicle.clone();
     let max_age = (ens.control.max_input_age_ms * 1e6) as u64;
-    let dt = 1.0 / ctx.process.rate_hz;
+    let dt = 1.0 / ctx.process.timing.rate_hz;
     // The grasp sequence starts once the take-off trajectory has ended.
     let start_s = ens
         .scenario

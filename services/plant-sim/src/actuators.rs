@@ -4,8 +4,8 @@
 
 use aerograsp_config::Ensemble;
 use aerograsp_control::{
-    euler_from_quaternion, euler_rate_from_body_rate, AttitudeGains, Failsafe, FailsafeConfig,
-    FailsafeInput, FailsafeOutput, FailsafePhase,
+    euler_from_quaternion, euler_rate_from_body_rate, AttitudeGains, Failsafe, FailsafeInput,
+    FailsafeOutput, FailsafePhase,
 };
 use aerograsp_metrics::TransitionMonitor;
 use aerograsp_models::arm::{mass_properties, JointVector};
@@ -40,14 +40,7 @@ pub struct ActuatorGuard {
 
 impl ActuatorGuard {
     pub fn new(ens: &Ensemble, plant_slot: usize) -> Result<Self> {
-        let f = &ens.failsafe;
-        let cfg = FailsafeConfig {
-            hold_s: f.hold_s,
-            descent_rate_mps: f.descent_rate_mps,
-            descent_accel_gain: f.descent_accel_gain,
-            max_tilt_rad: f.max_tilt_rad,
-            ground_altitude_m: f.ground_altitude_m,
-        };
+        let cfg = ens.failsafe;
         cfg.validate().map_err(|e| anyhow!("failsafe: {e}"))?;
         let g = ens.gains().rotation;
         let gains = AttitudeGains {
@@ -60,7 +53,7 @@ impl ActuatorGuard {
             .processes
             .iter()
             .filter(|p| p.service == aerograsp_config::ServiceKind::AttitudeCtl)
-            .map(|p| p.rate_hz)
+            .map(|p| p.timing.rate_hz)
             .fold(0.0, f64::max);
         let period_s = 1.0 / actuator_hz.max(1.0);
         Ok(Self {

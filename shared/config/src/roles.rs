@@ -1,9 +1,53 @@
-//! Roles, variants, scheduled swaps, fail-over and the actuator fail-safe: what the supervisor
-//! needs to replace a controller process while the vehicle flies.
+//! Roles, `[[variant]]`s, scheduled swaps, `[swap]` and fail-over: what the supervisor needs to
+//! replace a controller process while the vehicle flies. [`SWAPPABLE_ROLES`] is the one table of
+//! the roles that can be swapped.
+
+use std::collections::BTreeSet;
 
 use serde::Deserialize;
 
-use crate::ServiceKind;
+use crate::check::{self, require, NAME_HINT};
+use crate::{Ensemble, FieldError, OnMiss, ServiceKind};
+
+/// A role that can be swapped while flying and kept with a hot standby: the service that fills
+/// it and the topic its output goes to (what a swap's trial outputs are judged on).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SwappableRole {
+    /// The role's name in the shipped ensemble files (`role = "attitude"`). A file may call the
+    /// role otherwise: the process's `service` picks the row.
+    pub role: &'static str,
+    /// The service that fills the role; it publishes a handover sample and tracks the active
+    /// generation's.
+    pub service: ServiceKind,
+    /// The aerograsp_bus topic the service publishes its output on.
+    pub output_topic: &'static str,
+}
+
+/// Every swappable role, one row each: a new swappable role is a new row here (and its service).
+pub const SWAPPABLE_ROLES: &[SwappableRole] = &[
+    SwappableRole {
+        role: "attitude",
+        service: ServiceKind::AttitudeCtl,
+        output_topic: "rotor_command",
+    },
+    SwappableRole {
+        role: "position",
+        service: ServiceKind::PositionCtl,
+        output_topic: "attitude_setpoint",
+    },
+];
+
+impl SwappableRole {
+    /// The row of `service`: `None` if it cannot fill a swappable role.
+    pub fn of_service(service: ServiceKind) -> Option<&'static SwappableRole> {
+        SWAPPABLE_ROLES.iter().find(|r| r.service == service)
+    }
+
+    /// The row whose conventional name is `role`.
+    pub fn named(role: &str) -> Option<&'static SwappableRole> {
+        SWAPPABLE_ROLES.iter().find(|r| r.role == role)
+    }
+}
 
 /// One interchangeable implementation of a role: a binary (built-in service or another
 /// executable), its arguments, a gains file and AF on/off.
@@ -67,7 +111,7 @@ pub struct ScheduledSwap {
     pub to: String,
 }
 
-/// How swaps are run.
+/// How swaps are run (`[swap]`).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SwapConfig {
@@ -98,36 +142,204 @@ impl Default for SwapConfig {
     }
 }
 
-/// The plant's actuator fail-safe: with no valid rotor command it holds the last one for
-/// `hold_s`, then flies a level, controlled descent at `descent_rate_mps` and idles on the
-/// ground (the vehicle's own last line of defence, not a controller).
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FailsafeSection {
-    pub hold_s: f64,
-    pub descent_rate_mps: f64,
-    /// Vertical-speed loop gain of the descent, 1/s.
-    pub descent_accel_gain: f64,
-    pub max_tilt_rad: f64,
-    /// Height above ground under which the vehicle counts as landed, m.
-    pub ground_altitude_m: f64,
-}
-
-impl Default for FailsafeSection {
-    fn default() -> Self {
-        Self {
-            hold_s: 0.2,
-            descent_rate_mps: 0.5,
-            descent_accel_gain: 2.0,
-            max_tilt_rad: 0.35,
-            ground_altitude_m: 0.05,
-        }
+impl SwapConfig {
+    fn validate(&self) -> Result<(), FieldError> {
+        check::positive("swap.ready_timeout_s", self.ready_timeout_s)?;
+        check::positive("swap.commit_margin_ms", self.commit_margin_ms)?;
+        check::non_negative("swap.retire_after_ms", self.retire_after_ms)?;
+        check::positive("swap.lead_s", self.lead_s)?;
+        require(self.trial_cycles != 0, "swap.trial_cycles", || {
+            "must be at least 1".into()
+        })
     }
 }
 
-/// Services that can fill a role with a standby and be swapped: they publish a handover
-/// sample and track the active one's.
-pub const SWAPPABLE: &[ServiceKind] = &[ServiceKind::AttitudeCtl, ServiceKind::PositionCtl];
-
 /// At most this many `[[process]]` entries (the active-generation table's size).
 pub const MAX_PROCESSES: usize = 16;
+
+impl Ensemble {
+    /// Roles, variants, scheduled swaps, `[swap]`, and each process's supervision settings.
+    pub(crate) fn validate_roles(&self) -> Result<(), FieldError> {
+        let n = self.processes.len();
+        require(n <= MAX_PROCESSES, "process", || {
+            format!("at most {MAX_PROCESSES} processes, got {n}")
+        })?;
+        let roles = self.validate_process_roles()?;
+        self.validate_variants(&roles)?;
+        self.validate_scheduled_swaps(&roles)?;
+        self.swap.validate()?;
+        self.validate_swap_lead()
+    }
+
+    /// Each process's supervision and role settings; the roles filled.
+    fn validate_process_roles(&self) -> Result<BTreeSet<String>, FieldError> {
+        let mut roles = BTreeSet::new();
+        for (i, p) in self.processes.iter().enumerate() {
+            let f = |k: &str| format!("process[{i}].{k}");
+            p.supervision.validate(f)?;
+            let fail_over = p.supervision.on_miss == OnMiss::FailOver;
+            match &p.role {
+                Some(r) => {
+                    check::name(&f("role"), r, NAME_HINT)?;
+                    require(roles.insert(r.clone()), &f("role"), || {
+                        format!("role {r:?} is filled twice")
+                    })?;
+                    require(
+                        SwappableRole::of_service(p.service).is_some(),
+                        &f("role"),
+                        || {
+                            let services: Vec<&str> =
+                                SWAPPABLE_ROLES.iter().map(|r| r.service.as_str()).collect();
+                            format!(
+                                "service {:?} cannot fill a swappable role (only {})",
+                                p.service.as_str(),
+                                services.join(", ")
+                            )
+                        },
+                    )?;
+                    for (key, v) in [
+                        ("variant", &p.variant),
+                        ("standby_variant", &p.standby_variant),
+                    ] {
+                        if let Some(v) = v {
+                            require(self.variant(r, v).is_some(), &f(key), || {
+                                format!("no [[variant]] {v:?} for role {r:?}")
+                            })?;
+                        }
+                    }
+                    require(
+                        p.standby_variant.is_none() || p.standby,
+                        &f("standby_variant"),
+                        || "needs `standby = true`".into(),
+                    )?;
+                }
+                None => {
+                    require(!p.standby, &f("standby"), || {
+                        "a standby needs a role".into()
+                    })?;
+                    require(p.variant.is_none(), &f("variant"), || {
+                        "a variant needs a role".into()
+                    })?;
+                    require(!fail_over, &f("on_miss"), || {
+                        "fail-over needs a role with a standby".into()
+                    })?;
+                }
+            }
+            require(!fail_over || p.standby, &f("on_miss"), || {
+                "fail-over needs `standby = true`".into()
+            })?;
+        }
+        Ok(roles)
+    }
+
+    fn validate_variants(&self, roles: &BTreeSet<String>) -> Result<(), FieldError> {
+        let has_observer = self
+            .processes
+            .iter()
+            .any(|p| p.service == ServiceKind::WindObserver);
+        let mut seen = BTreeSet::new();
+        for (i, v) in self.variants.iter().enumerate() {
+            let f = |k: &str| format!("variant[{i}].{k}");
+            check::name(&f("name"), &v.name, NAME_HINT)?;
+            require(roles.contains(&v.role), &f("role"), || {
+                format!("no [[process]] fills role {:?}", v.role)
+            })?;
+            require(
+                seen.insert((v.role.clone(), v.name.clone())),
+                &f("name"),
+                || format!("duplicate variant {:?} of role {:?}", v.name, v.role),
+            )?;
+            require(v.af != Some(true) || has_observer, &f("af"), || {
+                "acceleration feedback needs a wind-observer process".into()
+            })?;
+            check::non_negative(&f("fault_at_s"), v.fault_at_s)?;
+            require(
+                !v.command.first().is_some_and(|c| c.is_empty()),
+                &f("command"),
+                || "empty program name".into(),
+            )?;
+        }
+        Ok(())
+    }
+
+    fn validate_scheduled_swaps(&self, roles: &BTreeSet<String>) -> Result<(), FieldError> {
+        let mut last = 0.0;
+        for (i, s) in self.scenario.swaps.iter().enumerate() {
+            let f = |k: &str| format!("scenario.swaps[{i}].{k}");
+            check::positive(&f("at_s"), s.at_s)?;
+            require(s.at_s > last, &f("at_s"), || {
+                "swaps must be in increasing time order".into()
+            })?;
+            let lead_s = self.swap.lead_s;
+            if i > 0 && s.at_s - last < 4.0 * lead_s {
+                return Err(FieldError::new(
+                    f("at_s"),
+                    format!("less than 4 × swap.lead_s ({lead_s} s) after the previous swap"),
+                ));
+            }
+            last = s.at_s;
+            require(roles.contains(&s.role), &f("role"), || {
+                format!("no [[process]] fills role {:?}", s.role)
+            })?;
+            require(self.variant(&s.role, &s.to).is_some(), &f("to"), || {
+                format!("no [[variant]] {:?} for role {:?}", s.to, s.role)
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Lockstep: the trial runs between the join and the flip tick, `lead_s` long.
+    fn validate_swap_lead(&self) -> Result<(), FieldError> {
+        let w = &self.swap;
+        for s in &self.scenario.swaps {
+            if let Some((_, p)) = self.role(&s.role) {
+                let rate_hz = p.timing.rate_hz;
+                let cycles = (w.lead_s * rate_hz).floor() as u32;
+                require(cycles >= w.trial_cycles, "swap.lead_s", || {
+                    format!(
+                        "{} s is only {cycles} cycles of role {:?} at {rate_hz} Hz; a trial needs swap.trial_cycles = {}",
+                        w.lead_s, s.role, w.trial_cycles
+                    )
+                })?;
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::TRIGGER_TOPICS;
+
+    #[test]
+    fn the_role_table_has_one_row_per_role_and_service() {
+        assert_eq!(
+            SwappableRole::of_service(ServiceKind::AttitudeCtl).map(|r| (r.role, r.output_topic)),
+            Some(("attitude", "rotor_command"))
+        );
+        assert_eq!(
+            SwappableRole::named("position").map(|r| (r.service, r.output_topic)),
+            Some((ServiceKind::PositionCtl, "attitude_setpoint"))
+        );
+        for kind in [
+            ServiceKind::PlantSim,
+            ServiceKind::StateEstimator,
+            ServiceKind::WindObserver,
+            ServiceKind::ArmCtl,
+        ] {
+            assert!(SwappableRole::of_service(kind).is_none(), "{kind:?}");
+        }
+        for (i, row) in SWAPPABLE_ROLES.iter().enumerate() {
+            assert!(aerograsp_bus::name_ok(row.role), "{row:?}");
+            assert!(TRIGGER_TOPICS.contains(&row.output_topic), "{row:?}");
+            for other in &SWAPPABLE_ROLES[i + 1..] {
+                assert!(
+                    other.role != row.role && other.service != row.service,
+                    "{row:?}"
+                );
+                assert!(other.output_topic != row.output_topic, "{row:?}");
+            }
+        }
+    }
+}

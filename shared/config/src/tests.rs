@@ -15,7 +15,7 @@ fn tmpdir(tag: &str) -> PathBuf {
 fn default_ensemble_validates() {
     let d = tmpdir("default");
     let e = Ensemble::parse(DEFAULT_ENSEMBLE, &d.join("default.toml")).expect("valid");
-    assert_eq!(e.plant().rate_hz, 1000.0);
+    assert_eq!(e.plant().timing.rate_hz, 1000.0);
     assert_eq!(e.physics_dt_ns(), 1_000_000);
     assert_eq!(e.processes.len(), 5);
     // At least two variants (AF off and on) for each swappable role; a standby for attitude.
@@ -38,7 +38,20 @@ fn a_variant_changes_af_and_gains_of_the_child_copy_only() {
     assert!(e.control.af);
     assert!((e.gains().rotation.k_p[0] - 138.564).abs() < 1e-3);
     assert!((k_before - 228.631).abs() < 1e-3);
-    assert!(e.apply_variant("attitude", "nope").is_err());
+    let unknown = e
+        .apply_variant("attitude", "nope")
+        .expect_err("no such variant");
+    assert_eq!(
+        unknown,
+        UnknownVariant {
+            role: "attitude".into(),
+            name: "nope".into()
+        }
+    );
+    assert_eq!(
+        unknown.to_string(),
+        "no variant \"nope\" of role \"attitude\""
+    );
 }
 
 #[test]
@@ -156,4 +169,111 @@ fn every_shipped_ensemble_file_validates() {
         n >= 2,
         "expected the default and the fifo profile, found {n}"
     );
+}
+
+/// The line (1-based) of the first line of `text` that starts with `prefix`.
+fn line_starting(text: &str, prefix: &str) -> usize {
+    text.lines()
+        .position(|l| l.starts_with(prefix))
+        .expect("line")
+        + 1
+}
+
+#[test]
+fn unknown_field_in_a_process_is_refused_with_its_line() {
+    // The grouped ProcessConfig is read through the flat ProcessEntry so that this still fails.
+    let text = DEFAULT_ENSEMBLE.replace("priority = 85", "priority = 85\nrate_hzz = 3");
+    let e = error_of(&text, "unknown-process-field");
+    assert_eq!(e.field, "rate_hzz", "{e}");
+    assert_eq!(e.line, Some(line_starting(&text, "rate_hzz")), "{e}");
+    assert!(e.message.starts_with("unknown field `rate_hzz`"), "{e}");
+}
+
+#[test]
+fn a_bad_value_in_a_process_keeps_its_line() {
+    let text = DEFAULT_ENSEMBLE.replace("priority = 85", "priority = \"high\"");
+    let e = error_of(&text, "process-type");
+    assert_eq!(e.field, "priority", "{e}");
+    assert_eq!(
+        e.line,
+        Some(line_starting(&text, "priority = \"high\"")),
+        "{e}"
+    );
+}
+
+#[test]
+fn process_fields_land_in_their_groups() {
+    let d = tmpdir("groups");
+    let e = Ensemble::parse(DEFAULT_ENSEMBLE, &d.join("default.toml")).expect("valid");
+    let (_, att) = e.role("attitude").expect("attitude");
+    assert_eq!(att.timing.trigger.as_deref(), Some("vehicle_state"));
+    assert_eq!(att.timing.rate_hz, 500.0);
+    assert_eq!(att.timing.budget_ns(), 400_000);
+    assert_eq!(att.scheduling.priority, 80);
+    assert_eq!(att.supervision.restart, RestartPolicy::OnFailure);
+    assert_eq!(att.supervision.max_restarts, 5);
+    let (_, pos) = e.role("position").expect("position");
+    assert_eq!(pos.timing.phase_ns(), 300_000);
+    // Defaults of the groups.
+    assert_eq!(pos.supervision.miss_limit, 50);
+    assert_eq!(pos.supervision.restart_window_s, 60.0);
+    assert_eq!(e.plant().timing.catch_up_cycles, 5);
+}
+
+#[test]
+fn one_name_rule_for_every_name() {
+    for (from, to, field) in [
+        (
+            "name = \"aerograsp\"",
+            "name = \"aero grasp\"",
+            "ensemble.name",
+        ),
+        (
+            "name = \"wind-observer\"",
+            "name = \"wind/observer\"",
+            "process[2].name",
+        ),
+        ("role = \"position\"", "role = \"\"", "process[3].role"),
+        (
+            "name = \"hinf-af\"",
+            "name = \"hinf:af\"",
+            "variant[1].name",
+        ),
+    ] {
+        let e = error_of(&DEFAULT_ENSEMBLE.replacen(from, to, 1), "names");
+        assert_eq!(e.field, field, "{e}");
+    }
+    let long = "x".repeat(49);
+    let e = error_of(
+        &DEFAULT_ENSEMBLE.replace("name = \"aerograsp\"", &format!("name = \"{long}\"")),
+        "long-name",
+    );
+    assert_eq!(e.field, "ensemble.name", "{e}");
+}
+
+#[test]
+fn failsafe_section_is_the_control_crates_config() {
+    let d = tmpdir("failsafe");
+    let text = DEFAULT_ENSEMBLE.replace("hold_s = 0.2", "hold_s = 0.4");
+    let e = Ensemble::parse(&text, &d.join("default.toml")).expect("valid");
+    let want = aerograsp_control::FailsafeConfig {
+        hold_s: 0.4,
+        ..Default::default()
+    };
+    assert_eq!(e.failsafe, want);
+    let e = error_of(
+        &DEFAULT_ENSEMBLE.replace("descent_rate_mps = 0.5", "descent_rate_mps = 3.5"),
+        "failsafe-rate",
+    );
+    assert_eq!(
+        e.to_string().split_once(": ").map(|(_, m)| m),
+        Some("failsafe.descent_rate_mps: must be in (0, 3] m/s, got 3.5"),
+        "{e}"
+    );
+}
+
+#[test]
+fn field_error_is_one_line() {
+    let e = FieldError::new("swap.lead_s", "must be positive, got 0");
+    assert_eq!(e.to_string(), "swap.lead_s: must be positive, got 0");
 }

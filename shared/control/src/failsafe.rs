@@ -9,6 +9,7 @@
 
 use crate::attitude::{attitude_law, feedback_linearisation, AttitudeGains};
 use nalgebra::{Matrix3, Vector3};
+use serde::Deserialize;
 
 /// Below this |down-speed| on the ground the vehicle counts as landed (it has stopped, not bounced).
 pub const LANDED_MAX_VERTICAL_SPEED_MPS: f64 = 0.2;
@@ -22,8 +23,10 @@ pub const MAX_DESCENT_RATE_MPS: f64 = 3.0;
 /// Largest tilt limit [`FailsafeConfig::validate`] accepts, rad.
 pub const MAX_TILT_LIMIT_RAD: f64 = 1.0;
 
-/// Timing and limits of the fail-safe.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Timing and limits of the fail-safe; also the ensemble file's `[failsafe]` section (every field
+/// optional, unknown ones refused).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct FailsafeConfig {
     /// How long the last valid command is kept before descending: rides out a short dropout.
     pub hold_s: f64,

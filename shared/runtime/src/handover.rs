@@ -35,7 +35,7 @@ impl Handover {
             slot: ctx.index as u32,
             newest: None,
             bumpless,
-            dt_s: 1.0 / ctx.process.rate_hz,
+            dt_s: 1.0 / ctx.process.timing.rate_hz,
         })
     }
 

@@ -56,7 +56,7 @@ pub fn lockstep_swap_ticks(ens: &Ensemble, physics_dt_ns: u64) -> Vec<(u64, u64)
         .map(|s| {
             let period = ens
                 .role(&s.role)
-                .map(|(_, p)| p.period_ns())
+                .map(|(_, p)| p.timing.period_ns())
                 .unwrap_or(physics_dt_ns)
                 .max(physics_dt_ns);
             let at = (s.at_s * 1e9).round() as u64;
@@ -198,8 +198,8 @@ impl ServiceContext {
         if args.mode == Mode::Realtime {
             for w in crate::realtime::apply(
                 args.sched.unwrap_or(ensemble.sched_of(&process)),
-                process.priority,
-                &process.cpus,
+                process.scheduling.priority,
+                &process.scheduling.cpus,
                 ensemble.lock_memory_of(&process),
             ) {
                 eprintln!("[{}] warning: {w}", process.name);
@@ -211,8 +211,8 @@ impl ServiceContext {
         let roster_sub = bus.subscriber::<ActiveGenerations>()?;
         let profile = (args.profile && args.mode == Mode::Realtime).then(|| {
             // Room for a 10-minute delta-t series; longer runs keep the histograms only.
-            let series = (process.rate_hz * 600.0) as usize;
-            ProcessProfile::new(&process.name, process.rate_hz, series)
+            let series = (process.timing.rate_hz * 600.0) as usize;
+            ProcessProfile::new(&process.name, process.timing.rate_hz, series)
         });
         Ok(Self {
             args,
@@ -314,7 +314,7 @@ impl ServiceContext {
     }
 
     pub fn period_ns(&self) -> u64 {
-        self.process.period_ns()
+        self.process.timing.period_ns()
     }
 
     /// True once SIGINT/SIGTERM arrived or the supervisor said stop.
@@ -420,7 +420,7 @@ impl ServiceContext {
         if !self.wait_for_go()? {
             return Ok(LoopExit::Stopped);
         }
-        match self.process.trigger.clone() {
+        match self.process.timing.trigger.clone() {
             Some(topic) => self.run_triggered(&topic, step),
             None => self.run_timed(step),
         }
@@ -431,8 +431,8 @@ impl ServiceContext {
         step: &mut impl FnMut(&mut Self, &Cycle) -> Result<()>,
     ) -> Result<LoopExit> {
         let period = self.period_ns();
-        let budget = self.process.budget_ns();
-        let mut timer = PeriodicTimer::start(period, self.process.phase_ns());
+        let budget = self.process.timing.budget_ns();
+        let mut timer = PeriodicTimer::start(period, self.process.timing.phase_ns());
         let mut index = 0u64;
         loop {
             let (scheduled, t0) = timer.wait();
@@ -453,7 +453,7 @@ impl ServiceContext {
             self.record_cycle(scheduled, t0, t1, period, budget);
             self.maybe_heartbeat(t1)?;
             index += 1;
-            timer.advance(t1, self.process.catch_up_cycles as u64);
+            timer.advance(t1, self.process.timing.catch_up_cycles as u64);
         }
     }
 
@@ -467,7 +467,7 @@ impl ServiceContext {
         step: &mut impl FnMut(&mut Self, &Cycle) -> Result<()>,
     ) -> Result<LoopExit> {
         let period = self.period_ns();
-        let budget = self.process.budget_ns();
+        let budget = self.process.timing.budget_ns();
         let listener = self.bus.listener(&format!("{topic}.wake"))?;
         let wakeset = WakeSet::new()?;
         let wake = wakeset.attach(&listener)?;
@@ -578,7 +578,7 @@ impl ServiceContext {
             .iter()
             .enumerate()
             .filter(|(i, _)| *i != self.index)
-            .map(|(i, p)| (i, p.name.clone(), p.period_ns()))
+            .map(|(i, p)| (i, p.name.clone(), p.timing.period_ns()))
             .collect();
         let schedule = lockstep_swap_ticks(&self.ensemble, dt);
         let mut go: std::collections::BTreeMap<(usize, u32), Notifier> = Default::default();
@@ -775,7 +775,7 @@ impl ServiceContext {
     pub fn register_hop(&mut self, topic: &str) -> Hop {
         Hop {
             profiled: self.profile.as_mut().map(|p| p.register_hop(topic)),
-            trigger: self.process.trigger.as_deref() == Some(topic),
+            trigger: self.process.timing.trigger.as_deref() == Some(topic),
         }
     }
 

@@ -51,4 +51,3 @@ pub fn call(
         })?;
     ControlReply::from_json(&reply).map_err(|e| format!("unreadable reply: {e}"))
 }
-

@@ -14,7 +14,8 @@ use aerograsp_config::{Mode, Sched};
 use clap::ValueEnum;
 
 /// The exit codes every verb that runs an ensemble uses (shown in `--help`).
-pub const EXIT_CODES: &str = "Exit codes: 0 clean run (a fail-over to a standby counts as handled), \
+pub const EXIT_CODES: &str =
+    "Exit codes: 0 clean run (a fail-over to a standby counts as handled), \
 1 a process failed with nothing to stand in for it, a scheduled swap was aborted or the run \
 could not start, 2 the configuration or the arguments were refused (nothing started).";
 

@@ -95,7 +95,7 @@ fn profile(a: ProfileArgs) -> Result<i32> {
         }
     }
     let mut probes = Vec::new();
-    let mut rates: Vec<f64> = ens.processes.iter().map(|p| p.rate_hz).collect();
+    let mut rates: Vec<f64> = ens.processes.iter().map(|p| p.timing.rate_hz).collect();
     rates.sort_by(f64::total_cmp);
     rates.dedup();
     for r in rates {
@@ -195,7 +195,7 @@ fn criteria(report: &serde_json::Value, ens: &aerograsp_config::Ensemble) -> ser
     let mut out = serde_json::Map::new();
     if let Some(att) = attitude {
         let svc = report["processes"][&att.name]["wake_latency_us"]["p99"].as_f64();
-        let key = format!("{}", att.rate_hz);
+        let key = format!("{}", att.timing.rate_hz);
         let probe = report["probe"][&key]["wake_latency_us"]["p99"].as_f64();
         let counted = report["processes"][&att.name]["wake_latency_us"]["count"]
             .as_u64()

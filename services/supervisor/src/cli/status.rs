@@ -111,4 +111,3 @@ pub fn status(a: StatusArgs) -> i32 {
     }
     0
 }
-

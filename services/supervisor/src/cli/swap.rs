@@ -9,8 +9,10 @@ use clap::Args;
 use super::control_client::call;
 
 #[derive(Args, Debug)]
-#[command(after_help = "Exit codes: 0 committed, 1 aborted or refused (the old controller keeps \
-control), 2 bad arguments.")]
+#[command(
+    after_help = "Exit codes: 0 committed, 1 aborted or refused (the old controller keeps \
+control), 2 bad arguments."
+)]
 pub struct SwapArgs {
     /// The role to swap (an ensemble process's `role`, e.g. `attitude` or `position`).
     pub role: String,
@@ -38,11 +40,7 @@ pub fn swap(a: SwapArgs) -> i32 {
         return 2;
     }
     eprintln!("aerograsp: swapping role {:?} to {:?} ...", a.role, a.to);
-    let reply = match call(
-        a.prefix.as_deref(),
-        req,
-        Duration::from_secs_f64(a.timeout),
-    ) {
+    let reply = match call(a.prefix.as_deref(), req, Duration::from_secs_f64(a.timeout)) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");
@@ -73,7 +71,9 @@ pub fn swap(a: SwapArgs) -> i32 {
             eprintln!(
                 "error: swap aborted: {}; generation {} stays in control",
                 r.reason.as_deref().unwrap_or("?"),
-                r.from_generation.map(|g| g.to_string()).unwrap_or("-".into())
+                r.from_generation
+                    .map(|g| g.to_string())
+                    .unwrap_or("-".into())
             );
             1
         }

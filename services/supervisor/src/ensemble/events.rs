@@ -19,9 +19,13 @@ pub enum Event {
     SwapCommitted(Box<SwapRecord>),
     SwapAborted(Box<SwapRecord>),
     /// A swap asked for could not begin.
-    SwapRefused { reason: String },
+    SwapRefused {
+        reason: String,
+    },
     FailedOver(Box<FailoverRecord>),
-    StandbyExited { what: String },
+    StandbyExited {
+        what: String,
+    },
     Restarted {
         name: String,
         generation: u32,
@@ -34,11 +38,18 @@ pub enum Event {
         window_s: f64,
     },
     /// An active process died with no standby; it is being restarted meanwhile.
-    RestartingWithoutStandby { what: String },
+    RestartingWithoutStandby {
+        what: String,
+    },
     /// An active process died with no standby and no restart: its role is down.
-    RoleDown { what: String, role: String },
+    RoleDown {
+        what: String,
+        role: String,
+    },
     /// The deadline policy killed an active process.
-    DeadlineKill { why: String },
+    DeadlineKill {
+        why: String,
+    },
     /// A planned fault (`--kill-at`) was carried out.
     InjectedKill {
         name: String,
@@ -47,14 +58,23 @@ pub enum Event {
         at_s: f64,
     },
     /// A retired process did not exit in time and was killed.
-    Lingered { name: String, generation: u32 },
+    Lingered {
+        name: String,
+        generation: u32,
+    },
     /// A process did not stop within the shutdown timeout and was killed.
-    DidNotStop { name: String, generation: u32 },
+    DidNotStop {
+        name: String,
+        generation: u32,
+    },
     /// A process died and nothing can stand in for it: the run ends.
     Fatal(String),
     Warning(String),
     /// Answer to a control call.
-    Reply { call: CallId, reply: ControlReply },
+    Reply {
+        call: CallId,
+        reply: ControlReply,
+    },
 }
 
 impl std::fmt::Display for Event {

@@ -22,9 +22,9 @@ pub fn spawn_probes(
 ) -> Result<Vec<(String, Child)>> {
     let mut by_rate: BTreeMap<u64, &aerograsp_config::ProcessConfig> = BTreeMap::new();
     for p in &ens.processes {
-        let key = p.rate_hz.round() as u64;
+        let key = p.timing.rate_hz.round() as u64;
         match by_rate.get(&key) {
-            Some(q) if q.priority >= p.priority => {}
+            Some(q) if q.scheduling.priority >= p.scheduling.priority => {}
             _ => {
                 by_rate.insert(key, p);
             }
@@ -33,13 +33,13 @@ pub fn spawn_probes(
     let mut probes = Vec::new();
     for p in by_rate.values() {
         let args = aerograsp_runtime::probe::ProbeArgs {
-            rate_hz: p.rate_hz,
+            rate_hz: p.timing.rate_hz,
             sched: sched.unwrap_or(ens.sched_of(p)),
-            priority: p.priority,
-            cpus: p.cpus.clone(),
+            priority: p.scheduling.priority,
+            cpus: p.scheduling.cpus.clone(),
             lock_memory: ens.lock_memory_of(p),
-            catch_up_cycles: p.catch_up_cycles as u64,
-            out: probe_path(run_dir, p.rate_hz),
+            catch_up_cycles: p.timing.catch_up_cycles as u64,
+            out: probe_path(run_dir, p.timing.rate_hz),
         };
         let mut cmd = Command::new(exe);
         cmd.arg("probe")

@@ -36,11 +36,11 @@ pub struct Backoff {
 impl Backoff {
     pub fn new(p: &ProcessConfig) -> Self {
         Self {
-            policy: p.restart,
-            max_restarts: p.max_restarts,
-            delay_s: p.restart_delay_s,
-            delay_max_s: p.restart_delay_max_s,
-            window_ns: (p.restart_window_s * 1e9) as u64,
+            policy: p.supervision.restart,
+            max_restarts: p.supervision.max_restarts,
+            delay_s: p.supervision.restart_delay_s,
+            delay_max_s: p.supervision.restart_delay_max_s,
+            window_ns: (p.supervision.restart_window_s * 1e9) as u64,
             history: Vec::new(),
         }
     }
@@ -61,8 +61,7 @@ impl Backoff {
         if self.history.len() as u32 >= self.max_restarts {
             return RestartPlan::Exhausted;
         }
-        let delay =
-            (self.delay_s * 2f64.powi(self.history.len() as i32)).min(self.delay_max_s);
+        let delay = (self.delay_s * 2f64.powi(self.history.len() as i32)).min(self.delay_max_s);
         RestartPlan::After((delay * 1e9).round() as u64)
     }
 
@@ -90,7 +89,10 @@ pub struct MissWindow {
 pub(crate) enum FaultState {
     Pending,
     /// SIGKILL sent; the hold is released once its exit was handled.
-    Killed { slot: usize, generation: u32 },
+    Killed {
+        slot: usize,
+        generation: u32,
+    },
     Done,
 }
 
@@ -114,10 +116,11 @@ impl PlannedFault {
         plan.into_iter()
             .enumerate()
             .map(|(k, (at_s, process))| {
-                let hold = (mode == Mode::Lockstep && k < aerograsp_protocol::MAX_HOLDS).then(|| {
-                    let t = (at_s * 1e9).round() as u64;
-                    (t.div_ceil(dt) * dt, k as u32)
-                });
+                let hold =
+                    (mode == Mode::Lockstep && k < aerograsp_protocol::MAX_HOLDS).then(|| {
+                        let t = (at_s * 1e9).round() as u64;
+                        (t.div_ceil(dt) * dt, k as u32)
+                    });
                 PlannedFault {
                     at_s,
                     process,
@@ -132,14 +135,22 @@ impl PlannedFault {
 
 impl<C: Children> Supervisor<C> {
     /// The active generation of `slot` exited (`what` says how).
-    pub(crate) fn active_exited(&mut self, slot: usize, generation: u32, exit: Exit, what: String, wall_ns: u64) {
+    pub(crate) fn active_exited(
+        &mut self,
+        slot: usize,
+        generation: u32,
+        exit: Exit,
+        what: String,
+        wall_ns: u64,
+    ) {
         if slot == self.plant_slot {
             self.event(Event::Fatal(what));
             return;
         }
-        let standby = self.members.iter().position(|m| {
-            m.slot == slot && m.part == Part::Standby && m.alive() && m.in_table
-        });
+        let standby = self
+            .members
+            .iter()
+            .position(|m| m.slot == slot && m.part == Part::Standby && m.alive() && m.in_table);
         if let Some(sb) = standby {
             self.fail_over(slot, generation, sb, &what, wall_ns);
             self.plan_restart(slot, exit, wall_ns);
@@ -203,8 +214,8 @@ impl<C: Children> Supervisor<C> {
                 let p = &self.ens.processes[slot];
                 let e = Event::RestartsExhausted {
                     name: p.name.clone(),
-                    max_restarts: p.max_restarts,
-                    window_s: p.restart_window_s,
+                    max_restarts: p.supervision.max_restarts,
+                    window_s: p.supervision.restart_window_s,
                 };
                 self.event(e);
                 false
@@ -249,7 +260,7 @@ impl<C: Children> Supervisor<C> {
                 self.slots[slot].down = false;
             }
             if self.mode == Mode::Lockstep {
-                let period = self.ens.processes[slot].period_ns().max(1);
+                let period = self.ens.processes[slot].timing.period_ns().max(1);
                 let join_ns = due.div_ceil(period) * period;
                 if let Err(e) = self.table.announce_join(slot, generation, join_ns) {
                     self.event(Event::Warning(e.to_string()));
@@ -268,10 +279,10 @@ impl<C: Children> Supervisor<C> {
     pub(crate) fn deadline_policy(&mut self, wall_ns: u64) {
         for slot in 0..self.slots.len() {
             let p = &self.ens.processes[slot];
-            if p.on_miss != OnMiss::FailOver {
+            if p.supervision.on_miss != OnMiss::FailOver {
                 continue;
             }
-            let limit = p.miss_limit;
+            let limit = p.supervision.miss_limit;
             let Some(active) = self.active_of(slot) else {
                 continue;
             };
@@ -454,8 +465,14 @@ mod tests {
 
     #[test]
     fn the_policy_decides_which_exits_restart() {
-        assert_eq!(backoff(RestartPolicy::Never).plan(false, 0), RestartPlan::NotWanted);
-        assert_eq!(backoff(RestartPolicy::OnFailure).plan(true, 0), RestartPlan::NotWanted);
+        assert_eq!(
+            backoff(RestartPolicy::Never).plan(false, 0),
+            RestartPlan::NotWanted
+        );
+        assert_eq!(
+            backoff(RestartPolicy::OnFailure).plan(true, 0),
+            RestartPlan::NotWanted
+        );
         assert!(matches!(
             backoff(RestartPolicy::Always).plan(true, 0),
             RestartPlan::After(_)

@@ -531,8 +531,18 @@ struct Progress {
 }
 
 impl Progress {
-    fn show(&mut self, sup: &Supervisor<Processes>, epoch: u64, mode: Mode, duration_s: f64, tty: bool) {
-        if self.last.is_some_and(|t| t.elapsed() < Duration::from_secs(1)) {
+    fn show(
+        &mut self,
+        sup: &Supervisor<Processes>,
+        epoch: u64,
+        mode: Mode,
+        duration_s: f64,
+        tty: bool,
+    ) {
+        if self
+            .last
+            .is_some_and(|t| t.elapsed() < Duration::from_secs(1))
+        {
             return;
         }
         self.last = Some(Instant::now());

@@ -3,8 +3,8 @@
 use std::path::Path;
 
 use aerograsp_config::{Ensemble, Mode};
-use aerograsp_runtime::FinalStats;
 use aerograsp_protocol::{FailoverRecord, Heartbeat, SwapRecord};
+use aerograsp_runtime::FinalStats;
 use anyhow::{Context, Result};
 use serde_json::{json, Map, Value};
 
@@ -109,8 +109,11 @@ pub fn build(
             }),
         };
         if let (Some(obj), Some(c)) = (entry.as_object_mut(), cfg) {
-            obj.insert("rate_hz".into(), json!(c.rate_hz));
-            obj.insert("budget_us".into(), json!(c.budget_ns() as f64 * 1e-3));
+            obj.insert("rate_hz".into(), json!(c.timing.rate_hz));
+            obj.insert(
+                "budget_us".into(),
+                json!(c.timing.budget_ns() as f64 * 1e-3),
+            );
             if mode == Mode::Realtime {
                 if let Some(f) = &fin {
                     obj.insert("max_exec_us".into(), json!(f.max_exec_us));
@@ -119,7 +122,7 @@ pub fn build(
                     // Cycles against what the rate and the run's length imply.
                     obj.insert(
                         "expected_cycles".into(),
-                        json!((c.rate_hz * wall_run_seconds).round()),
+                        json!((c.timing.rate_hz * wall_run_seconds).round()),
                     );
                 }
             }

@@ -60,7 +60,13 @@ pub struct Supervisor<C: Children> {
 impl<C: Children> Supervisor<C> {
     /// `kill_plan`: planned faults (`up --kill-at`), (mission time s, process name). In
     /// lockstep the clock waits at each one's tick while it is carried out.
-    pub fn new(ens: Ensemble, mode: Mode, prefix: &str, children: C, kill_plan: &[(f64, String)]) -> Self {
+    pub fn new(
+        ens: Ensemble,
+        mode: Mode,
+        prefix: &str,
+        children: C,
+        kill_plan: &[(f64, String)],
+    ) -> Self {
         let slots = ens
             .processes
             .iter()
@@ -181,9 +187,11 @@ impl<C: Children> Supervisor<C> {
     }
 
     pub fn on_heartbeat(&mut self, h: &Heartbeat) {
-        if let Some(m) = self.members.iter_mut().find(|m| {
-            m.slot == h.header.producer as usize && m.generation == h.header.generation
-        }) {
+        if let Some(m) = self
+            .members
+            .iter_mut()
+            .find(|m| m.slot == h.header.producer as usize && m.generation == h.header.generation)
+        {
             if ProcessState::from_u32(h.state).is_some_and(|s| s != ProcessState::Starting) {
                 m.ready = true;
             }
@@ -305,7 +313,13 @@ impl<C: Children> Supervisor<C> {
 
     /// A child exited: fail over, restart, abort a swap, or give up. Returns whether the exit
     /// was unexpected (its iceoryx2 resources are then cleaned).
-    pub fn on_exit(&mut self, slot: usize, generation: u32, exit: super::members::Exit, wall_ns: u64) -> bool {
+    pub fn on_exit(
+        &mut self,
+        slot: usize,
+        generation: u32,
+        exit: super::members::Exit,
+        wall_ns: u64,
+    ) -> bool {
         let Some(i) = self.member_index(slot, generation) else {
             return false;
         };
@@ -367,8 +381,8 @@ impl<C: Children> Supervisor<C> {
                     state: m.part.as_str().to_string(),
                     variant: m.variant.clone(),
                     ready: m.ready,
-                    rate_hz: p.rate_hz,
-                    budget_us: p.budget_ns() as f64 * 1e-3,
+                    rate_hz: p.timing.rate_hz,
+                    budget_us: p.timing.budget_ns() as f64 * 1e-3,
                     cycles: h.cycles,
                     deadline_misses: h.deadline_misses,
                     overruns: h.overruns,

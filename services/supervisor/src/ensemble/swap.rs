@@ -124,7 +124,11 @@ impl<C: Children> Supervisor<C> {
             });
         };
         if self.ens.variant(role, variant).is_none() {
-            let names: Vec<&str> = self.ens.variants_of(role).map(|v| v.name.as_str()).collect();
+            let names: Vec<&str> = self
+                .ens
+                .variants_of(role)
+                .map(|v| v.name.as_str())
+                .collect();
             return Err(SwapError::NoVariant {
                 role: role.into(),
                 variant: variant.into(),

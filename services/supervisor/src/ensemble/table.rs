@@ -26,7 +26,9 @@ pub fn next_generation(candidate: u32, live: &[u32]) -> u32 {
 /// Why the table refused a change.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum TableError {
-    #[error("slot {slot} already has {MAX_MEMBERS} live generations; generation {generation} not added")]
+    #[error(
+        "slot {slot} already has {MAX_MEMBERS} live generations; generation {generation} not added"
+    )]
     SlotFull { slot: usize, generation: u32 },
     #[error("the table has no room to announce generation {generation} of slot {slot} joining the lockstep clock")]
     JoinsFull { slot: usize, generation: u32 },
@@ -100,7 +102,8 @@ impl Table {
             .collect();
         *m = [0; MAX_MEMBERS];
         m[..kept.len()].copy_from_slice(&kept);
-        self.gens.retain_joins(|j| !(j.slot as usize == slot && j.generation == generation));
+        self.gens
+            .retain_joins(|j| !(j.slot as usize == slot && j.generation == generation));
         self.dirty = true;
     }
 

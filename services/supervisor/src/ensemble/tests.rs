@@ -102,7 +102,11 @@ fn a_swap_commits_after_its_trial_and_the_old_generation_retires() {
     let trial = sup.ens.swap.trial_cycles;
     valid_outputs(&mut sup, slot, 3, trial - 1);
     sup.tick(t + 2 * MS);
-    assert_eq!(sup.table.get().active[slot], 1, "not before the trial is complete");
+    assert_eq!(
+        sup.table.get().active[slot],
+        1,
+        "not before the trial is complete"
+    );
     valid_outputs(&mut sup, slot, 3, 1);
     let now = t + 3 * MS;
     sup.tick(now);
@@ -168,7 +172,10 @@ fn a_swap_whose_new_process_is_not_ready_in_time_is_aborted_and_killed() {
     sup.request_swap("attitude", "hinf-af", Some(CallId(1)), 2 * S);
     let timeout = (sup.ens.swap.ready_timeout_s * 1e9) as u64;
     sup.tick(2 * S + timeout);
-    assert!(sup.take_events().iter().all(|e| !matches!(e, Event::Reply { .. })));
+    assert!(sup
+        .take_events()
+        .iter()
+        .all(|e| !matches!(e, Event::Reply { .. })));
     sup.tick(2 * S + timeout + MS);
     assert!(aborted_reason(&mut sup).contains("not ready within"));
     assert!(sup.children.calls.contains(&Call::Kill {
@@ -286,7 +293,11 @@ fn restarts_back_off_doubling_and_stop_after_max_restarts_in_the_window() {
         sup.tick(t + delay_ms * MS - MS);
         let before = sup.children.calls.len();
         sup.tick(t + delay_ms * MS);
-        assert_eq!(sup.children.calls.len(), before + 1, "restart after {delay_ms} ms");
+        assert_eq!(
+            sup.children.calls.len(),
+            before + 1,
+            "restart after {delay_ms} ms"
+        );
         t += delay_ms * MS;
         let g = sup.members.last().unwrap().generation;
         sup.on_heartbeat(&heartbeat(slot, g, ProcessState::Running, t));
@@ -299,9 +310,13 @@ fn restarts_back_off_doubling_and_stop_after_max_restarts_in_the_window() {
     let active = sup.active_of(slot).unwrap().generation;
     sup.on_exit(slot, active, Exit::Signal(9), t);
     let events = sup.take_events();
-    assert!(events
-        .iter()
-        .any(|e| matches!(e, Event::RestartsExhausted { max_restarts: 5, .. })));
+    assert!(events.iter().any(|e| matches!(
+        e,
+        Event::RestartsExhausted {
+            max_restarts: 5,
+            ..
+        }
+    )));
     let before = sup.children.calls.len();
     sup.tick(t + 10 * S);
     assert_eq!(sup.children.calls.len(), before);
@@ -381,7 +396,10 @@ fn a_lockstep_scheduled_swap_retires_the_old_generation_at_its_flip_and_announce
     assert_eq!(part_of(&sup, slot, 3), Part::Incoming);
     sup.on_heartbeat(&heartbeat(slot, 3, ProcessState::Ready, 0));
     sup.tick(2 * S);
-    assert!(!sup.table.get().is_member(slot, 3), "joins only at its tick");
+    assert!(
+        !sup.table.get().is_member(slot, 3),
+        "joins only at its tick"
+    );
     sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, join));
     sup.tick(3 * S);
     assert!(sup.table.get().is_member(slot, 3));
@@ -390,9 +408,19 @@ fn a_lockstep_scheduled_swap_retires_the_old_generation_at_its_flip_and_announce
     sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, flip));
     sup.tick(4 * S);
     let g = sup.table.get();
-    assert_eq!((g.active[slot], g.effective_ns[slot], g.swaps_settled), (3, flip, 1));
-    assert!(!g.is_member(slot, 1) && !g.is_member(slot, 2), "old ones leave at the flip");
-    assert_eq!(g.join_of(slot, 4), Some(flip), "the new standby joins at the flip tick");
+    assert_eq!(
+        (g.active[slot], g.effective_ns[slot], g.swaps_settled),
+        (3, flip, 1)
+    );
+    assert!(
+        !g.is_member(slot, 1) && !g.is_member(slot, 2),
+        "old ones leave at the flip"
+    );
+    assert_eq!(
+        g.join_of(slot, 4),
+        Some(flip),
+        "the new standby joins at the flip tick"
+    );
 }
 
 #[test]

@@ -1,0 +1,116 @@
+//! `[scenario]` (take-off, hover point and window, arm posture, grasp start, scheduled swaps)
+//! and `[target]` (the object to grasp): the mission.
+
+use serde::Deserialize;
+
+use crate::check::{self, Upper};
+use crate::{FieldError, ScheduledSwap};
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScenarioConfig {
+    /// Where the vehicle starts (NED, m; z = 0 is the ground).
+    pub start_position_m: [f64; 3],
+    /// The hover point (NED, m).
+    pub hover_point_m: [f64; 3],
+    pub hover_yaw_rad: f64,
+    /// When take-off begins and how long the climb to the hover point takes.
+    pub takeoff_start_s: f64,
+    pub takeoff_duration_s: f64,
+    /// The summary's hover window: the last this-many seconds of the run.
+    pub hover_window_s: f64,
+    /// Initial arm posture (rad).
+    pub arm_posture_rad: [f64; 7],
+    /// When arm-ctl starts the grasp sequence (mission time, s); default: 2 s after take-off.
+    pub grasp_start_s: Option<f64>,
+    /// plant-sim records a 100 Hz trace (errors, wind, target in Ω, grasp phase) to
+    /// `<run-dir>/trace.jsonl` for `aerograsp experiment`.
+    pub record_trace: bool,
+    /// Controller swaps at fixed mission times: `swaps = [{ at_s = 10.0, role = "attitude",
+    /// to = "af-on" }]`.
+    pub swaps: Vec<ScheduledSwap>,
+}
+
+impl ScenarioConfig {
+    /// The mission's take-off trajectory: the one setpoint plant-sim evaluates against and
+    /// position-ctl flies.
+    pub fn takeoff(&self) -> aerograsp_control::TakeoffTrajectory {
+        aerograsp_control::TakeoffTrajectory {
+            start_m: nalgebra::Vector3::from(self.start_position_m),
+            hover_m: nalgebra::Vector3::from(self.hover_point_m),
+            t_start_s: self.takeoff_start_s,
+            duration_s: self.takeoff_duration_s,
+        }
+    }
+}
+
+impl Default for ScenarioConfig {
+    fn default() -> Self {
+        Self {
+            start_position_m: [0.0, 0.0, 0.0],
+            hover_point_m: [0.0, 0.0, -1.5],
+            hover_yaw_rad: 0.0,
+            takeoff_start_s: 1.0,
+            takeoff_duration_s: 5.0,
+            hover_window_s: 20.0,
+            arm_posture_rad: [0.0, -0.3, 0.0, 1.5, 0.0, -0.6, 0.0],
+            record_trace: false,
+            grasp_start_s: None,
+            swaps: Vec::new(),
+        }
+    }
+}
+
+impl ScenarioConfig {
+    pub(crate) fn validate(&self) -> Result<(), FieldError> {
+        check::positive("scenario.takeoff_duration_s", self.takeoff_duration_s)?;
+        check::non_negative("scenario.takeoff_start_s", self.takeoff_start_s)?;
+        check::positive("scenario.hover_window_s", self.hover_window_s)?;
+        if self.hover_point_m[2] > 0.0 {
+            return Err(FieldError::new(
+                "scenario.hover_point_m",
+                "z is NED (down): a hover point above ground has z < 0",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The object to grasp.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TargetConfig {
+    /// Whether there is a target in the scenario.
+    pub enabled: bool,
+    /// Where it rests, world NED, m.
+    pub position_m: [f64; 3],
+    /// The gripper catches it when it closes with the tool within this distance, m.
+    pub capture_radius_m: f64,
+    /// Object width; a gripper closing on it stops at this opening, m (≤ 0.12).
+    pub width_m: f64,
+}
+
+impl Default for TargetConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            // In front of and below the hover point: at the grasp posture's tool point.
+            position_m: [0.52, 0.0, -1.22],
+            capture_radius_m: 0.02,
+            width_m: 0.05,
+        }
+    }
+}
+
+impl TargetConfig {
+    pub(crate) fn validate(&self) -> Result<(), FieldError> {
+        let r = self.capture_radius_m;
+        check::in_range("target.capture_radius_m", r, Upper::Open(0.2), " m")?;
+        check::in_range(
+            "target.width_m",
+            self.width_m,
+            Upper::Closed(0.12),
+            " m (the gripper's opening)",
+        )
+    }
+}
