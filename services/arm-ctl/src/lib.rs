@@ -69,7 +69,7 @@ impl Service for ArmCtl {
             status_pub: ctx.bus.publisher()?,
             controller,
             params: ens.vehicle,
-            dt_s: 1.0 / ctx.process.rate_hz,
+            dt_s: 1.0 / ctx.process.timing.rate_hz,
             start_s,
             epoch_ns: None,
         })

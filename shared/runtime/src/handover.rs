@@ -40,7 +40,7 @@ impl Handover {
             newest: None,
             tracking: None,
             bumpless,
-            dt_s: 1.0 / ctx.process.rate_hz,
+            dt_s: 1.0 / ctx.process.timing.rate_hz,
         })
     }
 
