@@ -136,7 +136,7 @@ pub(crate) fn rod_inertia(mass: f64, segment: &Vector3<f64>) -> Matrix3<f64> {
     }
 }
 
-fn parallel_axis(mass: f64, r: &Vector3<f64>) -> Matrix3<f64> {
+pub(crate) fn parallel_axis(mass: f64, r: &Vector3<f64>) -> Matrix3<f64> {
     (Matrix3::identity() * r.norm_squared() - r * r.transpose()) * mass
 }
 

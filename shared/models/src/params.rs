@@ -274,7 +274,7 @@ fn finite(field: &str, value: f64) -> Result<(), ParamsError> {
     }
 }
 
-fn positive(field: &str, value: f64) -> Result<(), ParamsError> {
+pub(crate) fn positive(field: &str, value: f64) -> Result<(), ParamsError> {
     finite(field, value)?;
     if value > 0.0 {
         Ok(())

@@ -1,0 +1,121 @@
+//! The Newton–Euler pass (module doc, steps 1–3): link motion outward from the base, then the base
+//! accelerations from the bias wrench and the composite inertia.
+
+use super::BaseWrench;
+use crate::arm::{forward_kinematics, parallel_axis, rod_inertia, JointVector};
+use crate::params::{ArmParams, VehicleParams, ARM_DOF};
+use crate::rigid_body::DynamicsError;
+use nalgebra::{Matrix3, Vector3};
+
+/// One link at one instant, body coordinates about O.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct LinkState {
+    pub(super) mass: f64,
+    /// CoM from O.
+    pub(super) com: Vector3<f64>,
+    /// Inertia about the CoM.
+    pub(super) inertia: Matrix3<f64>,
+    /// Absolute angular velocity.
+    pub(super) omega: Vector3<f64>,
+    /// Absolute angular acceleration with zero base acceleration.
+    pub(super) alpha_bias: Vector3<f64>,
+    /// Absolute CoM acceleration with zero base acceleration.
+    pub(super) acc_bias: Vector3<f64>,
+    /// CoM velocity relative to the body (as seen in the body frame).
+    pub(super) v_rel: Vector3<f64>,
+    /// Angular velocity relative to the body.
+    pub(super) omega_rel: Vector3<f64>,
+}
+
+/// RNEA outward pass (module doc, step 1).
+pub(super) fn link_pass(
+    arm: &ArmParams,
+    q: &JointVector,
+    q_dot: &JointVector,
+    q_ddot: &JointVector,
+    w_base: &Vector3<f64>,
+) -> [LinkState; ARM_DOF] {
+    let frames = forward_kinematics(q, arm).to_body(arm);
+    let mut w_prev = *w_base;
+    let mut alpha_prev = Vector3::zeros();
+    let mut acc_prev = w_base.cross(&w_base.cross(&frames.origins[0]));
+    let mut w_rel_prev = Vector3::zeros();
+    let mut v_rel_prev = Vector3::zeros();
+    core::array::from_fn(|i| {
+        let z = frames.z_axis(i);
+        let o = frames.origins[i];
+        let seg = frames.origins[i + 1] - o;
+        let to_com = seg * arm.link_com_fraction[i];
+        let w = w_prev + z * q_dot[i];
+        let alpha = alpha_prev + z * q_ddot[i] + w_prev.cross(&z) * q_dot[i];
+        let w_rel = w_rel_prev + z * q_dot[i];
+        let point_acc = |d: &Vector3<f64>| acc_prev + alpha.cross(d) + w.cross(&w.cross(d));
+        let link = LinkState {
+            mass: arm.link_mass_kg[i],
+            com: o + to_com,
+            inertia: rod_inertia(arm.link_mass_kg[i], &seg),
+            omega: w,
+            alpha_bias: alpha,
+            acc_bias: point_acc(&to_com),
+            v_rel: v_rel_prev + w_rel.cross(&to_com),
+            omega_rel: w_rel,
+        };
+        acc_prev = point_acc(&seg);
+        v_rel_prev += w_rel.cross(&seg);
+        w_prev = w;
+        alpha_prev = alpha;
+        w_rel_prev = w_rel;
+        link
+    })
+}
+
+/// Inputs held over a step.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Inputs<'a> {
+    pub(super) wrench: &'a BaseWrench,
+    pub(super) gravity_world: Vector3<f64>,
+    pub(super) link_forces_world: &'a [Vector3<f64>; ARM_DOF],
+    pub(super) q_ddot: JointVector,
+}
+
+/// Base accelerations (a_O body, ω̇ body) at a state (module doc, steps 1–3).
+pub(super) fn base_accelerations(
+    params: &VehicleParams,
+    rot: &Matrix3<f64>,
+    w: &Vector3<f64>,
+    q: &JointVector,
+    qd: &JointVector,
+    inputs: &Inputs,
+) -> Result<(Vector3<f64>, Vector3<f64>), DynamicsError> {
+    let links = link_pass(&params.arm, q, qd, &inputs.q_ddot, w);
+    let hex_inertia = params.hex_inertia();
+    let m_s = params.total_mass_kg();
+    let g_body = rot.transpose() * inputs.gravity_world;
+
+    let mut force = inputs.wrench.force_body_n + g_body * params.hex_mass_kg;
+    let mut torque = inputs.wrench.torque_about_o_nm - w.cross(&(hex_inertia * w));
+    let mut inertia_o = hex_inertia;
+    for (l, f_world) in links.iter().zip(inputs.link_forces_world.iter()) {
+        let f_ext = g_body * l.mass + rot.transpose() * f_world;
+        let f_bias = l.acc_bias * l.mass;
+        let f_net = f_ext - f_bias;
+        force += f_net;
+        torque +=
+            l.com.cross(&f_net) - l.inertia * l.alpha_bias - l.omega.cross(&(l.inertia * l.omega));
+        inertia_o += l.inertia + parallel_axis(l.mass, &l.com);
+    }
+    let r_oc = com_offset(&links, m_s);
+    let inertia_c = inertia_o - parallel_axis(m_s, &r_oc);
+    let chol = inertia_c.cholesky().ok_or(DynamicsError::SingularInertia)?;
+    let w_dot = chol.solve(&(torque - r_oc.cross(&force)));
+    let a_o = force / m_s - w_dot.cross(&r_oc);
+    Ok((a_o, w_dot))
+}
+
+/// r_oc, O to the system CoM (the hex's own CoM is at O), from the links' first moments.
+pub(super) fn com_offset(links: &[LinkState; ARM_DOF], total_mass_kg: f64) -> Vector3<f64> {
+    links
+        .iter()
+        .fold(Vector3::zeros(), |acc, l| acc + l.com * l.mass)
+        / total_mass_kg
+}
