@@ -15,68 +15,13 @@ use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
 
+mod error;
 pub mod topics;
+use error::{failed, BusOperation as Op};
+pub use error::{BusError, BusErrorKind, BusOperation};
 pub use topics::Topic;
 
-/// Bus errors; each names the service it concerns.
-#[derive(Debug, thiserror::Error)]
-pub enum BusError {
-    #[error("invalid ensemble or node name {name:?}: {reason}")]
-    InvalidName { name: String, reason: String },
-    #[error("iceoryx2 node {node:?} could not be created: {reason}")]
-    Node { node: String, reason: String },
-    #[error("iceoryx2 service {service:?}: {reason}")]
-    Service { service: String, reason: String },
-    #[error("iceoryx2 port on {service:?}: {reason}")]
-    Port { service: String, reason: String },
-    #[error("publishing on {service:?} failed: {reason}")]
-    Publish { service: String, reason: String },
-    #[error("receiving on {service:?} failed: {reason}")]
-    Receive { service: String, reason: String },
-    #[error("event on {service:?} failed: {reason}")]
-    Event { service: String, reason: String },
-}
-
 pub type Result<T> = std::result::Result<T, BusError>;
-
-/// `map_err` adapters: an iceoryx2 error becomes a [`BusError`] naming the service. The name is
-/// copied only when an error happens (never on the publish/receive hot path).
-fn port_err<E: core::fmt::Debug>(service: &str) -> impl FnOnce(E) -> BusError + '_ {
-    move |e| BusError::Port {
-        service: service.to_string(),
-        reason: format!("{e:?}"),
-    }
-}
-fn publish_err<E: core::fmt::Debug>(service: &str) -> impl FnOnce(E) -> BusError + '_ {
-    move |e| BusError::Publish {
-        service: service.to_string(),
-        reason: format!("{e:?}"),
-    }
-}
-fn receive_err<E: core::fmt::Debug>(service: &str) -> impl FnOnce(E) -> BusError + '_ {
-    move |e| BusError::Receive {
-        service: service.to_string(),
-        reason: format!("{e:?}"),
-    }
-}
-fn service_err<E: core::fmt::Debug>(service: &str) -> impl FnOnce(E) -> BusError + '_ {
-    move |e| BusError::Service {
-        service: service.to_string(),
-        reason: format!("{e:?}"),
-    }
-}
-fn node_err<E: core::fmt::Debug>(node: &str) -> impl FnOnce(E) -> BusError + '_ {
-    move |e| BusError::Node {
-        node: node.to_string(),
-        reason: format!("{e:?}"),
-    }
-}
-fn event_err<E: core::fmt::Debug>(service: &str) -> impl FnOnce(E) -> BusError + '_ {
-    move |e| BusError::Event {
-        service: service.to_string(),
-        reason: format!("{e:?}"),
-    }
-}
 
 /// The iceoryx2 configuration every process of the product uses, set in code so that no
 /// process depends on (or warns about) a missing config file.
@@ -98,10 +43,11 @@ pub fn validate_prefix(prefix: &str) -> Result<()> {
     if ok {
         Ok(())
     } else {
-        Err(BusError::InvalidName {
-            name: prefix.to_string(),
-            reason: "use 1–48 characters of [A-Za-z0-9._-]".into(),
-        })
+        Err(BusError::invalid_name(
+            Op::CheckPrefix,
+            prefix,
+            "use 1–48 characters of [A-Za-z0-9._-]",
+        ))
     }
 }
 
@@ -122,16 +68,13 @@ impl Bus {
     pub fn new(prefix: &str, process: &str, producer: u32, generation: u32) -> Result<Self> {
         validate_prefix(prefix)?;
         let node_name = format!("{prefix}/{process}");
-        let name = NodeName::new(&node_name).map_err(|e| BusError::InvalidName {
-            name: node_name.clone(),
-            reason: format!("{e:?}"),
-        })?;
+        let name = NodeName::new(&node_name).map_err(failed(Op::CheckName, &node_name))?;
         let node = NodeBuilder::new()
             .name(&name)
             .config(&iceoryx_config())
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(node_err(&node_name))?;
+            .map_err(failed(Op::CreateNode, &node_name))?;
         Ok(Self {
             node,
             prefix: prefix.to_string(),
@@ -155,10 +98,7 @@ impl Bus {
 
     fn service_name_checked(&self, topic: &str) -> Result<(String, ServiceName)> {
         let full = self.service_name(topic);
-        let name = ServiceName::new(&full).map_err(|e| BusError::InvalidName {
-            name: full.clone(),
-            reason: format!("{e:?}"),
-        })?;
+        let name = ServiceName::new(&full).map_err(failed(Op::CheckName, &full))?;
         Ok((full, name))
     }
 
@@ -174,7 +114,7 @@ impl Bus {
         let inner = service
             .publisher_builder()
             .create()
-            .map_err(port_err(&full))?;
+            .map_err(failed(Op::CreatePublisher, &full))?;
         // Every publish also rings `<topic>.wake`, so a consumer can run on new data (an
         // input-triggered loop) instead of polling on a timer.
         let wake = self.notifier(&format!("{topic}.wake"))?;
@@ -210,7 +150,7 @@ impl Bus {
             .subscriber_builder()
             .buffer_size(buffer.min(T::SERVICE_MAX_BUFFER))
             .create()
-            .map_err(port_err(&full))?;
+            .map_err(failed(Op::CreateSubscriber, &full))?;
         Ok(Subscriber {
             inner,
             service: full,
@@ -234,7 +174,7 @@ impl Bus {
             .subscriber_max_buffer_size(T::SERVICE_MAX_BUFFER)
             .enable_safe_overflow(true)
             .open_or_create()
-            .map_err(service_err(full))
+            .map_err(failed(Op::OpenService, full))
     }
 
     fn open_event(
@@ -254,7 +194,7 @@ impl Bus {
             // Lockstep `done` ids carry slot and generation (see aerograsp-runtime).
             .event_id_max_value(MAX_EVENT_ID)
             .open_or_create()
-            .map_err(service_err(&full))?;
+            .map_err(failed(Op::OpenService, &full))?;
         Ok((full, factory))
     }
 
@@ -264,7 +204,7 @@ impl Bus {
         let inner = factory
             .notifier_builder()
             .create()
-            .map_err(port_err(&full))?;
+            .map_err(failed(Op::CreateNotifier, &full))?;
         Ok(Notifier {
             inner,
             service: full,
@@ -277,7 +217,7 @@ impl Bus {
         let inner = factory
             .listener_builder()
             .create()
-            .map_err(port_err(&full))?;
+            .map_err(failed(Op::CreateListener, &full))?;
         Ok(Listener {
             inner,
             service: full,
@@ -309,11 +249,11 @@ impl<T: Topic> Publisher<T> {
         let sample = self
             .inner
             .loan_uninit()
-            .map_err(publish_err(&self.service))?;
+            .map_err(failed(Op::Send, &self.service))?;
         sample
             .write_payload(payload)
             .send()
-            .map_err(publish_err(&self.service))?;
+            .map_err(failed(Op::Send, &self.service))?;
         self.wake.notify(0)?;
         Ok(())
     }
@@ -329,7 +269,7 @@ impl<T: Topic> Publisher<T> {
         use iceoryx2::port::update_connections::UpdateConnections;
         self.inner
             .update_connections()
-            .map_err(publish_err(&self.service))
+            .map_err(failed(Op::UpdateConnections, &self.service))
     }
 }
 
@@ -355,12 +295,7 @@ impl<T: Topic> Subscriber<T> {
                     n += 1;
                 }
                 Ok(None) => return Ok(n),
-                Err(e) => {
-                    return Err(BusError::Receive {
-                        service: self.service.clone(),
-                        reason: format!("{e:?}"),
-                    })
-                }
+                Err(e) => return Err(BusError::iceoryx(Op::Receive, &self.service, e)),
             }
         }
     }
@@ -387,12 +322,7 @@ impl<T: Topic> Subscriber<T> {
                     }
                 }
                 Ok(None) => return Ok((n, skipped)),
-                Err(e) => {
-                    return Err(BusError::Receive {
-                        service: self.service.clone(),
-                        reason: format!("{e:?}"),
-                    })
-                }
+                Err(e) => return Err(BusError::iceoryx(Op::Receive, &self.service, e)),
             }
         }
     }
@@ -434,7 +364,7 @@ impl Notifier {
         self.inner
             .notify_with_custom_event_id(EventId::new(id))
             .map(|_| ())
-            .map_err(event_err(&self.service))
+            .map_err(failed(Op::Notify, &self.service))
     }
 }
 
@@ -451,10 +381,7 @@ impl Listener {
         match self.inner.timed_wait(|a| f(a.id.as_value()), timeout) {
             Ok(n) => Ok(n),
             Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(0),
-            Err(e) => Err(BusError::Event {
-                service: self.service.clone(),
-                reason: format!("{e:?}"),
-            }),
+            Err(e) => Err(BusError::iceoryx(Op::WaitForEvents, &self.service, e)),
         }
     }
 
@@ -462,7 +389,7 @@ impl Listener {
     pub fn try_wait(&self, mut f: impl FnMut(usize)) -> Result<u64> {
         self.inner
             .try_wait(|a| f(a.id.as_value()))
-            .map_err(event_err(&self.service))
+            .map_err(failed(Op::WaitForEvents, &self.service))
     }
 }
 
@@ -478,10 +405,7 @@ impl WakeSet {
             // Signals are the caller's (ctrlc); an interrupted wait just returns.
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|e| BusError::Event {
-                service: "(waitset)".into(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(failed(Op::CreateWaitSet, ""))?;
         Ok(Self { inner })
     }
 
@@ -490,10 +414,7 @@ impl WakeSet {
         let guard = self
             .inner
             .attach_notification(&listener.inner)
-            .map_err(|e| BusError::Event {
-                service: listener.service.clone(),
-                reason: format!("attaching to the WaitSet: {e:?}"),
-            })?;
+            .map_err(failed(Op::AttachToWaitSet, &listener.service))?;
         Ok(Wakeup {
             set: self,
             listener,
@@ -532,7 +453,7 @@ impl Wakeup<'_, '_> {
                 },
                 timeout,
             )
-            .map_err(event_err(&self.listener.service))?;
+            .map_err(failed(Op::WaitForEvents, &self.listener.service))?;
         match failure {
             Some(e) => Err(e),
             None => Ok(count),
@@ -558,7 +479,7 @@ pub fn ensemble_nodes(prefix: &str) -> Result<Vec<(String, bool)>> {
         }
         CallbackProgression::Continue
     })
-    .map_err(node_err(prefix))?;
+    .map_err(failed(Op::ListNodes, prefix))?;
     Ok(nodes)
 }
 
@@ -574,7 +495,7 @@ pub fn ensemble_services(prefix: &str) -> Result<Vec<String>> {
         }
         CallbackProgression::Continue
     })
-    .map_err(service_err(prefix))?;
+    .map_err(failed(Op::ListServices, prefix))?;
     services.sort();
     services.dedup();
     Ok(services)
@@ -597,7 +518,7 @@ pub fn cleanup_dead_nodes(prefix: &str) -> Result<usize> {
         }
         CallbackProgression::Continue
     })
-    .map_err(node_err(prefix))?;
+    .map_err(failed(Op::ListNodes, prefix))?;
     let mut cleaned = 0;
     for v in dead {
         if v.blocking_remove_stale_resources(Duration::from_secs(1))
@@ -633,7 +554,7 @@ fn open_control(bus: &Bus) -> Result<(String, ControlPort)> {
         .max_servers(1)
         .max_active_requests_per_client(2)
         .open_or_create()
-        .map_err(service_err(&full))?;
+        .map_err(failed(Op::OpenService, &full))?;
     Ok((full, factory))
 }
 
@@ -654,13 +575,15 @@ impl ControlServer {
             .server_builder()
             .initial_max_slice_len(CONTROL_REPLY_MAX)
             .create()
-            .map_err(port_err(&service))?;
+            .map_err(failed(Op::CreateServer, &service))?;
         Ok(Self { inner, service })
     }
 
     /// The next pending request, if any.
     pub fn receive(&self) -> Result<Option<ControlCall>> {
-        self.inner.receive().map_err(receive_err(&self.service))
+        self.inner
+            .receive()
+            .map_err(failed(Op::Receive, &self.service))
     }
 
     /// Answer `call` with `text` (truncated at CONTROL_REPLY_MAX, which JSON never reaches).
@@ -668,11 +591,11 @@ impl ControlServer {
         let bytes = &text.as_bytes()[..text.len().min(CONTROL_REPLY_MAX)];
         let response = call
             .loan_slice_uninit(bytes.len())
-            .map_err(publish_err(&self.service))?;
+            .map_err(failed(Op::Send, &self.service))?;
         response
             .write_from_slice(bytes)
             .send()
-            .map_err(publish_err(&self.service))
+            .map_err(failed(Op::Send, &self.service))
     }
 }
 
@@ -688,7 +611,7 @@ impl ControlClient {
         let inner = factory
             .client_builder()
             .create()
-            .map_err(port_err(&service))?;
+            .map_err(failed(Op::CreateClient, &service))?;
         Ok(Self { inner, service })
     }
 
@@ -698,18 +621,13 @@ impl ControlClient {
         let pending = self
             .inner
             .send_copy(request)
-            .map_err(publish_err(&self.service))?;
+            .map_err(failed(Op::Send, &self.service))?;
         let deadline = std::time::Instant::now() + timeout;
         loop {
             match pending.receive() {
                 Ok(Some(r)) => return Ok(Some(String::from_utf8_lossy(r.payload()).into_owned())),
                 Ok(None) => {}
-                Err(e) => {
-                    return Err(BusError::Receive {
-                        service: self.service.clone(),
-                        reason: format!("{e:?}"),
-                    })
-                }
+                Err(e) => return Err(BusError::iceoryx(Op::Receive, &self.service, e)),
             }
             if std::time::Instant::now() > deadline {
                 return Ok(None);
@@ -734,7 +652,7 @@ pub fn running_ensembles() -> Result<Vec<String>> {
         }
         CallbackProgression::Continue
     })
-    .map_err(node_err("(all)"))?;
+    .map_err(failed(Op::ListEnsembles, ""))?;
     found.sort();
     found.dedup();
     Ok(found)
