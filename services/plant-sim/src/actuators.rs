@@ -48,7 +48,7 @@ impl ActuatorGuard {
             max_tilt_rad: f.max_tilt_rad,
             ground_altitude_m: f.ground_altitude_m,
         };
-        cfg.validate().map_err(|e| anyhow!("failsafe: {e}"))?;
+        cfg.validate()?;
         let g = ens.gains().rotation;
         let gains = AttitudeGains {
             k_p: Vector3::from(g.k_p),

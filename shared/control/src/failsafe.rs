@@ -50,9 +50,39 @@ impl Default for FailsafeConfig {
     }
 }
 
+/// A fail-safe setting it cannot fly safely with; the message names the field, e.g.
+/// `failsafe hold_s must be >= 0, got -0.1`.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum FailsafeConfigError {
+    #[error("failsafe {field} must be finite, got {value}")]
+    NotFinite { field: &'static str, value: f64 },
+    #[error("failsafe {field} must be >= 0, got {value}")]
+    Negative { field: &'static str, value: f64 },
+    #[error("failsafe {field} must be > 0, got {value}")]
+    NotPositive { field: &'static str, value: f64 },
+    #[error("failsafe {field} must be in (0, {max}], got {value}")]
+    OutOfRange {
+        field: &'static str,
+        value: f64,
+        max: f64,
+    },
+}
+
+impl FailsafeConfigError {
+    /// The [`FailsafeConfig`] field that was refused.
+    pub fn field(&self) -> &'static str {
+        match *self {
+            Self::NotFinite { field, .. }
+            | Self::Negative { field, .. }
+            | Self::NotPositive { field, .. }
+            | Self::OutOfRange { field, .. } => field,
+        }
+    }
+}
+
 impl FailsafeConfig {
     /// Rejects values the fail-safe cannot fly safely with.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), FailsafeConfigError> {
         let fields = [
             ("hold_s", self.hold_s),
             ("descent_rate_mps", self.descent_rate_mps),
@@ -60,29 +90,34 @@ impl FailsafeConfig {
             ("max_tilt_rad", self.max_tilt_rad),
             ("ground_altitude_m", self.ground_altitude_m),
         ];
-        if let Some((name, value)) = fields.iter().find(|(_, v)| !v.is_finite()) {
-            return Err(format!("failsafe {name} must be finite, got {value}"));
+        if let Some(&(field, value)) = fields.iter().find(|(_, v)| !v.is_finite()) {
+            return Err(FailsafeConfigError::NotFinite { field, value });
         }
         if self.hold_s < 0.0 {
-            return Err(format!("failsafe hold_s must be >= 0, got {}", self.hold_s));
+            return Err(FailsafeConfigError::Negative {
+                field: "hold_s",
+                value: self.hold_s,
+            });
         }
         if !(self.descent_rate_mps > 0.0 && self.descent_rate_mps <= MAX_DESCENT_RATE_MPS) {
-            return Err(format!(
-                "failsafe descent_rate_mps must be in (0, {MAX_DESCENT_RATE_MPS}], got {}",
-                self.descent_rate_mps
-            ));
+            return Err(FailsafeConfigError::OutOfRange {
+                field: "descent_rate_mps",
+                value: self.descent_rate_mps,
+                max: MAX_DESCENT_RATE_MPS,
+            });
         }
         if self.descent_accel_gain <= 0.0 {
-            return Err(format!(
-                "failsafe descent_accel_gain must be > 0, got {}",
-                self.descent_accel_gain
-            ));
+            return Err(FailsafeConfigError::NotPositive {
+                field: "descent_accel_gain",
+                value: self.descent_accel_gain,
+            });
         }
         if !(self.max_tilt_rad > 0.0 && self.max_tilt_rad <= MAX_TILT_LIMIT_RAD) {
-            return Err(format!(
-                "failsafe max_tilt_rad must be in (0, {MAX_TILT_LIMIT_RAD}], got {}",
-                self.max_tilt_rad
-            ));
+            return Err(FailsafeConfigError::OutOfRange {
+                field: "max_tilt_rad",
+                value: self.max_tilt_rad,
+                max: MAX_TILT_LIMIT_RAD,
+            });
         }
         Ok(())
     }
@@ -371,8 +406,39 @@ mod tests {
                 ..ok
             },
         ];
-        for cfg in bad {
-            assert!(cfg.validate().is_err(), "{cfg:?} accepted");
+        // Each is refused naming its field, with the message it had as a String.
+        let refused = [
+            ("hold_s", "failsafe hold_s must be >= 0, got -0.1"),
+            ("hold_s", "failsafe hold_s must be finite, got NaN"),
+            (
+                "descent_rate_mps",
+                "failsafe descent_rate_mps must be in (0, 3], got 0",
+            ),
+            (
+                "descent_rate_mps",
+                "failsafe descent_rate_mps must be in (0, 3], got 3.5",
+            ),
+            (
+                "descent_accel_gain",
+                "failsafe descent_accel_gain must be > 0, got 0",
+            ),
+            (
+                "max_tilt_rad",
+                "failsafe max_tilt_rad must be in (0, 1], got 0",
+            ),
+            (
+                "max_tilt_rad",
+                "failsafe max_tilt_rad must be in (0, 1], got 1.2",
+            ),
+            (
+                "ground_altitude_m",
+                "failsafe ground_altitude_m must be finite, got inf",
+            ),
+        ];
+        for (cfg, (field, message)) in bad.iter().zip(refused) {
+            let e = cfg.validate().expect_err("bad config accepted");
+            assert_eq!(e.field(), field, "{cfg:?}");
+            assert_eq!(e.to_string(), message);
         }
         let edge = FailsafeConfig {
             hold_s: 0.0,

@@ -20,7 +20,9 @@ pub use euler::{
     euler_rate_from_body_rate, quaternion_from_euler, quaternion_from_wxyz, rotation_from_euler,
     t_matrix, w_matrix, w_matrix_dot, wrap_angle, wxyz_from_quaternion, EulerError,
 };
-pub use failsafe::{Failsafe, FailsafeConfig, FailsafeInput, FailsafeOutput, FailsafePhase};
+pub use failsafe::{
+    Failsafe, FailsafeConfig, FailsafeConfigError, FailsafeInput, FailsafeOutput, FailsafePhase,
+};
 pub use position::{
     com_acceleration_term, position_law, thrust_and_attitude, PositionGains, ThrustAttitude,
 };
