@@ -23,126 +23,84 @@ use iceoryx2::service::service_name::ServiceNameError;
 use iceoryx2::service::ServiceListError;
 use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError};
 
-/// What went wrong, in terms a caller can act on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[non_exhaustive]
-pub enum BusErrorKind {
-    /// An ensemble prefix, node or service name iceoryx2 cannot use.
-    InvalidName,
-    /// The iceoryx2 node could not be created.
-    NodeCreation,
-    /// The service's `max_publishers` is reached. A SIGKILLed process's ports count until dead-node
-    /// cleanup runs (DESIGN.md).
-    TooManyPublishers,
-    TooManySubscribers,
-    TooManyNotifiers,
-    TooManyListeners,
-    /// The control channel has one server: another supervisor already serves this ensemble.
-    TooManyServers,
-    TooManyClients,
-    /// The service's (or the configuration's) `max_nodes` is reached.
-    TooManyNodes,
-    /// The service exists with another payload type (name, size or alignment) or messaging pattern.
-    IncompatibleType,
-    /// The service exists with other settings (QoS limits, attributes, iceoryx2 version), or a port
-    /// asked for more than the service allows.
-    IncompatibleSettings,
-    /// Another process is creating or removing the service right now (or died while creating it).
-    ServiceInUse,
-    /// The service's or the system's shared state is corrupted.
-    Corrupted,
-    PermissionDenied,
-    /// A signal interrupted the call.
-    Interrupted,
-    /// Any other iceoryx2 failure; the source says which.
-    Other,
-}
-
-impl BusErrorKind {
-    fn describe(self) -> &'static str {
-        match self {
-            Self::InvalidName => "invalid name",
-            Self::NodeCreation => "the node could not be created",
-            Self::TooManyPublishers => "too many publishers",
-            Self::TooManySubscribers => "too many subscribers",
-            Self::TooManyNotifiers => "too many notifiers",
-            Self::TooManyListeners => "too many listeners",
-            Self::TooManyServers => "it already has a server",
-            Self::TooManyClients => "too many clients",
-            Self::TooManyNodes => "too many nodes",
-            Self::IncompatibleType => "it exists with another payload type or messaging pattern",
-            Self::IncompatibleSettings => "it exists with other settings",
-            Self::ServiceInUse => "another process is creating or removing it",
-            Self::Corrupted => "its shared state is corrupted",
-            Self::PermissionDenied => "permission denied",
-            Self::Interrupted => "interrupted by a signal",
-            Self::Other => "iceoryx2 error",
+/// A fieldless enum whose `Display` is the text beside each variant.
+macro_rules! described {
+    ($(#[$meta:meta])* pub enum $name:ident { $($(#[$vmeta:meta])* $variant:ident => $text:literal,)* }) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        #[non_exhaustive]
+        pub enum $name {
+            $($(#[$vmeta])* $variant,)*
         }
-    }
-}
 
-impl std::fmt::Display for BusErrorKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.describe())
-    }
-}
-
-/// The bus call that failed; with the name it reads "creating a publisher on "ens/imu"".
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[non_exhaustive]
-pub enum BusOperation {
-    CheckPrefix,
-    CheckName,
-    CreateNode,
-    OpenService,
-    CreatePublisher,
-    CreateSubscriber,
-    CreateNotifier,
-    CreateListener,
-    CreateServer,
-    CreateClient,
-    Send,
-    Receive,
-    UpdateConnections,
-    Notify,
-    WaitForEvents,
-    CreateWaitSet,
-    AttachToWaitSet,
-    ListNodes,
-    ListServices,
-    ListEnsembles,
-}
-
-impl BusOperation {
-    fn describe(self) -> &'static str {
-        match self {
-            Self::CheckPrefix => "checking ensemble prefix",
-            Self::CheckName => "checking name",
-            Self::CreateNode => "creating node",
-            Self::OpenService => "opening service",
-            Self::CreatePublisher => "creating a publisher on",
-            Self::CreateSubscriber => "creating a subscriber on",
-            Self::CreateNotifier => "creating a notifier on",
-            Self::CreateListener => "creating a listener on",
-            Self::CreateServer => "creating the server of",
-            Self::CreateClient => "creating a client of",
-            Self::Send => "sending on",
-            Self::Receive => "receiving on",
-            Self::UpdateConnections => "updating the connections of",
-            Self::Notify => "notifying on",
-            Self::WaitForEvents => "waiting for events on",
-            Self::CreateWaitSet => "creating a WaitSet",
-            Self::AttachToWaitSet => "attaching to a WaitSet the listener on",
-            Self::ListNodes => "listing the nodes of ensemble",
-            Self::ListServices => "listing the services of ensemble",
-            Self::ListEnsembles => "listing the running ensembles",
+        impl std::fmt::Display for $name {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(match self {
+                    $(Self::$variant => $text,)*
+                })
+            }
         }
+    };
+}
+
+described! {
+    /// What went wrong, in terms a caller can act on.
+    pub enum BusErrorKind {
+        /// An ensemble prefix, node or service name iceoryx2 cannot use.
+        InvalidName => "invalid name",
+        /// The iceoryx2 node could not be created.
+        NodeCreation => "the node could not be created",
+        /// The service's `max_publishers` is reached. A SIGKILLed process's ports count until dead-node
+        /// cleanup runs (DESIGN.md).
+        TooManyPublishers => "too many publishers",
+        TooManySubscribers => "too many subscribers",
+        TooManyNotifiers => "too many notifiers",
+        TooManyListeners => "too many listeners",
+        /// The control channel has one server: another supervisor already serves this ensemble.
+        TooManyServers => "it already has a server",
+        TooManyClients => "too many clients",
+        /// The service's (or the configuration's) `max_nodes` is reached.
+        TooManyNodes => "too many nodes",
+        /// The service exists with another payload type (name, size or alignment) or messaging pattern.
+        IncompatibleType => "it exists with another payload type or messaging pattern",
+        /// The service exists with other settings (QoS limits, attributes, iceoryx2 version), or a port
+        /// asked for more than the service allows.
+        IncompatibleSettings => "it exists with other settings",
+        /// Another process is creating or removing the service right now (or died while creating it).
+        ServiceInUse => "another process is creating or removing it",
+        /// The service's or the system's shared state is corrupted.
+        Corrupted => "its shared state is corrupted",
+        PermissionDenied => "permission denied",
+        /// A signal interrupted the call.
+        Interrupted => "interrupted by a signal",
+        /// Any other iceoryx2 failure; the source says which.
+        Other => "iceoryx2 error",
     }
 }
 
-impl std::fmt::Display for BusOperation {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.describe())
+described! {
+    /// The bus call that failed; with the name it reads `creating a publisher on "ens/imu"`.
+    pub enum BusOperation {
+        CheckPrefix => "checking ensemble prefix",
+        CheckName => "checking name",
+        CreateNode => "creating node",
+        OpenService => "opening service",
+        CreatePublisher => "creating a publisher on",
+        CreateSubscriber => "creating a subscriber on",
+        CreateNotifier => "creating a notifier on",
+        CreateListener => "creating a listener on",
+        CreateServer => "creating the server of",
+        CreateClient => "creating a client of",
+        Send => "sending on",
+        Receive => "receiving on",
+        UpdateConnections => "updating the connections of",
+        Notify => "notifying on",
+        WaitForEvents => "waiting for events on",
+        CreateWaitSet => "creating a WaitSet",
+        AttachToWaitSet => "attaching to a WaitSet the listener on",
+        ListNodes => "listing the nodes of ensemble",
+        ListServices => "listing the services of ensemble",
+        ListEnsembles => "listing the running ensembles",
     }
 }
 
@@ -250,82 +208,6 @@ classify! {
     }
     NodeListFailure { InsufficientPermissions => PermissionDenied, Interrupt => Interrupted }
     ServiceListError { InsufficientPermissions => PermissionDenied }
-    PublishSubscribeOpenError {
-        IncompatibleTypes | IncompatibleMessagingPattern | InvalidTypeDefinition => IncompatibleType,
-        IncompatibleAttributes
-            | DoesNotSupportRequestedMinBufferSize
-            | DoesNotSupportRequestedMinHistorySize
-            | DoesNotSupportRequestedMinSubscriberBorrowedSamples
-            | DoesNotSupportRequestedAmountOfPublishers
-            | DoesNotSupportRequestedAmountOfSubscribers
-            | DoesNotSupportRequestedAmountOfNodes
-            | IncompatibleOverflowBehavior
-            | VersionMismatch => IncompatibleSettings,
-        ExceedsMaxNumberOfNodes => TooManyNodes,
-        DoesNotExist | HangsInCreation | IsMarkedForDestruction => ServiceInUse,
-        ServiceInCorruptedState => Corrupted,
-        InsufficientPermissions => PermissionDenied,
-        Interrupt => Interrupted,
-    }
-    PublishSubscribeCreateError {
-        SubscriberBufferMustBeLargerThanHistorySize => IncompatibleSettings,
-        AlreadyExists | IsBeingCreatedByAnotherInstance | HangsInCreation => ServiceInUse,
-        ServiceInCorruptedState => Corrupted,
-        InsufficientPermissions => PermissionDenied,
-        Interrupt => Interrupted,
-    }
-    EventOpenError {
-        IncompatibleMessagingPattern => IncompatibleType,
-        IncompatibleAttributes
-            | IncompatibleDeadline
-            | IncompatibleNotifierCreatedEvent
-            | IncompatibleNotifierDroppedEvent
-            | IncompatibleNotifierDeadEvent
-            | DoesNotSupportRequestedAmountOfNotifiers
-            | DoesNotSupportRequestedAmountOfListeners
-            | DoesNotSupportRequestedMaxEventId
-            | DoesNotSupportRequestedAmountOfNodes
-            | VersionMismatch => IncompatibleSettings,
-        ExceedsMaxNumberOfNodes => TooManyNodes,
-        DoesNotExist | HangsInCreation | IsMarkedForDestruction => ServiceInUse,
-        ServiceInCorruptedState => Corrupted,
-        InsufficientPermissions => PermissionDenied,
-        Interrupt => Interrupted,
-    }
-    EventCreateError {
-        EventIdExceedsMaxSupportedValue => IncompatibleSettings,
-        AlreadyExists | IsBeingCreatedByAnotherInstance => ServiceInUse,
-        ServiceInCorruptedState => Corrupted,
-        InsufficientPermissions => PermissionDenied,
-        Interrupt => Interrupted,
-    }
-    RequestResponseOpenError {
-        IncompatibleRequestOrResponseType | IncompatibleMessagingPattern | InvalidTypeDefinition
-            => IncompatibleType,
-        IncompatibleAttributes
-            | DoesNotSupportRequestedAmountOfClientRequestLoans
-            | DoesNotSupportRequestedAmountOfActiveRequestsPerClient
-            | DoesNotSupportRequestedResponseBufferSize
-            | DoesNotSupportRequestedAmountOfServers
-            | DoesNotSupportRequestedAmountOfClients
-            | DoesNotSupportRequestedAmountOfNodes
-            | DoesNotSupportRequestedAmountOfBorrowedResponsesPerPendingResponse
-            | IncompatibleOverflowBehaviorForRequests
-            | IncompatibleOverflowBehaviorForResponses
-            | IncompatibleBehaviorForFireAndForgetRequests
-            | VersionMismatch => IncompatibleSettings,
-        ExceedsMaxNumberOfNodes => TooManyNodes,
-        DoesNotExist | HangsInCreation | IsMarkedForDestruction => ServiceInUse,
-        ServiceInCorruptedState => Corrupted,
-        InsufficientPermissions => PermissionDenied,
-        Interrupt => Interrupted,
-    }
-    RequestResponseCreateError {
-        AlreadyExists | IsBeingCreatedByAnotherInstance | HangsInCreation => ServiceInUse,
-        ServiceInCorruptedState => Corrupted,
-        InsufficientPermissions => PermissionDenied,
-        Interrupt => Interrupted,
-    }
     PublisherCreateError { ExceedsMaxSupportedPublishers => TooManyPublishers }
     SubscriberCreateError {
         ExceedsMaxSupportedSubscribers => TooManySubscribers,
@@ -348,6 +230,90 @@ classify! {
     WaitSetCreateError {}
     WaitSetAttachmentError {}
     WaitSetRunError { InsufficientPermissions => PermissionDenied }
+}
+
+/// `classify!` for the service builders' open and create errors, which share most variants.
+macro_rules! classify_service {
+    (
+        open { $($open:ident { $($($ov:ident)|+ => $ok:ident),* $(,)? })* }
+        create { $($create:ident { $($($cv:ident)|+ => $ck:ident),* $(,)? })* }
+    ) => {
+        classify! {
+            $($open {
+                ExceedsMaxNumberOfNodes => TooManyNodes,
+                DoesNotExist | HangsInCreation | IsMarkedForDestruction => ServiceInUse,
+                ServiceInCorruptedState => Corrupted,
+                InsufficientPermissions => PermissionDenied,
+                Interrupt => Interrupted,
+                $($($ov)|+ => $ok),*
+            })*
+            $($create {
+                ServiceInCorruptedState => Corrupted,
+                InsufficientPermissions => PermissionDenied,
+                Interrupt => Interrupted,
+                $($($cv)|+ => $ck),*
+            })*
+        }
+    };
+}
+
+classify_service! {
+    open {
+        PublishSubscribeOpenError {
+            IncompatibleTypes | IncompatibleMessagingPattern | InvalidTypeDefinition => IncompatibleType,
+            IncompatibleAttributes
+                | DoesNotSupportRequestedMinBufferSize
+                | DoesNotSupportRequestedMinHistorySize
+                | DoesNotSupportRequestedMinSubscriberBorrowedSamples
+                | DoesNotSupportRequestedAmountOfPublishers
+                | DoesNotSupportRequestedAmountOfSubscribers
+                | DoesNotSupportRequestedAmountOfNodes
+                | IncompatibleOverflowBehavior
+                | VersionMismatch => IncompatibleSettings,
+        }
+        EventOpenError {
+            IncompatibleMessagingPattern => IncompatibleType,
+            IncompatibleAttributes
+                | IncompatibleDeadline
+                | IncompatibleNotifierCreatedEvent
+                | IncompatibleNotifierDroppedEvent
+                | IncompatibleNotifierDeadEvent
+                | DoesNotSupportRequestedAmountOfNotifiers
+                | DoesNotSupportRequestedAmountOfListeners
+                | DoesNotSupportRequestedMaxEventId
+                | DoesNotSupportRequestedAmountOfNodes
+                | VersionMismatch => IncompatibleSettings,
+        }
+        RequestResponseOpenError {
+            IncompatibleRequestOrResponseType | IncompatibleMessagingPattern | InvalidTypeDefinition
+                => IncompatibleType,
+            IncompatibleAttributes
+                | DoesNotSupportRequestedAmountOfClientRequestLoans
+                | DoesNotSupportRequestedAmountOfActiveRequestsPerClient
+                | DoesNotSupportRequestedResponseBufferSize
+                | DoesNotSupportRequestedAmountOfServers
+                | DoesNotSupportRequestedAmountOfClients
+                | DoesNotSupportRequestedAmountOfNodes
+                | DoesNotSupportRequestedAmountOfBorrowedResponsesPerPendingResponse
+                | IncompatibleOverflowBehaviorForRequests
+                | IncompatibleOverflowBehaviorForResponses
+                | IncompatibleBehaviorForFireAndForgetRequests
+                | VersionMismatch => IncompatibleSettings,
+        }
+    }
+    create {
+        PublishSubscribeCreateError {
+            SubscriberBufferMustBeLargerThanHistorySize => IncompatibleSettings,
+            AlreadyExists | IsBeingCreatedByAnotherInstance | HangsInCreation => ServiceInUse,
+        }
+        EventCreateError {
+            EventIdExceedsMaxSupportedValue => IncompatibleSettings,
+            AlreadyExists | IsBeingCreatedByAnotherInstance => ServiceInUse,
+        }
+        RequestResponseCreateError {
+            AlreadyExists | IsBeingCreatedByAnotherInstance | HangsInCreation => ServiceInUse,
+        }
+    }
 }
 
 // The open-or-create and send errors wrap the ones above.
