@@ -41,7 +41,7 @@ pub struct ActuatorGuard {
 impl ActuatorGuard {
     pub fn new(ens: &Ensemble, plant_slot: usize) -> Result<Self> {
         let cfg = ens.failsafe;
-        cfg.validate().map_err(|e| anyhow!("failsafe: {e}"))?;
+        cfg.validate()?;
         let g = ens.gains().rotation;
         let gains = AttitudeGains {
             k_p: Vector3::from(g.k_p),
