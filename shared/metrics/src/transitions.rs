@@ -1,7 +1,6 @@
 //! What a controller swap or fail-over did to the flight: actuator-command gaps at the plant and
 //! the position deviation in the seconds after it, against the hover error just before it.
 
-
 /// How long after a transition its effect is measured, s.
 pub const AFTER_S: f64 = 2.0;
 /// The hover error before a transition: mean error vector over this long before it, s.

@@ -156,5 +156,4 @@ impl ActiveGenerations {
     }
 }
 
-
 has_header!(SupervisorCommand, ActiveGenerations);
