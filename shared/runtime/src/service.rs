@@ -634,14 +634,17 @@ impl ServiceContext {
             }
             self.refresh_roster()?;
             // Planned faults (`up --kill-at`): the supervisor acts while the clock waits here.
-            if let Some(k) = self.roster.and_then(|r| r.hold_at(now)) {
+            if let Some(k) = self.roster.as_ref().and_then(|r| r.hold_at(now)) {
                 if !self.wait_swap(now, |r| r.holds_released > k)? {
                     return Ok(LoopExit::Stopped);
                 }
             }
             // Generations announced to join at this tick (restarts, replacement standbys) join
             // here however fast they started: the clock waits until they are members.
-            if self.roster.is_some_and(|r| r.join_due(now).is_some())
+            if self
+                .roster
+                .as_ref()
+                .is_some_and(|r| r.join_due(now).is_some())
                 && !self.wait_swap(now, |r| r.join_due(now).is_none())?
             {
                 return Ok(LoopExit::Stopped);
@@ -673,8 +676,10 @@ impl ServiceContext {
                 };
                 for generation in members.into_iter().filter(|g| *g != 0) {
                     // A member announced to join later is not woken before its tick.
+                    // By reference: the table is ~700 bytes, copied per member per tick otherwise.
                     if self
                         .roster
+                        .as_ref()
                         .is_some_and(|r| !r.wakes(*slot, generation, now))
                     {
                         continue;
