@@ -19,7 +19,7 @@ mod error;
 pub mod topics;
 use error::{failed, BusOperation as Op};
 pub use error::{BusError, BusErrorKind, BusOperation};
-pub use topics::Topic;
+pub use topics::{output_watch, OutputWatch, Topic, CONTROLLER_OUTPUTS};
 
 pub type Result<T> = std::result::Result<T, BusError>;
 

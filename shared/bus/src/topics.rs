@@ -4,6 +4,8 @@ use aerograsp_protocol::*;
 use aerograsp_samples::*;
 use iceoryx2::prelude::ZeroCopySend;
 
+use crate::{Bus, Result, Subscriber};
+
 /// A payload type bound to its topic name and QoS. Both sides use these constants, so opening an
 /// existing service never disagrees on its settings.
 pub trait Topic: ZeroCopySend + HasHeader + Copy + Default + core::fmt::Debug + 'static {
@@ -41,6 +43,55 @@ macro_rules! topic {
     };
 }
 
+/// The topics a swappable role's output can go to: each gets the controller-output QoS, and
+/// [`CONTROLLER_OUTPUTS`] / [`output_watch`] know it by name, so a role table row naming the topic
+/// is all the supervisor needs to judge a swap's trial outputs on it.
+macro_rules! controller_outputs {
+    ($($t:ty => $name:expr),+ $(,)?) => {
+        $(topic!($t, $name, publishers = 8, buffer = 8, deep = 512);)+
+
+        /// Names of the controller-output topics (the outputs of swappable roles).
+        pub const CONTROLLER_OUTPUTS: &[&str] = &[$(<$t as Topic>::NAME),+];
+
+        /// A deep subscriber to the controller-output topic `topic`, reduced to what a swap trial
+        /// judges; `None` if `topic` is not a controller output.
+        pub fn output_watch(bus: &Bus, topic: &str) -> Result<Option<Box<dyn OutputWatch>>> {
+            $(
+                if topic == <$t as Topic>::NAME {
+                    return Ok(Some(Box::new(bus.subscriber_deep::<$t>()?)));
+                }
+            )+
+            Ok(None)
+        }
+    };
+}
+
+/// A controller-output subscriber seen through what a swap trial needs of each sample: its
+/// header and its content verdict (the payload type stays behind the box).
+pub trait OutputWatch {
+    /// The topic watched.
+    fn topic(&self) -> &'static str;
+    /// Drain the queue in arrival order, calling `f` with each sample's header and
+    /// `check_content` verdict; returns how many.
+    fn drain_verdicts(
+        &mut self,
+        f: &mut dyn FnMut(&SampleHeader, std::result::Result<(), Reject>),
+    ) -> Result<usize>;
+}
+
+impl<T: Topic + Validate> OutputWatch for Subscriber<T> {
+    fn topic(&self) -> &'static str {
+        T::NAME
+    }
+
+    fn drain_verdicts(
+        &mut self,
+        f: &mut dyn FnMut(&SampleHeader, std::result::Result<(), Reject>),
+    ) -> Result<usize> {
+        self.drain(|s| f(s.header(), s.check_content()))
+    }
+}
+
 topic!(SimClock, "sim_clock");
 // The estimator fuses every IMU and mocap sample: a deeper queue so none is lost.
 topic!(ImuSample, "imu", publishers = 2, buffer = 16);
@@ -49,23 +100,12 @@ topic!(JointState, "joint_state");
 topic!(GroundTruth, "ground_truth", publishers = 2, buffer = 16);
 topic!(VehicleState, "vehicle_state");
 // Controller outputs: old + new generation during a swap, a standby, and a dead one's ports
-// until its node is cleaned up.
-// The supervisor reads them deep to check a swap's trial outputs (a lockstep run produces
-// them ~15× faster than real time).
-topic!(
-    AttitudeSetpoint,
-    "attitude_setpoint",
-    publishers = 8,
-    buffer = 8,
-    deep = 512
-);
-topic!(
-    RotorCommand,
-    "rotor_command",
-    publishers = 8,
-    buffer = 8,
-    deep = 512
-);
+// until its node is cleaned up. The supervisor reads them deep to check a swap's trial outputs
+// (a lockstep run produces them ~15× faster than real time).
+controller_outputs! {
+    AttitudeSetpoint => "attitude_setpoint",
+    RotorCommand => "rotor_command",
+}
 topic!(
     ControllerHandover,
     "controller_handover",

@@ -6,6 +6,10 @@
 //! [`ProcessEntry`] is what serde reads, with `deny_unknown_fields`, and it becomes the grouped
 //! [`ProcessConfig`] (`#[serde(from)]`).
 
+use aerograsp_bus::Topic;
+use aerograsp_samples::{
+    AttitudeSetpoint, ImuSample, JointState, MocapPose, RotorCommand, VehicleState,
+};
 use serde::Deserialize;
 
 use crate::check::{self, require};
@@ -70,12 +74,12 @@ pub enum RestartPolicy {
 
 /// Topics a loop can be triggered by.
 pub const TRIGGER_TOPICS: &[&str] = &[
-    "imu",
-    "mocap_pose",
-    "joint_state",
-    "vehicle_state",
-    "attitude_setpoint",
-    "rotor_command",
+    <ImuSample as Topic>::NAME,
+    <MocapPose as Topic>::NAME,
+    <JointState as Topic>::NAME,
+    <VehicleState as Topic>::NAME,
+    <AttitudeSetpoint as Topic>::NAME,
+    <RotorCommand as Topic>::NAME,
 ];
 
 /// One `[[process]]`.

@@ -6,6 +6,9 @@ use std::collections::BTreeSet;
 
 use serde::Deserialize;
 
+use aerograsp_bus::Topic;
+use aerograsp_samples::{AttitudeSetpoint, RotorCommand};
+
 use crate::check::{self, require, NAME_HINT};
 use crate::{Ensemble, FieldError, OnMiss, ServiceKind};
 
@@ -19,21 +22,24 @@ pub struct SwappableRole {
     /// The service that fills the role; it publishes a handover sample and tracks the active
     /// generation's.
     pub service: ServiceKind,
-    /// The aerograsp_bus topic the service publishes its output on.
+    /// The aerograsp_bus topic the service publishes its output on: one of
+    /// `aerograsp_bus::CONTROLLER_OUTPUTS`, which the supervisor watches during a swap's trial.
     pub output_topic: &'static str,
 }
 
-/// Every swappable role, one row each: a new swappable role is a new row here (and its service).
+/// Every swappable role, one row each: a new swappable role is a new row here (and its service;
+/// a new output type also goes into `aerograsp_bus::topics`' `controller_outputs!`). The
+/// supervisor's trial watches and the config checks are built from this table.
 pub const SWAPPABLE_ROLES: &[SwappableRole] = &[
     SwappableRole {
         role: "attitude",
         service: ServiceKind::AttitudeCtl,
-        output_topic: "rotor_command",
+        output_topic: <RotorCommand as Topic>::NAME,
     },
     SwappableRole {
         role: "position",
         service: ServiceKind::PositionCtl,
-        output_topic: "attitude_setpoint",
+        output_topic: <AttitudeSetpoint as Topic>::NAME,
     },
 ];
 
@@ -333,6 +339,10 @@ mod tests {
         for (i, row) in SWAPPABLE_ROLES.iter().enumerate() {
             assert!(aerograsp_bus::name_ok(row.role), "{row:?}");
             assert!(TRIGGER_TOPICS.contains(&row.output_topic), "{row:?}");
+            assert!(
+                aerograsp_bus::CONTROLLER_OUTPUTS.contains(&row.output_topic),
+                "{row:?}: the supervisor could not watch its trial outputs"
+            );
             for other in &SWAPPABLE_ROLES[i + 1..] {
                 assert!(
                     other.role != row.role && other.service != row.service,

@@ -11,11 +11,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use aerograsp_bus::{Bus, Publisher, Subscriber};
-use aerograsp_config::{Ensemble, Mode, Sched, DEFAULT_ENSEMBLE};
+use aerograsp_bus::{Bus, OutputWatch, Publisher, Subscriber};
+use aerograsp_config::{Ensemble, Mode, Sched, DEFAULT_ENSEMBLE, SWAPPABLE_ROLES};
 use aerograsp_protocol::*;
 use aerograsp_runtime::{monotonic_ns, ServiceArgs};
-use aerograsp_samples::{AttitudeSetpoint, RotorCommand, Validate};
 use anyhow::{Context, Result};
 
 use super::control_server::ControlPort;
@@ -75,8 +74,9 @@ struct Ports {
     heartbeats: Subscriber<Heartbeat>,
     command: Publisher<SupervisorCommand>,
     table: Publisher<ActiveGenerations>,
-    rotor_trial: Subscriber<RotorCommand>,
-    setpoint_trial: Subscriber<AttitudeSetpoint>,
+    /// One deep watch per swappable role's output topic (the role table's rows): a swap's new
+    /// generation is judged on what it publishes there.
+    trials: Vec<Box<dyn OutputWatch>>,
     control: ControlPort,
 }
 
@@ -87,8 +87,7 @@ impl Ports {
             heartbeats: bus.subscriber()?,
             command: bus.publisher()?,
             table: bus.publisher()?,
-            rotor_trial: bus.subscriber_deep()?,
-            setpoint_trial: bus.subscriber_deep()?,
+            trials: trial_watches(&bus)?,
             control: ControlPort::new(&bus)?,
             _node: bus,
         })
@@ -128,10 +127,9 @@ impl Ports {
         }
         // Trial outputs after the heartbeats: every output published before the plant's
         // newest heartbeat is in (the lockstep flip tick relies on it).
-        self.rotor_trial
-            .drain(|c| sup.on_trial_output(&c.header, c.check_content()))?;
-        self.setpoint_trial
-            .drain(|c| sup.on_trial_output(&c.header, c.check_content()))?;
+        for watch in &mut self.trials {
+            watch.drain_verdicts(&mut |h, verdict| sup.on_trial_output(h, verdict))?;
+        }
         self.control.serve(sup, wall)?;
         sup.tick(wall);
         self.publish_table(sup)?;
@@ -148,6 +146,23 @@ impl Ports {
         }
         Ok(fatal)
     }
+}
+
+/// The trial watches of every row of the role table, in its order.
+fn trial_watches(bus: &Bus) -> Result<Vec<Box<dyn OutputWatch>>> {
+    SWAPPABLE_ROLES
+        .iter()
+        .map(|row| {
+            aerograsp_bus::output_watch(bus, row.output_topic)?.with_context(|| {
+                format!(
+                    "role {:?}: its output topic {:?} is not a controller output ({})",
+                    row.role,
+                    row.output_topic,
+                    aerograsp_bus::CONTROLLER_OUTPUTS.join(", ")
+                )
+            })
+        })
+        .collect()
 }
 
 /// Start, monitor and stop one ensemble.
