@@ -7,6 +7,7 @@ pub mod af;
 pub mod clock;
 pub mod handover;
 pub mod input;
+pub mod liveness;
 pub mod probe;
 pub mod realtime;
 pub mod runner;

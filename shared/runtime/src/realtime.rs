@@ -47,8 +47,17 @@ pub fn apply(sched: Sched, priority: i32, cpus: &[usize], lock_memory: bool) -> 
     warnings
 }
 
-/// Ask the kernel to SIGTERM this process when its parent (the supervisor) dies, so that a
-/// killed supervisor never leaves an ensemble running.
+/// Ignore SIGHUP (a closed terminal, an ended ssh session, `nohup`): a flight ends when its
+/// supervisor says so, not when a terminal goes away.
+pub fn ignore_hangup() {
+    // SAFETY: setting a signal's disposition to SIG_IGN.
+    unsafe {
+        libc::signal(libc::SIGHUP, libc::SIG_IGN);
+    }
+}
+
+/// Ask the kernel to SIGTERM this process when its parent dies. Only for helpers that are
+/// nothing without the supervisor (the profile's reference probes); flight processes outlive it.
 pub fn die_with_parent() {
     // SAFETY: prctl with PR_SET_PDEATHSIG takes a signal number.
     unsafe {

@@ -26,10 +26,13 @@ use aerograsp_samples::*;
 use anyhow::{bail, Context, Result};
 
 use crate::clock::{monotonic_ns, Cycle, PeriodicTimer};
+use crate::liveness::{SupervisorChange, SupervisorLiveness};
 use crate::stats::{CycleStats, FinalStats};
 
 /// Heartbeat period, ensemble time.
 const HEARTBEAT_NS: u64 = 100_000_000;
+/// An orphaned process (supervisor lost) stops itself this long after the run's duration.
+const ORPHAN_MARGIN_S: f64 = 5.0;
 /// How long a blocking wait lasts before the stop flag is checked again.
 const POLL: Duration = Duration::from_millis(50);
 /// Lockstep master: how often it re-reads the member table while waiting for a follower.
@@ -162,6 +165,8 @@ pub struct ServiceContext {
     was_member: bool,
     /// Samples skipped because their generation is not the one in control.
     pub foreign_samples: u64,
+    /// Whether the supervisor still speaks (its command is republished every 100 ms).
+    supervisor: SupervisorLiveness,
     /// The variant this process runs as, if any.
     pub variant: Option<aerograsp_config::VariantConfig>,
 }
@@ -169,7 +174,13 @@ pub struct ServiceContext {
 impl ServiceContext {
     /// Load the config, apply scheduling settings, connect to the bus, install signal handling.
     pub fn start(args: ServiceArgs) -> Result<Self> {
-        crate::realtime::die_with_parent();
+        // Real time: no PR_SET_PDEATHSIG. A child outlives its supervisor and keeps flying on
+        // the last table (SupervisorLiveness reports the loss); the vehicle must not fall with
+        // it. Lockstep is a simulation with no vehicle and a clock the supervisor's joins and
+        // holds steer: its children go with the supervisor rather than linger.
+        if args.mode == Mode::Lockstep {
+            crate::realtime::die_with_parent();
+        }
         let mut ensemble = Ensemble::load(&args.config).map_err(|e| anyhow::anyhow!("{e}"))?;
         let (index, process) = ensemble
             .process(&args.process)
@@ -197,6 +208,9 @@ impl ServiceContext {
             ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
                 .context("installing the SIGINT/SIGTERM handler")?;
         }
+        // A hang-up of the terminal (ssh dropped, nohup) must not stop a flying process: the
+        // supervisor decides when the run ends. ctrlc's handler took SIGHUP; give it back.
+        crate::realtime::ignore_hangup();
         if args.mode == Mode::Realtime {
             for w in crate::realtime::apply(
                 args.sched.unwrap_or(ensemble.sched_of(&process)),
@@ -236,6 +250,7 @@ impl ServiceContext {
             roster: None,
             was_member: false,
             foreign_samples: 0,
+            supervisor: SupervisorLiveness::default(),
             variant,
         })
     }
@@ -380,8 +395,46 @@ impl ServiceContext {
         if due {
             self.last_heartbeat_ns = Some(clock_ns);
             self.send_heartbeat(ProcessState::Running, clock_ns)?;
+            self.watch_supervisor();
         }
         Ok(())
+    }
+
+    /// Say in the log when the supervisor went silent or came back (at heartbeats only: never
+    /// inside a control cycle's work).
+    fn watch_supervisor(&mut self) {
+        let beat = self
+            .command
+            .latest()
+            .ok()
+            .flatten()
+            .map(|c| c.header.t_publish_ns);
+        match self.supervisor.observe(beat, monotonic_ns()) {
+            Some(SupervisorChange::Lost { silent_s }) => eprintln!(
+                "[{}] supervisor lost: no word for {silent_s:.1} s; flying on the last table \
+                 (revision {}); `aerograsp up --adopt {}` attaches a new one",
+                self.process.name,
+                self.roster.map(|r| r.revision).unwrap_or(0),
+                self.args.prefix
+            ),
+            Some(SupervisorChange::Back) => {
+                eprintln!("[{}] supervisor back; following it", self.process.name)
+            }
+            None => {}
+        }
+        // Orphaned past the run's planned end (plus a margin for the stop it would have sent):
+        // nobody will stop this process, so it stops itself rather than linger.
+        let duration_s = self.args.duration_s;
+        if self.supervisor.lost() && duration_s > 0.0 {
+            let now = self.now_ns();
+            if self.mission_s(now) > duration_s + ORPHAN_MARGIN_S {
+                eprintln!(
+                    "[{}] supervisor lost and the run's {duration_s} s are over; stopping",
+                    self.process.name
+                );
+                self.stop.store(true, Ordering::SeqCst);
+            }
+        }
     }
 
     /// Block until the supervisor's go (every process ready), heart-beating `Ready` meanwhile.

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use clap::Args;
 
 use super::{ModeArg, EXIT_CODES};
+use crate::ensemble::adopt::{adopt, AdoptOptions};
 use crate::ensemble::run::{run as run_ensemble, RunOptions};
 
 #[derive(Args, Debug, Default)]
@@ -42,6 +43,16 @@ pub struct UpArgs {
     /// clock waits at that tick until the fault is handled). Repeatable.
     #[arg(long = "kill-at", value_parser = parse_kill_at, hide = true)]
     pub kill_at: Vec<(f64, String)>,
+    /// Let SIGHUP stop the run like Ctrl-C. Default: SIGHUP is ignored, so a closed terminal,
+    /// a dropped ssh session or `nohup` never ends a flight.
+    #[arg(long)]
+    pub stop_on_hup: bool,
+    /// Attach to the running real-time ensemble with this prefix whose supervisor died: its
+    /// processes kept flying; this supervisor carries on watching, swapping, failing over and
+    /// restarting them (state from RUN_DIR/journal.jsonl). With --duration, stops it cleanly
+    /// that many seconds later; without, at the end of the run's own duration.
+    #[arg(long, value_name = "PREFIX", conflicts_with_all = ["config", "mode", "seed", "prefix", "kill_at"])]
+    pub adopt: Option<String>,
 }
 
 fn parse_kill_at(s: &str) -> Result<(f64, String), String> {
@@ -58,6 +69,22 @@ fn parse_kill_at(s: &str) -> Result<(f64, String), String> {
 }
 
 pub fn run(a: UpArgs) -> i32 {
+    if let Some(prefix) = a.adopt {
+        let opts = AdoptOptions {
+            prefix,
+            run_dir: a.run_dir,
+            duration: a.duration,
+            summary: a.summary,
+            quiet: a.quiet,
+        };
+        return match adopt(opts) {
+            Ok(o) => o.code,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                1
+            }
+        };
+    }
     let opts = RunOptions {
         config: a.config,
         mode: a.mode.map(Into::into),
@@ -68,6 +95,7 @@ pub fn run(a: UpArgs) -> i32 {
         run_dir: a.run_dir,
         quiet: a.quiet,
         kill_at: a.kill_at,
+        stop_on_hup: a.stop_on_hup,
         ..Default::default()
     };
     match run_ensemble(opts) {

@@ -46,6 +46,8 @@ pub enum Exit {
     Code(i32),
     Signal(i32),
     Unknown,
+    /// Ended, but not our child (adopted with `up --adopt`): its status cannot be read.
+    Unwatched,
 }
 
 impl Exit {
@@ -71,6 +73,7 @@ impl std::fmt::Display for Exit {
             Exit::Code(c) => write!(f, "exit code {c}"),
             Exit::Signal(s) => write!(f, "killed by signal {s}"),
             Exit::Unknown => write!(f, "unknown status"),
+            Exit::Unwatched => write!(f, "ended (status unknown: adopted, not our child)"),
         }
     }
 }
@@ -146,8 +149,52 @@ pub trait Children {
 struct Running {
     slot: usize,
     generation: u32,
-    child: Child,
+    pid: u32,
+    /// None for a process adopted from a dead supervisor (`up --adopt`): not our child, so
+    /// its exit is seen on its pidfd and its status is unknown.
+    child: Option<Child>,
     pidfd: Option<OwnedFd>,
+}
+
+impl Running {
+    /// Its exit, if it has ended.
+    fn try_exit(&mut self) -> Option<Exit> {
+        match &mut self.child {
+            Some(c) => c.try_wait().ok().flatten().map(Exit::from),
+            None => {
+                let gone = match &self.pidfd {
+                    Some(fd) => pidfd_readable(fd, 0),
+                    // SAFETY: signal 0 only checks that the pid exists.
+                    None => (unsafe { libc::kill(self.pid as i32, 0) }) != 0,
+                };
+                gone.then_some(Exit::Unwatched)
+            }
+        }
+    }
+
+    fn signal(&self, sig: i32) {
+        // SAFETY: a signal to a process of the ensemble.
+        unsafe {
+            libc::kill(self.pid as i32, sig);
+        }
+    }
+}
+
+/// A pidfd for `pid` (readable once the process has exited).
+fn pidfd_open(pid: u32) -> Option<OwnedFd> {
+    // SAFETY: pidfd_open returns a new fd or -1; the fd is owned from here on.
+    let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid as libc::c_int, 0) };
+    (fd >= 0).then(|| unsafe { OwnedFd::from_raw_fd(fd as i32) })
+}
+
+fn pidfd_readable(fd: &OwnedFd, timeout_ms: i32) -> bool {
+    let mut p = libc::pollfd {
+        fd: fd.as_raw_fd(),
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    // SAFETY: poll on one fd we own.
+    unsafe { libc::poll(&mut p, 1, timeout_ms) > 0 && p.revents & libc::POLLIN != 0 }
 }
 
 /// The ensemble's real child processes.
@@ -197,14 +244,33 @@ impl Processes {
     /// Children that exited since the last call: (slot, generation, how).
     pub fn reap(&mut self) -> Vec<(usize, u32, Exit)> {
         let mut exits = Vec::new();
-        self.running.retain_mut(|r| match r.child.try_wait() {
-            Ok(Some(status)) => {
-                exits.push((r.slot, r.generation, Exit::from(status)));
+        self.running.retain_mut(|r| match r.try_exit() {
+            Some(exit) => {
+                exits.push((r.slot, r.generation, exit));
                 false
             }
-            _ => true,
+            None => true,
         });
         exits
+    }
+
+    /// Watch a running process this supervisor did not start (`up --adopt`). False if `pid`
+    /// is gone already.
+    pub fn adopt(&mut self, slot: usize, generation: u32, pid: u32) -> bool {
+        let Some(pidfd) = pidfd_open(pid) else {
+            return false;
+        };
+        if pidfd_readable(&pidfd, 0) {
+            return false;
+        }
+        self.running.push(Running {
+            slot,
+            generation,
+            pid,
+            child: None,
+            pidfd: Some(pidfd),
+        });
+        true
     }
 
     /// Stop command, SIGTERM, wait up to `timeout_s`, SIGKILL what is left. Returns every
@@ -221,10 +287,7 @@ impl Processes {
         };
         let _ = command.publish(stop, t, t);
         for r in &self.running {
-            // SAFETY: SIGTERM to our own child.
-            unsafe {
-                libc::kill(r.child.id() as i32, libc::SIGTERM);
-            }
+            r.signal(libc::SIGTERM);
         }
         let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
         let mut exits: Vec<(usize, u32, Exit, bool)> = Vec::new();
@@ -233,8 +296,19 @@ impl Processes {
             std::thread::sleep(Duration::from_millis(5));
         }
         for mut r in self.running.drain(..) {
-            let _ = r.child.kill();
-            let exit = r.child.wait().map(Exit::from).unwrap_or(Exit::Unknown);
+            let exit = match &mut r.child {
+                Some(c) => {
+                    let _ = c.kill();
+                    c.wait().map(Exit::from).unwrap_or(Exit::Unknown)
+                }
+                None => {
+                    r.signal(libc::SIGKILL);
+                    if let Some(fd) = &r.pidfd {
+                        pidfd_readable(fd, 1000);
+                    }
+                    Exit::Unwatched
+                }
+            };
             exits.push((r.slot, r.generation, exit, true));
         }
         exits
@@ -279,13 +353,12 @@ impl Children for Processes {
         })?;
         let pid = child.id();
         // A pidfd becomes readable the moment the child exits: deaths wake the loop at once.
-        // SAFETY: pidfd_open on our own child's pid; the fd is owned from here on.
-        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid as libc::c_int, 0) };
-        let pidfd = (fd >= 0).then(|| unsafe { OwnedFd::from_raw_fd(fd as i32) });
+        let pidfd = pidfd_open(pid);
         self.running.push(Running {
             slot,
             generation,
-            child,
+            pid,
+            child: Some(child),
             pidfd,
         });
         Ok(pid)
@@ -297,7 +370,12 @@ impl Children for Processes {
             .iter_mut()
             .find(|r| r.slot == slot && r.generation == generation)
         {
-            let _ = r.child.kill();
+            match &mut r.child {
+                Some(c) => {
+                    let _ = c.kill();
+                }
+                None => r.signal(libc::SIGKILL),
+            }
         }
     }
 }

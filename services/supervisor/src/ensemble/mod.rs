@@ -1,5 +1,6 @@
 //! Running an ensemble, in rooms:
 //!
+//! - [`adopt`]: `up --adopt`, a new supervisor for an ensemble whose supervisor died;
 //! - [`run`]: one run from file to summary (`RunOptions`), the loop feeding the supervisor;
 //! - [`members`]: spawned processes (`Member`, `Part`), the `Children` trait and the real
 //!   `Processes` (spawn, pidfd wait, reap, stop);
@@ -9,10 +10,14 @@
 //!   all taking explicit times and returning [`events::Event`]s instead of printing;
 //! - [`control_server`]: the control channel's server side;
 //! - [`probes`]: reference probes for `profile`;
-//! - [`summary`]: the run's summary JSON and table.
+//! - [`summary`]: the run's summary JSON and table;
+//! - [`journal`]: `journal.jsonl`, what happened as it happened (records, events, snapshots),
+//!   the summary's source of records and what `up --adopt` resumes from.
 
+pub mod adopt;
 pub mod control_server;
 pub mod events;
+pub mod journal;
 pub mod members;
 pub mod probes;
 pub mod recovery;

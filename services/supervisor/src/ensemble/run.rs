@@ -14,11 +14,13 @@ use std::time::{Duration, Instant};
 use aerograsp_bus::{Bus, OutputWatch, Publisher, Subscriber};
 use aerograsp_config::{Ensemble, Mode, Sched, DEFAULT_ENSEMBLE, SWAPPABLE_ROLES};
 use aerograsp_protocol::*;
+use aerograsp_runtime::liveness::SUPERVISOR_BEAT_NS;
 use aerograsp_runtime::{monotonic_ns, ServiceArgs};
 use anyhow::{Context, Result};
 
 use super::control_server::ControlPort;
 use super::events::Event;
+use super::journal::{self, Entry, Journal};
 use super::members::{Part, Processes};
 use super::probes::{spawn_probes, stop_probes};
 use super::summary;
@@ -45,6 +47,9 @@ pub struct RunOptions {
     pub sched: Option<Sched>,
     /// Run a reference probe at each distinct loop rate beside the ensemble.
     pub probes: bool,
+    /// SIGHUP stops the run like Ctrl-C (default: ignored, so a closed terminal or `nohup`
+    /// never ends a flight).
+    pub stop_on_hup: bool,
 }
 
 /// How a run ended.
@@ -57,7 +62,7 @@ pub struct Outcome {
 }
 
 impl Outcome {
-    fn early(code: i32) -> Self {
+    pub(crate) fn early(code: i32) -> Self {
         Self {
             code,
             summary: None,
@@ -68,32 +73,65 @@ impl Outcome {
 }
 
 /// The supervisor's own ports.
-struct Ports {
+pub(crate) struct Ports {
     /// The supervisor's iceoryx2 node: its ports live as long as it.
     _node: Bus,
     heartbeats: Subscriber<Heartbeat>,
     command: Publisher<SupervisorCommand>,
+    /// The run state in force and its stamp (the go's epoch), republished every
+    /// SUPERVISOR_BEAT_NS with a fresh t_publish: the beat by which children know the
+    /// supervisor lives.
+    run_state: (SupervisorCommand, u64),
+    command_beat_ns: u64,
     table: Publisher<ActiveGenerations>,
     /// One deep watch per swappable role's output topic (the role table's rows): a swap's new
     /// generation is judged on what it publishes there.
     trials: Vec<Box<dyn OutputWatch>>,
     control: ControlPort,
+    /// What happens, as it happens (journal.rs).
+    pub(crate) journal: Journal,
 }
 
 impl Ports {
-    fn open(prefix: &str) -> Result<Self> {
+    pub(crate) fn open(prefix: &str, journal: Journal) -> Result<Self> {
         let bus = Bus::new(prefix, "supervisor", u32::MAX, 0)?;
         Ok(Self {
             heartbeats: bus.subscriber()?,
             command: bus.publisher()?,
+            run_state: (SupervisorCommand::default(), 0),
+            command_beat_ns: 0,
             table: bus.publisher()?,
             trials: trial_watches(&bus)?,
             control: ControlPort::new(&bus)?,
+            journal,
             _node: bus,
         })
     }
 
-    fn publish_table(&mut self, sup: &mut Supervisor<Processes>) -> Result<()> {
+    /// Set (and publish) the run state; `t_sample_ns` is what children read from it (the go's
+    /// epoch).
+    pub(crate) fn set_run_state(&mut self, run_state: u32, t_sample_ns: u64) -> Result<()> {
+        let command = SupervisorCommand {
+            run_state,
+            ..Default::default()
+        };
+        self.run_state = (command, t_sample_ns);
+        self.command_beat_ns = 0;
+        self.beat()
+    }
+
+    /// Republish the run state when a beat is due.
+    fn beat(&mut self) -> Result<()> {
+        let now = monotonic_ns();
+        if now >= self.command_beat_ns + SUPERVISOR_BEAT_NS {
+            self.command_beat_ns = now;
+            let (command, t_sample) = self.run_state;
+            self.command.publish(command, t_sample, now)?;
+        }
+        Ok(())
+    }
+
+    pub(crate) fn publish_table(&mut self, sup: &mut Supervisor<Processes>) -> Result<()> {
         if let Some(t) = sup.table.take_dirty() {
             let now = monotonic_ns();
             self.table.publish(t, now, now)?;
@@ -113,6 +151,7 @@ impl Ports {
         // table from the publishers' history once these connect to them; they send rarely.
         self.command.update_connections()?;
         self.table.update_connections()?;
+        self.beat()?;
         self.read_heartbeats(sup)?;
         let wall = monotonic_ns();
         let mut unexpected = false;
@@ -138,13 +177,21 @@ impl Ports {
             match &e {
                 Event::Reply { call, reply } => self.control.answer(*call, reply),
                 Event::Fatal(what) => {
-                    eprintln!("\naerograsp: {e}");
+                    self.print_event(&e, "\n", wall);
                     fatal = Some(what.clone());
                 }
-                _ => eprintln!("\naerograsp: {e}"),
+                _ => self.print_event(&e, "\n", wall),
             }
         }
+        self.journal.sync(sup, wall);
         Ok(fatal)
+    }
+
+    /// Print an event on its own line and journal it.
+    fn print_event(&mut self, e: &Event, lead: &str, wall_ns: u64) {
+        let text = e.to_string();
+        eprintln!("{lead}aerograsp: {text}");
+        self.journal.write(&Entry::Event { wall_ns, text });
     }
 }
 
@@ -220,7 +267,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     let run_dir = a
         .run_dir
         .clone()
-        .unwrap_or_else(|| std::env::temp_dir().join("aerograsp").join(&prefix));
+        .unwrap_or_else(|| default_run_dir(&prefix));
     prepare_run_dir(&run_dir)?;
     let config_path = if embedded {
         // The embedded default and its gains file, written beside each other for the children.
@@ -232,15 +279,31 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         config_path
     };
 
+    let journal = Journal::create(
+        &run_dir,
+        &Entry::Start {
+            prefix: prefix.clone(),
+            // Absolute: `up --adopt` may run from another directory.
+            config: std::fs::canonicalize(&config_path).unwrap_or_else(|_| config_path.clone()),
+            mode: mode.as_str().to_string(),
+            seed,
+            duration_s,
+            supervisor_pid: std::process::id(),
+            wall_ns: monotonic_ns(),
+        },
+    )
+    .with_context(|| format!("creating the journal in {}", run_dir.display()))?;
+
     let stop = stop_flag()?;
     // A new run starts un-stopped (experiments run several ensembles one after another).
     stop.store(false, Ordering::SeqCst);
-    let mut ports = Ports::open(&prefix)?;
-    let wait = SupervisorCommand {
-        run_state: RUN_STATE_WAIT,
-        ..Default::default()
-    };
-    ports.command.publish(wait, 0, 0)?;
+    if !a.stop_on_hup {
+        // A closed terminal (ssh dropped, nohup) does not end a flight: only Ctrl-C, SIGTERM,
+        // the duration or `--stop-on-hup` do.
+        aerograsp_runtime::realtime::ignore_hangup();
+    }
+    let mut ports = Ports::open(&prefix, journal)?;
+    ports.set_run_state(RUN_STATE_WAIT, 0)?;
 
     let exe = std::env::current_exe().context("locating the aerograsp executable")?;
     eprintln!(
@@ -291,19 +354,80 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     }
     let epoch = monotonic_ns();
     sup.epoch_ns = epoch;
-    let go = SupervisorCommand {
-        run_state: RUN_STATE_GO,
-        ..Default::default()
-    };
-    ports.command.publish(go, epoch, epoch)?;
-    let t_go = Instant::now();
+    ports.set_run_state(RUN_STATE_GO, epoch)?;
+    ports.journal.write(&Entry::Go { epoch_ns: epoch });
     eprintln!(
         "aerograsp: all {} processes ready; running",
         sup.members.len()
     );
+    fly_and_land(
+        sup,
+        ports,
+        Flight {
+            stop: &stop,
+            mode,
+            seed,
+            t_go: Instant::now(),
+            duration_s,
+            epoch,
+            quiet: a.quiet,
+            probes,
+            shutdown_s,
+            run_dir,
+            prefix,
+            ens,
+            summary: a.summary.clone(),
+            t_wall,
+        },
+    )
+}
 
+/// What monitoring a flying ensemble and ending its run need besides the supervisor and its
+/// ports (shared by `up` and `up --adopt`).
+pub(crate) struct Flight<'a> {
+    pub stop: &'a AtomicBool,
+    pub mode: Mode,
+    pub seed: u64,
+    /// When this supervisor started watching the flight, and for how long it does (0: until
+    /// Ctrl-C; lockstep: until the plant finishes).
+    pub t_go: Instant,
+    pub duration_s: f64,
+    /// The mission epoch (CLOCK_MONOTONIC of the go).
+    pub epoch: u64,
+    pub quiet: bool,
+    pub probes: Vec<(String, std::process::Child)>,
+    pub shutdown_s: f64,
+    pub run_dir: PathBuf,
+    pub prefix: String,
+    pub ens: Ensemble,
+    pub summary: Option<PathBuf>,
+    pub t_wall: Instant,
+}
+
+/// Monitor until the run ends, stop everything, and write the summary.
+pub(crate) fn fly_and_land(
+    mut sup: Supervisor<Processes>,
+    mut ports: Ports,
+    f: Flight,
+) -> Result<Outcome> {
+    let Flight {
+        stop,
+        mode,
+        seed,
+        t_go,
+        duration_s,
+        epoch,
+        quiet,
+        mut probes,
+        shutdown_s,
+        run_dir,
+        prefix,
+        ens,
+        summary: summary_path,
+        t_wall,
+    } = f;
     // Monitor.
-    let tty = std::io::stderr().is_terminal() && !a.quiet;
+    let tty = std::io::stderr().is_terminal() && !quiet;
     let mut progress = Progress::default();
     let mut exit_code = 0;
     loop {
@@ -325,7 +449,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         {
             break;
         }
-        if !a.quiet {
+        if !quiet {
             progress.show(&sup, epoch, mode, duration_s, tty);
         }
         sup.children.wait(Duration::from_millis(5));
@@ -336,8 +460,9 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     let wall_run = t_go.elapsed().as_secs_f64();
     let exits = sup.children.stop_all(&mut ports.command, shutdown_s);
     let deaths = sup.record_stop(&exits);
+    let wall = monotonic_ns();
     for e in sup.take_events() {
-        eprintln!("aerograsp: {e}");
+        ports.print_event(&e, "", wall);
     }
     if deaths > 0 || sup.degraded {
         exit_code = 1;
@@ -345,10 +470,21 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     if stop_probes(&mut probes) > 0 {
         exit_code = 1;
     }
-    attach_transitions(&mut sup, &run_dir);
+    ports.journal.sync(&sup, wall);
+    ports.journal.write(&Entry::End {
+        wall_ns: wall,
+        code: exit_code,
+    });
+    // The summary's records are the journal's (what a crash would have left), read back.
+    let (mut swaps, mut failovers) = match journal::read(ports.journal.path()) {
+        Ok(entries) => journal::records(&entries),
+        Err(e) => {
+            eprintln!("aerograsp: warning: {e}; the summary uses the supervisor's own records");
+            (sup.swap_records.clone(), sup.failover_records.clone())
+        }
+    };
+    attach_transitions(&sup.ens, &mut swaps, &mut failovers, &run_dir);
     let records = process_records(&sup);
-    let swaps = sup.swap_records.clone();
-    let failovers = sup.failover_records.clone();
     drop(sup);
     finish_cleanup(ports, &prefix);
 
@@ -367,7 +503,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         },
     )?;
     summary::print_table(&s);
-    if let Some(path) = &a.summary {
+    if let Some(path) = &summary_path {
         std::fs::write(path, serde_json::to_string_pretty(&s)? + "\n")
             .with_context(|| format!("writing the summary {}", path.display()))?;
         eprintln!("aerograsp: summary written to {}", path.display());
@@ -389,6 +525,7 @@ fn wait_until_ready(
 ) -> Result<Option<String>> {
     let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
     loop {
+        ports.beat()?;
         ports.read_heartbeats(sup)?;
         if let Some((slot, generation, exit)) = sup.children.reap().into_iter().next() {
             let name = sup
@@ -436,15 +573,19 @@ fn process_records(sup: &Supervisor<Processes>) -> Vec<summary::ProcessRecord> {
 }
 
 /// Fill the swap and fail-over records' effect on the flight from plant-sim's evaluation.
-fn attach_transitions(sup: &mut Supervisor<Processes>, run_dir: &Path) {
+fn attach_transitions(
+    ens: &Ensemble,
+    swaps: &mut [SwapRecord],
+    failovers: &mut [FailoverRecord],
+    run_dir: &Path,
+) {
     let transitions: Vec<TransitionReport> =
         std::fs::read_to_string(run_dir.join("evaluation.json"))
             .ok()
             .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
             .and_then(|v| serde_json::from_value(v["transitions"].clone()).ok())
             .unwrap_or_default();
-    let slot_of: BTreeMap<String, u32> = sup
-        .ens
+    let slot_of: BTreeMap<String, u32> = ens
         .processes
         .iter()
         .enumerate()
@@ -457,22 +598,27 @@ fn attach_transitions(sup: &mut Supervisor<Processes>, run_dir: &Path) {
             .find(|t| t.slot == *slot && t.to_generation == to)
             .map(FlightEffect::from_report)
     };
-    for r in &mut sup.swap_records {
+    for r in swaps.iter_mut() {
         if let (Some(p), Some(to)) = (&r.process, r.to_generation) {
             if let Some(e) = find(p, to) {
                 r.effect = e;
             }
         }
     }
-    for r in &mut sup.failover_records {
+    for r in failovers.iter_mut() {
         if let Some(e) = find(&r.process, r.to_generation) {
             r.effect = e;
         }
     }
 }
 
+/// Where a run with `prefix` keeps its files unless told otherwise.
+pub fn default_run_dir(prefix: &str) -> PathBuf {
+    std::env::temp_dir().join("aerograsp").join(prefix)
+}
+
 /// The process-wide Ctrl-C flag (the handler can be installed once only).
-fn stop_flag() -> Result<Arc<AtomicBool>> {
+pub(crate) fn stop_flag() -> Result<Arc<AtomicBool>> {
     static FLAG: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
     if let Some(f) = FLAG.get() {
         return Ok(f.clone());

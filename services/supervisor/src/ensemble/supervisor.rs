@@ -460,7 +460,12 @@ impl<C: Children> Supervisor<C> {
                     generation: *generation,
                 });
                 abnormal += 1;
-            } else if !exit.success() && !expected && m.part != Part::Exited {
+            } else if !exit.success()
+                && !expected
+                && m.part != Part::Exited
+                // An adopted process that ended when told to: its status is not ours to read.
+                && *exit != super::members::Exit::Unwatched
+            {
                 abnormal += 1;
             }
             m.alive = false;

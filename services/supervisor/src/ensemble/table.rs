@@ -61,6 +61,13 @@ impl Table {
         Self { gens, dirty: true }
     }
 
+    /// A table taken over from a dead supervisor (`up --adopt`), to be republished as is.
+    pub fn resumed(gens: ActiveGenerations) -> Self {
+        // take_dirty bumps the revision: consumers see the same content under a new number,
+        // which changes nothing they do (they act on changed generations only).
+        Self { gens, dirty: true }
+    }
+
     pub fn get(&self) -> &ActiveGenerations {
         &self.gens
     }

@@ -1,0 +1,297 @@
+//! `up --adopt PREFIX`: a new supervisor for a real-time ensemble whose supervisor died. The
+//! children kept flying on the last table; this rebuilds the supervisor's state from the run's
+//! journal (its last snapshot: members, pids, parts, the table, per-slot generation counters),
+//! watches the processes again through pidfds, republishes the run state and the table, and
+//! from then on swaps, fails over and restarts as the first one did. A process that died while
+//! nobody watched is handled at once (fail-over to its standby, restart).
+
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::time::Instant;
+
+use aerograsp_config::{Ensemble, Mode};
+use aerograsp_protocol::RUN_STATE_GO;
+use aerograsp_runtime::{monotonic_ns, ServiceArgs};
+use anyhow::{Context, Result};
+
+use super::journal::{self, Entry, Journal, Snapshot};
+use super::members::{Exit, Member, Part, Processes};
+use super::run::{fly_and_land, stop_flag, Flight, Outcome, Ports};
+use super::supervisor::Supervisor;
+use super::table::Table;
+
+/// What `up --adopt` is asked for.
+#[derive(Debug, Clone, Default)]
+pub struct AdoptOptions {
+    pub prefix: String,
+    /// Where the run's journal is; default: the run's default directory for `prefix`.
+    pub run_dir: Option<PathBuf>,
+    /// Stop the ensemble cleanly this many seconds after adopting it; default: at the end of
+    /// the run's own duration (0 there: until Ctrl-C).
+    pub duration: Option<f64>,
+    pub summary: Option<PathBuf>,
+    pub quiet: bool,
+}
+
+/// What the journal says of the run to adopt.
+struct Orphan {
+    config: PathBuf,
+    mode: Mode,
+    seed: u64,
+    duration_s: f64,
+    epoch_ns: u64,
+    snapshot: Snapshot,
+    entries: Vec<Entry>,
+}
+
+/// Why a run cannot be adopted: one line for the user.
+fn orphan_of(prefix: &str, run_dir: &std::path::Path) -> Result<Orphan, String> {
+    let path = run_dir.join(journal::JOURNAL_FILE);
+    let entries = journal::read(&path).map_err(|e| {
+        format!(
+            "no journal of a run with prefix {prefix:?}: {e} (pass --run-dir if it ran elsewhere)"
+        )
+    })?;
+    let mut start = None;
+    let mut epoch_ns = None;
+    let mut last_pid = None;
+    for e in &entries {
+        match e {
+            Entry::Start {
+                prefix: p,
+                config,
+                mode,
+                seed,
+                duration_s,
+                supervisor_pid,
+                ..
+            } => {
+                start = Some((p.clone(), config.clone(), mode.clone(), *seed, *duration_s));
+                last_pid = Some(*supervisor_pid);
+            }
+            Entry::Adopted { supervisor_pid, .. } => last_pid = Some(*supervisor_pid),
+            Entry::Go { epoch_ns: t } => epoch_ns = Some(*t),
+            Entry::End { code, .. } => {
+                return Err(format!(
+                    "the run in {} ended (exit code {code}): nothing to adopt",
+                    run_dir.display()
+                ))
+            }
+            _ => {}
+        }
+    }
+    let (p, config, mode, seed, duration_s) =
+        start.ok_or_else(|| format!("{}: no start entry", path.display()))?;
+    if p != prefix {
+        return Err(format!(
+            "{} is the journal of prefix {p:?}, not {prefix:?}",
+            path.display()
+        ));
+    }
+    let mode = [Mode::Realtime, Mode::Lockstep]
+        .into_iter()
+        .find(|m| m.as_str() == mode)
+        .ok_or_else(|| format!("{}: mode {mode:?}", path.display()))?;
+    if mode == Mode::Lockstep {
+        return Err(
+            "a lockstep run ends with its supervisor (its children go with it): nothing to adopt"
+                .into(),
+        );
+    }
+    if let Some(pid) = last_pid.filter(|pid| supervisor_alive(*pid)) {
+        return Err(format!(
+            "its supervisor (pid {pid}) is still running; adopt only an ensemble whose supervisor died"
+        ));
+    }
+    let epoch_ns = epoch_ns.ok_or("the run never started flying (no go in its journal)")?;
+    let snapshot = journal::last_snapshot(&entries)
+        .cloned()
+        .ok_or_else(|| format!("{}: no snapshot of the ensemble", path.display()))?;
+    Ok(Orphan {
+        config,
+        mode,
+        seed,
+        duration_s,
+        epoch_ns,
+        snapshot,
+        entries,
+    })
+}
+
+/// Whether `pid` is a live (not zombie) aerograsp process.
+fn supervisor_alive(pid: u32) -> bool {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return false;
+    };
+    // The state follows the parenthesised command name.
+    let state = stat
+        .rsplit(')')
+        .next()
+        .and_then(|r| r.split_whitespace().next());
+    if matches!(state, Some("Z") | Some("X")) {
+        return false;
+    }
+    std::fs::read(format!("/proc/{pid}/cmdline"))
+        .map(|c| String::from_utf8_lossy(&c).contains("aerograsp"))
+        .unwrap_or(false)
+}
+
+impl Supervisor<Processes> {
+    /// Take over the state of `snapshot`: members (watching the live ones again), per-slot
+    /// variants and generation counters, and the table. Returns the members that died while
+    /// unwatched, to be handled as exits.
+    fn resume(&mut self, snapshot: &Snapshot, wall_ns: u64) -> Vec<(usize, u32)> {
+        let mut dead = Vec::new();
+        for m in &snapshot.members {
+            let part = Part::parse(&m.part).unwrap_or(Part::Exited);
+            let alive = m.alive && self.children.adopt(m.slot, m.generation, m.pid);
+            if m.alive && !alive {
+                dead.push((m.slot, m.generation));
+            }
+            self.members.push(Member {
+                slot: m.slot,
+                name: m.name.clone(),
+                generation: m.generation,
+                variant: m.variant.clone(),
+                part,
+                pid: m.pid,
+                // A dead one is reported through on_exit, which needs it alive until then.
+                alive: m.alive,
+                exit: None,
+                ready: m.ready,
+                last: None,
+                spawned_ns: wall_ns,
+                stop_sent_ns: None,
+                in_table: m.in_table,
+                kill_reason: None,
+            });
+        }
+        for (slot, s) in self.slots.iter_mut().zip(&snapshot.slots) {
+            slot.variant = s.variant.clone();
+            slot.next_generation = s.next_generation;
+            slot.down = s.down;
+        }
+        self.table = Table::resumed(snapshot.table.restore());
+        dead
+    }
+}
+
+/// Attach to the running ensemble `a.prefix` and supervise it until its end.
+pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
+    let t_wall = Instant::now();
+    if let Err(e) = aerograsp_bus::validate_prefix(&a.prefix) {
+        eprintln!("error: --adopt: {e}");
+        return Ok(Outcome::early(2));
+    }
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d >= 0.0) {
+            eprintln!("error: --duration must be >= 0, got {d}");
+            return Ok(Outcome::early(2));
+        }
+    }
+    let run_dir = a
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| super::run::default_run_dir(&a.prefix));
+    let orphan = match orphan_of(&a.prefix, &run_dir) {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("error: --adopt {}: {e}", a.prefix);
+            return Ok(Outcome::early(2));
+        }
+    };
+    let ens = match Ensemble::load(&orphan.config) {
+        Ok(e) => e,
+        Err(e) => {
+            eprintln!("error: --adopt {}: {e}", a.prefix);
+            return Ok(Outcome::early(2));
+        }
+    };
+    let stop = stop_flag()?;
+    stop.store(false, Ordering::SeqCst);
+    aerograsp_runtime::realtime::ignore_hangup();
+    // The dead supervisor's ports still count against every service's limits.
+    aerograsp_bus::cleanup_dead_nodes(&a.prefix).context("cleaning dead iceoryx2 nodes")?;
+
+    let exe = std::env::current_exe().context("locating the aerograsp executable")?;
+    let base_args = ServiceArgs {
+        config: orphan.config.clone(),
+        process: String::new(),
+        prefix: a.prefix.clone(),
+        mode: orphan.mode,
+        seed: orphan.seed,
+        duration_s: orphan.duration_s,
+        generation: 1,
+        run_dir: run_dir.clone(),
+        profile: false,
+        sched: None,
+        variant: None,
+    };
+    let processes = Processes::new(ens.clone(), exe, base_args);
+    let mut sup = Supervisor::new(ens.clone(), orphan.mode, &a.prefix, processes, &[]);
+    sup.epoch_ns = orphan.epoch_ns;
+    let wall = monotonic_ns();
+    let dead = sup.resume(&orphan.snapshot, wall);
+    let previous_pid = orphan
+        .entries
+        .iter()
+        .rev()
+        .find_map(|e| match e {
+            Entry::Start { supervisor_pid, .. } | Entry::Adopted { supervisor_pid, .. } => {
+                Some(*supervisor_pid)
+            }
+            _ => None,
+        })
+        .unwrap_or(0);
+    let mut journal = Journal::resume(&run_dir, &orphan.entries)
+        .with_context(|| format!("opening the journal in {}", run_dir.display()))?;
+    journal.write(&Entry::Adopted {
+        supervisor_pid: std::process::id(),
+        previous_pid,
+        wall_ns: wall,
+    });
+    let mut ports = Ports::open(&a.prefix, journal)?;
+    ports.set_run_state(RUN_STATE_GO, orphan.epoch_ns)?;
+    let alive = sup.members.iter().filter(|m| m.alive()).count();
+    eprintln!(
+        "aerograsp: adopted ensemble {:?} (prefix {:?}, {alive} processes, supervisor pid {previous_pid} gone); t = {:.1} s",
+        ens.ensemble.name,
+        a.prefix,
+        wall.saturating_sub(orphan.epoch_ns) as f64 * 1e-9
+    );
+    for (slot, generation) in dead {
+        let name = &ens.processes[slot].name;
+        eprintln!("aerograsp: {name} (generation {generation}) died while unsupervised");
+        sup.on_exit(slot, generation, Exit::Unwatched, wall);
+    }
+    ports.publish_table(&mut sup)?;
+
+    let elapsed_s = wall.saturating_sub(orphan.epoch_ns) as f64 * 1e-9;
+    let duration_s = match a.duration {
+        Some(d) => d,
+        // The rest of the run's own duration (at least a moment, to stop it cleanly).
+        None if orphan.duration_s > 0.0 => (orphan.duration_s - elapsed_s).max(1e-3),
+        None => 0.0,
+    };
+    let shutdown_s = ens.ensemble.shutdown_timeout_s;
+    fly_and_land(
+        sup,
+        ports,
+        Flight {
+            stop: &stop,
+            mode: orphan.mode,
+            seed: orphan.seed,
+            t_go: Instant::now(),
+            duration_s,
+            epoch: orphan.epoch_ns,
+            quiet: a.quiet,
+            probes: Vec::new(),
+            shutdown_s,
+            run_dir,
+            prefix: a.prefix,
+            ens,
+            summary: a.summary,
+            t_wall,
+        },
+    )
+}

@@ -1,0 +1,523 @@
+//! The run's journal, `RUN_DIR/journal.jsonl`: one JSON object per line, appended as things
+//! happen — the start, the go, every swap and fail-over record, every event the supervisor
+//! printed, a snapshot of the members and the table whenever they change, the processes'
+//! counters once a second, and the end. A supervisor that crashes loses none of it (each line is
+//! written through to the kernel at once); the summary's swap and fail-over lists are read back
+//! from it; and `up --adopt` rebuilds the supervisor's state from its last snapshot.
+//!
+//! Writing never stops a flight: a failed write is reported once and the run goes on.
+
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use aerograsp_protocol::{ActiveGenerations, FailoverRecord, SwapRecord, MAX_MEMBERS};
+use serde::{Deserialize, Serialize};
+
+use super::members::{Children, Part};
+use super::supervisor::Supervisor;
+
+/// The journal's file name inside the run directory.
+pub const JOURNAL_FILE: &str = "journal.jsonl";
+/// How often the processes' counters are journaled (wall clock).
+const COUNTERS_EVERY_NS: u64 = 1_000_000_000;
+
+/// One line of the journal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Entry {
+    /// A supervisor started the run.
+    Start {
+        prefix: String,
+        /// The ensemble file the children were given.
+        config: PathBuf,
+        mode: String,
+        seed: u64,
+        duration_s: f64,
+        supervisor_pid: u32,
+        wall_ns: u64,
+    },
+    /// Every process was ready; the mission epoch (CLOCK_MONOTONIC).
+    Go {
+        epoch_ns: u64,
+    },
+    /// A supervisor attached to the running ensemble (`up --adopt`).
+    Adopted {
+        supervisor_pid: u32,
+        previous_pid: u32,
+        wall_ns: u64,
+    },
+    /// Who is running and the table consumers obey, whenever either changed.
+    Snapshot(Snapshot),
+    Swap {
+        record: SwapRecord,
+    },
+    Failover {
+        record: FailoverRecord,
+    },
+    /// A line the supervisor printed.
+    Event {
+        wall_ns: u64,
+        text: String,
+    },
+    /// Each live process's counters (from its newest heartbeat).
+    Counters {
+        wall_ns: u64,
+        processes: Vec<Counters>,
+    },
+    /// The supervisor stopped the run with this exit code.
+    End {
+        wall_ns: u64,
+        code: i32,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Counters {
+    pub name: String,
+    pub generation: u32,
+    pub cycles: u64,
+    pub deadline_misses: u64,
+    pub overruns: u64,
+    pub rejected_samples: u64,
+}
+
+/// The supervisor's state that outlives it: enough for a new one to carry on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Snapshot {
+    pub wall_ns: u64,
+    pub table: TableImage,
+    pub members: Vec<MemberImage>,
+    pub slots: Vec<SlotImage>,
+}
+
+/// The parts of the active-generation table a new supervisor needs (real time; the lockstep
+/// joins and holds belong to one supervisor's run).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TableImage {
+    pub revision: u64,
+    pub active: Vec<u32>,
+    pub previous: Vec<u32>,
+    pub effective_ns: Vec<u64>,
+    pub members: Vec<[u32; MAX_MEMBERS]>,
+}
+
+impl TableImage {
+    pub fn of(t: &ActiveGenerations, slots: usize) -> Self {
+        Self {
+            revision: t.revision,
+            active: t.active[..slots].to_vec(),
+            previous: t.previous[..slots].to_vec(),
+            effective_ns: t.effective_ns[..slots].to_vec(),
+            members: t.members[..slots].to_vec(),
+        }
+    }
+
+    /// The table this image was taken of (joins and holds empty).
+    pub fn restore(&self) -> ActiveGenerations {
+        let mut t = ActiveGenerations {
+            revision: self.revision,
+            ..Default::default()
+        };
+        for (slot, ((a, p), (e, m))) in self
+            .active
+            .iter()
+            .zip(&self.previous)
+            .zip(self.effective_ns.iter().zip(&self.members))
+            .enumerate()
+            .take(t.active.len())
+        {
+            t.active[slot] = *a;
+            t.previous[slot] = *p;
+            t.effective_ns[slot] = *e;
+            t.members[slot] = *m;
+        }
+        t
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MemberImage {
+    pub slot: usize,
+    pub name: String,
+    pub generation: u32,
+    pub variant: Option<String>,
+    pub part: String,
+    pub pid: u32,
+    pub alive: bool,
+    pub ready: bool,
+    pub in_table: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SlotImage {
+    pub variant: Option<String>,
+    pub next_generation: u32,
+    pub down: bool,
+}
+
+impl Snapshot {
+    pub fn of<C: Children>(sup: &Supervisor<C>, wall_ns: u64) -> Self {
+        Self {
+            wall_ns,
+            table: TableImage::of(sup.table.get(), sup.ens.processes.len()),
+            members: sup
+                .members
+                .iter()
+                .map(|m| MemberImage {
+                    slot: m.slot,
+                    name: m.name.clone(),
+                    generation: m.generation,
+                    variant: m.variant.clone(),
+                    part: m.part.as_str().to_string(),
+                    pid: m.pid,
+                    alive: m.alive,
+                    ready: m.ready,
+                    in_table: m.in_table,
+                })
+                .collect(),
+            slots: sup
+                .slots
+                .iter()
+                .map(|s| SlotImage {
+                    variant: s.variant.clone(),
+                    next_generation: s.next_generation,
+                    down: s.down,
+                })
+                .collect(),
+        }
+    }
+
+    /// Equal but for when it was taken.
+    fn same_state(&self, other: &Snapshot) -> bool {
+        self.table == other.table && self.members == other.members && self.slots == other.slots
+    }
+}
+
+/// A journal being written.
+pub struct Journal {
+    path: PathBuf,
+    file: Option<File>,
+    swaps_written: usize,
+    failovers_written: usize,
+    last_snapshot: Option<Snapshot>,
+    counters_at_ns: u64,
+    /// A write failed (reported once).
+    failed: bool,
+}
+
+/// The journal could not be read back.
+#[derive(Debug, thiserror::Error)]
+pub enum JournalError {
+    #[error("reading {path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}:{line}: {source}")]
+    Line {
+        path: PathBuf,
+        line: usize,
+        #[source]
+        source: serde_json::Error,
+    },
+}
+
+impl Journal {
+    /// A new journal in `run_dir` (an earlier run's is replaced), opened with `start`.
+    pub fn create(run_dir: &Path, start: &Entry) -> std::io::Result<Self> {
+        let path = run_dir.join(JOURNAL_FILE);
+        let file = File::create(&path)?;
+        let mut j = Self::on(path, file, 0, 0);
+        j.write(start);
+        Ok(j)
+    }
+
+    /// Carry on the journal of a running ensemble (`up --adopt`): the records already in it
+    /// are not written again.
+    pub fn resume(run_dir: &Path, entries: &[Entry]) -> std::io::Result<Self> {
+        let path = run_dir.join(JOURNAL_FILE);
+        let file = OpenOptions::new().append(true).open(&path)?;
+        let (swaps, failovers) = records(entries);
+        Ok(Self::on(path, file, swaps.len(), failovers.len()))
+    }
+
+    fn on(path: PathBuf, file: File, swaps: usize, failovers: usize) -> Self {
+        Self {
+            path,
+            file: Some(file),
+            swaps_written: swaps,
+            failovers_written: failovers,
+            last_snapshot: None,
+            counters_at_ns: 0,
+            failed: false,
+        }
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Append one line, written through at once.
+    pub fn write(&mut self, e: &Entry) {
+        let Some(file) = &mut self.file else { return };
+        let line = match serde_json::to_string(e) {
+            Ok(l) => l + "\n",
+            Err(err) => {
+                eprintln!("aerograsp: warning: journal entry not written: {err}");
+                return;
+            }
+        };
+        if let Err(err) = file.write_all(line.as_bytes()) {
+            if !self.failed {
+                eprintln!(
+                    "aerograsp: warning: cannot write the journal {}: {err}; the run goes on without it",
+                    self.path.display()
+                );
+            }
+            self.failed = true;
+        }
+    }
+
+    /// Journal what changed since the last call: new swap and fail-over records, a snapshot
+    /// if members or table changed, counters once a second.
+    pub fn sync<C: Children>(&mut self, sup: &Supervisor<C>, wall_ns: u64) {
+        for record in &sup.swap_records[self.swaps_written.min(sup.swap_records.len())..] {
+            let e = Entry::Swap {
+                record: record.clone(),
+            };
+            self.write(&e);
+        }
+        self.swaps_written = sup.swap_records.len();
+        for record in
+            &sup.failover_records[self.failovers_written.min(sup.failover_records.len())..]
+        {
+            let e = Entry::Failover {
+                record: record.clone(),
+            };
+            self.write(&e);
+        }
+        self.failovers_written = sup.failover_records.len();
+        let snapshot = Snapshot::of(sup, wall_ns);
+        if !self
+            .last_snapshot
+            .as_ref()
+            .is_some_and(|s| s.same_state(&snapshot))
+        {
+            self.write(&Entry::Snapshot(snapshot.clone()));
+            self.last_snapshot = Some(snapshot);
+        }
+        if wall_ns >= self.counters_at_ns + COUNTERS_EVERY_NS {
+            self.counters_at_ns = wall_ns;
+            let processes = sup
+                .members
+                .iter()
+                .filter(|m| m.alive())
+                .filter_map(|m| {
+                    m.last.map(|h| Counters {
+                        name: m.name.clone(),
+                        generation: m.generation,
+                        cycles: h.cycles,
+                        deadline_misses: h.deadline_misses,
+                        overruns: h.overruns,
+                        rejected_samples: h.rejected_samples,
+                    })
+                })
+                .collect();
+            self.write(&Entry::Counters { wall_ns, processes });
+        }
+    }
+}
+
+/// Every entry of the journal at `path`; a bad line is an error naming it. A last line cut
+/// short (the writer died mid-line) is dropped.
+pub fn read(path: &Path) -> Result<Vec<Entry>, JournalError> {
+    let text = std::fs::read_to_string(path).map_err(|source| JournalError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let lines: Vec<&str> = text.lines().collect();
+    let complete = if text.ends_with('\n') {
+        lines.len()
+    } else {
+        lines.len().saturating_sub(1)
+    };
+    lines[..complete]
+        .iter()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l).map_err(|source| JournalError::Line {
+                path: path.to_path_buf(),
+                line: i + 1,
+                source,
+            })
+        })
+        .collect()
+}
+
+/// The swap and fail-over records, in the order they happened.
+pub fn records(entries: &[Entry]) -> (Vec<SwapRecord>, Vec<FailoverRecord>) {
+    let mut swaps = Vec::new();
+    let mut failovers = Vec::new();
+    for e in entries {
+        match e {
+            Entry::Swap { record } => swaps.push(record.clone()),
+            Entry::Failover { record } => failovers.push(record.clone()),
+            _ => {}
+        }
+    }
+    (swaps, failovers)
+}
+
+/// The newest snapshot.
+pub fn last_snapshot(entries: &[Entry]) -> Option<&Snapshot> {
+    entries.iter().rev().find_map(|e| match e {
+        Entry::Snapshot(s) => Some(s),
+        _ => None,
+    })
+}
+
+impl Part {
+    /// The part named `s` (as [`Part::as_str`] writes it).
+    pub fn parse(s: &str) -> Option<Part> {
+        [
+            Part::Active,
+            Part::Standby,
+            Part::Incoming,
+            Part::Retiring,
+            Part::Exited,
+        ]
+        .into_iter()
+        .find(|p| p.as_str() == s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ensemble::testing::{default_ensemble, FakeChildren};
+    use aerograsp_config::Mode;
+
+    fn supervisor() -> Supervisor<FakeChildren> {
+        let mut sup = Supervisor::new(
+            default_ensemble(),
+            Mode::Realtime,
+            "test",
+            FakeChildren::default(),
+            &[],
+        );
+        sup.spawn_all(0).unwrap();
+        sup
+    }
+
+    fn dir(tag: &str) -> PathBuf {
+        let d =
+            std::env::temp_dir().join(format!("aerograsp-journal-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn start() -> Entry {
+        Entry::Start {
+            prefix: "p".into(),
+            config: "/x.toml".into(),
+            mode: "realtime".into(),
+            seed: 1,
+            duration_s: 2.0,
+            supervisor_pid: 42,
+            wall_ns: 7,
+        }
+    }
+
+    #[test]
+    fn what_is_written_reads_back_and_a_cut_last_line_is_dropped() {
+        let d = dir("roundtrip");
+        let mut j = Journal::create(&d, &start()).unwrap();
+        j.write(&Entry::Go { epoch_ns: 9 });
+        j.write(&Entry::End {
+            wall_ns: 10,
+            code: 0,
+        });
+        let entries = read(j.path()).unwrap();
+        assert_eq!(
+            entries,
+            vec![
+                start(),
+                Entry::Go { epoch_ns: 9 },
+                Entry::End {
+                    wall_ns: 10,
+                    code: 0
+                }
+            ]
+        );
+        // A writer killed mid-line leaves a fragment: everything before it still counts.
+        std::fs::write(
+            j.path(),
+            std::fs::read_to_string(j.path()).unwrap() + "{\"kind\":\"go\",\"epo",
+        )
+        .unwrap();
+        assert_eq!(read(j.path()).unwrap().len(), 3);
+        // A bad complete line is an error naming its line.
+        std::fs::write(j.path(), "{\"kind\":\"go\",\"epoch_ns\":1}\nnot json\n").unwrap();
+        let e = read(j.path()).unwrap_err().to_string();
+        assert!(e.contains(":2:"), "{e}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn sync_journals_each_record_once_and_snapshots_only_changes() {
+        let d = dir("sync");
+        let mut sup = supervisor();
+        let mut j = Journal::create(&d, &start()).unwrap();
+        j.sync(&sup, 1);
+        j.sync(&sup, 2);
+        let failover = FailoverRecord {
+            role: "attitude".into(),
+            process: "attitude-ctl".into(),
+            from_generation: 1,
+            to_generation: 2,
+            cause: "test".into(),
+            requested_s: 1.0,
+            committed_s: 1.0,
+            handover_ms: 0.5,
+            effect: Default::default(),
+        };
+        sup.failover_records.push(failover.clone());
+        j.sync(&sup, 3);
+        j.sync(&sup, 4);
+        let entries = read(j.path()).unwrap();
+        let snapshots = entries
+            .iter()
+            .filter(|e| matches!(e, Entry::Snapshot(_)))
+            .count();
+        assert_eq!(snapshots, 1, "no change, no new snapshot: {entries:#?}");
+        assert_eq!(records(&entries).1, vec![failover]);
+        // Resuming (adopt) does not write the same records again.
+        let mut resumed = Journal::resume(&d, &entries).unwrap();
+        resumed.sync(&sup, 5);
+        assert_eq!(records(&read(resumed.path()).unwrap()).1.len(), 1);
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_snapshot_restores_the_table_and_every_part_parses() {
+        let sup = supervisor();
+        let snap = Snapshot::of(&sup, 0);
+        let restored = snap.table.restore();
+        assert_eq!(restored.active, sup.table.get().active);
+        assert_eq!(restored.members, sup.table.get().members);
+        for p in [
+            Part::Active,
+            Part::Standby,
+            Part::Incoming,
+            Part::Retiring,
+            Part::Exited,
+        ] {
+            assert_eq!(Part::parse(p.as_str()), Some(p));
+        }
+        assert_eq!(Part::parse("flying"), None);
+    }
+}
