@@ -192,3 +192,68 @@ fn sighup_does_not_end_a_flight() {
     let processes = s["processes"].as_object().expect("processes");
     assert!(processes.len() >= 5, "{s:#}");
 }
+
+/// The control channel: `aerograsp stop` ends a run cleanly; a request with another token is
+/// refused; a client flooding requests is rate-limited while `status` still answers.
+#[test]
+fn stop_ends_a_run_and_the_control_channel_admits_only_its_owner() {
+    use aerograsp_bus::{Bus, ControlClient};
+    use aerograsp_protocol::{ControlRequest, CONTROL_STATUS};
+
+    let mut e = Ensemble::new("control");
+    let _ready = spawn_until_ready(
+        &mut e,
+        &["--mode", "realtime", "--duration", "0"],
+        Duration::from_secs(60),
+    );
+    let token = std::fs::read_to_string(e.run_dir.join("control.token")).expect("token");
+    // Another directory with a wrong token: refused, nothing else happens.
+    let forged = e.run_dir.join("forged");
+    std::fs::create_dir_all(&forged).unwrap();
+    std::fs::write(forged.join("control.token"), "00".repeat(16)).unwrap();
+    let out = Command::new(exe())
+        .args(["status", "--prefix", &e.prefix, "--run-dir"])
+        .arg(&forged)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("bad control token"));
+
+    // A flood from one client: most refused as rate-limited, none left unanswered.
+    let bus = Bus::new(&e.prefix, "flooder", u32::MAX, 0).unwrap();
+    let client = ControlClient::new(&bus).unwrap();
+    let mut t = [0u8; 16];
+    for (i, b) in t.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&token.trim()[2 * i..2 * i + 2], 16).unwrap();
+    }
+    let req = ControlRequest::new(CONTROL_STATUS, "", "")
+        .unwrap()
+        .with_token(t);
+    let mut limited = 0;
+    for _ in 0..200 {
+        let reply = client
+            .call(req, Duration::from_secs(5))
+            .unwrap()
+            .expect("answered");
+        limited += usize::from(reply.contains("rate limited"));
+    }
+    assert!(limited >= 100, "rate-limited {limited} of 200");
+    // Meanwhile a legitimate status (its own client) is answered.
+    let out = Command::new(exe())
+        .args(["status", "--json", "--prefix", &e.prefix])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+
+    let out = Command::new(exe())
+        .args(["stop", "--prefix", &e.prefix])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let status = e.child.as_mut().unwrap().wait().unwrap();
+    assert_eq!(status.code(), Some(0));
+    assert!(
+        wait_for(Duration::from_secs(5), || e.live_children().is_empty()),
+        "every process stopped"
+    );
+}

@@ -43,6 +43,8 @@ enum Command {
     /// the new process starts beside the old one and takes over at one cycle boundary, or the
     /// swap is aborted and the old one keeps control (exit 1).
     Swap(cli::swap::SwapArgs),
+    /// End a running ensemble cleanly over its control channel (as Ctrl-C in its terminal).
+    Stop(cli::stop::StopArgs),
     /// List what iceoryx2 still holds for an ensemble prefix (nodes, services); --clean removes
     /// what dead processes left.
     Resources(cli::resources::ResourcesArgs),
@@ -62,6 +64,7 @@ fn main() {
         Command::Probe(p) => cli::service::run_probe(p),
         Command::Status(s) => cli::status::status(s),
         Command::Swap(s) => cli::swap::swap(s),
+        Command::Stop(s) => cli::stop::stop(s),
     };
     std::process::exit(code);
 }

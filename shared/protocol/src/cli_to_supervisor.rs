@@ -16,10 +16,17 @@ pub struct ControlRequest {
     pub variant_len: u32,
     pub _pad: u32,
     pub variant: [u8; 64],
+    /// The run's control token (RUN_DIR/control.token, readable by the run's owner only):
+    /// requests without it are refused.
+    pub token: [u8; CONTROL_TOKEN_LEN],
 }
 
 pub const CONTROL_STATUS: u32 = 1;
 pub const CONTROL_SWAP: u32 = 2;
+/// End the run cleanly, as Ctrl-C would (`aerograsp stop`).
+pub const CONTROL_STOP: u32 = 3;
+/// Bytes of a control token.
+pub const CONTROL_TOKEN_LEN: usize = 16;
 
 impl Default for ControlRequest {
     fn default() -> Self {
@@ -30,6 +37,7 @@ impl Default for ControlRequest {
             variant_len: 0,
             _pad: 0,
             variant: [0; 64],
+            token: [0; CONTROL_TOKEN_LEN],
         }
     }
 }
@@ -50,6 +58,12 @@ impl ControlRequest {
         r.variant[..variant.len()].copy_from_slice(variant.as_bytes());
         Some(r)
     }
+    /// The request carrying the run's control token.
+    pub fn with_token(mut self, token: [u8; CONTROL_TOKEN_LEN]) -> Self {
+        self.token = token;
+        self
+    }
+
     pub fn role(&self) -> String {
         String::from_utf8_lossy(&self.role[..(self.role_len as usize).min(64)]).into_owned()
     }

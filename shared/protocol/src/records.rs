@@ -170,6 +170,14 @@ pub enum ControlReply {
     Status(Box<StatusReport>),
     Swap(Box<SwapRecord>),
     Refused(Refusal),
+    /// `{"result":"stopping"}`: the run is ending (a stop request).
+    Stopping(Ack),
+}
+
+/// A request accepted with nothing more to say.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Ack {
+    pub result: String,
 }
 
 /// A request the supervisor would not act on (`{"result":"refused","reason":...}`).

@@ -1,7 +1,10 @@
 //! The CLI's side of the supervisor's control channel (iceoryx2 request-response
 //! `<prefix>/control`): find the ensemble, send a request, read the typed reply.
 
+use std::path::Path;
 use std::time::Duration;
+
+use crate::ensemble::control_server::{locate_run_dir, read_token};
 
 use aerograsp_bus::{Bus, ControlClient};
 use aerograsp_protocol::{ControlReply, ControlRequest};
@@ -31,12 +34,19 @@ pub fn pick_ensemble(named: Option<&str>) -> Result<String, String> {
     }
 }
 
+/// Send `req` to the supervisor of `ensemble` (or the only one running) with the run's token
+/// from `run_dir` (default: where the run of that prefix keeps its files).
 pub fn call(
     ensemble: Option<&str>,
+    run_dir: Option<&Path>,
     req: ControlRequest,
     timeout: Duration,
 ) -> Result<ControlReply, String> {
     let prefix = pick_ensemble(ensemble)?;
+    let dir = run_dir
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| locate_run_dir(&prefix));
+    let req = req.with_token(read_token(&dir)?);
     let bus = Bus::new(&prefix, &format!("cli-{}", std::process::id()), u32::MAX, 0)
         .map_err(|e| e.to_string())?;
     let client = ControlClient::new(&bus).map_err(|e| e.to_string())?;

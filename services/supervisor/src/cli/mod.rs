@@ -7,6 +7,7 @@ pub mod profile;
 pub mod resources;
 pub mod service;
 pub mod status;
+pub mod stop;
 pub mod swap;
 pub mod up;
 

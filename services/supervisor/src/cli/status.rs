@@ -17,11 +17,19 @@ pub struct StatusArgs {
     /// The ensemble's iceoryx2 prefix; needed when several ensembles run.
     #[arg(long, visible_alias = "ensemble")]
     pub prefix: Option<String>,
+    /// The run's directory, where its control token is (default: found from the prefix).
+    #[arg(long)]
+    pub run_dir: Option<std::path::PathBuf>,
 }
 
 pub fn status(a: StatusArgs) -> i32 {
     let req = ControlRequest::new(CONTROL_STATUS, "", "").expect("empty names fit");
-    let s = match call(a.prefix.as_deref(), req, Duration::from_secs(5)) {
+    let s = match call(
+        a.prefix.as_deref(),
+        a.run_dir.as_deref(),
+        req,
+        Duration::from_secs(5),
+    ) {
         Ok(ControlReply::Status(s)) => serde_json::to_value(&s).unwrap_or_default(),
         Ok(other) => {
             eprintln!("error: unexpected reply {}", other.to_json());

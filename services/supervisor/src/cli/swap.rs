@@ -22,6 +22,9 @@ pub struct SwapArgs {
     /// The ensemble's iceoryx2 prefix; needed when several ensembles run.
     #[arg(long, visible_alias = "ensemble")]
     pub prefix: Option<String>,
+    /// The run's directory, where its control token is (default: found from the prefix).
+    #[arg(long)]
+    pub run_dir: Option<std::path::PathBuf>,
     /// How long to wait for the swap to commit or abort, s.
     #[arg(long, default_value_t = 30.0)]
     pub timeout: f64,
@@ -40,7 +43,12 @@ pub fn swap(a: SwapArgs) -> i32 {
         return 2;
     }
     eprintln!("aerograsp: swapping role {:?} to {:?} ...", a.role, a.to);
-    let reply = match call(a.prefix.as_deref(), req, Duration::from_secs_f64(a.timeout)) {
+    let reply = match call(
+        a.prefix.as_deref(),
+        a.run_dir.as_deref(),
+        req,
+        Duration::from_secs_f64(a.timeout),
+    ) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");
@@ -81,8 +89,8 @@ pub fn swap(a: SwapArgs) -> i32 {
             eprintln!("error: swap refused: {}", r.reason);
             1
         }
-        ControlReply::Status(_) => {
-            eprintln!("error: unexpected reply (a status report)");
+        other @ (ControlReply::Status(_) | ControlReply::Stopping(_)) => {
+            eprintln!("error: unexpected reply {}", other.to_json());
             1
         }
     }

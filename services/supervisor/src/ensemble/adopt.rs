@@ -250,7 +250,14 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
         previous_pid,
         wall_ns: wall,
     });
-    let mut ports = Ports::open(&a.prefix, journal)?;
+    let token = match super::control_server::read_token(&run_dir) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("aerograsp: warning: {e}; a new control token is written");
+            super::control_server::create_token(&run_dir)?
+        }
+    };
+    let mut ports = Ports::open(&a.prefix, journal, token)?;
     ports.set_run_state(RUN_STATE_GO, orphan.epoch_ns)?;
     let alive = sup.members.iter().filter(|m| m.alive()).count();
     eprintln!(

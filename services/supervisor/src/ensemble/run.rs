@@ -18,7 +18,7 @@ use aerograsp_runtime::liveness::SUPERVISOR_BEAT_NS;
 use aerograsp_runtime::{monotonic_ns, ServiceArgs};
 use anyhow::{Context, Result};
 
-use super::control_server::ControlPort;
+use super::control_server::{self, ControlPort};
 use super::events::Event;
 use super::journal::{self, Entry, Journal};
 use super::members::{Part, Processes};
@@ -93,7 +93,11 @@ pub(crate) struct Ports {
 }
 
 impl Ports {
-    pub(crate) fn open(prefix: &str, journal: Journal) -> Result<Self> {
+    pub(crate) fn open(
+        prefix: &str,
+        journal: Journal,
+        token: [u8; aerograsp_protocol::CONTROL_TOKEN_LEN],
+    ) -> Result<Self> {
         let bus = Bus::new(prefix, "supervisor", u32::MAX, 0)?;
         Ok(Self {
             heartbeats: bus.subscriber()?,
@@ -102,7 +106,7 @@ impl Ports {
             command_beat_ns: 0,
             table: bus.publisher()?,
             trials: trial_watches(&bus)?,
-            control: ControlPort::new(&bus)?,
+            control: ControlPort::new(&bus, token)?,
             journal,
             _node: bus,
         })
@@ -302,7 +306,9 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         // the duration or `--stop-on-hup` do.
         aerograsp_runtime::realtime::ignore_hangup();
     }
-    let mut ports = Ports::open(&prefix, journal)?;
+    let token = control_server::create_token(&run_dir)?;
+    control_server::point_to(&prefix, &run_dir);
+    let mut ports = Ports::open(&prefix, journal, token)?;
     ports.set_run_state(RUN_STATE_WAIT, 0)?;
 
     let exe = std::env::current_exe().context("locating the aerograsp executable")?;
@@ -439,6 +445,10 @@ pub(crate) fn fly_and_land(
             eprintln!("\naerograsp: Ctrl-C; stopping");
             break;
         }
+        if ports.control.stop_requested() {
+            eprintln!("\naerograsp: stop requested over the control channel; stopping");
+            break;
+        }
         let plant_state = sup
             .plant_last()
             .and_then(|h| ProcessState::from_u32(h.state));
@@ -463,6 +473,14 @@ pub(crate) fn fly_and_land(
     let wall = monotonic_ns();
     for e in sup.take_events() {
         ports.print_event(&e, "", wall);
+    }
+    let refused = ports.control.refusals();
+    if refused != Default::default() {
+        let text = format!(
+            "control channel: refused {} request(s) with a bad token, {} rate-limited",
+            refused.bad_token, refused.rate_limited
+        );
+        ports.print_event(&Event::Warning(text), "", wall);
     }
     if deaths > 0 || sup.degraded {
         exit_code = 1;
