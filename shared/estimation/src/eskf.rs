@@ -24,6 +24,13 @@ pub const MAX_DEFER_NS: u64 = 20_000_000;
 /// this a diverged filter would reject every measurement forever.
 pub const GATE_LOCKOUT_REJECTIONS: u32 = 50;
 
+/// Largest time step between two IMU samples the filter integrates. A jump beyond it, forward or
+/// back (a stalled estimator, a sample stamped far in the future, the samples after such a
+/// one), re-seeds the filter at the new sample's time from its current state with the initial
+/// covariance, so the next poses correct it. Without this one sample 10 s ahead made every
+/// later one "not increasing": the filter froze while its output still looked fresh.
+pub const MAX_IMU_STEP_NS: u64 = 1_000_000_000;
+
 /// Largest deviation from unit norm accepted for an incoming quaternion before renormalising.
 const QUATERNION_NORM_TOLERANCE: f64 = 1.0e-3;
 
@@ -103,6 +110,9 @@ pub struct FilterCounters {
     pub poses_before_init: u64,
     /// Times the gate lock-out re-seeded position and attitude from a pose.
     pub gate_resets: u64,
+    /// Times an IMU sample more than [`MAX_IMU_STEP_NS`] from the newest re-seeded the filter.
+    #[serde(default)]
+    pub time_jumps: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -268,6 +278,10 @@ impl Eskf {
         let Some(latest) = self.history.latest_mut() else {
             return;
         };
+        if t_ns.abs_diff(latest.t_ns) > MAX_IMU_STEP_NS {
+            self.reseed_at(t_ns, sample);
+            return;
+        }
         if t_ns <= latest.t_ns {
             self.counters.imu_rejected += 1;
             return;
@@ -295,6 +309,27 @@ impl Eskf {
         self.imu_seen = true;
         self.counters.imu_steps += 1;
         self.fuse_due_pending(t_ns);
+    }
+
+    /// Restart the history at `t_ns` from the newest state (position, velocity, attitude and
+    /// biases kept, covariance back to the initial one): nothing is integrated across a time
+    /// jump, and poses before it (no longer in the history) are too old.
+    fn reseed_at(&mut self, t_ns: u64, sample: ImuSample) {
+        let Some(latest) = self.history.latest().copied() else {
+            return;
+        };
+        self.history.clear();
+        self.history.push(HistoryEntry {
+            t_ns,
+            imu: sample,
+            nominal: latest.nominal,
+            cov: initial_covariance(&self.config),
+        });
+        self.imu_seen = true;
+        self.last_fused_t_ns = Some(t_ns);
+        self.consecutive_gate_rejections = 0;
+        self.pending = [None; PENDING_CAPACITY];
+        self.counters.time_jumps += 1;
     }
 
     /// Fuses a motion-capture pose taken at `t_sample_ns` (which may be up to the history length

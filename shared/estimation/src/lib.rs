@@ -27,6 +27,6 @@ pub use config::EskfConfig;
 pub use error::EstimationError;
 pub use eskf::{
     Eskf, EskfSnapshot, FilterCounters, FuseOutcome, NavState, GATE_LOCKOUT_REJECTIONS,
-    MAX_DEFER_NS, PENDING_CAPACITY, PRE_INIT_CAPACITY,
+    MAX_DEFER_NS, MAX_IMU_STEP_NS, PENDING_CAPACITY, PRE_INIT_CAPACITY,
 };
 pub use kinematics::{ErrorCovariance, ImuSample, ERROR_STATE_DIM};

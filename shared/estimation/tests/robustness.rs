@@ -3,7 +3,9 @@
 
 mod common;
 
-use aerograsp_estimation::{Eskf, EskfConfig, FuseOutcome, GATE_LOCKOUT_REJECTIONS};
+use aerograsp_estimation::{
+    Eskf, EskfConfig, FuseOutcome, GATE_LOCKOUT_REJECTIONS, MAX_IMU_STEP_NS,
+};
 use common::{print_stats, run, SimSpec, Trajectory, IMU_PERIOD_NS};
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -193,4 +195,50 @@ fn invalid_and_out_of_order_inputs_are_counted_not_used() {
     // Not initialised, the NaN initialisation and the two invalid poses.
     assert_eq!(eskf.counters().poses_invalid, 3);
     assert_eq!(eskf.rejected_count(), 4);
+}
+
+#[test]
+fn one_imu_sample_far_in_the_future_does_not_freeze_the_filter() {
+    let steps = 100;
+    let mut eskf = resting_filter(EskfConfig::default(), steps);
+    let (f, w) = level_at_rest();
+    let q = UnitQuaternion::identity();
+    let mut t = steps * IMU_PERIOD_NS;
+    // One sample stamped 10 s ahead, then the stream goes on where it was.
+    eskf.predict(t + 10_000_000_000, f, w);
+    let before = eskf.counters().imu_steps;
+    for _ in 0..50 {
+        t += IMU_PERIOD_NS;
+        eskf.predict(t, f, w);
+    }
+    // The filter follows the honest stream again: its state is at the newest sample's time,
+    // every later sample was integrated, and poses are fused.
+    assert_eq!(eskf.state().t_ns, t);
+    assert_eq!(eskf.counters().imu_steps - before, 49);
+    assert_eq!(eskf.counters().time_jumps, 2);
+    assert_eq!(
+        eskf.fuse_pose(t - 10 * IMU_PERIOD_NS, Vector3::zeros(), q),
+        FuseOutcome::Fused
+    );
+    assert!(eskf.state().position_m.norm() < 1e-6);
+}
+
+#[test]
+fn a_stall_longer_than_the_step_limit_is_not_integrated_across() {
+    let steps = 100;
+    let mut eskf = resting_filter(EskfConfig::default(), steps);
+    let (_, w) = level_at_rest();
+    let t = steps * IMU_PERIOD_NS;
+    // A strong specific force over a 2 s gap would carry the state metres away if integrated.
+    let push = Vector3::new(20.0, 0.0, -common::G);
+    eskf.predict(t + 2 * MAX_IMU_STEP_NS, push, w);
+    assert_eq!(eskf.counters().time_jumps, 1);
+    assert_eq!(eskf.state().t_ns, t + 2 * MAX_IMU_STEP_NS);
+    assert!(eskf.state().position_m.norm() < 1e-6);
+    assert!(eskf.state().velocity_mps.norm() < 1e-6);
+    // Just within the limit the step is integrated as before.
+    let mut eskf = resting_filter(EskfConfig::default(), steps);
+    eskf.predict(t + MAX_IMU_STEP_NS, push, w);
+    assert_eq!(eskf.counters().time_jumps, 0);
+    assert!(eskf.state().velocity_mps.norm() > 1.0);
 }

@@ -22,7 +22,7 @@ pub use supervisor_to_service::*;
 // Layouts are part of the inter-process contract: pin them.
 const _: () = {
     use core::mem::{align_of, size_of};
-    assert!(size_of::<Heartbeat>() == 32 + 8 + 8 * 9);
+    assert!(size_of::<Heartbeat>() == 32 + 8 + 8 * 9 + 8 * 7);
     assert!(size_of::<SupervisorCommand>() == 32 + 8);
     assert!(size_of::<LockstepJoin>() == 16);
     assert!(

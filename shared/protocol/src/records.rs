@@ -130,6 +130,10 @@ pub struct ProcessStatus {
     pub overruns: u64,
     pub slips: u64,
     pub rejected_samples: u64,
+    /// The input refusals by reason (`foreign_publisher`, `future_timestamp`,
+    /// `sequence_regress`, `not_finite`, `out_of_range`, `stale`, `never_written`).
+    #[serde(default)]
+    pub rejects: std::collections::BTreeMap<String, u64>,
     pub max_wake_latency_us: f64,
     pub max_exec_us: f64,
     pub restarts: usize,

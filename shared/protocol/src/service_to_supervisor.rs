@@ -1,6 +1,6 @@
 //! Service → supervisor: life-cycle state and deadline counters (heartbeats).
 
-use aerograsp_samples::{has_header, SampleHeader};
+use aerograsp_samples::{has_header, RejectCounters, SampleHeader};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Life-cycle state reported in heartbeats.
@@ -51,6 +51,8 @@ pub struct Heartbeat {
     pub max_wake_latency_ns: u64,
     /// Ensemble clock at the last cycle, ns.
     pub clock_ns: u64,
+    /// The input refusals in `rejected_samples`, by reason (a law's own refusals are not here).
+    pub rejects: RejectCounters,
 }
 
 has_header!(Heartbeat);

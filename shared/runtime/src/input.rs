@@ -3,7 +3,8 @@
 //! sample is counted once, with the reason `Validate` gave, and no service keeps its own tally.
 
 use aerograsp_bus::{Subscriber, Topic};
-use aerograsp_samples::{Reject, RejectCounters, Validate};
+use aerograsp_protocol::{ActiveGenerations, MAX_SLOTS};
+use aerograsp_samples::{from_the_future, Reject, RejectCounters, SampleHeader, Validate};
 use anyhow::Result;
 
 use crate::service::{Hop, ServiceContext};
@@ -68,12 +69,76 @@ impl InputRule {
     }
 }
 
+/// The newest accepted sequence number of each producer slot's generation in control, so that a
+/// sample not newer than it (a replay) is refused. One entry per slot, fixed size: a flip to
+/// another generation starts that generation's own count.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SequenceGuard {
+    last: [(u32, u64); MAX_SLOTS],
+}
+
+impl SequenceGuard {
+    /// Refuse `h` if its sequence is not above the last accepted one of its producer's
+    /// generation; otherwise it becomes the last. `h.producer` must be below `MAX_SLOTS`.
+    fn admit(&mut self, h: &SampleHeader) -> Result<(), Reject> {
+        let entry = &mut self.last[h.producer as usize];
+        if entry.0 == h.generation && h.sequence <= entry.1 {
+            return Err(Reject::SequenceRegress);
+        }
+        *entry = (h.generation, h.sequence);
+        Ok(())
+    }
+}
+
+/// What becomes of one received sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Receipt {
+    /// From the generation in control: usable (content and age are judged when it is read).
+    Use,
+    /// From a generation not in control of its slot (a standby, a swap's trial): skipped, not
+    /// a refusal.
+    NotInControl,
+    /// Refused, counted by this reason.
+    Refused(Reject),
+}
+
+/// Judge one received sample by its header against the supervisor's table, the consumer's
+/// clock `now_ns` (when it was received) and the producer's sequence so far. Without a table
+/// (a process started by hand) every producer is in control.
+pub fn receive(
+    roster: Option<&ActiveGenerations>,
+    guard: &mut SequenceGuard,
+    h: &SampleHeader,
+    now_ns: u64,
+) -> Receipt {
+    if let Some(r) = roster {
+        // No slot outside the table and no generation 0 is ever assigned to anyone.
+        if h.producer as usize >= MAX_SLOTS || h.generation == 0 {
+            return Receipt::Refused(Reject::ForeignPublisher);
+        }
+        // The flip is a cycle boundary on the producer's clock.
+        if !r.accepts(h, h.t_publish_ns) {
+            return Receipt::NotInControl;
+        }
+    }
+    if from_the_future(h.t_sample_ns, now_ns) {
+        return Receipt::Refused(Reject::FutureTimestamp);
+    }
+    if (h.producer as usize) < MAX_SLOTS {
+        if let Err(r) = guard.admit(h) {
+            return Receipt::Refused(r);
+        }
+    }
+    Receipt::Use
+}
+
 /// One input topic of a service, read through [`ServiceContext::fresh`] (or `latest` / `drain`
 /// and [`ServiceContext::check`] where the service needs the sample before judging it).
 pub struct Input<T: Topic> {
     sub: Subscriber<T>,
     hop: Hop,
     rule: InputRule,
+    guard: SequenceGuard,
 }
 
 impl<T: Topic + Validate> Input<T> {
@@ -89,6 +154,7 @@ impl<T: Topic + Validate> Input<T> {
                 max_age_ns,
                 counting: Counting::Refused,
             },
+            guard: SequenceGuard::default(),
         })
     }
 
@@ -129,12 +195,12 @@ impl ServiceContext {
     /// The newest sample of `input`, not validated (for a service that must read several inputs
     /// before it judges any of them).
     pub fn latest<T: Topic>(&mut self, input: &mut Input<T>) -> Result<Option<T>> {
-        self.latest_on(&mut input.sub, input.hop)
+        self.latest_on(&mut input.sub, input.hop, &mut input.guard)
     }
 
     /// Hand every new sample of `input` to `f` in arrival order (not validated).
     pub fn drain<T: Topic>(&mut self, input: &mut Input<T>, f: impl FnMut(&T)) -> Result<usize> {
-        self.drain_on(&mut input.sub, input.hop, f)
+        self.drain_on(&mut input.sub, input.hop, &mut input.guard, f)
     }
 
     /// Every refusal counted at this process's inputs, by reason.
@@ -165,6 +231,124 @@ mod tests {
             max_age_ns: MAX_AGE,
             counting,
         }
+    }
+
+    fn header(producer: u32, generation: u32, sequence: u64, t_ns: u64) -> SampleHeader {
+        SampleHeader {
+            sequence,
+            generation,
+            producer,
+            t_sample_ns: t_ns,
+            t_publish_ns: t_ns,
+        }
+    }
+
+    /// Slot 2 in control with generation 3; slot 5 has a standby (generation 4 active, 6 not).
+    fn table() -> ActiveGenerations {
+        let mut t = ActiveGenerations::default();
+        t.active[2] = 3;
+        t.previous[2] = 3;
+        t.active[5] = 4;
+        t.previous[5] = 4;
+        t
+    }
+
+    #[test]
+    fn increasing_sequences_are_used_and_a_replay_is_refused() {
+        let t = table();
+        let mut g = SequenceGuard::default();
+        for seq in [1, 2, 5] {
+            assert_eq!(
+                receive(Some(&t), &mut g, &header(2, 3, seq, 10), 10),
+                Receipt::Use
+            );
+        }
+        for seq in [5, 4, 1] {
+            assert_eq!(
+                receive(Some(&t), &mut g, &header(2, 3, seq, 10), 10),
+                Receipt::Refused(Reject::SequenceRegress)
+            );
+        }
+        // The producer's next sample is still used: the replay did not move the count.
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(2, 3, 6, 10), 10),
+            Receipt::Use
+        );
+        // Another slot counts on its own.
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(5, 4, 1, 10), 10),
+            Receipt::Use
+        );
+    }
+
+    #[test]
+    fn a_new_generation_starts_its_own_count() {
+        let mut t = table();
+        let mut g = SequenceGuard::default();
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(2, 3, 900, 10), 10),
+            Receipt::Use
+        );
+        t.active[2] = 4;
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(2, 4, 1, 10), 10),
+            Receipt::Use
+        );
+        assert_eq!(
+            receive(None, &mut g, &header(2, 4, 2, 10), 10),
+            Receipt::Use
+        );
+        assert_eq!(
+            receive(None, &mut g, &header(2, 4, 2, 10), 10),
+            Receipt::Refused(Reject::SequenceRegress)
+        );
+    }
+
+    #[test]
+    fn a_sample_from_the_future_is_refused_and_does_not_move_the_count() {
+        let t = table();
+        let mut g = SequenceGuard::default();
+        let ten_s = 10_000_000_000;
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(2, 3, 1_000, 1_000 + ten_s), 1_000),
+            Receipt::Refused(Reject::FutureTimestamp)
+        );
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(2, 3, 1, 1_000), 1_000),
+            Receipt::Use
+        );
+        // Within the tolerance (a producer a little ahead of the clock read) it is used.
+        let t_ok = 1_000 + aerograsp_samples::FUTURE_TOLERANCE_NS;
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(2, 3, 2, t_ok), 1_000),
+            Receipt::Use
+        );
+    }
+
+    #[test]
+    fn producers_outside_the_table_are_foreign_and_standbys_are_only_skipped() {
+        let t = table();
+        let mut g = SequenceGuard::default();
+        let foreign = Receipt::Refused(Reject::ForeignPublisher);
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(16, 1, 1, 10), 10),
+            foreign
+        );
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(u32::MAX, 1, 1, 10), 10),
+            foreign
+        );
+        // An empty slot's generation is 0: claiming it is claiming nobody.
+        assert_eq!(receive(Some(&t), &mut g, &header(9, 0, 1, 10), 10), foreign);
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(5, 6, 1, 10), 10),
+            Receipt::NotInControl
+        );
+        // Without a table (started by hand) nothing is foreign.
+        assert_eq!(
+            receive(None, &mut g, &header(16, 1, 1, 10), 10),
+            Receipt::Use
+        );
     }
 
     #[test]

@@ -26,6 +26,7 @@ use aerograsp_samples::*;
 use anyhow::{bail, Context, Result};
 
 use crate::clock::{monotonic_ns, Cycle, PeriodicTimer};
+use crate::input::{receive, Receipt, SequenceGuard};
 use crate::liveness::{SupervisorChange, SupervisorLiveness};
 use crate::stats::{CycleStats, FinalStats};
 
@@ -381,6 +382,7 @@ impl ServiceContext {
             max_exec_ns: s.max_exec_ns,
             max_wake_latency_ns: s.max_wake_latency_ns,
             clock_ns,
+            rejects: self.rejects,
             ..Default::default()
         };
         self.heartbeat.publish(hb, clock_ns, clock_ns)?;
@@ -828,6 +830,7 @@ impl ServiceContext {
             slips: s.slips,
             long_cycles: s.long_cycles,
             rejected_samples: self.rejected_samples(),
+            rejects: self.rejects.to_map(),
             max_exec_us: s.max_exec_ns as f64 * 1e-3,
             mean_exec_us: if s.cycles > 0 {
                 s.sum_exec_ns as f64 * 1e-3 / s.cycles as f64
@@ -861,21 +864,45 @@ impl ServiceContext {
         &mut self,
         sub: &mut Subscriber<T>,
         hop: Hop,
+        guard: &mut SequenceGuard,
     ) -> Result<Option<T>> {
-        self.drain_on(sub, hop, |_| {})?;
+        self.drain_on(sub, hop, guard, |_| {})?;
         Ok(sub.last_seen().copied())
     }
 
     /// Like `latest_on` but hands every new sample to `f` in arrival order. Samples from a
-    /// generation not in control of their producer's slot are skipped (and counted).
+    /// generation not in control of their producer's slot are skipped (and counted); samples
+    /// `receive` refuses (foreign, from the future, a replay) are counted as rejects whatever
+    /// the input's counting rule, since they tell of a misbehaving producer, not a missing one.
     pub(crate) fn drain_on<T: aerograsp_bus::Topic>(
         &mut self,
         sub: &mut Subscriber<T>,
         hop: Hop,
+        guard: &mut SequenceGuard,
         mut f: impl FnMut(&T),
     ) -> Result<usize> {
+        let realtime = self.args.mode == Mode::Realtime;
+        let mut now = self.now_ns();
         let roster = &self.roster;
-        let accept = |s: &T| accepted(roster.as_ref(), s.header());
+        let rejects = &mut self.rejects;
+        let mut refused = 0usize;
+        let accept = |s: &T| {
+            let h = s.header();
+            // The clock read before the drain can be older than an honest sample that arrived
+            // during it: read it again before calling a sample early.
+            if realtime && from_the_future(h.t_sample_ns, now) {
+                now = monotonic_ns();
+            }
+            match receive(roster.as_ref(), guard, h, now) {
+                Receipt::Use => true,
+                Receipt::NotInControl => false,
+                Receipt::Refused(r) => {
+                    rejects.count(r);
+                    refused += 1;
+                    false
+                }
+            }
+        };
         let (n, skipped) = match (self.profile.as_mut(), hop.profiled) {
             (Some(p), Some(h)) => {
                 let now = monotonic_ns();
@@ -892,7 +919,7 @@ impl ServiceContext {
             }
             _ => sub.drain_accepted(accept, f)?,
         };
-        self.foreign_samples += skipped as u64;
+        self.foreign_samples += (skipped - refused) as u64;
         if hop.trigger && n > 0 {
             self.trigger_publish_ns = sub.last_seen().map(|s| s.header().t_publish_ns);
         }
@@ -908,16 +935,6 @@ impl ServiceContext {
 
     pub fn stats_path(&self) -> PathBuf {
         stats_path(&self.args.run_dir, &self.process.name, self.args.generation)
-    }
-}
-
-/// Whether a sample is from the generation in control of its producer's slot when it was
-/// published (the flip is a cycle boundary on the producer's clock). Without a table (a
-/// process started by hand) and for producers outside the table, every sample is.
-fn accepted(roster: Option<&ActiveGenerations>, h: &SampleHeader) -> bool {
-    match roster {
-        Some(r) if (h.producer as usize) < MAX_SLOTS => r.accepts(h, h.t_publish_ns),
-        _ => true,
     }
 }
 

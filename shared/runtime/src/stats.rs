@@ -72,6 +72,9 @@ pub struct FinalStats {
     pub slips: u64,
     pub long_cycles: u64,
     pub rejected_samples: u64,
+    /// The input refusals among `rejected_samples`, by reason (`RejectCounters::by_reason`).
+    #[serde(default)]
+    pub rejects: std::collections::BTreeMap<String, u64>,
     pub max_exec_us: f64,
     pub mean_exec_us: f64,
     pub max_wake_latency_us: f64,

@@ -7,7 +7,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 mod validate;
-pub use validate::{Reject, RejectCounters, Validate};
+pub use validate::{from_the_future, Reject, RejectCounters, Validate, FUTURE_TOLERANCE_NS};
 
 /// Header every sample starts with (PX4's `timestamp` / `timestamp_sample`).
 #[repr(C)]

@@ -9,15 +9,32 @@ pub enum Reject {
     OutOfRange,
     Stale,
     NeverWritten,
+    /// From a publisher the supervisor did not assign to the topic and generation (or one
+    /// claiming a producer or generation outside the table).
+    ForeignPublisher,
+    /// `t_sample` more than [`FUTURE_TOLERANCE_NS`] ahead of the consumer's clock.
+    FutureTimestamp,
+    /// A sequence number not above the producer's last accepted one (a replay).
+    SequenceRegress,
 }
 
-/// Counts of refused samples by reason.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// How far ahead of the consumer's clock a sample's `t_sample` may be. Honest producers stamp
+/// with the same clock no later than they publish (CLOCK_MONOTONIC, or the lockstep tick), so
+/// this is only headroom; a sample beyond it would never look stale.
+pub const FUTURE_TOLERANCE_NS: u64 = 1_000_000;
+
+/// Counts of refused samples by reason. Fixed layout: heartbeats carry it to the supervisor.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("aerograsp::RejectCounters")]
 pub struct RejectCounters {
     pub not_finite: u64,
     pub out_of_range: u64,
     pub stale: u64,
     pub never_written: u64,
+    pub foreign_publisher: u64,
+    pub future_timestamp: u64,
+    pub sequence_regress: u64,
 }
 
 impl RejectCounters {
@@ -27,11 +44,47 @@ impl RejectCounters {
             Reject::OutOfRange => self.out_of_range += 1,
             Reject::Stale => self.stale += 1,
             Reject::NeverWritten => self.never_written += 1,
+            Reject::ForeignPublisher => self.foreign_publisher += 1,
+            Reject::FutureTimestamp => self.future_timestamp += 1,
+            Reject::SequenceRegress => self.sequence_regress += 1,
         }
     }
     pub fn total(&self) -> u64 {
-        self.not_finite + self.out_of_range + self.stale + self.never_written
+        self.not_finite
+            + self.out_of_range
+            + self.stale
+            + self.never_written
+            + self.foreign_publisher
+            + self.future_timestamp
+            + self.sequence_regress
     }
+
+    /// `by_reason` as a map (for the summary and `status`; allocates, never on a cycle).
+    pub fn to_map(&self) -> std::collections::BTreeMap<String, u64> {
+        self.by_reason()
+            .iter()
+            .map(|(k, n)| (k.to_string(), *n))
+            .collect()
+    }
+
+    /// Every reason with its count, by the names the summary and `status --json` use.
+    pub fn by_reason(&self) -> [(&'static str, u64); 7] {
+        [
+            ("not_finite", self.not_finite),
+            ("out_of_range", self.out_of_range),
+            ("stale", self.stale),
+            ("never_written", self.never_written),
+            ("foreign_publisher", self.foreign_publisher),
+            ("future_timestamp", self.future_timestamp),
+            ("sequence_regress", self.sequence_regress),
+        ]
+    }
+}
+
+/// Whether a sample stamped `t_sample_ns` is more than [`FUTURE_TOLERANCE_NS`] ahead of the
+/// consumer's clock `now_ns` (judged when it is received, against the clock read then).
+pub fn from_the_future(t_sample_ns: u64, now_ns: u64) -> bool {
+    t_sample_ns > now_ns.saturating_add(FUTURE_TOLERANCE_NS)
 }
 
 /// Content checks of one sample; freshness is checked against the consumer's clock.
@@ -248,6 +301,19 @@ mod tests {
     }
 
     #[test]
+    fn a_sample_from_the_future_is_rejected_beyond_the_tolerance_only() {
+        let now = 10_000_000;
+        assert!(!from_the_future(now, now));
+        assert!(!from_the_future(now + FUTURE_TOLERANCE_NS, now));
+        assert!(from_the_future(now + FUTURE_TOLERANCE_NS + 1, now));
+        // Ten seconds ahead validates (it is never stale), so only this check keeps it out.
+        let s: ImuSample = written(10_000_000_000);
+        assert_eq!(s.validate(0, 1_000), Ok(()));
+        assert!(from_the_future(s.header().t_sample_ns, 0));
+        assert!(!from_the_future(u64::MAX, u64::MAX));
+    }
+
+    #[test]
     fn counters_add_up() {
         let mut c = RejectCounters::default();
         c.count(Reject::Stale);
@@ -255,5 +321,10 @@ mod tests {
         c.count(Reject::NotFinite);
         assert_eq!(c.total(), 3);
         assert_eq!(c.not_finite, 2);
+        c.count(Reject::ForeignPublisher);
+        c.count(Reject::FutureTimestamp);
+        c.count(Reject::SequenceRegress);
+        assert_eq!(c.total(), 6);
+        assert_eq!(c.by_reason().iter().map(|(_, n)| n).sum::<u64>(), c.total());
     }
 }

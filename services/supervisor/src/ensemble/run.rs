@@ -90,7 +90,13 @@ pub(crate) struct Ports {
     control: ControlPort,
     /// What happens, as it happens (journal.rs).
     pub(crate) journal: Journal,
+    /// When the table was last published (wall clock); None before the first time.
+    table_published_ns: Option<u64>,
 }
+
+/// The table is published again this often even when unchanged, so that a forged one is
+/// overwritten within this time. The same table (same revision) changes nothing a consumer does.
+const TABLE_REPUBLISH_NS: u64 = 100_000_000;
 
 impl Ports {
     pub(crate) fn open(prefix: &str, journal: Journal) -> Result<Self> {
@@ -105,6 +111,7 @@ impl Ports {
             control: ControlPort::new(&bus)?,
             journal,
             _node: bus,
+            table_published_ns: None,
         })
     }
 
@@ -131,11 +138,21 @@ impl Ports {
         Ok(())
     }
 
+    /// Publish the table if it changed, or unchanged once `TABLE_REPUBLISH_NS` has passed.
     pub(crate) fn publish_table(&mut self, sup: &mut Supervisor<Processes>) -> Result<()> {
-        if let Some(t) = sup.table.take_dirty() {
-            let now = monotonic_ns();
-            self.table.publish(t, now, now)?;
-        }
+        let now = monotonic_ns();
+        let table = match sup.table.take_dirty() {
+            Some(t) => t,
+            None if self
+                .table_published_ns
+                .is_some_and(|t| now >= t + TABLE_REPUBLISH_NS) =>
+            {
+                *sup.table.get()
+            }
+            None => return Ok(()),
+        };
+        self.table.publish(table, now, now)?;
+        self.table_published_ns = Some(now);
         Ok(())
     }
 

@@ -36,6 +36,26 @@ fn final_stats(run_dir: &Path, p: &ProcessRecord) -> Option<FinalStats> {
         .and_then(|t| serde_json::from_str(&t).ok())
 }
 
+/// A process's input refusals by reason (`foreign_publisher`, `future_timestamp`,
+/// `sequence_regress`, `stale`, ...): from its exit counters, else its last heartbeat.
+fn rejects_by_reason(fin: Option<&FinalStats>, last: Option<&Heartbeat>) -> Value {
+    let mut out = Map::new();
+    match (fin, last) {
+        (Some(f), _) => {
+            for (k, n) in &f.rejects {
+                out.insert(k.clone(), json!(n));
+            }
+        }
+        (None, Some(h)) => {
+            for (k, n) in h.rejects.by_reason() {
+                out.insert(k.into(), json!(n));
+            }
+        }
+        (None, None) => {}
+    }
+    Value::Object(out)
+}
+
 /// Build `{"mode","seed","sim_seconds","wall_seconds","processes",...,"hover","estimation_error",
 /// "swaps","failovers"}`. `processes` has one entry per `[[process]]`: the counters of the
 /// generation in control at the end (or the last one), with every generation under
@@ -108,6 +128,12 @@ pub fn build(
                 "cycles": 0, "deadline_misses": 0, "overruns": 0, "restarts": 0,
             }),
         };
+        if let Some(obj) = entry.as_object_mut() {
+            obj.insert(
+                "rejects".into(),
+                rejects_by_reason(fin.as_ref(), p.last.as_ref()),
+            );
+        }
         if let (Some(obj), Some(c)) = (entry.as_object_mut(), cfg) {
             obj.insert("rate_hz".into(), json!(c.timing.rate_hz));
             obj.insert(
@@ -202,6 +228,15 @@ pub fn print_table(s: &Value) {
                     .unwrap_or(&Value::Null)
                     .to_string()
             );
+            // Refusals that tell of a misbehaving producer, named (none in a nominal run).
+            if let Some(r) = p["rejects"].as_object() {
+                for key in ["foreign_publisher", "future_timestamp", "sequence_regress"] {
+                    match r.get(key).and_then(Value::as_u64) {
+                        Some(n) if n > 0 => eprintln!("  {:<18} {n} {key}", ""),
+                        _ => {}
+                    }
+                }
+            }
         }
     }
     for (key, label) in [("swaps", "swap"), ("failovers", "fail-over")] {

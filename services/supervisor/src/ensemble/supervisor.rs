@@ -388,6 +388,7 @@ impl<C: Children> Supervisor<C> {
                     overruns: h.overruns,
                     slips: h.slips,
                     rejected_samples: h.rejected_samples,
+                    rejects: h.rejects.to_map(),
                     max_wake_latency_us: h.max_wake_latency_ns as f64 * 1e-3,
                     max_exec_us: h.max_exec_ns as f64 * 1e-3,
                     restarts: self.slots[m.slot].backoff.restarts(),
