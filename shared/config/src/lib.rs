@@ -23,6 +23,7 @@ mod process;
 mod roles;
 mod scenario;
 mod sensors;
+mod supervisor;
 mod wind;
 
 pub use aerograsp_disturbance::{
@@ -42,10 +43,12 @@ pub use process::{
     TRIGGER_TOPICS,
 };
 pub use roles::{
-    Fault, ScheduledSwap, SwapConfig, SwappableRole, VariantConfig, MAX_PROCESSES, SWAPPABLE_ROLES,
+    Criticality, Fault, ScheduledSwap, SwapConfig, SwappableRole, VariantConfig, CRITICALITY,
+    MAX_PROCESSES, SWAPPABLE_ROLES,
 };
 pub use scenario::{ScenarioConfig, TargetConfig};
 pub use sensors::SensorConfig;
+pub use supervisor::SupervisorConfig;
 pub use wind::{WindConfig, WindModel, WindObserverConfig};
 
 use check::{require, NAME_HINT};
@@ -122,6 +125,9 @@ pub struct Ensemble {
     pub swap: SwapConfig,
     #[serde(default)]
     pub failsafe: FailsafeConfig,
+    /// The supervisor's own scheduling and its watchdogs' thresholds.
+    #[serde(default)]
+    pub supervisor: SupervisorConfig,
     /// Resolved path of the gains file.
     #[serde(skip)]
     pub gains_path: PathBuf,
@@ -201,6 +207,7 @@ impl Ensemble {
         self.validate_services()?;
         self.validate_roles()?;
         failsafe::validate(&self.failsafe)?;
+        self.validate_supervisor()?;
         self.validate_physics_ticks()?;
         self.sensors.validate(self.physics_dt_ns())?;
         self.scenario.validate()?;

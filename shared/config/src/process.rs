@@ -262,8 +262,9 @@ pub struct ProcessEntry {
     lock_memory: Option<bool>,
     #[serde(default)]
     on_miss: OnMiss,
+    /// Default by criticality: critical kinds are never restarted, the others on failure.
     #[serde(default)]
-    restart: RestartPolicy,
+    restart: Option<RestartPolicy>,
     #[serde(default = "default_miss_limit")]
     miss_limit: u64,
     #[serde(default = "default_max_restarts")]
@@ -324,7 +325,10 @@ impl From<ProcessEntry> for ProcessConfig {
             },
             supervision: Supervision {
                 on_miss: e.on_miss,
-                restart: e.restart,
+                restart: e.restart.unwrap_or(match e.service.criticality() {
+                    crate::Criticality::Critical => RestartPolicy::Never,
+                    _ => RestartPolicy::OnFailure,
+                }),
                 miss_limit: e.miss_limit,
                 max_restarts: e.max_restarts,
                 restart_delay_s: e.restart_delay_s,

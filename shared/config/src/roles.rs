@@ -43,6 +43,55 @@ pub const SWAPPABLE_ROLES: &[SwappableRole] = &[
     },
 ];
 
+/// What losing a process of a kind does to the flight, and so what the supervisor does when
+/// it dies and cannot come back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Criticality {
+    /// The run cannot go on without it: its death ends the run, named (plant-sim: the
+    /// vehicle itself).
+    Critical,
+    /// No control without it: a hot standby takes over or it restarts while the plant's
+    /// actuator fail-safe holds; if it cannot come back, the fail-safe lands the vehicle and
+    /// the run goes on (the role is down).
+    Essential,
+    /// The vehicle flies on without it, degraded: the controllers ramp AF out (wind-observer),
+    /// the arm holds its joints (arm-ctl); it is restarted, and if it cannot come back the run
+    /// goes on degraded.
+    Degradable,
+}
+
+impl Criticality {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Criticality::Critical => "critical",
+            Criticality::Essential => "essential",
+            Criticality::Degradable => "degradable",
+        }
+    }
+}
+
+/// Every process kind's criticality, one row each (beside the role table: a new kind is a new
+/// row here; a unit test checks that every kind has exactly one).
+pub const CRITICALITY: &[(ServiceKind, Criticality)] = &[
+    (ServiceKind::PlantSim, Criticality::Critical),
+    (ServiceKind::StateEstimator, Criticality::Essential),
+    (ServiceKind::PositionCtl, Criticality::Essential),
+    (ServiceKind::AttitudeCtl, Criticality::Essential),
+    (ServiceKind::WindObserver, Criticality::Degradable),
+    (ServiceKind::ArmCtl, Criticality::Degradable),
+];
+
+impl ServiceKind {
+    /// Its row of [`CRITICALITY`]; a kind missing there is treated as critical (the safe side:
+    /// the run ends rather than flying on without something nobody classified).
+    pub fn criticality(self) -> Criticality {
+        CRITICALITY
+            .iter()
+            .find(|(k, _)| *k == self)
+            .map_or(Criticality::Critical, |(_, c)| *c)
+    }
+}
+
 impl SwappableRole {
     /// The row of `service`: `None` if it cannot fill a swappable role.
     pub fn of_service(service: ServiceKind) -> Option<&'static SwappableRole> {
@@ -317,6 +366,34 @@ impl Ensemble {
 mod tests {
     use super::*;
     use crate::TRIGGER_TOPICS;
+
+    #[test]
+    fn every_kind_has_one_criticality_and_only_the_plant_is_critical() {
+        for kind in [
+            ServiceKind::PlantSim,
+            ServiceKind::StateEstimator,
+            ServiceKind::AttitudeCtl,
+            ServiceKind::PositionCtl,
+            ServiceKind::WindObserver,
+            ServiceKind::ArmCtl,
+        ] {
+            assert_eq!(
+                CRITICALITY.iter().filter(|(k, _)| *k == kind).count(),
+                1,
+                "{kind:?}"
+            );
+            assert_eq!(
+                kind.criticality() == Criticality::Critical,
+                kind == ServiceKind::PlantSim,
+                "{kind:?}"
+            );
+        }
+        assert_eq!(
+            ServiceKind::WindObserver.criticality(),
+            Criticality::Degradable
+        );
+        assert_eq!(ServiceKind::ArmCtl.criticality(), Criticality::Degradable);
+    }
 
     #[test]
     fn the_role_table_has_one_row_per_role_and_service() {

@@ -89,6 +89,22 @@ pub struct FailoverRecord {
     pub effect: FlightEffect,
 }
 
+/// A process lost, or not brought back, with the run going on without it (`"degradations"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DegradationRecord {
+    pub process: String,
+    /// Its kind's criticality (`essential`, `degradable`).
+    pub criticality: String,
+    /// What happened (`exited (killed by signal 9)`, `restart failed: ...`).
+    pub reason: String,
+    /// What the ensemble does without it.
+    pub effect: String,
+    /// Mission time, s.
+    pub at_s: f64,
+    /// Whether a restart is under way (false: it stays down).
+    pub restarting: bool,
+}
+
 /// One change of the generation in control of a process slot, as the plant saw it
 /// (plant-sim's `evaluation.json` `"transitions"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

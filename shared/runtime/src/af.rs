@@ -15,6 +15,51 @@ pub struct Feedback {
     /// as well as a refused one.
     estimate: Input<DisturbanceEstimate>,
     term: fn(&DisturbanceEstimate) -> [f64; 3],
+    /// Ramps the term out when the observer is lost, back in when it returns.
+    availability: Availability,
+}
+
+/// How much of the observer's term a loop applies: all of it while fresh estimates arrive; when
+/// they stop (wind-observer lost) the last term ramps out over `control.af_ramp_s`, and back in
+/// when they return — bumpless both ways, where dropping the term at once would step ν.
+#[derive(Debug, Clone)]
+pub struct Availability {
+    level: f64,
+    step: f64,
+    last: Option<Vector3<f64>>,
+}
+
+impl Availability {
+    /// For a loop of period `dt_s`.
+    pub fn new(af_ramp_s: f64, dt_s: f64) -> Self {
+        Self {
+            level: 1.0,
+            step: if af_ramp_s > 0.0 {
+                dt_s / af_ramp_s
+            } else {
+                1.0
+            },
+            last: None,
+        }
+    }
+
+    /// This cycle's term from the fresh one (`None`: missing or refused); `None` until a first
+    /// estimate arrived.
+    pub fn term(&mut self, fresh: Option<Vector3<f64>>) -> Option<Vector3<f64>> {
+        match fresh {
+            Some(t) => {
+                self.level = (self.level + self.step).min(1.0);
+                self.last = Some(t);
+            }
+            None => self.level = (self.level - self.step).max(0.0),
+        }
+        Some(self.level * self.last?)
+    }
+
+    /// 1 while fresh, down to 0 when lost.
+    pub fn level(&self) -> f64 {
+        self.level
+    }
 }
 
 impl Feedback {
@@ -30,15 +75,17 @@ impl Feedback {
 
     fn new(ctx: &mut ServiceContext, term: fn(&DisturbanceEstimate) -> [f64; 3]) -> Result<Self> {
         let max_age_ns = ctx.max_input_age_ns();
+        let dt_s = 1.0 / ctx.process.timing.rate_hz;
         Ok(Self {
             estimate: Input::new(ctx, max_age_ns)?.counting(Counting::RefusedOrMissing),
             term,
+            availability: Availability::new(ctx.ensemble.control.af_ramp_s, dt_s),
         })
     }
 
     /// Add `weight` × this loop's term of the fresh estimate to `raw` when `weight` > 0. The
     /// estimate is read (and a missing or refused one counted) only then; without a usable one
-    /// `raw` is left as it is.
+    /// the last term ramps out ([`Availability`]).
     pub fn add_weighted(
         &mut self,
         ctx: &mut ServiceContext,
@@ -47,10 +94,41 @@ impl Feedback {
         raw: &mut Vector3<f64>,
     ) -> Result<()> {
         if weight > 0.0 {
-            if let Some(d) = ctx.fresh(&mut self.estimate, now_ns)? {
-                *raw += weight * Vector3::from((self.term)(&d));
+            let fresh = ctx
+                .fresh(&mut self.estimate, now_ns)?
+                .map(|d| Vector3::from((self.term)(&d)));
+            if let Some(term) = self.availability.term(fresh) {
+                *raw += weight * term;
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_lost_observer_ramps_its_term_out_over_the_ramp_and_back_in() {
+        // 100 Hz loop, 1 s ramp: 1 % per cycle.
+        let mut a = Availability::new(1.0, 0.01);
+        assert_eq!(a.term(None), None, "nothing before a first estimate");
+        let t = Vector3::new(0.2, -0.4, 1.0);
+        assert_eq!(a.term(Some(t)), Some(t), "applied whole while fresh");
+        let mut prev = t;
+        for _ in 0..50 {
+            let now = a.term(None).unwrap();
+            assert!((now - prev).norm() <= 0.01 * t.norm() + 1e-12, "no step");
+            prev = now;
+        }
+        assert!((a.level() - 0.5).abs() < 1e-9);
+        for _ in 0..60 {
+            a.term(None);
+        }
+        assert_eq!(a.term(None), Some(Vector3::zeros()));
+        // Back: ramps in from 0, one step a cycle.
+        let back = a.term(Some(t)).unwrap();
+        assert!((back - 0.01 * t).norm() < 1e-12);
     }
 }

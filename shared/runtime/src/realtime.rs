@@ -5,6 +5,34 @@ use aerograsp_config::Sched;
 
 /// Apply the settings; returns one warning line per setting the OS refused.
 pub fn apply(sched: Sched, priority: i32, cpus: &[usize], lock_memory: bool) -> Vec<String> {
+    apply_with(sched, priority, cpus, lock_memory, 0)
+}
+
+/// The supervisor's settings: as [`apply`], but SCHED_FIFO with SCHED_RESET_ON_FORK, so that the
+/// children it spawns start as SCHED_OTHER (with its affinity) and take their own settings
+/// rather than inheriting its priority.
+pub fn apply_supervisor(
+    sched: Sched,
+    priority: i32,
+    cpus: &[usize],
+    lock_memory: bool,
+) -> Vec<String> {
+    apply_with(
+        sched,
+        priority,
+        cpus,
+        lock_memory,
+        libc::SCHED_RESET_ON_FORK,
+    )
+}
+
+fn apply_with(
+    sched: Sched,
+    priority: i32,
+    cpus: &[usize],
+    lock_memory: bool,
+    policy_flags: libc::c_int,
+) -> Vec<String> {
     let mut warnings = Vec::new();
     if !cpus.is_empty() {
         // SAFETY: cpu_set_t is plain data; CPU_SET writes within it for indices < CPU_SETSIZE.
@@ -37,7 +65,7 @@ pub fn apply(sched: Sched, priority: i32, cpus: &[usize], lock_memory: bool) -> 
             sched_priority: priority,
         };
         // SAFETY: a valid sched_param for the calling process.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO | policy_flags, &param) } != 0 {
             warnings.push(format!(
                 "SCHED_FIFO priority {priority} refused: {} (running SCHED_OTHER; needs root or CAP_SYS_NICE / rtprio limit)",
                 std::io::Error::last_os_error()

@@ -33,6 +33,17 @@ use crate::stats::{CycleStats, FinalStats};
 const HEARTBEAT_NS: u64 = 100_000_000;
 /// An orphaned process (supervisor lost) stops itself this long after the run's duration.
 const ORPHAN_MARGIN_S: f64 = 5.0;
+
+/// Periods in which a triggered loop ran no cycle, `gap_ns` having passed since its previous
+/// start: none up to two periods (a late trigger), then every whole period but the current one.
+pub fn stalled_periods(gap_ns: u64, period_ns: u64) -> u64 {
+    let periods = gap_ns / period_ns.max(1);
+    if gap_ns > 2 * period_ns {
+        periods - 1
+    } else {
+        0
+    }
+}
 /// How long a blocking wait lasts before the stop flag is checked again.
 const POLL: Duration = Duration::from_millis(50);
 /// Lockstep master: how often it re-reads the member table while waiting for a follower.
@@ -571,6 +582,10 @@ impl ServiceContext {
             };
             if !woken {
                 self.stats.slips += 1;
+            } else {
+                // Woken after a stall (the process was stopped or starved of CPU): the periods
+                // in which no cycle ran are misses, though the trigger sample itself is fresh.
+                self.stats.deadline_misses += stalled_periods(t0 - last_start, period);
             }
             self.record_cycle(scheduled, t0, t1, period, budget);
             self.maybe_heartbeat(t1)?;
@@ -937,4 +952,18 @@ pub fn profile_path(run_dir: &std::path::Path, name: &str, generation: u32) -> P
 /// Where a process's final counters go.
 pub fn stats_path(run_dir: &std::path::Path, name: &str, generation: u32) -> PathBuf {
     run_dir.join(format!("{name}.g{generation}.stats.json"))
+}
+
+#[cfg(test)]
+mod stall_tests {
+    use super::stalled_periods;
+
+    #[test]
+    fn a_stall_counts_the_periods_without_a_cycle_and_jitter_counts_none() {
+        let p = 2_000_000;
+        assert_eq!(stalled_periods(p, p), 0);
+        assert_eq!(stalled_periods(2 * p, p), 0);
+        // A 300 ms SIGSTOP of a 500 Hz loop: 149 periods had no cycle.
+        assert_eq!(stalled_periods(300_000_000, p), 149);
+    }
 }

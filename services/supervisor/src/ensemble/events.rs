@@ -50,6 +50,14 @@ pub enum Event {
     DeadlineKill {
         why: String,
     },
+    /// A watchdog found a process hung, silent or publishing invalid outputs: it is killed
+    /// (after the fail-over when a healthy standby took over).
+    WatchdogKill {
+        why: String,
+    },
+    /// A process that is not critical is lost (or could not be restarted): the run goes on
+    /// without it, degraded.
+    Degraded(Box<aerograsp_protocol::DegradationRecord>),
     /// A planned fault (`--kill-at`) was carried out.
     InjectedKill {
         name: String,
@@ -123,6 +131,12 @@ impl std::fmt::Display for Event {
                 "{what}; no standby and no restart: the role {role:?} is down, the plant's actuator fail-safe is in control"
             ),
             Event::DeadlineKill { why } => write!(f, "{why}: failing over"),
+            Event::WatchdogKill { why } => write!(f, "watchdog: {why}; killing it"),
+            Event::Degraded(d) => write!(
+                f,
+                "{} ({}) {}: {}; the run goes on degraded",
+                d.process, d.criticality, d.reason, d.effect
+            ),
             Event::InjectedKill { name, generation, pid, at_s } => write!(
                 f,
                 "--kill-at: SIGKILL to {name} (generation {generation}, pid {pid}) at t = {at_s:.3} s"

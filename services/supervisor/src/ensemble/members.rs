@@ -24,6 +24,8 @@ pub enum Part {
     Incoming,
     /// Swapped out (or an aborted incoming one): stopping, its exit is expected.
     Retiring,
+    /// Failed over from by a watchdog and killed: its exit is expected, its restart planned.
+    Killed,
     /// Gone.
     Exited,
 }
@@ -35,6 +37,7 @@ impl Part {
             Part::Standby => "standby",
             Part::Incoming => "incoming",
             Part::Retiring => "retiring",
+            Part::Killed => "killed",
             Part::Exited => "exited",
         }
     }
@@ -144,6 +147,8 @@ pub trait Children {
     ) -> Result<u32, SpawnError>;
     /// SIGKILL, as `kill -9` would.
     fn kill(&mut self, slot: usize, generation: u32);
+    /// The OS reports it stopped (SIGSTOP, a debugger): it cannot run until continued.
+    fn is_stopped(&self, slot: usize, generation: u32) -> bool;
 }
 
 struct Running {
@@ -378,4 +383,20 @@ impl Children for Processes {
             }
         }
     }
+
+    fn is_stopped(&self, slot: usize, generation: u32) -> bool {
+        self.running
+            .iter()
+            .find(|r| r.slot == slot && r.generation == generation)
+            .and_then(|r| std::fs::read_to_string(format!("/proc/{}/stat", r.child.id())).ok())
+            .is_some_and(|stat| process_stopped(&stat))
+    }
+}
+
+/// `/proc/PID/stat` says stopped (`T`) or traced-stopped (`t`). The state follows the
+/// command name's closing parenthesis (the name itself may hold spaces and parentheses).
+pub fn process_stopped(stat: &str) -> bool {
+    stat.rsplit_once(')')
+        .and_then(|(_, rest)| rest.split_whitespace().next())
+        .is_some_and(|state| state == "T" || state == "t")
 }

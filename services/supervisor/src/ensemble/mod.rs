@@ -7,7 +7,8 @@
 //! - [`table`]: the active-generation table and how generations are numbered;
 //! - [`supervisor`]: the state and the pass that moves it on, with [`swap`] (hot swap) and
 //!   [`recovery`] (fail-over, restart back-off, deadline policy, planned faults) as its rooms,
-//!   all taking explicit times and returning [`events::Event`]s instead of printing;
+//!   [`watchdog`] (the generation in control judged continuously: hung, silent, invalid
+//!   outputs) as its rooms, all taking explicit times and returning [`events::Event`]s instead of printing;
 //! - [`control_server`]: the control channel's server side;
 //! - [`probes`]: reference probes for `profile`;
 //! - [`summary`]: the run's summary JSON and table;
@@ -26,6 +27,7 @@ pub mod summary;
 pub mod supervisor;
 pub mod swap;
 pub mod table;
+pub mod watchdog;
 
 #[cfg(test)]
 pub(crate) mod testing;

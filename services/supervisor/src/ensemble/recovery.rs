@@ -3,8 +3,8 @@
 //! that linger, and planned faults (`up --kill-at`). Times are explicit: the ensemble clock
 //! (sim time in lockstep, so restarts there are deterministic) and the wall clock.
 
-use aerograsp_config::{Mode, OnMiss, ProcessConfig, RestartPolicy};
-use aerograsp_protocol::{FailoverRecord, FlightEffect};
+use aerograsp_config::{Criticality, Mode, OnMiss, ProcessConfig, RestartPolicy, ServiceKind};
+use aerograsp_protocol::{DegradationRecord, FailoverRecord, FlightEffect};
 
 use super::events::Event;
 use super::members::{Children, Exit, Part};
@@ -133,8 +133,23 @@ impl PlannedFault {
     }
 }
 
+/// What the ensemble does while a process of `kind` is lost.
+pub fn loss_effect(kind: ServiceKind) -> &'static str {
+    match kind {
+        ServiceKind::WindObserver => {
+            "the controllers ramp acceleration feedback out over control.af_ramp_s"
+        }
+        ServiceKind::ArmCtl => "the arm holds its joints (the plant stops a stale joint command)",
+        ServiceKind::StateEstimator | ServiceKind::PositionCtl | ServiceKind::AttitudeCtl => {
+            "no fresh control: the plant's actuator fail-safe holds, then descends"
+        }
+        ServiceKind::PlantSim => "the run ends",
+    }
+}
+
 impl<C: Children> Supervisor<C> {
-    /// The active generation of `slot` exited (`what` says how).
+    /// The active generation of `slot` exited (`what` says how). Only a critical process's
+    /// death ends the run; any other is failed over, restarted, or left down (degraded).
     pub(crate) fn active_exited(
         &mut self,
         slot: usize,
@@ -143,7 +158,8 @@ impl<C: Children> Supervisor<C> {
         what: String,
         wall_ns: u64,
     ) {
-        if slot == self.plant_slot {
+        let criticality = self.ens.processes[slot].service.criticality();
+        if slot == self.plant_slot || criticality == Criticality::Critical {
             self.event(Event::Fatal(what));
             return;
         }
@@ -152,40 +168,63 @@ impl<C: Children> Supervisor<C> {
             .iter()
             .position(|m| m.slot == slot && m.part == Part::Standby && m.alive() && m.in_table);
         if let Some(sb) = standby {
-            self.fail_over(slot, generation, sb, &what, wall_ns);
+            let t = self.clock_ns(wall_ns);
+            self.fail_over(slot, generation, sb, &what, t, wall_ns);
             self.plan_restart(slot, exit, wall_ns);
             return;
         }
         self.table.remove_member(slot, generation);
         let restarting = self.plan_restart(slot, exit, wall_ns);
-        let role = self.slots[slot].role.clone();
-        if role.is_none() && !restarting {
-            self.event(Event::Fatal(what));
-            return;
-        }
         self.degraded = true;
-        if restarting {
-            self.event(Event::RestartingWithoutStandby { what });
-        } else {
-            self.slots[slot].down = true;
-            self.event(Event::RoleDown {
-                what,
-                role: role.unwrap_or_else(|| "?".into()),
-            });
+        match self.slots[slot].role.clone() {
+            Some(_) if restarting => self.event(Event::RestartingWithoutStandby { what }),
+            Some(role) => {
+                self.slots[slot].down = true;
+                self.event(Event::RoleDown { what, role });
+            }
+            None => {
+                self.slots[slot].down = !restarting;
+                let reason = what;
+                self.degrade(slot, reason, restarting, wall_ns);
+            }
         }
     }
 
-    /// The standby (member index `sb`) takes over `slot` at once.
-    fn fail_over(&mut self, slot: usize, dead: u32, sb: usize, cause: &str, wall_ns: u64) {
-        let t_detect = self.clock_ns(wall_ns);
+    /// Record and report that `slot` is lost (`restarting`: for now), the run going on.
+    pub(crate) fn degrade(&mut self, slot: usize, reason: String, restarting: bool, wall_ns: u64) {
+        let p = &self.ens.processes[slot];
+        let record = DegradationRecord {
+            process: p.name.clone(),
+            criticality: p.service.criticality().as_str().to_string(),
+            reason,
+            effect: loss_effect(p.service).to_string(),
+            at_s: self.mission_s(self.clock_ns(wall_ns)),
+            restarting,
+        };
+        self.degradations.push(record.clone());
+        self.event(Event::Degraded(Box::new(record)));
+    }
+
+    /// The standby (member index `sb`) takes over `slot` at once; `t_detect` (ensemble clock)
+    /// is when the failure was detectable, the record's `requested_s`.
+    pub(crate) fn fail_over(
+        &mut self,
+        slot: usize,
+        dead: u32,
+        sb: usize,
+        cause: &str,
+        t_detect: u64,
+        wall_ns: u64,
+    ) {
+        let decided = self.clock_ns(wall_ns).max(t_detect);
         let to = self.members[sb].generation;
         self.members[sb].part = Part::Active;
         self.table.take_over(slot, to);
         self.table.remove_member(slot, dead);
         let committed = match self.mode {
             // The decision's own cost, measured.
-            Mode::Realtime => aerograsp_runtime::monotonic_ns().max(t_detect),
-            Mode::Lockstep => t_detect,
+            Mode::Realtime => aerograsp_runtime::monotonic_ns().max(decided),
+            Mode::Lockstep => decided,
         };
         let record = FailoverRecord {
             role: self.slots[slot].role.clone().unwrap_or_default(),
@@ -249,9 +288,13 @@ impl<C: Children> Supervisor<C> {
                 (Part::Active, self.slots[slot].variant.clone())
             };
             if let Err(e) = self.spawn(slot, generation, variant, part, wall_ns) {
-                // A restart that cannot start leaves the slot as it is (standby or fail-safe).
+                // A restart that cannot start leaves the slot as it is (its standby in control,
+                // or down: the fail-safe or the degraded mode), and the run going.
                 self.degraded = true;
-                self.event(Event::Warning(format!("{e}; not restarted")));
+                if part == Part::Active {
+                    self.slots[slot].down = true;
+                }
+                self.degrade(slot, format!("restart failed: {e}"), false, wall_ns);
                 continue;
             }
             if part == Part::Active {

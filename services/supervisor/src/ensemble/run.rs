@@ -166,8 +166,13 @@ impl Ports {
         }
         // Trial outputs after the heartbeats: every output published before the plant's
         // newest heartbeat is in (the lockstep flip tick relies on it).
+        // Every output is judged twice: a swap's trial, and the watchdogs of the generations
+        // in control and standing by.
         for watch in &mut self.trials {
-            watch.drain_verdicts(&mut |h, verdict| sup.on_trial_output(h, verdict))?;
+            watch.drain_verdicts(&mut |h, verdict| {
+                sup.on_trial_output(h, verdict);
+                sup.on_output(h, verdict, wall);
+            })?;
         }
         self.control.serve(sup, wall)?;
         sup.tick(wall);
@@ -294,6 +299,18 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     )
     .with_context(|| format!("creating the journal in {}", run_dir.display()))?;
 
+    if mode == Mode::Realtime {
+        let s = &ens.supervisor;
+        let sched = a.sched.or(s.sched).unwrap_or(ens.realtime.sched);
+        for w in aerograsp_runtime::realtime::apply_supervisor(
+            sched,
+            s.priority,
+            &s.cpus,
+            ens.realtime.lock_memory,
+        ) {
+            eprintln!("aerograsp: warning: supervisor: {w}");
+        }
+    }
     let stop = stop_flag()?;
     // A new run starts un-stopped (experiments run several ensembles one after another).
     stop.store(false, Ordering::SeqCst);
@@ -426,7 +443,8 @@ pub(crate) fn fly_and_land(
         summary: summary_path,
         t_wall,
     } = f;
-    // Monitor.
+    // Monitor, at a pass interval that lets the watchdogs act within their bound.
+    let pass_interval = watch_pass_interval(&ens, mode);
     let tty = std::io::stderr().is_terminal() && !quiet;
     let mut progress = Progress::default();
     let mut exit_code = 0;
@@ -452,7 +470,7 @@ pub(crate) fn fly_and_land(
         if !quiet {
             progress.show(&sup, epoch, mode, duration_s, tty);
         }
-        sup.children.wait(Duration::from_millis(5));
+        sup.children.wait(pass_interval);
     }
     if tty {
         eprintln!();
@@ -485,6 +503,7 @@ pub(crate) fn fly_and_land(
     };
     attach_transitions(&sup.ens, &mut swaps, &mut failovers, &run_dir);
     let records = process_records(&sup);
+    let degradations = sup.degradations.clone();
     drop(sup);
     finish_cleanup(ports, &prefix);
 
@@ -500,6 +519,7 @@ pub(crate) fn fly_and_land(
         &summary::Changes {
             swaps: &swaps,
             failovers: &failovers,
+            degradations: &degradations,
         },
     )?;
     summary::print_table(&s);
@@ -514,6 +534,19 @@ pub(crate) fn fly_and_land(
         run_dir: Some(run_dir),
         ensemble: Some(ens),
     })
+}
+
+/// How long the monitor loop may sleep between passes: half the shortest period of a role with
+/// a standby (a hang is acted on within 3 periods of being detectable), else 5 ms.
+fn watch_pass_interval(ens: &Ensemble, mode: Mode) -> Duration {
+    let shortest = ens
+        .processes
+        .iter()
+        .filter(|p| p.standby && mode == Mode::Realtime)
+        .map(|p| p.timing.period_ns() / 2)
+        .min()
+        .unwrap_or(5_000_000);
+    Duration::from_nanos(shortest.clamp(500_000, 5_000_000))
 }
 
 /// Block until every spawned process reports ready; the reason if it failed.
@@ -772,7 +805,7 @@ fn status_line(sup: &Supervisor<Processes>, t: f64, duration_s: f64) -> String {
                 Part::Active => "",
                 Part::Standby => "[sb]",
                 Part::Incoming => "[in]",
-                Part::Retiring | Part::Exited => "[out]",
+                Part::Retiring | Part::Killed | Part::Exited => "[out]",
             };
             s.push_str(&format!(
                 " | {}{tag} {}/{}/{}",

@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use aerograsp_config::{Ensemble, Mode};
-use aerograsp_protocol::{FailoverRecord, Heartbeat, SwapRecord};
+use aerograsp_protocol::{DegradationRecord, FailoverRecord, Heartbeat, SwapRecord};
 use aerograsp_runtime::FinalStats;
 use anyhow::{Context, Result};
 use serde_json::{json, Map, Value};
@@ -26,6 +26,8 @@ pub struct ProcessRecord {
 pub struct Changes<'a> {
     pub swaps: &'a [SwapRecord],
     pub failovers: &'a [FailoverRecord],
+    /// Processes lost or not brought back, the run going on.
+    pub degradations: &'a [DegradationRecord],
 }
 
 /// The counters a generation wrote on exit (deterministic in lockstep), if it exited cleanly.
@@ -172,6 +174,7 @@ pub fn build(
         },
         "swaps": changes.swaps,
         "failovers": changes.failovers,
+        "degradations": changes.degradations,
         "actuator": eval["actuator"],
         "failsafe": eval["failsafe"],
     }))
@@ -223,6 +226,15 @@ pub fn print_table(s: &Value) {
                 );
             }
         }
+    }
+    for d in s["degradations"].as_array().into_iter().flatten() {
+        eprintln!(
+            "  degraded {} ({}) at {:.3} s: {}",
+            d["process"].as_str().unwrap_or("?"),
+            d["criticality"].as_str().unwrap_or("?"),
+            d["at_s"].as_f64().unwrap_or(f64::NAN),
+            d["reason"].as_str().unwrap_or("?")
+        );
     }
     let h = &s["hover"]["position_error_m"];
     if let Some(rms) = h["rms"].as_f64() {

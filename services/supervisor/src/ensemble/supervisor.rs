@@ -18,6 +18,7 @@ use super::members::{Children, Member, Part, SpawnError};
 use super::recovery::{Backoff, MissWindow, PlannedFault};
 use super::swap::SwapOp;
 use super::table::{next_generation, Table};
+use super::watchdog::Watchdog;
 
 /// Per-slot state across generations.
 #[derive(Debug)]
@@ -54,6 +55,10 @@ pub struct Supervisor<C: Children> {
     pub degraded: bool,
     pub(crate) plant_slot: usize,
     pub(crate) faults: Vec<PlannedFault>,
+    /// The watchdogs' view of each judged generation's outputs.
+    pub(crate) watch: Watchdog,
+    /// Processes lost or not restarted, the run going on without them.
+    pub degradations: Vec<aerograsp_protocol::DegradationRecord>,
     events: Vec<Event>,
 }
 
@@ -106,6 +111,8 @@ impl<C: Children> Supervisor<C> {
             degraded: false,
             plant_slot,
             faults,
+            watch: Watchdog::default(),
+            degradations: Vec::new(),
             events: Vec::new(),
         }
     }
@@ -272,6 +279,7 @@ impl<C: Children> Supervisor<C> {
         self.advance_swaps(wall_ns);
         self.restarts_due(wall_ns);
         self.deadline_policy(wall_ns);
+        self.watchdogs(wall_ns);
         self.linger_check(wall_ns);
         if self.mode == Mode::Lockstep {
             self.join_timeouts(wall_ns);
@@ -301,7 +309,7 @@ impl<C: Children> Supervisor<C> {
                                 o.slot == m.slot && o.to == m.generation && o.scheduled.is_some()
                             })
                     }
-                    Part::Retiring | Part::Exited => false,
+                    Part::Retiring | Part::Killed | Part::Exited => false,
                 };
             if eligible {
                 let (slot, g) = (m.slot, m.generation);
@@ -339,6 +347,8 @@ impl<C: Children> Supervisor<C> {
         };
         match part {
             Part::Retiring | Part::Exited => false,
+            // Failed over from already and its restart planned: only its resources remain.
+            Part::Killed => true,
             Part::Incoming => {
                 if let Some(k) = self
                     .swaps

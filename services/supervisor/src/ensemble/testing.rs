@@ -45,6 +45,10 @@ pub struct FakeChildren {
     next_pid: u32,
     /// Spawns of these variants fail (a missing binary).
     pub failing_variants: Vec<String>,
+    /// Spawns of these slots fail (a missing binary).
+    pub failing_slots: Vec<usize>,
+    /// (slot, generation) the OS would report stopped.
+    pub stopped: Vec<(usize, u32)>,
 }
 
 impl Children for FakeChildren {
@@ -54,7 +58,9 @@ impl Children for FakeChildren {
         generation: u32,
         variant: Option<&str>,
     ) -> Result<u32, SpawnError> {
-        if variant.is_some_and(|v| self.failing_variants.iter().any(|f| f == v)) {
+        if variant.is_some_and(|v| self.failing_variants.iter().any(|f| f == v))
+            || self.failing_slots.contains(&slot)
+        {
             return Err(SpawnError {
                 name: format!("slot {slot}"),
                 generation,
@@ -72,5 +78,9 @@ impl Children for FakeChildren {
 
     fn kill(&mut self, slot: usize, generation: u32) {
         self.calls.push(Call::Kill { slot, generation });
+    }
+
+    fn is_stopped(&self, slot: usize, generation: u32) -> bool {
+        self.stopped.contains(&(slot, generation))
     }
 }

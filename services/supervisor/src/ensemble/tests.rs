@@ -25,8 +25,12 @@ fn heartbeat(slot: usize, generation: u32, state: ProcessState, clock_ns: u64) -
     h
 }
 
-/// A supervisor with every initial process spawned and ready, the go given at `t0`.
+/// A supervisor with every initial process spawned and ready, the go given at `t0`. These tests
+/// feed no heartbeats after the start: the heartbeat watchdog is given all the time in the
+/// world, except in the tests of it (`with_heartbeat_watch`).
 fn started(ens: Ensemble, mode: Mode, kill_plan: &[(f64, String)]) -> Supervisor<FakeChildren> {
+    let mut ens = ens;
+    ens.supervisor.heartbeat_timeout_ms = 1e12;
     let mut sup = Supervisor::new(ens, mode, "test", FakeChildren::default(), kill_plan);
     sup.spawn_all(0).unwrap();
     ready_all(&mut sup, 0);
@@ -450,4 +454,305 @@ fn a_lockstep_restart_that_never_gets_ready_is_killed_so_the_clock_does_not_wait
     sup.on_exit(slot, 3, Exit::Signal(9), 100 * S + timeout + 2 * MS);
     sup.tick(100 * S + timeout + 2 * MS);
     assert_eq!(sup.table.get().join_of(slot, 3), None);
+}
+
+// The watchdogs: hung, silent, invalid outputs, the stalled lockstep clock; and degradation.
+
+/// An output of (slot, generation) published at `t_ns`.
+fn output(
+    sup: &mut Supervisor<FakeChildren>,
+    slot: usize,
+    generation: u32,
+    t_ns: u64,
+    verdict: Result<(), Reject>,
+) {
+    let h = SampleHeader {
+        producer: slot as u32,
+        generation,
+        t_publish_ns: t_ns,
+        ..Default::default()
+    };
+    sup.on_output(&h, verdict, t_ns);
+}
+
+/// Both attitude generations (1 active, 2 standby) publish every period from `from` to `to`.
+fn attitude_outputs(sup: &mut Supervisor<FakeChildren>, gens: &[u32], from: u64, to: u64) {
+    let slot = attitude(sup);
+    let period = sup.ens.processes[slot].timing.period_ns();
+    let mut t = from;
+    while t <= to {
+        for g in gens {
+            output(sup, slot, *g, t, Ok(()));
+        }
+        t += period;
+    }
+}
+
+#[test]
+fn a_hung_active_controller_fails_over_in_the_first_pass_after_its_output_is_overdue() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let slot = attitude(&sup);
+    let period = sup.ens.processes[slot].timing.period_ns();
+    let timeout = sup.ens.supervisor.output_timeout_ns(period);
+    // Both publish until 5 s; then generation 1 stops (SIGSTOP), the standby goes on.
+    attitude_outputs(&mut sup, &[1, 2], 2 * S, 5 * S);
+    attitude_outputs(&mut sup, &[2], 5 * S + period, 5 * S + timeout + period);
+    sup.tick(5 * S + timeout);
+    assert_eq!(sup.table.get().active[slot], 1, "not before it is overdue");
+    assert!(sup.children.calls.is_empty());
+    // Passes come every half period: the first one after the output is overdue acts.
+    let now = 5 * S + timeout + period / 2;
+    sup.tick(now);
+    assert_eq!(sup.table.get().active[slot], 2);
+    assert!(!sup.table.get().is_member(slot, 1));
+    assert_eq!(
+        sup.children.calls,
+        vec![Call::Kill {
+            slot,
+            generation: 1
+        }]
+    );
+    let r = &sup.failover_records[0];
+    assert!(r.cause.contains("hung"), "{}", r.cause);
+    // requested_s is when it was detectable: the last output + the timeout.
+    assert!((r.requested_s - sup.mission_s(5 * S + timeout)).abs() < 1e-9);
+    assert!(sup
+        .take_events()
+        .iter()
+        .any(|e| matches!(e, Event::WatchdogKill { .. })));
+    // Its death is expected; the restart policy brings a new standby.
+    assert!(sup.on_exit(slot, 1, Exit::Signal(9), now + MS));
+    assert_eq!(sup.failover_records.len(), 1, "no second fail-over");
+    sup.tick(now + 200 * MS);
+    assert!(sup.children.calls.contains(&Call::Spawn {
+        slot,
+        generation: 3,
+        variant: Some("hinf".into())
+    }));
+}
+
+#[test]
+fn a_controller_starved_of_input_is_not_hung_when_its_standby_is_starved_too() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let slot = attitude(&sup);
+    attitude_outputs(&mut sup, &[1, 2], 2 * S, 5 * S);
+    sup.tick(6 * S);
+    assert_eq!(sup.table.get().active[slot], 1);
+    assert!(sup.children.calls.is_empty());
+}
+
+#[test]
+fn a_burst_of_invalid_outputs_fails_over_and_one_stray_one_does_not() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let slot = attitude(&sup);
+    let period = sup.ens.processes[slot].timing.period_ns();
+    attitude_outputs(&mut sup, &[1, 2], 2 * S, 3 * S);
+    // One stray NaN among valid outputs: no fault.
+    output(&mut sup, slot, 1, 3 * S + period, Err(Reject::NotFinite));
+    attitude_outputs(&mut sup, &[1, 2], 3 * S + 2 * period, 4 * S);
+    sup.tick(4 * S);
+    assert_eq!(sup.table.get().active[slot], 1);
+    // NaN from then on: the third invalid output within the window is the fault.
+    let limit = sup.ens.supervisor.invalid_limit as u64;
+    for k in 1..=limit {
+        output(
+            &mut sup,
+            slot,
+            1,
+            4 * S + k * period,
+            Err(Reject::NotFinite),
+        );
+        output(&mut sup, slot, 2, 4 * S + k * period, Ok(()));
+        sup.tick(4 * S + k * period);
+        let expect = if k < limit { 1 } else { 2 };
+        assert_eq!(
+            sup.table.get().active[slot],
+            expect,
+            "after {k} NaN outputs"
+        );
+    }
+    let r = &sup.failover_records[0];
+    assert!(r.cause.contains("invalid outputs"), "{}", r.cause);
+    assert!(r.cause.contains("NotFinite"), "{}", r.cause);
+    assert!(sup.children.calls.contains(&Call::Kill {
+        slot,
+        generation: 1
+    }));
+}
+
+#[test]
+fn without_a_standby_a_nan_emitting_controller_is_killed_and_restarted_under_the_failsafe() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let (slot, _) = sup.ens.role("position").unwrap();
+    let period = sup.ens.processes[slot].timing.period_ns();
+    for k in 1..=3 {
+        output(
+            &mut sup,
+            slot,
+            1,
+            2 * S + k * period,
+            Err(Reject::NotFinite),
+        );
+    }
+    sup.tick(2 * S + 3 * period);
+    assert_eq!(
+        sup.children.calls,
+        vec![Call::Kill {
+            slot,
+            generation: 1
+        }]
+    );
+    sup.tick(2 * S + 4 * period);
+    assert_eq!(sup.children.calls.len(), 1, "killed once");
+    sup.on_exit(slot, 1, Exit::Signal(9), 2 * S + 5 * period);
+    let events = sup.take_events();
+    assert!(
+        events
+            .iter()
+            .any(|e| matches!(e, Event::RestartingWithoutStandby { what } if what.contains("invalid outputs"))),
+        "{events:?}"
+    );
+    assert!(events.iter().all(|e| !matches!(e, Event::Fatal(_))));
+}
+
+#[test]
+fn a_silent_process_is_killed_and_restarted_and_the_plant_is_never_judged() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    sup.ens.supervisor.heartbeat_timeout_ms = 500.0;
+    let (observer, _) = sup.ens.process("wind-observer").unwrap();
+    let plant = sup.plant_slot;
+    let beat = |sup: &mut Supervisor<FakeChildren>, slot: usize, t: u64| {
+        let mut h = heartbeat(slot, 1, ProcessState::Running, t);
+        h.header.t_publish_ns = t;
+        sup.on_heartbeat(&h);
+    };
+    let live: Vec<usize> = (0..sup.ens.processes.len()).collect();
+    for slot in &live {
+        beat(&mut sup, *slot, 2 * S);
+    }
+    // Everyone but the observer (and the plant) goes on beating.
+    for slot in live.iter().filter(|s| **s != observer && **s != plant) {
+        beat(&mut sup, *slot, 2 * S + 400 * MS);
+    }
+    for g in [2] {
+        let a = attitude(&sup);
+        let mut h = heartbeat(a, g, ProcessState::Running, 2 * S + 400 * MS);
+        h.header.t_publish_ns = 2 * S + 400 * MS;
+        sup.on_heartbeat(&h);
+    }
+    sup.tick(2 * S + 500 * MS);
+    assert!(sup.children.calls.is_empty(), "not before the timeout");
+    sup.tick(2 * S + 501 * MS);
+    assert_eq!(
+        sup.children.calls,
+        vec![Call::Kill {
+            slot: observer,
+            generation: 1
+        }]
+    );
+    sup.on_exit(observer, 1, Exit::Signal(9), 2 * S + 502 * MS);
+    let events = sup.take_events();
+    assert!(events.iter().all(|e| !matches!(e, Event::Fatal(_))));
+    assert!(events
+        .iter()
+        .any(|e| matches!(e, Event::Degraded(d) if d.restarting)));
+}
+
+#[test]
+fn in_lockstep_a_stopped_member_that_holds_the_clock_is_killed_by_wall_time() {
+    let mut sup = started(default_ensemble(), Mode::Lockstep, &[]);
+    let slot = attitude(&sup);
+    let plant = sup.plant_slot;
+    sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, 3 * S));
+    sup.tick(10 * S);
+    let stall = sup.ens.supervisor.lockstep_stall_ns();
+    // The clock stands; nobody is stopped: nothing to do (a slow machine is not a fault).
+    sup.tick(10 * S + stall + MS);
+    assert!(sup.children.calls.is_empty());
+    // The active attitude controller is SIGSTOPped: killed, its standby takes over.
+    sup.children.stopped.push((slot, 1));
+    sup.tick(10 * S + stall + 2 * MS);
+    assert_eq!(
+        sup.children.calls,
+        vec![Call::Kill {
+            slot,
+            generation: 1
+        }]
+    );
+    assert_eq!(sup.table.get().active[slot], 2);
+    assert!(
+        !sup.table.get().is_member(slot, 1),
+        "the clock stops waiting"
+    );
+}
+
+#[test]
+fn a_lockstep_clock_that_moves_is_never_judged_stalled() {
+    let mut sup = started(default_ensemble(), Mode::Lockstep, &[]);
+    let slot = attitude(&sup);
+    sup.children.stopped.push((slot, 1));
+    let plant = sup.plant_slot;
+    let stall = sup.ens.supervisor.lockstep_stall_ns();
+    for k in 1..10u64 {
+        sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, k * 100 * MS));
+        sup.tick(10 * S + k * stall / 2);
+    }
+    assert!(sup.children.calls.is_empty());
+}
+
+#[test]
+fn losing_the_wind_observer_degrades_and_restarts_it_and_a_failed_restart_leaves_it_down() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let (observer, _) = sup.ens.process("wind-observer").unwrap();
+    assert!(sup.on_exit(observer, 1, Exit::Signal(9), 5 * S));
+    let events = sup.take_events();
+    assert!(
+        events.iter().all(|e| !matches!(e, Event::Fatal(_))),
+        "{events:?}"
+    );
+    let d = &sup.degradations[0];
+    assert_eq!(
+        (d.process.as_str(), d.criticality.as_str(), d.restarting),
+        ("wind-observer", "degradable", true)
+    );
+    assert!(d.effect.contains("ramp acceleration feedback out"));
+    // The default restart of a degradable kind is on-failure, after restart_delay_s.
+    sup.tick(5 * S + 200 * MS);
+    assert_eq!(
+        sup.children.calls,
+        vec![Call::Spawn {
+            slot: observer,
+            generation: 2,
+            variant: None
+        }]
+    );
+    // Killed again, and this time its binary is gone: it stays down, the run goes on.
+    sup.children.failing_slots.push(observer);
+    sup.on_exit(observer, 2, Exit::Signal(9), 6 * S);
+    sup.tick(6 * S + S);
+    let events = sup.take_events();
+    assert!(
+        events.iter().all(|e| !matches!(e, Event::Fatal(_))),
+        "{events:?}"
+    );
+    let last = sup.degradations.last().unwrap();
+    assert!(last.reason.starts_with("restart failed"), "{}", last.reason);
+    assert!(!last.restarting);
+}
+
+#[test]
+fn only_the_critical_plant_ends_the_run_when_it_dies() {
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let (estimator, _) = sup.ens.process("state-estimator").unwrap();
+    sup.on_exit(estimator, 1, Exit::Signal(9), 5 * S);
+    assert!(sup
+        .take_events()
+        .iter()
+        .all(|e| !matches!(e, Event::Fatal(_))));
+    let plant = sup.plant_slot;
+    sup.on_exit(plant, 1, Exit::Signal(9), 6 * S);
+    assert!(sup
+        .take_events()
+        .iter()
+        .any(|e| matches!(e, Event::Fatal(_))));
 }
