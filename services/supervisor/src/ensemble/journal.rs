@@ -387,6 +387,7 @@ impl Part {
             Part::Standby,
             Part::Incoming,
             Part::Retiring,
+            Part::Killed,
             Part::Exited,
         ]
         .into_iter()
@@ -514,6 +515,7 @@ mod tests {
             Part::Standby,
             Part::Incoming,
             Part::Retiring,
+            Part::Killed,
             Part::Exited,
         ] {
             assert_eq!(Part::parse(p.as_str()), Some(p));

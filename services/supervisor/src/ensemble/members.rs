@@ -388,7 +388,7 @@ impl Children for Processes {
         self.running
             .iter()
             .find(|r| r.slot == slot && r.generation == generation)
-            .and_then(|r| std::fs::read_to_string(format!("/proc/{}/stat", r.child.id())).ok())
+            .and_then(|r| std::fs::read_to_string(format!("/proc/{}/stat", r.pid)).ok())
             .is_some_and(|stat| process_stopped(&stat))
     }
 }

@@ -756,3 +756,12 @@ fn only_the_critical_plant_ends_the_run_when_it_dies() {
         .iter()
         .any(|e| matches!(e, Event::Fatal(_))));
 }
+
+#[test]
+fn the_process_state_is_read_after_the_command_name() {
+    use super::members::process_stopped;
+    assert!(process_stopped("123 (attitude-ctl) T 1 2"));
+    assert!(process_stopped("123 (gdb'd) t 1 2"));
+    assert!(!process_stopped("123 (odd) T name) S 1 2"));
+    assert!(!process_stopped("123 (aerograsp) R 1"));
+}
