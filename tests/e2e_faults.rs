@@ -6,12 +6,11 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use common::{exe, repo_root, spawn_until_ready, Ensemble};
+use common::{active_pid, deploy, ensemble_file, spawn_until_ready, status, Ensemble};
 use serde_json::Value;
 
 /// These real-time runs share the machine's two cores: one at a time.
@@ -19,24 +18,6 @@ static REALTIME: Mutex<()> = Mutex::new(());
 
 /// What a noisy shared 2-core machine honestly holds for the vehicle after a fault, m.
 const MAX_DEVIATION_M: f64 = 0.05;
-
-fn deploy(name: &str) -> String {
-    std::fs::read_to_string(repo_root().join("deploy").join(name)).expect("deploy file")
-}
-
-/// `text` written as `name` in `dir`, with the gains files beside it.
-fn ensemble_file(dir: &Path, name: &str, text: &str) -> PathBuf {
-    std::fs::create_dir_all(dir.join("gains")).expect("mkdir");
-    for entry in std::fs::read_dir(repo_root().join("deploy/gains")).expect("gains dir") {
-        let p = entry.expect("entry").path();
-        if p.extension().is_some_and(|e| e == "toml") {
-            std::fs::copy(&p, dir.join("gains").join(p.file_name().unwrap())).expect("copy");
-        }
-    }
-    let path = dir.join(name);
-    std::fs::write(&path, text).expect("write ensemble");
-    path
-}
 
 fn up_args(e: &Ensemble, cfg: Option<&Path>, duration: &str, extra: &[&str]) -> Vec<String> {
     let mut v = Vec::new();
@@ -51,29 +32,6 @@ fn up_args(e: &Ensemble, cfg: Option<&Path>, duration: &str, extra: &[&str]) -> 
     ]);
     v.extend(extra.iter().map(|a| a.to_string()));
     v
-}
-
-fn status(prefix: &str) -> Value {
-    let out = Command::new(exe())
-        .args(["status", "--json", "--prefix", prefix])
-        .output()
-        .expect("status");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("status json")
-}
-
-fn active_pid(s: &Value, role: &str) -> u32 {
-    s["processes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|p| p["role"] == role && p["active"] == true)
-        .and_then(|p| p["pid"].as_u64())
-        .expect("active process") as u32
 }
 
 /// Wait for the supervisor to end; the rest of its stderr.

@@ -11,12 +11,12 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use common::{exe, repo_root, spawn_until_ready, Ensemble};
+use common::{active_pid, deploy, ensemble_file, exe, spawn_until_ready, status, Ensemble};
 use serde_json::Value;
 
 /// Real-time tests (and the heaviest lockstep one) share this machine's two cores: one at a
@@ -25,24 +25,6 @@ static REALTIME: Mutex<()> = Mutex::new(());
 
 /// Attitude period of every ensemble here, s.
 const ATTITUDE_PERIOD_S: f64 = 0.002;
-
-/// A scratch directory with the gains files and `text` as `name`.
-fn ensemble_file(dir: &Path, name: &str, text: &str) -> PathBuf {
-    std::fs::create_dir_all(dir.join("gains")).expect("mkdir");
-    for entry in std::fs::read_dir(repo_root().join("deploy/gains")).expect("gains dir") {
-        let p = entry.expect("entry").path();
-        if p.extension().is_some_and(|e| e == "toml") {
-            std::fs::copy(&p, dir.join("gains").join(p.file_name().unwrap())).expect("copy");
-        }
-    }
-    let path = dir.join(name);
-    std::fs::write(&path, text).expect("write ensemble");
-    path
-}
-
-fn deploy(name: &str) -> String {
-    std::fs::read_to_string(repo_root().join("deploy").join(name)).expect("deploy file")
-}
 
 /// `text` with `lines` added at the top of its `[scenario]` table.
 fn with_scenario(text: &str, lines: &str) -> String {
@@ -358,20 +340,6 @@ fn start(e: &mut Ensemble, cfg: Option<&Path>, duration: &str) {
     let _ = spawn_until_ready(e, &args, Duration::from_secs(60));
 }
 
-/// `aerograsp status --json` against `prefix`.
-fn status(prefix: &str) -> Value {
-    let out = Command::new(exe())
-        .args(["status", "--json", "--ensemble", prefix])
-        .output()
-        .expect("status");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("status json")
-}
-
 /// `aerograsp swap ROLE --to VARIANT --json` against `prefix`: (exit code, reply, stderr).
 fn swap(prefix: &str, role: &str, to: &str) -> (i32, Value, String) {
     let out = Command::new(exe())
@@ -384,16 +352,6 @@ fn swap(prefix: &str, role: &str, to: &str) -> (i32, Value, String) {
         reply,
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
-}
-
-fn active_pid(s: &Value, role: &str) -> u32 {
-    s["processes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|p| p["role"] == role && p["active"] == true)
-        .and_then(|p| p["pid"].as_u64())
-        .expect("active process") as u32
 }
 
 fn wait_for_exit(e: &mut Ensemble, limit: Duration) -> i32 {

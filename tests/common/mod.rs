@@ -187,3 +187,47 @@ pub fn without_wall_time(mut v: serde_json::Value) -> serde_json::Value {
     strip(&mut v);
     v
 }
+
+/// A file of the repository's `deploy/` directory.
+pub fn deploy(name: &str) -> String {
+    std::fs::read_to_string(repo_root().join("deploy").join(name)).expect("deploy file")
+}
+
+/// A scratch directory with the gains files and `text` as `name`.
+pub fn ensemble_file(dir: &Path, name: &str, text: &str) -> PathBuf {
+    std::fs::create_dir_all(dir.join("gains")).expect("mkdir");
+    for entry in std::fs::read_dir(repo_root().join("deploy/gains")).expect("gains dir") {
+        let p = entry.expect("entry").path();
+        if p.extension().is_some_and(|e| e == "toml") {
+            std::fs::copy(&p, dir.join("gains").join(p.file_name().unwrap())).expect("copy");
+        }
+    }
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("write ensemble");
+    path
+}
+
+/// `aerograsp status --json` against `prefix`.
+pub fn status(prefix: &str) -> serde_json::Value {
+    let out = Command::new(exe())
+        .args(["status", "--json", "--prefix", prefix])
+        .output()
+        .expect("status");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("status json")
+}
+
+/// The pid of the process in control of `role` in a `status --json` report.
+pub fn active_pid(s: &serde_json::Value, role: &str) -> u32 {
+    s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["role"] == role && p["active"] == true)
+        .and_then(|p| p["pid"].as_u64())
+        .expect("active process") as u32
+}
