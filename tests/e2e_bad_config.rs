@@ -47,7 +47,137 @@ const CORPUS: &[(&str, &[&str])] = &[
             "no-such-gains.toml",
         ],
     ),
+    // The fault campaign's: each passed validation and failed later (or never).
+    (
+        "timeout-1e20.toml",
+        &[
+            "timeout-1e20.toml:7:",
+            "ensemble.shutdown_timeout_s",
+            "(0, 3600] s",
+        ],
+    ),
+    (
+        "restart-window-1e20.toml",
+        &[
+            "restart-window-1e20.toml:33:",
+            "process[3].restart_window_s",
+        ],
+    ),
+    (
+        "slow-attitude.toml",
+        &["slow-attitude.toml:31:", "process[3].rate_hz", "got 0.1"],
+    ),
+    (
+        "gains-x1000.toml",
+        &[
+            "gains-x1000.toml:7:",
+            "ensemble.gains_file",
+            "gains/x1000.toml:23: translation.k_p/k_d[0] unstable",
+            "spectral radius",
+        ],
+    ),
+    (
+        "huge-input-age.toml",
+        &[
+            "huge-input-age.toml:10:",
+            "control.max_input_age_ms",
+            "(0, 250] ms",
+        ],
+    ),
 ];
+
+/// One refused command line: exit 2, one line starting `error: ` with every `must`, and no
+/// process of `prefix` alive.
+fn assert_refused(what: &str, out: &std::process::Output, prefix: &str, must: &[&str]) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{what}: {stderr}");
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "{what}: expected one line, got {lines:?}");
+    assert!(lines[0].starts_with("error: "), "{what}: {}", lines[0]);
+    for m in must {
+        assert!(lines[0].contains(m), "{what}: {:?} lacks {m:?}", lines[0]);
+    }
+    assert!(
+        live_processes_with_arg(prefix).is_empty(),
+        "{what}: a process started"
+    );
+    println!("{what}: {}", lines[0]);
+}
+
+#[test]
+fn unwritable_outputs_and_unallocatable_durations_are_refused_before_anything_starts() {
+    let scratch = std::env::temp_dir().join(unique_prefix("bad-flags"));
+    std::fs::create_dir_all(&scratch).expect("scratch");
+    // A path under a regular file can be created by nobody, root included.
+    let file = scratch.join("a-file");
+    std::fs::write(&file, "").expect("file");
+    let under_file = file.join("summary.json");
+    let prefix = unique_prefix("bad-summary");
+    let out = Command::new(common::exe())
+        .args([
+            "up",
+            "--prefix",
+            &prefix,
+            "--mode",
+            "lockstep",
+            "--duration",
+            "1",
+        ])
+        .arg("--summary")
+        .arg(&under_file)
+        .output()
+        .expect("spawn");
+    assert_refused(
+        "--summary",
+        &out,
+        &prefix,
+        &["--summary", "a-file/summary.json", "os error"],
+    );
+    let prefix = unique_prefix("bad-run-dir");
+    let out = Command::new(common::exe())
+        .args([
+            "up",
+            "--prefix",
+            &prefix,
+            "--mode",
+            "lockstep",
+            "--duration",
+            "1",
+        ])
+        .arg("--run-dir")
+        .arg(file.join("run"))
+        .output()
+        .expect("spawn");
+    assert_refused("--run-dir", &out, &prefix, &["--run-dir", "os error"]);
+    // 1e7 s of trace would be ~96 GB: refused, nothing written.
+    let prefix = unique_prefix("bad-exp-duration");
+    let exp_out = scratch.join("exp");
+    let out = Command::new(common::exe())
+        .args([
+            "experiment",
+            "wind-grasp",
+            "--duration",
+            "1e7",
+            "--prefix",
+            &prefix,
+        ])
+        .arg("--out")
+        .arg(&exp_out)
+        .output()
+        .expect("spawn");
+    assert_refused(
+        "experiment --duration",
+        &out,
+        &prefix,
+        &["--duration", "at most 10800 s"],
+    );
+    assert!(
+        !exp_out.exists(),
+        "the experiment wrote {}",
+        exp_out.display()
+    );
+    let _ = std::fs::remove_dir_all(&scratch);
+}
 
 #[test]
 fn every_bad_file_is_refused_with_one_line_and_nothing_starts() {

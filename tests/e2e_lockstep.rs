@@ -122,3 +122,56 @@ fn lockstep_flight_hovers_within_spec_and_is_deterministic() {
         "the seed had no effect"
     );
 }
+
+/// The run judges its own flight: the default ensemble with a `[flight] max_error_m` tighter
+/// than its nominal hover (≈ 4 mm max) is `lost_control`, with the reason, and `up` exits 3;
+/// with the default bound the same flight is `nominal` and exits 0.
+#[test]
+fn a_flight_beyond_its_envelope_is_lost_control_and_exits_3() {
+    let e = Ensemble::new("lost-control");
+    let deploy = common::repo_root().join("deploy");
+    let text = std::fs::read_to_string(deploy.join("default.toml")).expect("default.toml");
+    let gains = e.run_dir.join("gains");
+    std::fs::create_dir_all(&gains).expect("gains dir");
+    for f in ["hinf-s99-wp4.toml", "hinf-s60-wp4.toml"] {
+        std::fs::copy(deploy.join("gains").join(f), gains.join(f)).expect("gains");
+    }
+    let fly = |bound: &str| {
+        let cfg = e.run_dir.join(format!("flight-{bound}.toml"));
+        std::fs::write(&cfg, format!("{text}\n[flight]\nmax_error_m = {bound}\n")).expect("cfg");
+        let out = e.run(&[
+            "--config",
+            cfg.to_str().expect("utf-8"),
+            "--mode",
+            "lockstep",
+            "--duration",
+            "8",
+            "--summary",
+            e.summary_path().to_str().expect("utf-8"),
+        ]);
+        (out, e.summary())
+    };
+    let (out, s) = fly("0.001");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert_eq!(s["flight"]["outcome"], "lost_control", "{}", s["flight"]);
+    let reason = s["flight"]["reasons"][0].as_str().unwrap_or_default();
+    assert!(
+        reason.starts_with("position error beyond max_error_m = 0.001 m"),
+        "{reason}"
+    );
+    assert!(
+        stderr.contains("flight lost_control: position error"),
+        "{stderr}"
+    );
+    let (out, s) = fly("0.5");
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(s["flight"]["outcome"], "nominal", "{}", s["flight"]);
+    assert_eq!(s["flight"]["reasons"], serde_json::json!([]));
+    assert!(e.live_children().is_empty(), "children still running");
+}

@@ -11,7 +11,7 @@ use aerograsp_control::{
     euler_from_quaternion, quaternion_from_wxyz, wrap_angle, wxyz_from_quaternion, FailsafePhase,
     TakeoffTrajectory,
 };
-use aerograsp_metrics::{ErrorPoint, ErrorRecorder};
+use aerograsp_metrics::{ErrorPoint, ErrorRecorder, FlightEnvelope};
 use aerograsp_runtime::{Cycle, Input, LoopExit, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
 use anyhow::{Context, Result};
@@ -96,6 +96,8 @@ pub struct PlantSim {
     hover_yaw_rad: f64,
     window_s: f64,
     recorder: ErrorRecorder,
+    /// The flight's own verdict: position error and tilt from take-off on.
+    envelope: FlightEnvelope,
     truth_ring: [TruthAt; 128],
     record_trace: bool,
     trace: Vec<TracePoint>,
@@ -143,6 +145,11 @@ impl Service for PlantSim {
             hover_yaw_rad: ens.scenario.hover_yaw_rad,
             window_s,
             recorder: ErrorRecorder::new((window_s * EVAL_RATE_HZ as f64) as usize + 1),
+            envelope: FlightEnvelope::new(
+                ens.scenario.takeoff_start_s,
+                ens.flight.max_error_m,
+                ens.control.tilt_max_rad,
+            ),
             truth_ring: [TruthAt::default(); 128],
             record_trace,
             trace,
@@ -327,6 +334,9 @@ impl PlantSim {
             }
         }
         self.guard.monitor.position_error(t_s, e.into());
+        let tilt = (truth.attitude * Vector3::z()).z.clamp(-1.0, 1.0).acos();
+        let flying = self.guard.phase() == FailsafePhase::Inactive;
+        self.envelope.observe(t_s, e.into(), tilt, flying);
         self.recorder.push(point);
         if self.record_trace && self.trace.len() < self.trace.capacity() {
             let (target_body, inside, held) = match self.plant.target() {
@@ -372,6 +382,7 @@ impl PlantSim {
                 "max_command_gap_ms": self.guard.monitor.max_gap_s * 1e3,
             },
             "failsafe": self.guard.failsafe_report(),
+            "envelope": self.envelope.report(),
         });
         let path = ctx.args.run_dir.join("evaluation.json");
         std::fs::write(&path, serde_json::to_string_pretty(&eval)?)

@@ -35,6 +35,39 @@ pub(crate) fn non_negative(field: &str, v: f64) -> Result<(), FieldError> {
     })
 }
 
+/// Upper bounds of the file's timeouts, delays and windows, s: far beyond any sensible setting,
+/// and small enough that every conversion to a `Duration` or to ns is exact and never overflows
+/// (`Duration::from_secs_f64` panics from 1.8e19 s; an absurd timeout is a typo, not a wish).
+pub const MAX_TIMEOUT_S: f64 = 3600.0;
+/// `restart_window_s`: a day.
+pub const MAX_RESTART_WINDOW_S: f64 = 86_400.0;
+/// Inputs older than this cannot be accepted as fresh, ms: a quarter of a second is longer than
+/// the attitude loop's slowest mode takes to grow (its modes decay within 0.2 s; a command from
+/// older state is flying blind).
+pub const MAX_INPUT_AGE_MS: f64 = 250.0;
+
+/// `v` is finite, > 0 and ≤ `max` (`unit` follows the range in the message).
+pub(crate) fn positive_at_most(
+    field: &str,
+    v: f64,
+    max: f64,
+    unit: &str,
+) -> Result<(), FieldError> {
+    in_range(field, v, Upper::Closed(max), unit)
+}
+
+/// `v` is finite, ≥ 0 and ≤ `max`.
+pub(crate) fn non_negative_at_most(
+    field: &str,
+    v: f64,
+    max: f64,
+    unit: &str,
+) -> Result<(), FieldError> {
+    require((0.0..=max).contains(&v), field, || {
+        format!("must be in [0, {max}]{unit}, got {v}")
+    })
+}
+
 /// The upper end of a range (0, max) or (0, max].
 pub(crate) enum Upper {
     Open(f64),

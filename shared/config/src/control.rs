@@ -5,6 +5,10 @@ use serde::Deserialize;
 use crate::check::{self, Upper};
 use crate::FieldError;
 
+/// Longest AF ramp and bumpless time constant, s: a blend slower than this is a controller
+/// running on a mixture for most of a flight.
+pub const MAX_BLEND_S: f64 = 60.0;
+
 /// Controller settings beyond the gains file.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -38,6 +42,14 @@ impl ControlConfig {
     pub(crate) fn validate(&self) -> Result<(), FieldError> {
         let tilt = self.tilt_max_rad;
         check::in_range("control.tilt_max_rad", tilt, Upper::Open(1.2), "")?;
-        check::positive("control.max_input_age_ms", self.max_input_age_ms)
+        check::positive_at_most(
+            "control.max_input_age_ms",
+            self.max_input_age_ms,
+            check::MAX_INPUT_AGE_MS,
+            " ms",
+        )?;
+        let (ramp, tau) = (self.af_ramp_s, self.bumpless_tau_s);
+        check::positive_at_most("control.af_ramp_s", ramp, MAX_BLEND_S, " s")?;
+        check::positive_at_most("control.bumpless_tau_s", tau, MAX_BLEND_S, " s")
     }
 }

@@ -50,6 +50,27 @@ impl Sched {
     }
 }
 
+/// Longest run, s (30 days): nothing is allocated from the duration then, but mission times in
+/// ns stay far inside u64.
+pub const MAX_DURATION_S: f64 = 30.0 * 86_400.0;
+/// Longest run that records a trace (`scenario.record_trace`, every `aerograsp experiment`), s
+/// (3 h): plant-sim allocates the trace up front at 100 Hz (≈ 100 B a point, ≈ 100 MB for 3 h;
+/// the experiment then reads it back whole), so the bound is what memory allows, checked before
+/// anything starts rather than found by the allocator (1e7 s would be 96 GB).
+pub const MAX_RECORDED_DURATION_S: f64 = 3.0 * 3600.0;
+
+/// The longest duration a run may ask for, and why: the trace's memory when it records one.
+pub fn duration_limit_s(record_trace: bool) -> (f64, &'static str) {
+    if record_trace {
+        (
+            MAX_RECORDED_DURATION_S,
+            "a recorded trace (100 Hz, kept in memory) allows at most",
+        )
+    } else {
+        (MAX_DURATION_S, "at most")
+    }
+}
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EnsembleSection {
@@ -92,9 +113,14 @@ impl EnsembleSection {
             &self.name,
             "use 1–48 characters of [A-Za-z0-9._-]",
         )?;
-        check::non_negative("ensemble.duration_s", self.duration_s)?;
-        check::positive("ensemble.ready_timeout_s", self.ready_timeout_s)?;
-        check::positive("ensemble.shutdown_timeout_s", self.shutdown_timeout_s)
+        check::non_negative_at_most("ensemble.duration_s", self.duration_s, MAX_DURATION_S, " s")?;
+        for (k, v) in [
+            ("ensemble.ready_timeout_s", self.ready_timeout_s),
+            ("ensemble.shutdown_timeout_s", self.shutdown_timeout_s),
+        ] {
+            check::positive_at_most(k, v, check::MAX_TIMEOUT_S, " s")?;
+        }
+        Ok(())
     }
 }
 

@@ -10,8 +10,12 @@ pub use aerograsp_control::FailsafeConfig;
 use crate::check::{self, Upper};
 use crate::FieldError;
 
+/// Longest `hold_s`: the last command held open loop for longer than this is no fail-safe.
+pub const MAX_HOLD_S: f64 = 2.0;
+
 pub(crate) fn validate(fs: &FailsafeConfig) -> Result<(), FieldError> {
-    check::non_negative("failsafe.hold_s", fs.hold_s)?;
+    // Holding the last command is flying open loop: seconds, not minutes.
+    check::non_negative_at_most("failsafe.hold_s", fs.hold_s, MAX_HOLD_S, " s")?;
     let (rate, tilt) = (fs.descent_rate_mps, fs.max_tilt_rad);
     check::in_range(
         "failsafe.descent_rate_mps",

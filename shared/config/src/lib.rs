@@ -18,6 +18,8 @@ mod control;
 mod ensemble;
 mod error;
 mod failsafe;
+mod flight;
+mod gains;
 mod locate;
 mod process;
 mod roles;
@@ -34,9 +36,13 @@ pub use aerograsp_manipulation::ArmControllerConfig;
 pub use aerograsp_models::multibody::MultibodyConfig;
 pub use aerograsp_models::VehicleParams;
 pub use control::ControlConfig;
-pub use ensemble::{EnsembleSection, Mode, RealtimeConfig, Sched};
+pub use ensemble::{
+    duration_limit_s, EnsembleSection, Mode, RealtimeConfig, Sched, MAX_DURATION_S,
+    MAX_RECORDED_DURATION_S,
+};
 pub use error::{ConfigError, FieldError, UnknownVariant};
 pub use failsafe::FailsafeConfig;
+pub use flight::FlightConfig;
 pub use process::{
     OnMiss, ProcessConfig, RestartPolicy, Scheduling, ServiceKind, Supervision, Timing,
     TRIGGER_TOPICS,
@@ -122,6 +128,9 @@ pub struct Ensemble {
     pub swap: SwapConfig,
     #[serde(default)]
     pub failsafe: FailsafeConfig,
+    /// How the run judges its own flight.
+    #[serde(default)]
+    pub flight: FlightConfig,
     /// Resolved path of the gains file.
     #[serde(skip)]
     pub gains_path: PathBuf,
@@ -168,15 +177,25 @@ impl Ensemble {
         ens.gains_path = base.join(&ens.ensemble.gains_file);
         let gains = GainsFile::load(&ens.gains_path)
             .map_err(|e| err("ensemble.gains_file", format!("{e}").replace('\n', " ")))?;
+        let all_loops = [ServiceKind::PositionCtl, ServiceKind::AttitudeCtl];
+        let rel = ens.ensemble.gains_file.clone();
+        ens.check_gains_stability(
+            "ensemble.gains_file",
+            &rel,
+            &ens.gains_path,
+            &gains,
+            &all_loops,
+        )
+        .map_err(|e| err(&e.field, e.message))?;
         ens.gains = Some(gains);
         for i in 0..ens.variants.len() {
             if let Some(g) = ens.variants[i].gains_file.clone() {
-                let loaded = GainsFile::load(base.join(&g)).map_err(|e| {
-                    err(
-                        &format!("variant[{i}].gains_file"),
-                        format!("{e}").replace('\n', " "),
-                    )
-                })?;
+                let field = format!("variant[{i}].gains_file");
+                let loaded = GainsFile::load(base.join(&g))
+                    .map_err(|e| err(&field, format!("{e}").replace('\n', " ")))?;
+                let loops = ens.services_of_role(&ens.variants[i].role);
+                ens.check_gains_stability(&field, &g, &base.join(&g), &loaded, &loops)
+                    .map_err(|e| err(&e.field, e.message))?;
                 ens.variants[i].gains = Some(loaded);
             }
         }
@@ -201,9 +220,13 @@ impl Ensemble {
         self.validate_services()?;
         self.validate_roles()?;
         failsafe::validate(&self.failsafe)?;
+        self.flight.validate()?;
         self.validate_physics_ticks()?;
         self.sensors.validate(self.physics_dt_ns())?;
         self.scenario.validate()?;
+        if let Err(message) = self.check_duration(self.ensemble.duration_s) {
+            return Err(FieldError::new("ensemble.duration_s", message));
+        }
         self.control.validate()?;
         self.vehicle
             .validate()
@@ -276,6 +299,17 @@ impl Ensemble {
             )?;
         }
         Ok(())
+    }
+
+    /// A run of `duration_s` fits what this ensemble allocates from it (its trace, if recorded);
+    /// else the one-line reason.
+    pub fn check_duration(&self, duration_s: f64) -> Result<(), String> {
+        let (max, why) = duration_limit_s(self.scenario.record_trace);
+        if duration_s.is_finite() && (0.0..=max).contains(&duration_s) {
+            Ok(())
+        } else {
+            Err(format!("{duration_s} s: {why} {max} s"))
+        }
     }
 
     /// The process filling `role`, with its index.
@@ -363,3 +397,5 @@ impl Ensemble {
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_validation;

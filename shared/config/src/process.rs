@@ -38,6 +38,21 @@ impl ServiceKind {
             ServiceKind::ArmCtl => "arm-ctl",
         }
     }
+    /// The loop rates a service may run at, Hz (DESIGN.md's table: physics ≥ 1 kHz, estimator,
+    /// observer and attitude loop 500 Hz, position loop 100 Hz, arm 100–200 Hz), with room either
+    /// side; the gains check then judges the controllers' rates exactly. Below the minimum the
+    /// loop cannot do its job (an attitude loop at 0.1 Hz), above the maximum it cannot keep its
+    /// deadlines on the machines this runs on, or outruns its inputs.
+    pub fn rate_bounds_hz(&self) -> (f64, f64) {
+        match self {
+            ServiceKind::PlantSim => (1000.0, 10_000.0),
+            ServiceKind::StateEstimator => (100.0, 2000.0),
+            ServiceKind::AttitudeCtl => (100.0, 2000.0),
+            ServiceKind::PositionCtl => (20.0, 1000.0),
+            ServiceKind::WindObserver => (50.0, 2000.0),
+            ServiceKind::ArmCtl => (20.0, 1000.0),
+        }
+    }
     pub fn parse(s: &str) -> Option<Self> {
         Some(match s {
             "plant-sim" => Self::PlantSim,
@@ -173,6 +188,10 @@ impl Timing {
     fn validate(&self, service: ServiceKind, f: impl Fn(&str) -> String) -> Result<(), FieldError> {
         let rate = self.rate_hz;
         check::in_range(&f("rate_hz"), rate, check::Upper::Closed(10_000.0), " Hz")?;
+        let (min, max) = service.rate_bounds_hz();
+        require((min..=max).contains(&rate), &f("rate_hz"), || {
+            format!("{} runs at {min}–{max} Hz, got {rate}", service.as_str())
+        })?;
         require(
             self.phase_us.is_finite()
                 && self.phase_us >= 0.0
@@ -192,7 +211,8 @@ impl Timing {
             })?;
         }
         if let Some(b) = self.budget_us {
-            check::positive(&f("budget_us"), b)?;
+            let period_us = 1e6 / rate;
+            check::positive_at_most(&f("budget_us"), b, period_us, " µs (one period)")?;
         }
         Ok(())
     }
@@ -208,12 +228,24 @@ impl Scheduling {
 
 impl Supervision {
     pub(crate) fn validate(&self, f: impl Fn(&str) -> String) -> Result<(), FieldError> {
-        for (k, v) in [
-            ("restart_delay_s", self.restart_delay_s),
-            ("restart_delay_max_s", self.restart_delay_max_s),
-            ("restart_window_s", self.restart_window_s),
+        for (k, v, max) in [
+            (
+                "restart_delay_s",
+                self.restart_delay_s,
+                check::MAX_TIMEOUT_S,
+            ),
+            (
+                "restart_delay_max_s",
+                self.restart_delay_max_s,
+                check::MAX_TIMEOUT_S,
+            ),
+            (
+                "restart_window_s",
+                self.restart_window_s,
+                check::MAX_RESTART_WINDOW_S,
+            ),
         ] {
-            check::positive(&f(k), v)?;
+            check::positive_at_most(&f(k), v, max, " s")?;
         }
         require(
             self.restart_delay_max_s >= self.restart_delay_s,

@@ -150,10 +150,21 @@ impl Default for SwapConfig {
 
 impl SwapConfig {
     fn validate(&self) -> Result<(), FieldError> {
-        check::positive("swap.ready_timeout_s", self.ready_timeout_s)?;
-        check::positive("swap.commit_margin_ms", self.commit_margin_ms)?;
-        check::non_negative("swap.retire_after_ms", self.retire_after_ms)?;
-        check::positive("swap.lead_s", self.lead_s)?;
+        let max_ms = 1e3 * check::MAX_TIMEOUT_S;
+        check::positive_at_most(
+            "swap.ready_timeout_s",
+            self.ready_timeout_s,
+            check::MAX_TIMEOUT_S,
+            " s",
+        )?;
+        check::positive_at_most(
+            "swap.commit_margin_ms",
+            self.commit_margin_ms,
+            1000.0,
+            " ms",
+        )?;
+        check::non_negative_at_most("swap.retire_after_ms", self.retire_after_ms, max_ms, " ms")?;
+        check::positive_at_most("swap.lead_s", self.lead_s, 60.0, " s")?;
         require(self.trial_cycles != 0, "swap.trial_cycles", || {
             "must be at least 1".into()
         })

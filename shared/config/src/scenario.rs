@@ -63,9 +63,16 @@ impl Default for ScenarioConfig {
 
 impl ScenarioConfig {
     pub(crate) fn validate(&self) -> Result<(), FieldError> {
-        check::positive("scenario.takeoff_duration_s", self.takeoff_duration_s)?;
-        check::non_negative("scenario.takeoff_start_s", self.takeoff_start_s)?;
-        check::positive("scenario.hover_window_s", self.hover_window_s)?;
+        let max = check::MAX_TIMEOUT_S;
+        check::positive_at_most(
+            "scenario.takeoff_duration_s",
+            self.takeoff_duration_s,
+            max,
+            " s",
+        )?;
+        check::non_negative_at_most("scenario.takeoff_start_s", self.takeoff_start_s, max, " s")?;
+        // The hover window is a ring buffer allocated at start (100 Hz): at most an hour.
+        check::positive_at_most("scenario.hover_window_s", self.hover_window_s, max, " s")?;
         if self.hover_point_m[2] > 0.0 {
             return Err(FieldError::new(
                 "scenario.hover_point_m",

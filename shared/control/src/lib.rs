@@ -10,6 +10,7 @@ pub mod bumpless;
 pub mod euler;
 pub mod failsafe;
 pub mod position;
+pub mod stability;
 pub mod trajectory;
 pub use bumpless::{Bumpless, Tracked};
 pub use trajectory::{Setpoint, TakeoffTrajectory};
@@ -26,3 +27,4 @@ pub use failsafe::{
 pub use position::{
     com_acceleration_term, position_law, thrust_and_attitude, PositionGains, ThrustAttitude,
 };
+pub use stability::{check_pd_gains, UnstableAxis, ATTITUDE_AXES, POSITION_AXES};

@@ -3,6 +3,9 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod flight;
+pub use flight::{judge, EnvelopeReport, FlightEnvelope, FlightEvidence, FlightOutcome};
+
 /// One evaluation point.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ErrorPoint {

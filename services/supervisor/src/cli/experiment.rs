@@ -103,7 +103,16 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
         eprintln!("error: --duration must be positive");
         return Ok(2);
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    // Every arm records its trace in memory: refused here, before anything is allocated.
+    let (max_s, why) = aerograsp_config::duration_limit_s(true);
+    if a.duration > max_s {
+        eprintln!("error: --duration {} s: {why} {max_s} s", a.duration);
+        return Ok(2);
+    }
+    if let Err(e) = crate::ensemble::paths::probe_dir("--out", &a.out) {
+        eprintln!("error: {e}");
+        return Ok(2);
+    }
     let (base, base_dir): (String, Option<PathBuf>) = match &a.config {
         Some(p) => (
             std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
@@ -173,9 +182,19 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
             quiet: a.quiet,
             ..Default::default()
         })?;
+        let flight = outcome
+            .summary
+            .as_ref()
+            .map(|s| s["flight"].clone())
+            .unwrap_or(Value::Null);
+        let verdict = flight["outcome"]
+            .as_str()
+            .unwrap_or("not judged")
+            .to_string();
+        eprintln!("aerograsp experiment: AF {tag}: flight {verdict}");
         if outcome.code != 0 {
             bail!(
-                "the AF-{} flight failed (exit {})",
+                "the AF-{} flight failed (exit {}, flight {verdict})",
                 if af { "on" } else { "off" },
                 outcome.code
             );
@@ -187,7 +206,10 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
             .and_then(|t| serde_json::from_str::<Value>(&t).ok())
             .and_then(|v| v["fan_cycles"].as_u64())
             .map(|n| n as u32);
-        let s = arm_summary(&trace, &ens, a.duration, fan_cycles)?;
+        let mut s = arm_summary(&trace, &ens, a.duration, fan_cycles)?;
+        if let Some(o) = s.as_object_mut() {
+            o.insert("flight".into(), flight);
+        }
         workspace = ens.arm_ctl.workspace;
         std::fs::copy(run_dir.join("trace.jsonl"), dir.join("trace.jsonl"))?;
         summaries.push(s);

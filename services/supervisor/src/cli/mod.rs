@@ -17,7 +17,8 @@ use clap::ValueEnum;
 pub const EXIT_CODES: &str =
     "Exit codes: 0 clean run (a fail-over to a standby counts as handled), \
 1 a process failed with nothing to stand in for it, a scheduled swap was aborted or the run \
-could not start, 2 the configuration or the arguments were refused (nothing started).";
+could not start, 2 the configuration or the arguments were refused (nothing started), 3 the flight was lost: \
+the summary's flight.outcome is lost_control or failsafe_landed.";
 
 /// `--mode`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

@@ -57,7 +57,10 @@ fn profile(a: ProfileArgs) -> Result<i32> {
         eprintln!("error: --duration must be positive, got {}", a.duration);
         return Ok(2);
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    if let Err(e) = crate::ensemble::paths::probe_dir("--out", &a.out) {
+        eprintln!("error: {e}");
+        return Ok(2);
+    }
     let summary_path = a.out.join("summary.json");
     eprintln!(
         "aerograsp profile: {} s in real time{}, probes beside it; output in {}",

@@ -226,7 +226,9 @@ impl Processes {
                 libc::kill(r.child.id() as i32, libc::SIGTERM);
             }
         }
-        let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
+        // Validation bounds the timeout; one beyond Duration's range still stops, not panics.
+        let timeout = Duration::try_from_secs_f64(timeout_s).unwrap_or(Duration::from_secs(3600));
+        let deadline = Instant::now() + timeout;
         let mut exits: Vec<(usize, u32, Exit, bool)> = Vec::new();
         while !self.running.is_empty() && Instant::now() <= deadline {
             exits.extend(self.reap().into_iter().map(|(s, g, e)| (s, g, e, false)));

@@ -9,11 +9,14 @@
 //!   all taking explicit times and returning [`events::Event`]s instead of printing;
 //! - [`control_server`]: the control channel's server side;
 //! - [`probes`]: reference probes for `profile`;
-//! - [`summary`]: the run's summary JSON and table.
+//! - [`summary`]: the run's summary JSON and table;
+//! - [`verdict`]: the flight's own outcome (`flight` in the summary) and its exit code;
+//! - [`paths`]: output paths probed writable before anything starts.
 
 pub mod control_server;
 pub mod events;
 pub mod members;
+pub mod paths;
 pub mod probes;
 pub mod recovery;
 pub mod run;
@@ -21,6 +24,7 @@ pub mod summary;
 pub mod supervisor;
 pub mod swap;
 pub mod table;
+pub mod verdict;
 
 #[cfg(test)]
 pub(crate) mod testing;

@@ -23,6 +23,7 @@ use super::members::{Part, Processes};
 use super::probes::{spawn_probes, stop_probes};
 use super::summary;
 use super::supervisor::Supervisor;
+use super::{paths, verdict};
 
 /// Everything a run of an ensemble can be asked for.
 #[derive(Debug, Default, Clone)]
@@ -49,7 +50,8 @@ pub struct RunOptions {
 
 /// How a run ended.
 pub struct Outcome {
-    /// 0 clean, 1 a process failed, 2 configuration refused (nothing started).
+    /// 0 clean, 1 a process failed, 2 configuration refused (nothing started), 3 the flight was
+    /// lost (`verdict::EXIT_FLIGHT_LOST`).
     pub code: i32,
     pub summary: Option<serde_json::Value>,
     pub run_dir: Option<PathBuf>,
@@ -180,6 +182,14 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     let duration_s = a.duration.unwrap_or(ens.ensemble.duration_s);
     if !(duration_s.is_finite() && duration_s >= 0.0) {
         eprintln!("error: --duration must be >= 0, got {duration_s}");
+        return Ok(Outcome::early(2));
+    }
+    if let Err(e) = ens.check_duration(duration_s) {
+        eprintln!("error: --duration {e}");
+        return Ok(Outcome::early(2));
+    }
+    if let Err(e) = probe_outputs(&a) {
+        eprintln!("error: {e}");
         return Ok(Outcome::early(2));
     }
     if mode == Mode::Lockstep && duration_s == 0.0 {
@@ -366,7 +376,27 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
             failovers: &failovers,
         },
     )?;
+    let mut s = s;
+    let flight = verdict::attach(&mut s, &run_dir, exit_code != 0);
     summary::print_table(&s);
+    eprintln!(
+        "aerograsp: flight {}{}",
+        s["flight"]["outcome"].as_str().unwrap_or("?"),
+        s["flight"]["reasons"]
+            .as_array()
+            .filter(|r| !r.is_empty())
+            .map(|r| format!(
+                ": {}",
+                r.iter()
+                    .filter_map(|x| x.as_str())
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            ))
+            .unwrap_or_default()
+    );
+    if !flight.kept_control() {
+        exit_code = verdict::EXIT_FLIGHT_LOST;
+    }
     if let Some(path) = &a.summary {
         std::fs::write(path, serde_json::to_string_pretty(&s)? + "\n")
             .with_context(|| format!("writing the summary {}", path.display()))?;
@@ -380,6 +410,17 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     })
 }
 
+/// `--summary` and `--run-dir` can be written (before anything starts).
+fn probe_outputs(a: &RunOptions) -> Result<(), String> {
+    if let Some(p) = &a.summary {
+        paths::probe_file("--summary", p)?;
+    }
+    if let Some(d) = &a.run_dir {
+        paths::probe_dir("--run-dir", d)?;
+    }
+    Ok(())
+}
+
 /// Block until every spawned process reports ready; the reason if it failed.
 fn wait_until_ready(
     sup: &mut Supervisor<Processes>,
@@ -387,7 +428,9 @@ fn wait_until_ready(
     stop: &AtomicBool,
     timeout_s: f64,
 ) -> Result<Option<String>> {
-    let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
+    // Validation bounds the timeout; a value beyond Duration's range still waits, not panics.
+    let deadline = Instant::now()
+        + Duration::try_from_secs_f64(timeout_s).unwrap_or(Duration::from_secs(3600));
     loop {
         ports.read_heartbeats(sup)?;
         if let Some((slot, generation, exit)) = sup.children.reap().into_iter().next() {

@@ -1,0 +1,227 @@
+//! Validation before anything starts: bounded rates, times and ages, stable gains, a bounded
+//! duration and `[flight]`; each refusal names its field and line.
+
+use super::*;
+
+fn dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("aerograsp-validation-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).expect("mkdir");
+    write_embedded_gains(&d).expect("gains");
+    d
+}
+
+fn refusal(text: &str, tag: &str) -> ConfigError {
+    Ensemble::parse(text, &dir(tag).join("e.toml")).expect_err("must be refused")
+}
+
+/// 1-based line of the first line of `text` starting with `start`.
+fn line_of(text: &str, start: &str) -> usize {
+    text.lines()
+        .position(|l| l.starts_with(start))
+        .expect(start)
+        + 1
+}
+
+/// `from` → `to` in the default ensemble is refused at `field`, on the line starting `to`.
+fn refused_at(from: &str, to: &str, field: &str, says: &str) {
+    assert!(DEFAULT_ENSEMBLE.contains(from), "{from}");
+    let text = DEFAULT_ENSEMBLE.replacen(from, to, 1);
+    let e = refusal(&text, field);
+    assert_eq!(e.field, field, "{e}");
+    assert_eq!(
+        e.line,
+        Some(line_of(&text, to.lines().last().unwrap())),
+        "{e}"
+    );
+    assert!(e.message.contains(says), "{e}");
+}
+
+#[test]
+fn timeouts_delays_and_windows_are_finite_and_bounded() {
+    for (from, to, field) in [
+        (
+            "shutdown_timeout_s = 3.0",
+            "shutdown_timeout_s = 1e20",
+            "ensemble.shutdown_timeout_s",
+        ),
+        (
+            "ready_timeout_s = 10.0",
+            "ready_timeout_s = 3601.0",
+            "ensemble.ready_timeout_s",
+        ),
+        (
+            "restart_window_s = 60.0",
+            "restart_window_s = 1e20",
+            "process[4].restart_window_s",
+        ),
+        (
+            "restart_delay_s = 0.2",
+            "restart_delay_s = inf",
+            "process[4].restart_delay_s",
+        ),
+        (
+            "ready_timeout_s = 5.0",
+            "ready_timeout_s = 1e20",
+            "swap.ready_timeout_s",
+        ),
+        (
+            "retire_after_ms = 200.0",
+            "retire_after_ms = 1e20",
+            "swap.retire_after_ms",
+        ),
+        ("hold_s = 0.2", "hold_s = 60.0", "failsafe.hold_s"),
+        (
+            "hover_window_s = 20.0",
+            "hover_window_s = 1e9",
+            "scenario.hover_window_s",
+        ),
+    ] {
+        refused_at(from, to, field, "must be in");
+    }
+    // At the bound is accepted.
+    let text =
+        DEFAULT_ENSEMBLE.replacen("shutdown_timeout_s = 3.0", "shutdown_timeout_s = 3600.0", 1);
+    Ensemble::parse(&text, &dir("at-bound").join("e.toml")).expect("3600 s is allowed");
+}
+
+#[test]
+fn input_age_and_blends_are_bounded() {
+    let text = format!("{DEFAULT_ENSEMBLE}\n[control]\nmax_input_age_ms = 1e12\n");
+    let e = refusal(&text, "age");
+    assert_eq!(e.field, "control.max_input_age_ms", "{e}");
+    assert_eq!(e.line, Some(line_of(&text, "max_input_age_ms")), "{e}");
+    assert!(e.message.contains("(0, 250]"), "{e}");
+    let text = format!("{DEFAULT_ENSEMBLE}\n[control]\naf_ramp_s = 1e9\n");
+    assert_eq!(refusal(&text, "ramp").field, "control.af_ramp_s");
+}
+
+#[test]
+fn each_service_runs_within_its_rate_bounds() {
+    // The attitude loop at 0.1 Hz (its period is still a whole number of physics ticks).
+    refused_at(
+        "trigger = \"vehicle_state\"              # runs on each new state estimate (real time)\nrate_hz = 500.0",
+        "trigger = \"vehicle_state\"              # runs on each new state estimate (real time)\nrate_hz = 0.1",
+        "process[4].rate_hz",
+        "attitude-ctl runs at 100–2000 Hz, got 0.1",
+    );
+    refused_at(
+        "rate_hz = 100.0",
+        "rate_hz = 10.0",
+        "process[3].rate_hz",
+        "position-ctl runs at 20–1000 Hz",
+    );
+    for kind in [
+        ServiceKind::PlantSim,
+        ServiceKind::StateEstimator,
+        ServiceKind::AttitudeCtl,
+        ServiceKind::PositionCtl,
+        ServiceKind::WindObserver,
+        ServiceKind::ArmCtl,
+    ] {
+        let (lo, hi) = kind.rate_bounds_hz();
+        assert!(lo > 0.0 && lo < hi && hi <= 10_000.0, "{kind:?}");
+    }
+}
+
+#[test]
+fn a_budget_is_at_most_one_period() {
+    refused_at(
+        "budget_us = 1000.0",
+        "budget_us = 20000.0",
+        "process[3].budget_us",
+        "one period",
+    );
+}
+
+/// The default gains file with every gain ×`k` (K and the per-axis gains agree, as the gains
+/// file's own check requires), written as `name` beside the ensemble.
+fn scaled_gains(d: &Path, name: &str, k: f64) {
+    let mut g: toml::Value = toml::from_str(DEFAULT_GAINS).expect("gains");
+    let scale = |v: &mut toml::Value| {
+        if let Some(x) = v.as_float() {
+            *v = toml::Value::Float(x * k);
+        }
+    };
+    for row in g["K"].as_array_mut().expect("K") {
+        row.as_array_mut().expect("row").iter_mut().for_each(scale);
+    }
+    for group in ["translation", "rotation"] {
+        for key in ["k_p", "k_d"] {
+            g[group][key]
+                .as_array_mut()
+                .expect("gains")
+                .iter_mut()
+                .for_each(scale);
+        }
+    }
+    std::fs::write(d.join(name), toml::to_string(&g).expect("toml")).expect("write");
+}
+
+#[test]
+fn gains_whose_discrete_loop_is_unstable_are_refused_naming_the_file_and_field() {
+    let d = dir("x1000");
+    scaled_gains(&d, "x1000.toml", 1000.0);
+    let text = DEFAULT_ENSEMBLE.replace("gains/hinf-s99-wp4.toml\"", "x1000.toml\"");
+    let e = Ensemble::parse(&text, &d.join("e.toml")).expect_err("×1000 gains");
+    assert_eq!(e.field, "ensemble.gains_file", "{e}");
+    assert_eq!(e.line, Some(line_of(&text, "gains_file")), "{e}");
+    let gains_text = std::fs::read_to_string(d.join("x1000.toml")).unwrap();
+    let k_p_line = locate::line_of_path(&gains_text, "translation.k_p").unwrap();
+    assert!(
+        e.message.starts_with(&format!(
+            "x1000.toml:{k_p_line}: translation.k_p/k_d[0] unstable in position-ctl"
+        )),
+        "{e}"
+    );
+    assert!(e.message.contains("spectral radius"), "{e}");
+    // A variant's gains file is judged by its role's law and rate only.
+    let text = DEFAULT_ENSEMBLE.replacen(
+        "gains_file = \"gains/hinf-s60-wp4.toml\"",
+        "gains_file = \"x1000.toml\"",
+        1,
+    );
+    let e = Ensemble::parse(&text, &d.join("e.toml")).expect_err("variant ×1000");
+    assert_eq!(e.field, "variant[2].gains_file", "{e}");
+    assert!(
+        e.message
+            .contains("rotation.k_p/k_d[0] unstable in attitude-ctl"),
+        "{e}"
+    );
+    // ×2 is still stable at these rates.
+    scaled_gains(&d, "x2.toml", 2.0);
+    let text = DEFAULT_ENSEMBLE.replace("gains/hinf-s99-wp4.toml\"", "x2.toml\"");
+    Ensemble::parse(&text, &d.join("e.toml")).expect("×2 gains are stable");
+}
+
+#[test]
+fn a_recorded_run_is_bounded_by_the_trace_it_keeps_in_memory() {
+    let text = DEFAULT_ENSEMBLE
+        .replacen("duration_s = 0.0", "duration_s = 1e7", 1)
+        .replacen("[scenario]\n", "[scenario]\nrecord_trace = true\n", 1);
+    let e = refusal(&text, "trace");
+    assert_eq!(e.field, "ensemble.duration_s", "{e}");
+    assert!(e.message.contains("at most 10800 s"), "{e}");
+    let e = Ensemble::parse(
+        &text.replacen("duration_s = 1e7", "duration_s = 60.0", 1),
+        &dir("t60").join("e.toml"),
+    )
+    .expect("60 s");
+    assert!(e.check_duration(10_800.0).is_ok() && e.check_duration(1e7).is_err());
+    assert!(e.check_duration(f64::NAN).is_err());
+    refused_at(
+        "duration_s = 0.0",
+        "duration_s = 1e20",
+        "ensemble.duration_s",
+        "must be in",
+    );
+}
+
+#[test]
+fn the_flight_section_defaults_and_refuses_a_nonsense_bound() {
+    let e = Ensemble::parse(DEFAULT_ENSEMBLE, &dir("flight").join("e.toml")).expect("valid");
+    assert_eq!(e.flight.max_error_m, 0.5);
+    let text = format!("{DEFAULT_ENSEMBLE}\n[flight]\nmax_error_m = -1.0\n");
+    let err = refusal(&text, "flight-neg");
+    assert_eq!(err.field, "flight.max_error_m", "{err}");
+    assert_eq!(err.line, Some(line_of(&text, "max_error_m")), "{err}");
+}
