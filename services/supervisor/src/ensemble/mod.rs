@@ -13,13 +13,16 @@
 //! - [`probes`]: reference probes for `profile`;
 //! - [`summary`]: the run's summary JSON and table;
 //! - [`journal`]: `journal.jsonl`, what happened as it happened (records, events, snapshots),
-//!   the summary's source of records and what `up --adopt` resumes from.
+//!   the summary's source of records and what `up --adopt` resumes from;
+//! - [`verdict`]: the flight's own outcome (`flight` in the summary) and its exit code;
+//! - [`paths`]: output paths probed writable before anything starts.
 
 pub mod adopt;
 pub mod control_server;
 pub mod events;
 pub mod journal;
 pub mod members;
+pub mod paths;
 pub mod probes;
 pub mod recovery;
 pub mod run;
@@ -28,6 +31,7 @@ pub mod supervisor;
 pub mod swap;
 pub mod table;
 pub mod watchdog;
+pub mod verdict;
 
 #[cfg(test)]
 pub(crate) mod testing;
