@@ -105,8 +105,9 @@ fn each_service_runs_within_its_rate_bounds() {
         "attitude-ctl runs at 100–2000 Hz, got 0.1",
     );
     refused_at(
-        "rate_hz = 100.0",
-        "rate_hz = 10.0",
+        // The position loop's own line (not `mocap_rate_hz = 100.0`).
+        "\nrate_hz = 100.0",
+        "\nrate_hz = 10.0",
         "process[3].rate_hz",
         "position-ctl runs at 20–1000 Hz",
     );
@@ -195,14 +196,15 @@ fn gains_whose_discrete_loop_is_unstable_are_refused_naming_the_file_and_field()
 
 #[test]
 fn a_recorded_run_is_bounded_by_the_trace_it_keeps_in_memory() {
+    // 1e6 s: within the 30-day bound of any run, beyond what a recorded trace may hold.
     let text = DEFAULT_ENSEMBLE
-        .replacen("duration_s = 0.0", "duration_s = 1e7", 1)
+        .replacen("duration_s = 0.0", "duration_s = 1e6", 1)
         .replacen("[scenario]\n", "[scenario]\nrecord_trace = true\n", 1);
     let e = refusal(&text, "trace");
     assert_eq!(e.field, "ensemble.duration_s", "{e}");
     assert!(e.message.contains("at most 10800 s"), "{e}");
     let e = Ensemble::parse(
-        &text.replacen("duration_s = 1e7", "duration_s = 60.0", 1),
+        &text.replacen("duration_s = 1e6", "duration_s = 60.0", 1),
         &dir("t60").join("e.toml"),
     )
     .expect("60 s");
