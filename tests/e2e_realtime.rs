@@ -93,28 +93,61 @@ fn realtime_run_counts_cycles_at_each_rate() {
     assert!(e.live_children().is_empty());
 }
 
+/// PIDs of live processes of `e` running `process` (found by their command line).
+fn pids_of(e: &Ensemble, process: &str) -> Vec<u32> {
+    e.live_children()
+        .into_iter()
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|c| c.split(|b| *b == 0).any(|a| a == process.as_bytes()))
+                .unwrap_or(false)
+        })
+        .collect()
+}
+
+fn sigkill(pid: u32) {
+    // SAFETY: SIGKILL to a child of the ensemble we started.
+    unsafe {
+        libc::kill(pid as i32, libc::SIGKILL);
+    }
+}
+
+/// A dying child is reported by name: the state estimator (essential, restart on failure) is
+/// restarted and the run goes on; the plant's own death (critical) ends the run, exit 3 (no
+/// flight envelope), and everything stops.
 #[test]
-fn a_dying_child_is_reported_by_name_and_everything_stops() {
+fn a_dying_child_is_reported_by_name_and_only_the_plants_death_ends_the_run() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut e = Ensemble::new("death");
     let (mut log, rx) = spawn_until_ready(&mut e, &[], Duration::from_secs(60));
     let deadline = Instant::now() + Duration::from_secs(60);
     std::thread::sleep(Duration::from_millis(500));
-    // SIGKILL the state estimator (no role, no standby, no restart), found by its command line.
-    let victims: Vec<u32> = e
-        .live_children()
-        .into_iter()
-        .filter(|pid| {
-            std::fs::read(format!("/proc/{pid}/cmdline"))
-                .map(|c| c.split(|b| *b == 0).any(|a| a == b"state-estimator"))
-                .unwrap_or(false)
-        })
-        .collect();
+    let victims = pids_of(&e, "state-estimator");
     assert_eq!(victims.len(), 1, "state-estimator pid");
-    // SAFETY: SIGKILL to a child of the ensemble we started.
-    unsafe {
-        libc::kill(victims[0] as i32, libc::SIGKILL);
+    sigkill(victims[0]);
+    while !log.iter().any(|l| l.contains("restarted state-estimator")) {
+        match rx.recv_timeout(deadline.saturating_duration_since(Instant::now())) {
+            Ok(l) => log.push(l),
+            Err(_) => panic!("state-estimator not restarted: {log:#?}"),
+        }
     }
+    assert!(
+        log.iter()
+            .any(|l| l.contains("state-estimator (generation 1) exited (killed by signal 9)")),
+        "{log:#?}"
+    );
+    assert!(
+        e.child
+            .as_mut()
+            .expect("child")
+            .try_wait()
+            .expect("wait")
+            .is_none(),
+        "the run goes on without its estimator for a moment"
+    );
+    let plant = pids_of(&e, "plant-sim");
+    assert_eq!(plant.len(), 1, "plant-sim pid");
+    sigkill(plant[0]);
     let status = loop {
         if let Some(s) = e.child.as_mut().expect("child").try_wait().expect("wait") {
             break s;
@@ -125,11 +158,16 @@ fn a_dying_child_is_reported_by_name_and_everything_stops() {
     while let Ok(l) = rx.recv_timeout(Duration::from_millis(200)) {
         log.push(l);
     }
-    assert_eq!(status.code(), Some(1), "{log:#?}");
+    // Exit 3: with the plant gone there is no flight envelope, and an unjudged flight is lost.
+    assert_eq!(status.code(), Some(3), "{log:#?}");
     assert!(
         log.iter()
-            .any(|l| l.contains("state-estimator (generation 1) exited (killed by signal 9)")),
+            .any(|l| l.contains("plant-sim (generation 1) exited")),
         "{log:#?}"
+    );
+    assert!(
+        !log.iter().any(|l| l.contains("hung")),
+        "an estimator's death starves the controllers; no controller is judged hung: {log:#?}"
     );
     assert!(e.live_children().is_empty(), "children left");
     let (nodes, services) = e.resources();

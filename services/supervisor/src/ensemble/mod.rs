@@ -30,8 +30,8 @@ pub mod summary;
 pub mod supervisor;
 pub mod swap;
 pub mod table;
-pub mod watchdog;
 pub mod verdict;
+pub mod watchdog;
 
 #[cfg(test)]
 pub(crate) mod testing;

@@ -634,9 +634,9 @@ fn a_silent_process_is_killed_and_restarted_and_the_plant_is_never_judged() {
     for slot in live.iter().filter(|s| **s != observer && **s != plant) {
         beat(&mut sup, *slot, 2 * S + 400 * MS);
     }
-    for g in [2] {
+    {
         let a = attitude(&sup);
-        let mut h = heartbeat(a, g, ProcessState::Running, 2 * S + 400 * MS);
+        let mut h = heartbeat(a, 2, ProcessState::Running, 2 * S + 400 * MS);
         h.header.t_publish_ns = 2 * S + 400 * MS;
         sup.on_heartbeat(&h);
     }

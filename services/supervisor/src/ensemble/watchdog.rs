@@ -182,7 +182,11 @@ impl<C: Children> Supervisor<C> {
     /// A healthy standby of `slot` (member index): listed, ready, not failing, and (real time)
     /// its own output fresh.
     fn healthy_standby(&self, slot: usize, now_ns: u64) -> Option<usize> {
-        let timeout = self.output_timeout_ns(slot);
+        self.standby_fresh_within(slot, now_ns, self.output_timeout_ns(slot))
+    }
+
+    /// As [`Self::healthy_standby`], its output no older than `timeout`.
+    fn standby_fresh_within(&self, slot: usize, now_ns: u64, timeout: u64) -> Option<usize> {
         let judge_age = self.mode == Mode::Realtime;
         self.members.iter().position(|m| {
             m.slot == slot
@@ -207,8 +211,11 @@ impl<C: Children> Supervisor<C> {
                 let timeout = self.output_timeout_ns(m.slot);
                 let health = self.watch.outputs.get(&(m.slot, m.generation))?;
                 let due = health.overdue_since(now_ns, timeout)?;
-                // Starved of input (the standby is stale too): not this process's fault.
-                self.healthy_standby(m.slot, now_ns)?;
+                // Starved of input (the standby is stale too): not this process's fault. The
+                // standby must have published within half the timeout, i.e. well after the
+                // active went silent: when both stop together (an upstream death) the standby's
+                // last output is only a cycle younger, and that is no evidence of a hang.
+                self.standby_fresh_within(m.slot, now_ns, timeout / 2)?;
                 Some(Finding {
                     slot: m.slot,
                     generation: m.generation,
