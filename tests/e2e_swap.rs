@@ -287,8 +287,9 @@ fn without_a_standby_the_plant_fail_safe_holds_then_lands() {
     let cfg = ensemble_file(&e.run_dir.join("cfg"), "nostandby.toml", &text);
     let out = run(&e, &cfg, "20", &["--kill-at", "10:attitude-ctl"]);
     let log = String::from_utf8_lossy(&out.stderr);
-    // The role was lost: the run says so with exit 1, but the vehicle came down under control.
-    assert_eq!(out.status.code(), Some(1), "{log}");
+    // The role was lost and the fail-safe landed the vehicle: the run's verdict is
+    // failsafe_landed, exit 3 (under control, but not a flight that did its job).
+    assert_eq!(out.status.code(), Some(3), "{log}");
     assert!(
         log.contains("the plant's actuator fail-safe is in control"),
         "{log}"
@@ -452,7 +453,9 @@ name = "nan"
 fault = "nan-output"
 "#;
     let cfg = ensemble_file(&e.run_dir.join("cfg"), "bad.toml", &text);
-    start(&mut e, Some(&cfg), "22");
+    let args = up_args(&e, Some(&cfg), "22");
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (_, log) = spawn_until_ready(&mut e, &args, Duration::from_secs(60));
     std::thread::sleep(Duration::from_secs(7));
     let pid_before = active_pid(&status(&e.prefix), "attitude");
     for (to, why) in [
@@ -474,7 +477,12 @@ fault = "nan-output"
     assert_eq!((code, reply["result"].as_str()), (1, Some("refused")));
     let (code, _, _) = swap(&e.prefix, "no-such-role", "hinf");
     assert_eq!(code, 1);
-    assert_eq!(wait_for_exit(&mut e, Duration::from_secs(60)), 0);
+    let code = wait_for_exit(&mut e, Duration::from_secs(60));
+    let lines: Vec<String> = log
+        .try_iter()
+        .filter(|l| l.starts_with("aerograsp"))
+        .collect();
+    assert_eq!(code, 0, "{lines:#?}");
     let s = e.summary();
     let max = s["hover"]["position_error_m"]["max"].as_f64().unwrap();
     println!("hover max error over the run's window: {:.2} mm", max * 1e3);

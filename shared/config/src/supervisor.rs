@@ -40,8 +40,15 @@ impl Default for SupervisorConfig {
             sched: None,
             priority: 89,
             cpus: Vec::new(),
-            output_timeout_periods: 10.0,
-            heartbeat_timeout_ms: 500.0,
+            // 25 periods (50 ms at 500 Hz): in CI, with tests loading both cores, a healthy
+            // attitude-ctl went 20.5 ms without an output (wake latencies up to 14 ms) and 10
+            // periods failed it over. 50 ms is still well inside the plant's 200 ms hold.
+            output_timeout_periods: 25.0,
+            // 2 s: a process that silent is hung, not descheduled on a loaded machine. Killing
+            // one without a standby costs a restart and a fail-safe hold, so a false alarm is
+            // worse than a slower verdict (a hung controller with a standby is caught by its
+            // outputs in 25 periods).
+            heartbeat_timeout_ms: 2000.0,
             invalid_limit: 3,
             invalid_window: 10,
             lockstep_stall_s: 2.0,
