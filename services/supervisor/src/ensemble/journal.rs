@@ -380,18 +380,19 @@ pub fn last_snapshot(entries: &[Entry]) -> Option<&Snapshot> {
 }
 
 impl Part {
+    /// Every part, for reading them back by name.
+    pub const ALL: [Part; 6] = [
+        Part::Active,
+        Part::Standby,
+        Part::Incoming,
+        Part::Retiring,
+        Part::Killed,
+        Part::Exited,
+    ];
+
     /// The part named `s` (as [`Part::as_str`] writes it).
     pub fn parse(s: &str) -> Option<Part> {
-        [
-            Part::Active,
-            Part::Standby,
-            Part::Incoming,
-            Part::Retiring,
-            Part::Killed,
-            Part::Exited,
-        ]
-        .into_iter()
-        .find(|p| p.as_str() == s)
+        Part::ALL.into_iter().find(|p| p.as_str() == s)
     }
 }
 
@@ -510,14 +511,7 @@ mod tests {
         let restored = snap.table.restore();
         assert_eq!(restored.active, sup.table.get().active);
         assert_eq!(restored.members, sup.table.get().members);
-        for p in [
-            Part::Active,
-            Part::Standby,
-            Part::Incoming,
-            Part::Retiring,
-            Part::Killed,
-            Part::Exited,
-        ] {
+        for p in Part::ALL {
             assert_eq!(Part::parse(p.as_str()), Some(p));
         }
         assert_eq!(Part::parse("flying"), None);
