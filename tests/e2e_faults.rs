@@ -6,7 +6,6 @@
 
 mod common;
 
-use std::path::Path;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -18,21 +17,6 @@ static REALTIME: Mutex<()> = Mutex::new(());
 
 /// What a noisy shared 2-core machine honestly holds for the vehicle after a fault, m.
 const MAX_DEVIATION_M: f64 = 0.05;
-
-fn up_args(e: &Ensemble, cfg: Option<&Path>, duration: &str, extra: &[&str]) -> Vec<String> {
-    let mut v = Vec::new();
-    if let Some(c) = cfg {
-        v.extend(["--config".to_string(), c.display().to_string()]);
-    }
-    v.extend([
-        "--duration".to_string(),
-        duration.to_string(),
-        "--summary".to_string(),
-        e.summary_path().display().to_string(),
-    ]);
-    v.extend(extra.iter().map(|a| a.to_string()));
-    v
-}
 
 /// Wait for the supervisor to end; the rest of its stderr.
 fn wait_for_exit(e: &mut Ensemble, rx: &std::sync::mpsc::Receiver<String>) -> Vec<String> {
@@ -77,7 +61,7 @@ fn check_failover(s: &Value, what: &str, cause: &str) {
 fn a_hung_active_attitude_controller_fails_over_and_is_killed() {
     let _rt = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
     let mut e = Ensemble::new("hwhang");
-    let args = up_args(&e, None, "16", &[]);
+    let args = e.up_args(None, "16", &[]);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let (_, rx) = spawn_until_ready(&mut e, &args, Duration::from_secs(60));
     std::thread::sleep(Duration::from_secs(8));
@@ -90,7 +74,7 @@ fn a_hung_active_attitude_controller_fails_over_and_is_killed() {
     let s = status(&e.prefix);
     assert_ne!(active_pid(&s, "attitude"), victim);
     assert!(
-        !common::live_processes_with_arg(&e.prefix).contains(&victim),
+        !e.live_children().contains(&victim),
         "the hung process was killed"
     );
     let log = wait_for_exit(&mut e, &rx);
@@ -117,7 +101,7 @@ fn a_nan_emitting_active_attitude_controller_fails_over_and_is_killed() {
         );
     assert!(text.contains("standby_variant = \"hinf\""));
     let cfg = ensemble_file(&e.run_dir.join("cfg"), "nan.toml", &text);
-    let args = up_args(&e, Some(&cfg), "14", &[]);
+    let args = e.up_args(Some(&cfg), "14", &[]);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let (_, rx) = spawn_until_ready(&mut e, &args, Duration::from_secs(60));
     let log = wait_for_exit(&mut e, &rx);
@@ -136,8 +120,7 @@ fn kill_9_of_wind_observer_and_arm_ctl_mid_flight_degrades_and_restarts_them() {
     // The wind-grasp ensemble (it has arm-ctl) in calm air, with AF on in both loops.
     let text = deploy("wind-grasp.toml").replacen("model = \"fan\"", "model = \"none\"", 1);
     let cfg = ensemble_file(&e.run_dir.join("cfg"), "calm-grasp.toml", &text);
-    let args = up_args(
-        &e,
+    let args = e.up_args(
         Some(&cfg),
         "18",
         &["--kill-at", "9:wind-observer", "--kill-at", "11:arm-ctl"],

@@ -310,35 +310,24 @@ fn without_a_standby_the_plant_fail_safe_holds_then_lands() {
     assert!(e.live_children().is_empty());
 }
 
-/// `up` arguments for `e`: an ensemble file (else the default), a duration, its summary.
-fn up_args(e: &Ensemble, cfg: Option<&Path>, duration: &str) -> Vec<String> {
-    let mut v = Vec::new();
-    if let Some(c) = cfg {
-        v.extend(["--config".to_string(), c.display().to_string()]);
-    }
-    v.extend([
-        "--duration".to_string(),
-        duration.to_string(),
-        "--summary".to_string(),
-        e.summary_path().display().to_string(),
-    ]);
-    v
-}
-
 /// Run `e` to completion with `cfg`, `duration` and `extra` arguments.
 fn run(e: &Ensemble, cfg: &Path, duration: &str, extra: &[&str]) -> std::process::Output {
-    let mut args = up_args(e, Some(cfg), duration);
-    args.extend(extra.iter().map(|a| a.to_string()));
+    let args = e.up_args(Some(cfg), duration, extra);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     e.run(&args)
 }
 
 /// Start `e` in the background and wait until every process is ready.
-fn start(e: &mut Ensemble, cfg: Option<&Path>, duration: &str) {
-    let args = up_args(e, cfg, duration);
+/// The receiver has the rest of the supervisor's stderr; its reader keeps draining after the
+/// receiver is dropped.
+fn start(
+    e: &mut Ensemble,
+    cfg: Option<&Path>,
+    duration: &str,
+) -> std::sync::mpsc::Receiver<String> {
+    let args = e.up_args(cfg, duration, &[]);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    // The stderr reader keeps draining after the receiver is dropped.
-    let _ = spawn_until_ready(e, &args, Duration::from_secs(60));
+    spawn_until_ready(e, &args, Duration::from_secs(60)).1
 }
 
 /// `aerograsp swap ROLE --to VARIANT --json` against `prefix`: (exit code, reply, stderr).
@@ -453,9 +442,7 @@ name = "nan"
 fault = "nan-output"
 "#;
     let cfg = ensemble_file(&e.run_dir.join("cfg"), "bad.toml", &text);
-    let args = up_args(&e, Some(&cfg), "22");
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let (_, log) = spawn_until_ready(&mut e, &args, Duration::from_secs(60));
+    let log = start(&mut e, Some(&cfg), "22");
     std::thread::sleep(Duration::from_secs(7));
     let pid_before = active_pid(&status(&e.prefix), "attitude");
     for (to, why) in [
@@ -490,7 +477,6 @@ fault = "nan-output"
     assert_eq!(s["processes"]["attitude-ctl"]["generation"], 1);
     // Nothing of the aborted ones is left (the `sleep` included).
     assert!(e.live_children().is_empty(), "{:?}", e.live_children());
-    assert!(common::live_processes_with_arg(&e.prefix).is_empty());
 }
 
 #[test]

@@ -42,6 +42,23 @@ impl Ensemble {
         self.run_dir.join("summary.json")
     }
 
+    /// `[--config CFG] --duration D --summary SUMMARY` and `extra`: the arguments of a run
+    /// whose summary this ensemble reads.
+    pub fn up_args(&self, cfg: Option<&Path>, duration: &str, extra: &[&str]) -> Vec<String> {
+        let mut v = Vec::new();
+        if let Some(c) = cfg {
+            v.extend(["--config".to_string(), c.display().to_string()]);
+        }
+        v.extend([
+            "--duration".to_string(),
+            duration.to_string(),
+            "--summary".to_string(),
+            self.summary_path().display().to_string(),
+        ]);
+        v.extend(extra.iter().map(|a| a.to_string()));
+        v
+    }
+
     /// `aerograsp up` with this ensemble's prefix and run dir, plus `args`.
     pub fn command(&self, args: &[&str]) -> Command {
         let mut c = Command::new(exe());

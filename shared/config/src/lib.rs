@@ -36,6 +36,8 @@ pub use aerograsp_hinf::GainsFile;
 pub use aerograsp_manipulation::ArmControllerConfig;
 pub use aerograsp_models::multibody::MultibodyConfig;
 pub use aerograsp_models::VehicleParams;
+/// The upper bound of every timeout, delay and ready/shutdown time of an ensemble file, s.
+pub use check::MAX_TIMEOUT_S;
 pub use control::ControlConfig;
 pub use ensemble::{
     duration_limit_s, EnsembleSection, Mode, RealtimeConfig, Sched, MAX_DURATION_S,
@@ -49,8 +51,8 @@ pub use process::{
     TRIGGER_TOPICS,
 };
 pub use roles::{
-    Criticality, Fault, ScheduledSwap, SwapConfig, SwappableRole, VariantConfig, CRITICALITY,
-    MAX_PROCESSES, SWAPPABLE_ROLES,
+    Criticality, Fault, ScheduledSwap, SwapConfig, SwappableRole, VariantConfig, MAX_PROCESSES,
+    SWAPPABLE_ROLES,
 };
 pub use scenario::{ScenarioConfig, TargetConfig};
 pub use sensors::SensorConfig;

@@ -28,6 +28,16 @@ pub enum ServiceKind {
 }
 
 impl ServiceKind {
+    /// Every kind.
+    pub const ALL: [ServiceKind; 6] = [
+        ServiceKind::PlantSim,
+        ServiceKind::StateEstimator,
+        ServiceKind::AttitudeCtl,
+        ServiceKind::PositionCtl,
+        ServiceKind::WindObserver,
+        ServiceKind::ArmCtl,
+    ];
+
     pub fn as_str(&self) -> &'static str {
         match self {
             ServiceKind::PlantSim => "plant-sim",
@@ -54,15 +64,7 @@ impl ServiceKind {
         }
     }
     pub fn parse(s: &str) -> Option<Self> {
-        Some(match s {
-            "plant-sim" => Self::PlantSim,
-            "state-estimator" => Self::StateEstimator,
-            "attitude-ctl" => Self::AttitudeCtl,
-            "position-ctl" => Self::PositionCtl,
-            "wind-observer" => Self::WindObserver,
-            "arm-ctl" => Self::ArmCtl,
-            _ => return None,
-        })
+        Self::ALL.into_iter().find(|k| k.as_str() == s)
     }
 }
 

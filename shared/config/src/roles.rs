@@ -70,25 +70,16 @@ impl Criticality {
     }
 }
 
-/// Every process kind's criticality, one row each (beside the role table: a new kind is a new
-/// row here; a unit test checks that every kind has exactly one).
-pub const CRITICALITY: &[(ServiceKind, Criticality)] = &[
-    (ServiceKind::PlantSim, Criticality::Critical),
-    (ServiceKind::StateEstimator, Criticality::Essential),
-    (ServiceKind::PositionCtl, Criticality::Essential),
-    (ServiceKind::AttitudeCtl, Criticality::Essential),
-    (ServiceKind::WindObserver, Criticality::Degradable),
-    (ServiceKind::ArmCtl, Criticality::Degradable),
-];
-
 impl ServiceKind {
-    /// Its row of [`CRITICALITY`]; a kind missing there is treated as critical (the safe side:
-    /// the run ends rather than flying on without something nobody classified).
+    /// What losing a process of this kind means (an exhaustive match: a new kind must say).
     pub fn criticality(self) -> Criticality {
-        CRITICALITY
-            .iter()
-            .find(|(k, _)| *k == self)
-            .map_or(Criticality::Critical, |(_, c)| *c)
+        match self {
+            ServiceKind::PlantSim => Criticality::Critical,
+            ServiceKind::StateEstimator | ServiceKind::PositionCtl | ServiceKind::AttitudeCtl => {
+                Criticality::Essential
+            }
+            ServiceKind::WindObserver | ServiceKind::ArmCtl => Criticality::Degradable,
+        }
     }
 }
 
@@ -379,20 +370,8 @@ mod tests {
     use crate::TRIGGER_TOPICS;
 
     #[test]
-    fn every_kind_has_one_criticality_and_only_the_plant_is_critical() {
-        for kind in [
-            ServiceKind::PlantSim,
-            ServiceKind::StateEstimator,
-            ServiceKind::AttitudeCtl,
-            ServiceKind::PositionCtl,
-            ServiceKind::WindObserver,
-            ServiceKind::ArmCtl,
-        ] {
-            assert_eq!(
-                CRITICALITY.iter().filter(|(k, _)| *k == kind).count(),
-                1,
-                "{kind:?}"
-            );
+    fn only_the_plant_is_critical() {
+        for kind in ServiceKind::ALL {
             assert_eq!(
                 kind.criticality() == Criticality::Critical,
                 kind == ServiceKind::PlantSim,
@@ -416,13 +395,13 @@ mod tests {
             SwappableRole::named("position").map(|r| (r.service, r.output_topic)),
             Some((ServiceKind::PositionCtl, "attitude_setpoint"))
         );
-        for kind in [
-            ServiceKind::PlantSim,
-            ServiceKind::StateEstimator,
-            ServiceKind::WindObserver,
-            ServiceKind::ArmCtl,
-        ] {
-            assert!(SwappableRole::of_service(kind).is_none(), "{kind:?}");
+        for kind in ServiceKind::ALL {
+            let swappable = matches!(kind, ServiceKind::AttitudeCtl | ServiceKind::PositionCtl);
+            assert_eq!(
+                SwappableRole::of_service(kind).is_some(),
+                swappable,
+                "{kind:?}"
+            );
         }
         for (i, row) in SWAPPABLE_ROLES.iter().enumerate() {
             assert!(aerograsp_bus::name_ok(row.role), "{row:?}");

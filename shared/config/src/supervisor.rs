@@ -73,7 +73,7 @@ impl SupervisorConfig {
 
 /// The longest timeout accepted, s: a watchdog slower than the plant's fail-safe hold plus a
 /// descent is no watchdog.
-const MAX_TIMEOUT_S: f64 = 60.0;
+const MAX_WATCHDOG_S: f64 = 60.0;
 
 impl Ensemble {
     /// The supervisor's section, checked against the processes it watches.
@@ -98,7 +98,7 @@ impl Ensemble {
         check::in_range(
             "supervisor.heartbeat_timeout_ms",
             s.heartbeat_timeout_ms,
-            check::Upper::Closed(MAX_TIMEOUT_S * 1e3),
+            check::Upper::Closed(MAX_WATCHDOG_S * 1e3),
             " ms",
         )?;
         require(
@@ -109,7 +109,7 @@ impl Ensemble {
         check::in_range(
             "supervisor.lockstep_stall_s",
             s.lockstep_stall_s,
-            check::Upper::Closed(MAX_TIMEOUT_S),
+            check::Upper::Closed(MAX_WATCHDOG_S),
             " s",
         )?;
         require(

@@ -111,14 +111,7 @@ fn each_service_runs_within_its_rate_bounds() {
         "process[3].rate_hz",
         "position-ctl runs at 20–1000 Hz",
     );
-    for kind in [
-        ServiceKind::PlantSim,
-        ServiceKind::StateEstimator,
-        ServiceKind::AttitudeCtl,
-        ServiceKind::PositionCtl,
-        ServiceKind::WindObserver,
-        ServiceKind::ArmCtl,
-    ] {
+    for kind in ServiceKind::ALL {
         let (lo, hi) = kind.rate_bounds_hz();
         assert!(lo > 0.0 && lo < hi && hi <= 10_000.0, "{kind:?}");
     }

@@ -50,13 +50,7 @@ impl RejectCounters {
         }
     }
     pub fn total(&self) -> u64 {
-        self.not_finite
-            + self.out_of_range
-            + self.stale
-            + self.never_written
-            + self.foreign_publisher
-            + self.future_timestamp
-            + self.sequence_regress
+        self.by_reason().iter().map(|(_, n)| n).sum()
     }
 
     /// `by_reason` as a map (for the summary and `status`; allocates, never on a cycle).
@@ -325,6 +319,24 @@ mod tests {
         c.count(Reject::FutureTimestamp);
         c.count(Reject::SequenceRegress);
         assert_eq!(c.total(), 6);
-        assert_eq!(c.by_reason().iter().map(|(_, n)| n).sum::<u64>(), c.total());
+        // Each reason lands in exactly one named entry (total is the entries' sum).
+        for r in [
+            Reject::NotFinite,
+            Reject::OutOfRange,
+            Reject::Stale,
+            Reject::NeverWritten,
+            Reject::ForeignPublisher,
+            Reject::FutureTimestamp,
+            Reject::SequenceRegress,
+        ] {
+            let mut one = RejectCounters::default();
+            one.count(r);
+            let hits: Vec<_> = one
+                .by_reason()
+                .into_iter()
+                .filter(|(_, n)| *n == 1)
+                .collect();
+            assert_eq!(hits.len(), 1, "{r:?}");
+        }
     }
 }

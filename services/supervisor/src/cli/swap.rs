@@ -38,8 +38,13 @@ pub fn swap(a: SwapArgs) -> i32 {
         eprintln!("error: role and variant names are at most 64 bytes");
         return 2;
     };
-    if !(a.timeout > 0.0 && a.timeout <= 3600.0) {
-        eprintln!("error: --timeout must be in (0, 3600] s, got {}", a.timeout);
+    // The bound every timeout of an ensemble file has.
+    let max = aerograsp_config::MAX_TIMEOUT_S;
+    if !(a.timeout > 0.0 && a.timeout <= max) {
+        eprintln!(
+            "error: --timeout must be in (0, {max}] s, got {}",
+            a.timeout
+        );
         return 2;
     }
     eprintln!("aerograsp: swapping role {:?} to {:?} ...", a.role, a.to);

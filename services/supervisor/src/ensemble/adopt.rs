@@ -15,7 +15,7 @@ use aerograsp_runtime::{monotonic_ns, ServiceArgs};
 use anyhow::{Context, Result};
 
 use super::journal::{self, Entry, Journal, Snapshot};
-use super::members::{Exit, Member, Part, Processes};
+use super::members::{proc_state, Exit, Member, Part, Processes};
 use super::run::{fly_and_land, stop_flag, Flight, Outcome, Ports};
 use super::supervisor::Supervisor;
 use super::table::Table;
@@ -42,6 +42,8 @@ struct Orphan {
     epoch_ns: u64,
     snapshot: Snapshot,
     entries: Vec<Entry>,
+    /// The pid of the supervisor that ran it last (the first, or the last to adopt it).
+    previous_pid: u32,
 }
 
 /// Why a run cannot be adopted: one line for the user.
@@ -66,7 +68,7 @@ fn orphan_of(prefix: &str, run_dir: &std::path::Path) -> Result<Orphan, String> 
                 supervisor_pid,
                 ..
             } => {
-                start = Some((p.clone(), config.clone(), mode.clone(), *seed, *duration_s));
+                start = Some((p.clone(), config.clone(), *mode, *seed, *duration_s));
                 last_pid = Some(*supervisor_pid);
             }
             Entry::Adopted { supervisor_pid, .. } => last_pid = Some(*supervisor_pid),
@@ -88,10 +90,6 @@ fn orphan_of(prefix: &str, run_dir: &std::path::Path) -> Result<Orphan, String> 
             path.display()
         ));
     }
-    let mode = [Mode::Realtime, Mode::Lockstep]
-        .into_iter()
-        .find(|m| m.as_str() == mode)
-        .ok_or_else(|| format!("{}: mode {mode:?}", path.display()))?;
     if mode == Mode::Lockstep {
         return Err(
             "a lockstep run ends with its supervisor (its children go with it): nothing to adopt"
@@ -115,6 +113,7 @@ fn orphan_of(prefix: &str, run_dir: &std::path::Path) -> Result<Orphan, String> 
         epoch_ns,
         snapshot,
         entries,
+        previous_pid: last_pid.unwrap_or(0),
     })
 }
 
@@ -123,12 +122,7 @@ fn supervisor_alive(pid: u32) -> bool {
     let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
         return false;
     };
-    // The state follows the parenthesised command name.
-    let state = stat
-        .rsplit(')')
-        .next()
-        .and_then(|r| r.split_whitespace().next());
-    if matches!(state, Some("Z") | Some("X")) {
+    if matches!(proc_state(&stat), Some("Z" | "X")) {
         return false;
     }
     std::fs::read(format!("/proc/{pid}/cmdline"))
@@ -148,23 +142,20 @@ impl Supervisor<Processes> {
             if m.alive && !alive {
                 dead.push((m.slot, m.generation));
             }
-            self.members.push(Member {
-                slot: m.slot,
-                name: m.name.clone(),
-                generation: m.generation,
-                variant: m.variant.clone(),
+            let mut member = Member::new(
+                m.slot,
+                m.name.clone(),
+                m.generation,
+                m.variant.clone(),
                 part,
-                pid: m.pid,
-                // A dead one is reported through on_exit, which needs it alive until then.
-                alive: m.alive,
-                exit: None,
-                ready: m.ready,
-                last: None,
-                spawned_ns: wall_ns,
-                stop_sent_ns: None,
-                in_table: m.in_table,
-                kill_reason: None,
-            });
+                m.pid,
+                wall_ns,
+            );
+            // A dead one is reported through on_exit, which needs it alive until then.
+            member.alive = m.alive;
+            member.ready = m.ready;
+            member.in_table = m.in_table;
+            self.members.push(member);
         }
         for (slot, s) in self.slots.iter_mut().zip(&snapshot.slots) {
             slot.variant = s.variant.clone();
@@ -232,17 +223,7 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
     sup.epoch_ns = orphan.epoch_ns;
     let wall = monotonic_ns();
     let dead = sup.resume(&orphan.snapshot, wall);
-    let previous_pid = orphan
-        .entries
-        .iter()
-        .rev()
-        .find_map(|e| match e {
-            Entry::Start { supervisor_pid, .. } | Entry::Adopted { supervisor_pid, .. } => {
-                Some(*supervisor_pid)
-            }
-            _ => None,
-        })
-        .unwrap_or(0);
+    let previous_pid = orphan.previous_pid;
     let mut journal = Journal::resume(&run_dir, &orphan.entries)
         .with_context(|| format!("opening the journal in {}", run_dir.display()))?;
     journal.write(&Entry::Adopted {
@@ -259,12 +240,12 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
     };
     let mut ports = Ports::open(&a.prefix, journal, token)?;
     ports.set_run_state(RUN_STATE_GO, orphan.epoch_ns)?;
+    let elapsed_s = wall.saturating_sub(orphan.epoch_ns) as f64 * 1e-9;
     let alive = sup.members.iter().filter(|m| m.alive()).count();
     eprintln!(
-        "aerograsp: adopted ensemble {:?} (prefix {:?}, {alive} processes, supervisor pid {previous_pid} gone); t = {:.1} s",
+        "aerograsp: adopted ensemble {:?} (prefix {:?}, {alive} processes, supervisor pid {previous_pid} gone); t = {elapsed_s:.1} s",
         ens.ensemble.name,
         a.prefix,
-        wall.saturating_sub(orphan.epoch_ns) as f64 * 1e-9
     );
     for (slot, generation) in dead {
         let name = &ens.processes[slot].name;
@@ -273,7 +254,6 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
     }
     ports.publish_table(&mut sup)?;
 
-    let elapsed_s = wall.saturating_sub(orphan.epoch_ns) as f64 * 1e-9;
     let duration_s = match a.duration {
         Some(d) => d,
         // The rest of the run's own duration (at least a moment, to stop it cleanly).

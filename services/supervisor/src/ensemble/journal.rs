@@ -11,11 +11,12 @@ use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use aerograsp_config::Mode;
 use aerograsp_protocol::{ActiveGenerations, FailoverRecord, SwapRecord, MAX_MEMBERS};
 use serde::{Deserialize, Serialize};
 
-use super::members::{Children, Part};
-use super::supervisor::Supervisor;
+use super::members::{Children, Member, Part};
+use super::supervisor::{Slot, Supervisor};
 
 /// The journal's file name inside the run directory.
 pub const JOURNAL_FILE: &str = "journal.jsonl";
@@ -31,7 +32,7 @@ pub enum Entry {
         prefix: String,
         /// The ensemble file the children were given.
         config: PathBuf,
-        mode: String,
+        mode: Mode,
         seed: u64,
         duration_s: f64,
         supervisor_pid: u32,
@@ -113,6 +114,15 @@ impl TableImage {
         }
     }
 
+    /// Whether this is an image of `t` (its first `slots` slots).
+    fn describes(&self, t: &ActiveGenerations, slots: usize) -> bool {
+        self.revision == t.revision
+            && self.active == t.active[..slots]
+            && self.previous == t.previous[..slots]
+            && self.effective_ns == t.effective_ns[..slots]
+            && self.members == t.members[..slots]
+    }
+
     /// The table this image was taken of (joins and holds empty).
     pub fn restore(&self) -> ActiveGenerations {
         let mut t = ActiveGenerations {
@@ -149,6 +159,35 @@ pub struct MemberImage {
     pub in_table: bool,
 }
 
+impl MemberImage {
+    fn of(m: &Member) -> Self {
+        Self {
+            slot: m.slot,
+            name: m.name.clone(),
+            generation: m.generation,
+            variant: m.variant.clone(),
+            part: m.part.as_str().to_string(),
+            pid: m.pid,
+            alive: m.alive,
+            ready: m.ready,
+            in_table: m.in_table,
+        }
+    }
+
+    /// Whether this is an image of `m` as it is now (compared in place: no allocation).
+    fn describes(&self, m: &Member) -> bool {
+        self.slot == m.slot
+            && self.name == m.name
+            && self.generation == m.generation
+            && self.variant == m.variant
+            && self.part == m.part.as_str()
+            && self.pid == m.pid
+            && self.alive == m.alive
+            && self.ready == m.ready
+            && self.in_table == m.in_table
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SlotImage {
     pub variant: Option<String>,
@@ -156,41 +195,49 @@ pub struct SlotImage {
     pub down: bool,
 }
 
+impl SlotImage {
+    fn of(s: &Slot) -> Self {
+        Self {
+            variant: s.variant.clone(),
+            next_generation: s.next_generation,
+            down: s.down,
+        }
+    }
+
+    fn describes(&self, s: &Slot) -> bool {
+        self.variant == s.variant
+            && self.next_generation == s.next_generation
+            && self.down == s.down
+    }
+}
+
 impl Snapshot {
     pub fn of<C: Children>(sup: &Supervisor<C>, wall_ns: u64) -> Self {
         Self {
             wall_ns,
             table: TableImage::of(sup.table.get(), sup.ens.processes.len()),
-            members: sup
-                .members
-                .iter()
-                .map(|m| MemberImage {
-                    slot: m.slot,
-                    name: m.name.clone(),
-                    generation: m.generation,
-                    variant: m.variant.clone(),
-                    part: m.part.as_str().to_string(),
-                    pid: m.pid,
-                    alive: m.alive,
-                    ready: m.ready,
-                    in_table: m.in_table,
-                })
-                .collect(),
-            slots: sup
-                .slots
-                .iter()
-                .map(|s| SlotImage {
-                    variant: s.variant.clone(),
-                    next_generation: s.next_generation,
-                    down: s.down,
-                })
-                .collect(),
+            members: sup.members.iter().map(MemberImage::of).collect(),
+            slots: sup.slots.iter().map(SlotImage::of).collect(),
         }
     }
 
-    /// Equal but for when it was taken.
-    fn same_state(&self, other: &Snapshot) -> bool {
-        self.table == other.table && self.members == other.members && self.slots == other.slots
+    /// Whether `sup` is still as this snapshot shows it (but for the time). Compared in place,
+    /// so that a pass with nothing new (most of them, every millisecond) allocates nothing.
+    fn describes<C: Children>(&self, sup: &Supervisor<C>) -> bool {
+        self.table
+            .describes(sup.table.get(), sup.ens.processes.len())
+            && self.members.len() == sup.members.len()
+            && self
+                .members
+                .iter()
+                .zip(&sup.members)
+                .all(|(i, m)| i.describes(m))
+            && self.slots.len() == sup.slots.len()
+            && self
+                .slots
+                .iter()
+                .zip(&sup.slots)
+                .all(|(i, s)| i.describes(s))
     }
 }
 
@@ -299,14 +346,16 @@ impl Journal {
             self.write(&e);
         }
         self.failovers_written = sup.failover_records.len();
-        let snapshot = Snapshot::of(sup, wall_ns);
         if !self
             .last_snapshot
             .as_ref()
-            .is_some_and(|s| s.same_state(&snapshot))
+            .is_some_and(|s| s.describes(sup))
         {
-            self.write(&Entry::Snapshot(snapshot.clone()));
-            self.last_snapshot = Some(snapshot);
+            let entry = Entry::Snapshot(Snapshot::of(sup, wall_ns));
+            self.write(&entry);
+            if let Entry::Snapshot(s) = entry {
+                self.last_snapshot = Some(s);
+            }
         }
         if wall_ns >= self.counters_at_ns + COUNTERS_EVERY_NS {
             self.counters_at_ns = wall_ns;
@@ -400,7 +449,6 @@ impl Part {
 mod tests {
     use super::*;
     use crate::ensemble::testing::{default_ensemble, FakeChildren};
-    use aerograsp_config::Mode;
 
     fn supervisor() -> Supervisor<FakeChildren> {
         let mut sup = Supervisor::new(
@@ -426,7 +474,7 @@ mod tests {
         Entry::Start {
             prefix: "p".into(),
             config: "/x.toml".into(),
-            mode: "realtime".into(),
+            mode: Mode::Realtime,
             seed: 1,
             duration_s: 2.0,
             supervisor_pid: 42,

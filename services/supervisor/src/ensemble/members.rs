@@ -57,6 +57,12 @@ impl Exit {
     pub fn success(&self) -> bool {
         *self == Exit::Code(0)
     }
+
+    /// An ending to report at the stop: anything but a clean exit, except an adopted process's
+    /// (its status is not ours to read). A restart still counts `Unwatched` as a failure.
+    pub fn abnormal(&self) -> bool {
+        !matches!(self, Exit::Code(0) | Exit::Unwatched)
+    }
 }
 
 impl From<ExitStatus> for Exit {
@@ -111,6 +117,34 @@ pub struct Member {
 }
 
 impl Member {
+    /// A process just started (or just adopted): alive, not ready yet, not in the table.
+    pub fn new(
+        slot: usize,
+        name: String,
+        generation: u32,
+        variant: Option<String>,
+        part: Part,
+        pid: u32,
+        spawned_ns: u64,
+    ) -> Self {
+        Self {
+            slot,
+            name,
+            generation,
+            variant,
+            part,
+            pid,
+            alive: true,
+            exit: None,
+            ready: false,
+            last: None,
+            spawned_ns,
+            stop_sent_ns: None,
+            in_table: false,
+            kill_reason: None,
+        }
+    }
+
     pub fn alive(&self) -> bool {
         self.alive
     }
@@ -166,14 +200,22 @@ impl Running {
     fn try_exit(&mut self) -> Option<Exit> {
         match &mut self.child {
             Some(c) => c.try_wait().ok().flatten().map(Exit::from),
-            None => {
-                let gone = match &self.pidfd {
-                    Some(fd) => pidfd_readable(fd, 0),
-                    // SAFETY: signal 0 only checks that the pid exists.
-                    None => (unsafe { libc::kill(self.pid as i32, 0) }) != 0,
-                };
-                gone.then_some(Exit::Unwatched)
+            // Adopted: `Processes::adopt` only keeps one with a pidfd.
+            None => self
+                .pidfd
+                .as_ref()
+                .is_some_and(|fd| pidfd_readable(fd, 0))
+                .then_some(Exit::Unwatched),
+        }
+    }
+
+    /// SIGKILL, as `kill -9` would.
+    fn kill(&mut self) {
+        match &mut self.child {
+            Some(c) => {
+                let _ = c.kill();
             }
+            None => self.signal(libc::SIGKILL),
         }
     }
 
@@ -303,13 +345,10 @@ impl Processes {
             std::thread::sleep(Duration::from_millis(5));
         }
         for mut r in self.running.drain(..) {
+            r.kill();
             let exit = match &mut r.child {
-                Some(c) => {
-                    let _ = c.kill();
-                    c.wait().map(Exit::from).unwrap_or(Exit::Unknown)
-                }
+                Some(c) => c.wait().map(Exit::from).unwrap_or(Exit::Unknown),
                 None => {
-                    r.signal(libc::SIGKILL);
                     if let Some(fd) = &r.pidfd {
                         pidfd_readable(fd, 1000);
                     }
@@ -377,12 +416,7 @@ impl Children for Processes {
             .iter_mut()
             .find(|r| r.slot == slot && r.generation == generation)
         {
-            match &mut r.child {
-                Some(c) => {
-                    let _ = c.kill();
-                }
-                None => r.signal(libc::SIGKILL),
-            }
+            r.kill();
         }
     }
 
@@ -398,7 +432,11 @@ impl Children for Processes {
 /// `/proc/PID/stat` says stopped (`T`) or traced-stopped (`t`). The state follows the
 /// command name's closing parenthesis (the name itself may hold spaces and parentheses).
 pub fn process_stopped(stat: &str) -> bool {
+    matches!(proc_state(stat), Some("T" | "t"))
+}
+
+/// The state letter of a `/proc/PID/stat` line (`R`, `S`, `T`, `Z`, ...).
+pub fn proc_state(stat: &str) -> Option<&str> {
     stat.rsplit_once(')')
         .and_then(|(_, rest)| rest.split_whitespace().next())
-        .is_some_and(|state| state == "T" || state == "t")
 }

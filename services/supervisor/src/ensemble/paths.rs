@@ -24,15 +24,13 @@ pub fn probe_file(flag: &str, path: &Path) -> Result<(), String> {
 pub fn probe_dir(flag: &str, dir: &Path) -> Result<(), String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{flag} {}: {e}", dir.display()))?;
     let probe = dir.join(format!(".aerograsp-probe-{}", std::process::id()));
-    probe_file(flag, &probe).map_err(|_| {
-        let e = std::fs::write(&probe, b"").err();
-        let _ = std::fs::remove_file(&probe);
-        format!(
-            "{flag} {}: {}",
-            dir.display(),
-            e.map_or("not writable".into(), |e| e.to_string())
-        )
-    })
+    OpenOptions::new()
+        .append(true)
+        .create(true)
+        .open(&probe)
+        .map_err(|e| format!("{flag} {}: {e}", dir.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
 }
 
 #[cfg(test)]

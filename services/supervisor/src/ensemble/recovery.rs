@@ -184,8 +184,7 @@ impl<C: Children> Supervisor<C> {
             }
             None => {
                 self.slots[slot].down = !restarting;
-                let reason = what;
-                self.degrade(slot, reason, restarting, wall_ns);
+                self.degrade(slot, what, restarting, wall_ns);
             }
         }
     }
@@ -349,8 +348,7 @@ impl<C: Children> Supervisor<C> {
                                 "{} (generation {generation}) missed more than {limit} deadlines within 1 s",
                                 self.members[i].name
                             );
-                            self.members[i].kill_reason = Some(why.clone());
-                            self.children.kill(slot, generation);
+                            self.kill_member(i, why.clone());
                             self.event(Event::DeadlineKill { why });
                         }
                     } else if wall_ns.saturating_sub(w.start_ns) >= 1_000_000_000 {
@@ -382,8 +380,7 @@ impl<C: Children> Supervisor<C> {
                     "{} (generation {generation}) was not ready within {} s of its start",
                     self.members[i].name, self.ens.ensemble.ready_timeout_s
                 );
-                self.members[i].kill_reason = Some(why.clone());
-                self.children.kill(slot, generation);
+                self.kill_member(i, why.clone());
                 self.event(Event::Warning(why));
             }
         }

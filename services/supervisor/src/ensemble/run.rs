@@ -84,21 +84,37 @@ pub(crate) struct Ports {
     /// SUPERVISOR_BEAT_NS with a fresh t_publish: the beat by which children know the
     /// supervisor lives.
     run_state: (SupervisorCommand, u64),
-    command_beat_ns: u64,
+    command_beat: Republish,
     table: Publisher<ActiveGenerations>,
+    /// The table is republished unchanged on the same beat, so a forged one is overwritten
+    /// within one beat (the same revision changes nothing a consumer does).
+    table_beat: Republish,
     /// One deep watch per swappable role's output topic (the role table's rows): a swap's new
     /// generation is judged on what it publishes there.
     trials: Vec<Box<dyn OutputWatch>>,
     control: ControlPort,
     /// What happens, as it happens (journal.rs).
     pub(crate) journal: Journal,
-    /// When the table was last published (wall clock); None before the first time.
-    table_published_ns: Option<u64>,
 }
 
-/// The table is published again this often even when unchanged, so that a forged one is
-/// overwritten within this time. The same table (same revision) changes nothing a consumer does.
-const TABLE_REPUBLISH_NS: u64 = 100_000_000;
+/// When a sample the supervisor keeps republishing unchanged (its command, its table) was last
+/// published: again every SUPERVISOR_BEAT_NS.
+#[derive(Debug, Default)]
+struct Republish {
+    last_ns: Option<u64>,
+}
+
+impl Republish {
+    /// Due at `now_ns` (never before a first publish).
+    fn due(&self, now_ns: u64) -> bool {
+        self.last_ns
+            .is_some_and(|t| now_ns >= t + SUPERVISOR_BEAT_NS)
+    }
+
+    fn published(&mut self, now_ns: u64) {
+        self.last_ns = Some(now_ns);
+    }
+}
 
 impl Ports {
     pub(crate) fn open(
@@ -111,13 +127,13 @@ impl Ports {
             heartbeats: bus.subscriber()?,
             command: bus.publisher()?,
             run_state: (SupervisorCommand::default(), 0),
-            command_beat_ns: 0,
+            command_beat: Republish::default(),
             table: bus.publisher()?,
+            table_beat: Republish::default(),
             trials: trial_watches(&bus)?,
             control: ControlPort::new(&bus, token)?,
             journal,
             _node: bus,
-            table_published_ns: None,
         })
     }
 
@@ -129,36 +145,35 @@ impl Ports {
             ..Default::default()
         };
         self.run_state = (command, t_sample_ns);
-        self.command_beat_ns = 0;
-        self.beat()
+        self.publish_run_state(monotonic_ns())
+    }
+
+    fn publish_run_state(&mut self, now_ns: u64) -> Result<()> {
+        let (command, t_sample) = self.run_state;
+        self.command.publish(command, t_sample, now_ns)?;
+        self.command_beat.published(now_ns);
+        Ok(())
     }
 
     /// Republish the run state when a beat is due.
     fn beat(&mut self) -> Result<()> {
         let now = monotonic_ns();
-        if now >= self.command_beat_ns + SUPERVISOR_BEAT_NS {
-            self.command_beat_ns = now;
-            let (command, t_sample) = self.run_state;
-            self.command.publish(command, t_sample, now)?;
+        if self.command_beat.due(now) {
+            self.publish_run_state(now)?;
         }
         Ok(())
     }
 
-    /// Publish the table if it changed, or unchanged once `TABLE_REPUBLISH_NS` has passed.
+    /// Publish the table if it changed, or unchanged when its beat is due.
     pub(crate) fn publish_table(&mut self, sup: &mut Supervisor<Processes>) -> Result<()> {
         let now = monotonic_ns();
         let table = match sup.table.take_dirty() {
             Some(t) => t,
-            None if self
-                .table_published_ns
-                .is_some_and(|t| now >= t + TABLE_REPUBLISH_NS) =>
-            {
-                *sup.table.get()
-            }
+            None if self.table_beat.due(now) => *sup.table.get(),
             None => return Ok(()),
         };
         self.table.publish(table, now, now)?;
-        self.table_published_ns = Some(now);
+        self.table_beat.published(now);
         Ok(())
     }
 
@@ -321,7 +336,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
             prefix: prefix.clone(),
             // Absolute: `up --adopt` may run from another directory.
             config: std::fs::canonicalize(&config_path).unwrap_or_else(|_| config_path.clone()),
-            mode: mode.as_str().to_string(),
+            mode,
             seed,
             duration_s,
             supervisor_pid: std::process::id(),

@@ -38,26 +38,6 @@ fn final_stats(run_dir: &Path, p: &ProcessRecord) -> Option<FinalStats> {
         .and_then(|t| serde_json::from_str(&t).ok())
 }
 
-/// A process's input refusals by reason (`foreign_publisher`, `future_timestamp`,
-/// `sequence_regress`, `stale`, ...): from its exit counters, else its last heartbeat.
-fn rejects_by_reason(fin: Option<&FinalStats>, last: Option<&Heartbeat>) -> Value {
-    let mut out = Map::new();
-    match (fin, last) {
-        (Some(f), _) => {
-            for (k, n) in &f.rejects {
-                out.insert(k.clone(), json!(n));
-            }
-        }
-        (None, Some(h)) => {
-            for (k, n) in h.rejects.by_reason() {
-                out.insert(k.into(), json!(n));
-            }
-        }
-        (None, None) => {}
-    }
-    Value::Object(out)
-}
-
 /// Build `{"mode","seed","sim_seconds","wall_seconds","processes",...,"hover","estimation_error",
 /// "swaps","failovers"}`. `processes` has one entry per `[[process]]`: the counters of the
 /// generation in control at the end (or the last one), with every generation under
@@ -115,6 +95,7 @@ pub fn build(
                 "slips": f.slips,
                 "long_cycles": f.long_cycles,
                 "rejected_samples": f.rejected_samples,
+                "rejects": f.rejects,
             }),
             (None, Some(h)) => json!({
                 "cycles": h.cycles,
@@ -124,18 +105,13 @@ pub fn build(
                 "slips": h.slips,
                 "long_cycles": h.long_cycles,
                 "rejected_samples": h.rejected_samples,
+                "rejects": h.rejects.to_map(),
                 "counters_from": "last heartbeat",
             }),
             (None, None) => json!({
-                "cycles": 0, "deadline_misses": 0, "overruns": 0, "restarts": 0,
+                "cycles": 0, "deadline_misses": 0, "overruns": 0, "restarts": 0, "rejects": {},
             }),
         };
-        if let Some(obj) = entry.as_object_mut() {
-            obj.insert(
-                "rejects".into(),
-                rejects_by_reason(fin.as_ref(), p.last.as_ref()),
-            );
-        }
         if let (Some(obj), Some(c)) = (entry.as_object_mut(), cfg) {
             obj.insert("rate_hz".into(), json!(c.timing.rate_hz));
             obj.insert(

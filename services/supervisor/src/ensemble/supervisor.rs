@@ -174,23 +174,18 @@ impl<C: Children> Supervisor<C> {
         wall_ns: u64,
     ) -> Result<(), SpawnError> {
         let pid = self.children.spawn(slot, generation, variant.as_deref())?;
-        self.members.push(Member {
-            slot,
-            name: self.ens.processes[slot].name.clone(),
-            generation,
-            variant,
-            part,
-            pid,
-            alive: true,
-            exit: None,
-            ready: false,
-            last: None,
-            spawned_ns: wall_ns,
-            stop_sent_ns: None,
-            in_table: false,
-            kill_reason: None,
-        });
+        let name = self.ens.processes[slot].name.clone();
+        self.members.push(Member::new(
+            slot, name, generation, variant, part, pid, wall_ns,
+        ));
         Ok(())
+    }
+
+    /// SIGKILL member `i`, recording why (for its exit's report).
+    pub(crate) fn kill_member(&mut self, i: usize, why: String) {
+        let m = &mut self.members[i];
+        m.kill_reason = Some(why);
+        self.children.kill(m.slot, m.generation);
     }
 
     pub fn on_heartbeat(&mut self, h: &Heartbeat) {
@@ -471,12 +466,7 @@ impl<C: Children> Supervisor<C> {
                     generation: *generation,
                 });
                 abnormal += 1;
-            } else if !exit.success()
-                && !expected
-                && m.part != Part::Exited
-                // An adopted process that ended when told to: its status is not ours to read.
-                && *exit != super::members::Exit::Unwatched
-            {
+            } else if exit.abnormal() && !expected && m.part != Part::Exited {
                 abnormal += 1;
             }
             m.alive = false;

@@ -314,14 +314,10 @@ impl<C: Children> Supervisor<C> {
             Some(sb) => {
                 self.fail_over(f.slot, f.generation, sb, &f.why, f.detectable_ns, wall_ns);
                 self.members[i].part = Part::Killed;
-                self.members[i].kill_reason = Some(f.why);
-                self.children.kill(f.slot, f.generation);
+                self.kill_member(i, f.why);
                 self.plan_restart(f.slot, Exit::Signal(libc::SIGKILL), wall_ns);
             }
-            None => {
-                self.members[i].kill_reason = Some(f.why);
-                self.children.kill(f.slot, f.generation);
-            }
+            None => self.kill_member(i, f.why),
         }
     }
 }
