@@ -44,22 +44,22 @@ pub struct OutputHealth {
 impl OutputHealth {
     /// One output published at `t_ns` with its content verdict.
     pub fn record(&mut self, t_ns: u64, verdict: Result<(), Reject>, window: u32, limit: u32) {
-        let bad = verdict.is_err();
-        match verdict {
-            Ok(()) => {
-                self.newest_valid_ns = Some(self.newest_valid_ns.map_or(t_ns, |n| n.max(t_ns)))
-            }
-            Err(r) => {
-                if self.invalid + 1 >= limit && self.burst.is_none() {
-                    self.burst = Some((t_ns, r));
-                }
-            }
+        if verdict.is_ok() {
+            self.newest_valid_ns = Some(self.newest_valid_ns.map_or(t_ns, |n| n.max(t_ns)));
         }
+        let bad = verdict.is_err();
         self.recent.push_back(bad);
         self.invalid += bad as u32;
+        // Trim before judging: the burst is `limit` invalid among the last `window` outputs,
+        // this one included, never among `window + 1`.
         while self.recent.len() > window as usize {
             if self.recent.pop_front() == Some(true) {
                 self.invalid -= 1;
+            }
+        }
+        if let Err(r) = verdict {
+            if self.invalid >= limit && self.burst.is_none() {
+                self.burst = Some((t_ns, r));
             }
         }
     }
@@ -319,5 +319,41 @@ impl<C: Children> Supervisor<C> {
             }
             None => self.kill_member(i, f.why),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn bad() -> Result<(), Reject> {
+        Err(Reject::NotFinite)
+    }
+
+    #[test]
+    fn a_burst_is_limit_invalid_within_the_window_and_no_wider() {
+        // Window 3, limit 2: bad, good, good, bad spans four outputs, so no burst.
+        let mut h = OutputHealth::default();
+        h.record(1, bad(), 3, 2);
+        h.record(2, Ok(()), 3, 2);
+        h.record(3, Ok(()), 3, 2);
+        h.record(4, bad(), 3, 2);
+        assert!(h.burst.is_none(), "{:?}", h.burst);
+        assert_eq!(h.newest_valid_ns, Some(3));
+        // good, bad, bad: two of the last three.
+        h.record(5, bad(), 3, 2);
+        assert_eq!(h.burst, Some((5, Reject::NotFinite)));
+        // The first burst is kept.
+        h.record(6, bad(), 3, 2);
+        assert_eq!(h.burst.map(|b| b.0), Some(5));
+    }
+
+    #[test]
+    fn a_limit_of_one_fails_on_the_first_invalid_output() {
+        let mut h = OutputHealth::default();
+        h.record(1, Ok(()), 4, 1);
+        assert!(h.burst.is_none());
+        h.record(2, bad(), 4, 1);
+        assert_eq!(h.burst.map(|b| b.0), Some(2));
     }
 }
