@@ -85,14 +85,18 @@ impl PeriodicTimer {
     /// Move to the next deadline after a cycle that ended at `end_ns`. Up to `catch_up` missed
     /// boundaries are still run, late and back to back (a simulated sensor must not lose samples
     /// because the host was busy); beyond that the loop skips to the first boundary after the end
-    /// of the cycle rather than bursting.
-    pub fn advance(&mut self, end_ns: u64, catch_up: u64) {
+    /// of the cycle rather than bursting. Returns the number of boundaries skipped (no cycle
+    /// will run for them), so every period of the run is either a cycle or counted.
+    pub fn advance(&mut self, end_ns: u64, catch_up: u64) -> u64 {
         self.scheduled_ns += self.period_ns;
         let limit = self.scheduled_ns + (catch_up + 1) * self.period_ns;
         if end_ns >= limit {
             // The first boundary strictly after the end of the cycle.
             let behind = (end_ns - self.scheduled_ns) / self.period_ns + 1;
             self.scheduled_ns += behind * self.period_ns;
+            behind
+        } else {
+            0
         }
     }
 }
@@ -108,9 +112,10 @@ mod tests {
             start_ns: 100,
             scheduled_ns: 100,
         };
-        t.advance(105, 0); // on time
+        assert_eq!(t.advance(105, 0), 0); // on time
         assert_eq!(t.scheduled_ns, 110);
-        t.advance(135, 0); // ended 2.5 periods late: next deadline in the future, on the grid
+        // Ended 2.5 periods late: next deadline in the future, on the grid; 120 and 130 skipped.
+        assert_eq!(t.advance(135, 0), 2);
         assert_eq!(t.scheduled_ns, 140);
         assert!(t.scheduled_ns > 135 && (t.scheduled_ns - 100).is_multiple_of(10));
     }
@@ -123,12 +128,12 @@ mod tests {
             scheduled_ns: 100,
         };
         // Ended 2.5 periods late with catch-up 3: the missed boundaries 110, 120, 130 still run.
-        t.advance(125, 3);
+        assert_eq!(t.advance(125, 3), 0);
         assert_eq!(t.scheduled_ns, 110);
-        t.advance(126, 3);
+        assert_eq!(t.advance(126, 3), 0);
         assert_eq!(t.scheduled_ns, 120);
-        // Far too late: skip past the end like catch-up 0.
-        t.advance(500, 3);
+        // Far too late: skip past the end like catch-up 0 (130 ... 500 are not run).
+        assert_eq!(t.advance(500, 3), 38);
         assert_eq!(t.scheduled_ns, 510);
     }
 }

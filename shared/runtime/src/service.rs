@@ -537,7 +537,8 @@ impl ServiceContext {
             self.record_cycle(scheduled, t0, t1, period, budget);
             self.maybe_heartbeat(t1)?;
             index += 1;
-            timer.advance(t1, self.process.timing.catch_up_cycles as u64);
+            self.stats.skipped_periods +=
+                timer.advance(t1, self.process.timing.catch_up_cycles as u64);
         }
     }
 
@@ -582,12 +583,14 @@ impl ServiceContext {
                 // Timed out: the cycle was due one period after the previous one.
                 _ => (last_start + period).min(t0),
             };
+            let stalled = stalled_periods(t0 - last_start, period);
+            self.stats.skipped_periods += stalled;
             if !woken {
                 self.stats.slips += 1;
             } else {
                 // Woken after a stall (the process was stopped or starved of CPU): the periods
                 // in which no cycle ran are misses, though the trigger sample itself is fresh.
-                self.stats.deadline_misses += stalled_periods(t0 - last_start, period);
+                self.stats.deadline_misses += stalled;
             }
             self.record_cycle(scheduled, t0, t1, period, budget);
             self.maybe_heartbeat(t1)?;
@@ -844,6 +847,7 @@ impl ServiceContext {
             overruns: s.overruns,
             slips: s.slips,
             long_cycles: s.long_cycles,
+            skipped_periods: s.skipped_periods,
             rejected_samples: self.rejected_samples(),
             rejects: self.rejects.to_map(),
             max_exec_us: s.max_exec_ns as f64 * 1e-3,

@@ -15,6 +15,9 @@ pub struct CycleStats {
     pub slips: u64,
     /// Cycles whose start-to-start time exceeded 120 % of the period.
     pub long_cycles: u64,
+    /// Periods in which no cycle ran: boundaries a timed loop skipped when it fell behind, or
+    /// whole periods of an input-triggered loop's stall. Cycles plus these cover the run.
+    pub skipped_periods: u64,
     pub max_exec_ns: u64,
     pub max_wake_latency_ns: u64,
     pub sum_exec_ns: u64,
@@ -71,6 +74,9 @@ pub struct FinalStats {
     pub overruns: u64,
     pub slips: u64,
     pub long_cycles: u64,
+    /// See [`CycleStats::skipped_periods`] (absent from counters written before it existed).
+    #[serde(default)]
+    pub skipped_periods: u64,
     pub rejected_samples: u64,
     /// The input refusals among `rejected_samples`, by reason (`RejectCounters::by_reason`).
     #[serde(default)]

@@ -94,6 +94,7 @@ pub fn build(
                 "restarts": 0,
                 "slips": f.slips,
                 "long_cycles": f.long_cycles,
+                "skipped_periods": f.skipped_periods,
                 "rejected_samples": f.rejected_samples,
                 "rejects": f.rejects,
             }),
