@@ -160,10 +160,18 @@ fn fifteen_scheduled_swaps_in_the_wind_commit_without_a_bump() {
             // Deterministic and no effect before the flip: identical up to it.
             let before_full: Vec<_> = full_trace.iter().filter(|(x, _)| *x < t).collect();
             let before_cf: Vec<_> = cf.iter().filter(|(x, _)| *x < t).collect();
-            assert_eq!(
-                before_full, before_cf,
-                "swap {k} changed the flight before its flip"
-            );
+            if let Some(i) = (0..before_full.len().max(before_cf.len()))
+                .find(|&i| before_full.get(i) != before_cf.get(i))
+            {
+                panic!(
+                    "swap {k} changed the flight before its flip at {t} s: first difference at \
+                     sample {i} of {}/{}: with it {:?}, without it {:?}",
+                    before_full.len(),
+                    before_cf.len(),
+                    before_full.get(i),
+                    before_cf.get(i)
+                );
+            }
             let with = deviation(&full_trace, t);
             let without = deviation(&cf, t);
             let plant = records[k]["max_position_deviation_m"].as_f64().unwrap();
