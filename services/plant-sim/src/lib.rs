@@ -6,13 +6,13 @@
 mod actuators;
 mod physics;
 
-use aerograsp_bus::{Publisher, Subscriber};
+use aerograsp_bus::Publisher;
 use aerograsp_control::{
     euler_from_quaternion, quaternion_from_wxyz, wrap_angle, wxyz_from_quaternion, FailsafePhase,
     TakeoffTrajectory,
 };
 use aerograsp_metrics::{ErrorPoint, ErrorRecorder, FlightEnvelope};
-use aerograsp_runtime::{Cycle, Input, LoopExit, Service, ServiceArgs, ServiceContext};
+use aerograsp_runtime::{Counting, Cycle, Input, LoopExit, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
 use anyhow::{Context, Result};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -81,8 +81,10 @@ pub struct PlantSim {
     joint_cmd: Input<JointCommand>,
     target: Publisher<TargetPose>,
     /// Read for the evaluation only (the estimate against ground truth, the grasp phase).
-    state: Subscriber<VehicleState>,
-    arm_status: Subscriber<ArmStatus>,
+    /// Read for the evaluation only (never for control), but through the same identity checks:
+    /// an impostor's estimate must not make the record look better or worse.
+    state: Input<VehicleState>,
+    arm_status: Input<ArmStatus>,
     rng: ChaCha8Rng,
     noise_on: bool,
     dt_ns: u64,
@@ -130,8 +132,8 @@ impl Service for PlantSim {
             rotor_cmd: Input::new(ctx, max_cmd_age)?,
             joint_cmd: Input::new(ctx, max_cmd_age)?,
             target: ctx.bus.publisher()?,
-            state: ctx.bus.subscriber()?,
-            arm_status: ctx.bus.subscriber()?,
+            state: Input::new(ctx, u64::MAX)?.counting(Counting::Never),
+            arm_status: Input::new(ctx, u64::MAX)?.counting(Counting::Never),
             rng: ChaCha8Rng::seed_from_u64(ctx.args.seed),
             noise_on: ens.sensors.noise,
             dt_ns: ens.physics_dt_ns(),
@@ -308,7 +310,13 @@ impl PlantSim {
 
     /// One evaluation point: ground truth against the setpoint and (at its own sample time)
     /// the estimate; and a trace point when the scenario records one.
-    fn evaluate(&mut self, ctx: &ServiceContext, truth: &Truth, now: u64, t: u64) -> Result<()> {
+    fn evaluate(
+        &mut self,
+        ctx: &mut ServiceContext,
+        truth: &Truth,
+        now: u64,
+        t: u64,
+    ) -> Result<()> {
         let t0 = self.epoch_ns.unwrap_or(0);
         let t_s = t as f64 / 1e9;
         let sp = self.trajectory.at(t_s);
@@ -320,7 +328,7 @@ impl PlantSim {
             yaw_error_rad: wrap_angle(yaw - self.hover_yaw_rad),
             ..Default::default()
         };
-        if let Some(st) = self.state.latest()?.copied() {
+        if let Some(st) = ctx.latest(&mut self.state)? {
             let ts = st.header.t_sample_ns;
             let ring = self.truth_ring.len() as u64;
             let slot = self.truth_ring[((ts.saturating_sub(t0) / self.dt_ns) % ring) as usize];
@@ -348,9 +356,8 @@ impl PlantSim {
                 }
                 None => (Vector3::zeros(), false, false),
             };
-            let phase = self
-                .arm_status
-                .latest()?
+            let phase = ctx
+                .latest(&mut self.arm_status)?
                 .map(|a| a.phase)
                 .unwrap_or(arm_phase::IDLE);
             self.trace.push(TracePoint {

@@ -97,6 +97,12 @@ impl Bus {
         &self.node
     }
 
+    /// The process id iceoryx2 put into this node's id, which stamps every sample this process
+    /// publishes: what consumers compare with the supervisor's table (see [`Origin`]).
+    pub fn pid(&self) -> u32 {
+        node_pid(self.node.id())
+    }
+
     /// Full service name of a topic in this ensemble.
     pub fn service_name(&self, topic: &str) -> String {
         format!("{}/{}", self.prefix, topic)
@@ -231,6 +237,13 @@ impl Bus {
     }
 }
 
+fn sample_origin<T: Topic>(sample: &iceoryx2::sample::Sample<ipc::Service, T, ()>) -> Origin {
+    use iceoryx2::service::header::payload_header::PayloadHeader;
+    Origin {
+        pid: node_pid(&sample.header().node_id()),
+    }
+}
+
 /// Typed publisher that stamps the common header.
 pub struct Publisher<T: Topic> {
     inner: IoxPublisher<ipc::Service, T, ()>,
@@ -264,6 +277,23 @@ impl<T: Topic> Publisher<T> {
         Ok(())
     }
 
+    /// Publish `payload` with the header it carries, whatever it claims (sequence, producer,
+    /// generation, times): for the fault-injection tool (`aerograsp-rogue`), which forges
+    /// headers to show that consumers refuse them. Gains a process nothing: the publisher's
+    /// identity comes from its iceoryx2 node, not from the header.
+    pub fn publish_as_is(&mut self, payload: T) -> Result<()> {
+        let sample = self
+            .inner
+            .loan_uninit()
+            .map_err(failed(Op::Send, &self.service))?;
+        sample
+            .write_payload(payload)
+            .send()
+            .map_err(failed(Op::Send, &self.service))?;
+        self.wake.notify(0)?;
+        Ok(())
+    }
+
     pub fn published(&self) -> u64 {
         self.sequence
     }
@@ -279,6 +309,35 @@ impl<T: Topic> Publisher<T> {
     }
 }
 
+/// Who published a received sample: the process id in the publishing node's iceoryx2 id,
+/// written by iceoryx2 itself (not a payload field a producer fills in), so a process cannot
+/// claim another's samples through the bus API. 0 when the id carries no process id.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Origin {
+    pub pid: u32,
+}
+
+fn node_pid(id: &iceoryx2::identifiers::UniqueNodeId) -> u32 {
+    id.pid::<ipc::Service>()
+        .map(|p| u32::try_from(p.value()).unwrap_or(0))
+        .unwrap_or(0)
+}
+
+/// The process id iceoryx2 records for process `pid` (as this process sees it): the first
+/// `NSpid` entry of `/proc/PID/status` (the host's id when the process runs in a pid namespace),
+/// else `pid`. The supervisor lists its children in the table by this number.
+pub fn iceoryx_pid(pid: u32) -> u32 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("NSpid:"))
+                .and_then(|v| v.split_whitespace().next())
+                .and_then(|v| v.parse().ok())
+        })
+        .unwrap_or(pid)
+}
+
 /// Typed subscriber that keeps the newest sample.
 pub struct Subscriber<T: Topic> {
     inner: IoxSubscriber<ipc::Service, T, ()>,
@@ -290,12 +349,18 @@ pub struct Subscriber<T: Topic> {
 impl<T: Topic> Subscriber<T> {
     /// Drain the queue, calling `f` on each sample in arrival order, and keep the newest.
     pub fn drain(&mut self, mut f: impl FnMut(&T)) -> Result<usize> {
+        self.drain_from(|s, _| f(s))
+    }
+
+    /// Like `drain`, with each sample's publisher.
+    pub fn drain_from(&mut self, mut f: impl FnMut(&T, Origin)) -> Result<usize> {
         let mut n = 0;
         loop {
             match self.inner.receive() {
                 Ok(Some(sample)) => {
+                    let origin = sample_origin(&sample);
                     let value: T = *sample.payload();
-                    f(&value);
+                    f(&value, origin);
                     self.latest = Some(value);
                     self.received += 1;
                     n += 1;
@@ -306,20 +371,22 @@ impl<T: Topic> Subscriber<T> {
         }
     }
 
-    /// Like `drain`, but only samples for which `accept` holds are handed to `f` and kept as the
-    /// newest (samples of a generation not in control are skipped). Returns (accepted, skipped).
+    /// Like `drain`, but only samples for which `accept` holds (given the sample and its
+    /// publisher) are handed to `f` and kept as the newest (a foreign publisher's, or those of a
+    /// generation not in control, are skipped). Returns (accepted, skipped).
     pub fn drain_accepted(
         &mut self,
-        mut accept: impl FnMut(&T) -> bool,
+        mut accept: impl FnMut(&T, Origin) -> bool,
         mut f: impl FnMut(&T),
     ) -> Result<(usize, usize)> {
         let (mut n, mut skipped) = (0, 0);
         loop {
             match self.inner.receive() {
                 Ok(Some(sample)) => {
+                    let origin = sample_origin(&sample);
                     let value: T = *sample.payload();
                     self.received += 1;
-                    if accept(&value) {
+                    if accept(&value, origin) {
                         f(&value);
                         self.latest = Some(value);
                         n += 1;
@@ -331,6 +398,17 @@ impl<T: Topic> Subscriber<T> {
                 Err(e) => return Err(BusError::iceoryx(Op::Receive, &self.service, e)),
             }
         }
+    }
+
+    /// Drain the queue keeping as the newest only samples `accept` holds for; returns that
+    /// newest (possibly from an earlier call). For the supervisor's topics, which a child takes
+    /// only from its supervisor's process.
+    pub fn latest_accepted(
+        &mut self,
+        accept: impl FnMut(&T, Origin) -> bool,
+    ) -> Result<Option<&T>> {
+        self.drain_accepted(accept, |_| {})?;
+        Ok(self.latest.as_ref())
     }
 
     /// Forget the newest sample (e.g. when the generation in control changes, so that an

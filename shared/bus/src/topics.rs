@@ -4,7 +4,7 @@ use aerograsp_protocol::*;
 use aerograsp_samples::*;
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::{Bus, Result, Subscriber};
+use crate::{Bus, Origin, Result, Subscriber};
 
 /// A payload type bound to its topic name and QoS. Both sides use these constants, so opening an
 /// existing service never disagrees on its settings.
@@ -66,17 +66,18 @@ macro_rules! controller_outputs {
     };
 }
 
+/// What an [`OutputWatch`] hands over per sample: its header, its content verdict and its
+/// publisher.
+pub type OutputVisitor<'a> = dyn FnMut(&SampleHeader, std::result::Result<(), Reject>, Origin) + 'a;
+
 /// A controller-output subscriber seen through what a swap trial needs of each sample: its
 /// header and its content verdict (the payload type stays behind the box).
 pub trait OutputWatch {
     /// The topic watched.
     fn topic(&self) -> &'static str;
-    /// Drain the queue in arrival order, calling `f` with each sample's header and
-    /// `check_content` verdict; returns how many.
-    fn drain_verdicts(
-        &mut self,
-        f: &mut dyn FnMut(&SampleHeader, std::result::Result<(), Reject>),
-    ) -> Result<usize>;
+    /// Drain the queue in arrival order, calling `f` with each sample's header, its
+    /// `check_content` verdict and its publisher; returns how many.
+    fn drain_verdicts(&mut self, f: &mut OutputVisitor<'_>) -> Result<usize>;
 }
 
 impl<T: Topic + Validate> OutputWatch for Subscriber<T> {
@@ -84,11 +85,8 @@ impl<T: Topic + Validate> OutputWatch for Subscriber<T> {
         T::NAME
     }
 
-    fn drain_verdicts(
-        &mut self,
-        f: &mut dyn FnMut(&SampleHeader, std::result::Result<(), Reject>),
-    ) -> Result<usize> {
-        self.drain(|s| f(s.header(), s.check_content()))
+    fn drain_verdicts(&mut self, f: &mut OutputVisitor<'_>) -> Result<usize> {
+        self.drain_from(|s, origin| f(s.header(), s.check_content(), origin))
     }
 }
 

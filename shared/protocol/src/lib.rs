@@ -25,9 +25,20 @@ const _: () = {
     assert!(size_of::<Heartbeat>() == 32 + 8 + 8 * 9 + 8 * 7);
     assert!(size_of::<SupervisorCommand>() == 32 + 8);
     assert!(size_of::<LockstepJoin>() == 16);
+    assert!(size_of::<Identity>() == 8);
     assert!(
         size_of::<ActiveGenerations>()
-            == 32 + 8 + 64 + 64 + 128 + 256 + 8 + 16 * MAX_JOINS + 8 * MAX_HOLDS + 8
+            == 32
+                + 8
+                + 64
+                + 64
+                + 128
+                + 256
+                + 8
+                + 16 * MAX_JOINS
+                + 8 * MAX_HOLDS
+                + 8
+                + 8 * MAX_IDENTITIES * MAX_SLOTS
     );
     assert!(align_of::<Heartbeat>() == 8);
 };

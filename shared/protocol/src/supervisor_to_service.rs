@@ -27,6 +27,9 @@ pub const MAX_MEMBERS: usize = 4;
 pub const MAX_JOINS: usize = 8;
 /// Planned faults of one lockstep run (`up --kill-at`).
 pub const MAX_HOLDS: usize = 8;
+/// Processes of one slot whose identity the table carries at once: its live members and those
+/// started but not listed yet or stopped but not yet reaped.
+pub const MAX_IDENTITIES: usize = 6;
 
 /// Supervisor → ensemble: which generation of each process slot consumers accept, and who is
 /// alive. `history_size(1)`: a process started during a swap reads it at once.
@@ -58,6 +61,19 @@ pub struct ActiveGenerations {
     pub holds_ns: [u64; MAX_HOLDS],
     pub hold_count: u32,
     pub holds_released: u32,
+    /// Who each generation is: the process id iceoryx2 stamps on its samples. A consumer uses
+    /// a sample only if its publisher is the process listed for the producer and generation
+    /// its header claims; an empty entry has generation 0.
+    pub identities: [[Identity; MAX_IDENTITIES]; MAX_SLOTS],
+}
+
+/// Generation `generation` of a slot runs as process `pid` (as iceoryx2 records it).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("aerograsp::Identity")]
+pub struct Identity {
+    pub generation: u32,
+    pub pid: u32,
 }
 
 /// Lockstep: generation `generation` of `slot` joins the clock at sim time `join_ns` — never
@@ -89,6 +105,65 @@ impl ActiveGenerations {
     /// Whether a sample with this header is to be used at `now_ns`.
     pub fn accepts(&self, header: &SampleHeader, now_ns: u64) -> bool {
         self.accepted(header.producer as usize, now_ns) == header.generation
+    }
+
+    /// The process id generation `generation` of `slot` runs as, if the table lists it.
+    pub fn pid_of(&self, slot: usize, generation: u32) -> Option<u32> {
+        if slot >= MAX_SLOTS || generation == 0 {
+            return None;
+        }
+        self.identities[slot]
+            .iter()
+            .find(|i| i.generation == generation)
+            .map(|i| i.pid)
+    }
+
+    /// List generation `generation` of `slot` as process `pid`. A full slot makes room by
+    /// forgetting its oldest generation that is neither a member, in control, nor the one
+    /// before the flip (a process long gone: identities outlive their process so that its last
+    /// samples, read after it exited, are judged as before; when that is read depends on the
+    /// wall clock, and lockstep runs must not). False when there is no such generation.
+    pub fn set_identity(&mut self, slot: usize, generation: u32, pid: u32) -> bool {
+        if slot >= MAX_SLOTS || generation == 0 {
+            return false;
+        }
+        let (active, previous, members) =
+            (self.active[slot], self.previous[slot], self.members[slot]);
+        let ids = &mut self.identities[slot];
+        let entry = ids
+            .iter()
+            .position(|i| i.generation == generation)
+            .or_else(|| ids.iter().position(|i| i.generation == 0))
+            .or_else(|| {
+                ids.iter()
+                    .enumerate()
+                    .filter(|(_, i)| {
+                        i.generation != active
+                            && i.generation != previous
+                            && !members.contains(&i.generation)
+                    })
+                    .min_by_key(|(_, i)| i.generation)
+                    .map(|(k, _)| k)
+            });
+        match entry {
+            Some(k) => {
+                ids[k] = Identity { generation, pid };
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Forget the identity of a generation.
+    pub fn clear_identity(&mut self, slot: usize, generation: u32) {
+        if slot >= MAX_SLOTS {
+            return;
+        }
+        for i in self.identities[slot].iter_mut() {
+            if i.generation == generation {
+                *i = Identity::default();
+            }
+        }
     }
 
     pub fn is_member(&self, slot: usize, generation: u32) -> bool {

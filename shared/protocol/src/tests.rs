@@ -98,3 +98,50 @@ fn control_replies_round_trip_as_the_cli_reads_them() {
     assert_eq!(v["reason"], "no role \"x\"");
     assert_eq!(ControlReply::from_json(&text).unwrap(), refused);
 }
+
+#[test]
+fn identities_are_kept_per_generation_and_only_gone_ones_make_room() {
+    let mut t = ActiveGenerations::default();
+    assert_eq!(t.pid_of(2, 1), None);
+    assert!(t.set_identity(2, 1, 100));
+    assert!(t.set_identity(2, 2, 200));
+    assert_eq!(t.pid_of(2, 1), Some(100));
+    assert_eq!(t.pid_of(2, 2), Some(200));
+    // A restart of the same generation number (never happens, but the last one counts).
+    assert!(t.set_identity(2, 1, 101));
+    assert_eq!(t.pid_of(2, 1), Some(101));
+    // Generation 0 and slots outside the table are nobody.
+    assert!(!t.set_identity(2, 0, 5));
+    assert!(!t.set_identity(MAX_SLOTS, 1, 5));
+    assert_eq!(t.pid_of(2, 0), None);
+    t.clear_identity(2, 1);
+    assert_eq!(t.pid_of(2, 1), None);
+    assert_eq!(t.pid_of(2, 2), Some(200));
+    // Full: every entry of slot 3 taken, generations 10 (in control), 11 (before the flip),
+    // 12 (a member) and 13 ... 15 (gone).
+    t.active[3] = 10;
+    t.previous[3] = 11;
+    t.members[3] = [10, 12, 0, 0];
+    for g in 10..10 + MAX_IDENTITIES as u32 {
+        assert!(t.set_identity(3, g, g));
+    }
+    // Room is made by forgetting the oldest gone generation, never a live one.
+    assert!(t.set_identity(3, 99, 99));
+    assert_eq!(t.pid_of(3, 13), None);
+    assert!(t.set_identity(3, 100, 100));
+    assert_eq!(t.pid_of(3, 14), None);
+    assert!(t.set_identity(3, 101, 101));
+    assert_eq!(t.pid_of(3, 15), None);
+    for g in [10, 11, 12] {
+        assert_eq!(t.pid_of(3, g), Some(g));
+    }
+    // 99, 100, 101 are not members yet either: the oldest of them goes next.
+    assert!(t.set_identity(3, 102, 102));
+    assert_eq!(t.pid_of(3, 99), None);
+    // Only live ones left: nothing is evicted.
+    t.members[3] = [12, 100, 101, 102];
+    assert!(!t.set_identity(3, 103, 103));
+    for g in [10, 11, 12, 100, 101, 102] {
+        assert_eq!(t.pid_of(3, g), Some(g));
+    }
+}

@@ -102,13 +102,15 @@ pub enum Receipt {
     Refused(Reject),
 }
 
-/// Judge one received sample by its header against the supervisor's table, the consumer's
-/// clock `now_ns` (when it was received) and the producer's sequence so far. Without a table
-/// (a process started by hand) every producer is in control.
+/// Judge one received sample by its header and its publisher's process id (`origin_pid`, from
+/// iceoryx2) against the supervisor's table, the consumer's clock `now_ns` (when it was
+/// received) and the producer's sequence so far. Without a table (a process started by hand)
+/// every producer is in control.
 pub fn receive(
     roster: Option<&ActiveGenerations>,
     guard: &mut SequenceGuard,
     h: &SampleHeader,
+    origin_pid: u32,
     now_ns: u64,
 ) -> Receipt {
     if let Some(r) = roster {
@@ -116,8 +118,19 @@ pub fn receive(
         if h.producer as usize >= MAX_SLOTS || h.generation == 0 {
             return Receipt::Refused(Reject::ForeignPublisher);
         }
+        let slot = h.producer as usize;
         // The flip is a cycle boundary on the producer's clock.
-        if !r.accepts(h, h.t_publish_ns) {
+        let in_control = r.accepts(h, h.t_publish_ns);
+        match r.pid_of(slot, h.generation) {
+            // Claiming a listed generation from another process: an impostor.
+            Some(pid) if pid != origin_pid => return Receipt::Refused(Reject::ForeignPublisher),
+            Some(_) => {}
+            // The generation in control is always listed; one that is not listed and not in
+            // control (gone, or not started yet) is skipped like a standby.
+            None if in_control => return Receipt::Refused(Reject::ForeignPublisher),
+            None => {}
+        }
+        if !in_control {
             return Receipt::NotInControl;
         }
     }
@@ -244,13 +257,31 @@ mod tests {
     }
 
     /// Slot 2 in control with generation 3; slot 5 has a standby (generation 4 active, 6 not).
+    /// Generation g of slot s runs as process 10 s + g.
     fn table() -> ActiveGenerations {
         let mut t = ActiveGenerations::default();
         t.active[2] = 3;
         t.previous[2] = 3;
         t.active[5] = 4;
         t.previous[5] = 4;
+        for (s, g) in [(2, 3), (2, 4), (5, 4), (5, 6)] {
+            assert!(t.set_identity(s, g, pid(s as u32, g)));
+        }
         t
+    }
+
+    fn pid(slot: u32, generation: u32) -> u32 {
+        10 * slot + generation
+    }
+
+    /// A sample from the process its header claims to be.
+    fn honest(
+        t: Option<&ActiveGenerations>,
+        g: &mut SequenceGuard,
+        h: &SampleHeader,
+        now: u64,
+    ) -> Receipt {
+        receive(t, g, h, pid(h.producer, h.generation), now)
     }
 
     #[test]
@@ -259,24 +290,24 @@ mod tests {
         let mut g = SequenceGuard::default();
         for seq in [1, 2, 5] {
             assert_eq!(
-                receive(Some(&t), &mut g, &header(2, 3, seq, 10), 10),
+                honest(Some(&t), &mut g, &header(2, 3, seq, 10), 10),
                 Receipt::Use
             );
         }
         for seq in [5, 4, 1] {
             assert_eq!(
-                receive(Some(&t), &mut g, &header(2, 3, seq, 10), 10),
+                honest(Some(&t), &mut g, &header(2, 3, seq, 10), 10),
                 Receipt::Refused(Reject::SequenceRegress)
             );
         }
         // The producer's next sample is still used: the replay did not move the count.
         assert_eq!(
-            receive(Some(&t), &mut g, &header(2, 3, 6, 10), 10),
+            honest(Some(&t), &mut g, &header(2, 3, 6, 10), 10),
             Receipt::Use
         );
         // Another slot counts on its own.
         assert_eq!(
-            receive(Some(&t), &mut g, &header(5, 4, 1, 10), 10),
+            honest(Some(&t), &mut g, &header(5, 4, 1, 10), 10),
             Receipt::Use
         );
     }
@@ -286,20 +317,17 @@ mod tests {
         let mut t = table();
         let mut g = SequenceGuard::default();
         assert_eq!(
-            receive(Some(&t), &mut g, &header(2, 3, 900, 10), 10),
+            honest(Some(&t), &mut g, &header(2, 3, 900, 10), 10),
             Receipt::Use
         );
         t.active[2] = 4;
         assert_eq!(
-            receive(Some(&t), &mut g, &header(2, 4, 1, 10), 10),
+            honest(Some(&t), &mut g, &header(2, 4, 1, 10), 10),
             Receipt::Use
         );
+        assert_eq!(honest(None, &mut g, &header(2, 4, 2, 10), 10), Receipt::Use);
         assert_eq!(
-            receive(None, &mut g, &header(2, 4, 2, 10), 10),
-            Receipt::Use
-        );
-        assert_eq!(
-            receive(None, &mut g, &header(2, 4, 2, 10), 10),
+            honest(None, &mut g, &header(2, 4, 2, 10), 10),
             Receipt::Refused(Reject::SequenceRegress)
         );
     }
@@ -310,17 +338,17 @@ mod tests {
         let mut g = SequenceGuard::default();
         let ten_s = 10_000_000_000;
         assert_eq!(
-            receive(Some(&t), &mut g, &header(2, 3, 1_000, 1_000 + ten_s), 1_000),
+            honest(Some(&t), &mut g, &header(2, 3, 1_000, 1_000 + ten_s), 1_000),
             Receipt::Refused(Reject::FutureTimestamp)
         );
         assert_eq!(
-            receive(Some(&t), &mut g, &header(2, 3, 1, 1_000), 1_000),
+            honest(Some(&t), &mut g, &header(2, 3, 1, 1_000), 1_000),
             Receipt::Use
         );
         // Within the tolerance (a producer a little ahead of the clock read) it is used.
         let t_ok = 1_000 + aerograsp_samples::FUTURE_TOLERANCE_NS;
         assert_eq!(
-            receive(Some(&t), &mut g, &header(2, 3, 2, t_ok), 1_000),
+            honest(Some(&t), &mut g, &header(2, 3, 2, t_ok), 1_000),
             Receipt::Use
         );
     }
@@ -330,24 +358,60 @@ mod tests {
         let t = table();
         let mut g = SequenceGuard::default();
         let foreign = Receipt::Refused(Reject::ForeignPublisher);
+        assert_eq!(honest(Some(&t), &mut g, &header(16, 1, 1, 10), 10), foreign);
         assert_eq!(
-            receive(Some(&t), &mut g, &header(16, 1, 1, 10), 10),
-            foreign
-        );
-        assert_eq!(
-            receive(Some(&t), &mut g, &header(u32::MAX, 1, 1, 10), 10),
+            honest(Some(&t), &mut g, &header(u32::MAX, 1, 1, 10), 10),
             foreign
         );
         // An empty slot's generation is 0: claiming it is claiming nobody.
-        assert_eq!(receive(Some(&t), &mut g, &header(9, 0, 1, 10), 10), foreign);
+        assert_eq!(honest(Some(&t), &mut g, &header(9, 0, 1, 10), 10), foreign);
         assert_eq!(
-            receive(Some(&t), &mut g, &header(5, 6, 1, 10), 10),
+            honest(Some(&t), &mut g, &header(5, 6, 1, 10), 10),
             Receipt::NotInControl
         );
         // Without a table (started by hand) nothing is foreign.
         assert_eq!(
-            receive(None, &mut g, &header(16, 1, 1, 10), 10),
+            honest(None, &mut g, &header(16, 1, 1, 10), 10),
             Receipt::Use
+        );
+    }
+
+    #[test]
+    fn a_process_claiming_another_generation_is_foreign_whatever_its_header_says() {
+        let t = table();
+        let mut g = SequenceGuard::default();
+        let foreign = Receipt::Refused(Reject::ForeignPublisher);
+        // The header of slot 2's generation in control, from process 999.
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(2, 3, 1, 10), 999, 10),
+            foreign
+        );
+        // ... of its standby: refused too, not merely skipped.
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(5, 6, 1, 10), 999, 10),
+            foreign
+        );
+        // ... from the standby's own process (a real process claiming another's generation).
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(5, 4, 1, 10), pid(5, 6), 10),
+            foreign
+        );
+        // The impostor moved nothing: the real producer's first sample is used.
+        assert_eq!(
+            honest(Some(&t), &mut g, &header(2, 3, 1, 10), 10),
+            Receipt::Use
+        );
+        // A generation in control the table does not list is nobody's.
+        let mut unlisted = t;
+        unlisted.clear_identity(2, 3);
+        assert_eq!(
+            receive(Some(&unlisted), &mut g, &header(2, 3, 2, 10), pid(2, 3), 10),
+            foreign
+        );
+        // An unlisted generation not in control (gone, or not started yet) is only skipped.
+        assert_eq!(
+            receive(Some(&t), &mut g, &header(2, 9, 1, 10), 999, 10),
+            Receipt::NotInControl
         );
     }
 

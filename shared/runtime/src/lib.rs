@@ -8,11 +8,13 @@ pub mod clock;
 pub mod handover;
 pub mod input;
 pub mod liveness;
+pub mod log;
 pub mod probe;
 pub mod realtime;
 pub mod runner;
 pub mod service;
 pub mod stats;
+pub mod trust;
 
 pub use clock::{monotonic_ns, Cycle};
 pub use handover::Handover;

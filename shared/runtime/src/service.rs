@@ -18,7 +18,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use aerograsp_bus::{Bus, Listener, Notifier, Publisher, Subscriber, WakeSet};
+use aerograsp_bus::{Bus, Listener, Notifier, Origin, Publisher, Subscriber, WakeSet};
 use aerograsp_config::{Ensemble, Mode, ProcessConfig, Sched};
 use aerograsp_profiling::ProcessProfile;
 use aerograsp_protocol::*;
@@ -29,11 +29,37 @@ use crate::clock::{monotonic_ns, Cycle, PeriodicTimer};
 use crate::input::{receive, Receipt, SequenceGuard};
 use crate::liveness::{SupervisorChange, SupervisorLiveness};
 use crate::stats::{CycleStats, FinalStats};
+use crate::trust::{Admission, SupervisorTrust};
 
 /// Heartbeat period, ensemble time.
 const HEARTBEAT_NS: u64 = 100_000_000;
 /// An orphaned process (supervisor lost) stops itself this long after the run's duration.
 const ORPHAN_MARGIN_S: f64 = 5.0;
+
+/// Whether a sample of a supervisor topic from `origin` is the supervisor's; a refusal counts
+/// as a foreign publisher, a succession is said in the log.
+fn from_supervisor(
+    trust: &mut SupervisorTrust,
+    rejects: &mut RejectCounters,
+    name: &str,
+    origin: Origin,
+    now_ns: u64,
+) -> bool {
+    match trust.admit(origin.pid, now_ns) {
+        Admission::Trusted => true,
+        Admission::Succeeded { previous } => {
+            crate::log_line!(
+                "[{name}] supervisor pid {previous} is gone; following pid {} (it adopted the ensemble)",
+                origin.pid
+            );
+            true
+        }
+        Admission::Refused => {
+            rejects.count(Reject::ForeignPublisher);
+            false
+        }
+    }
+}
 
 /// Periods in which a triggered loop ran no cycle, `gap_ns` having passed since its previous
 /// start: none up to two periods (a late trigger), then every whole period but the current one.
@@ -99,6 +125,9 @@ pub struct ServiceArgs {
     pub sched: Option<Sched>,
     /// The `[[variant]]` of the process's role to run as (AF, gains).
     pub variant: Option<String>,
+    /// The supervisor's process id (as iceoryx2 records it): run state and table are taken
+    /// only from it (`None`: started by hand, from anyone).
+    pub supervisor_pid: Option<u32>,
 }
 
 impl ServiceArgs {
@@ -132,6 +161,10 @@ impl ServiceArgs {
         if let Some(var) = &self.variant {
             v.push("--variant".into());
             v.push(var.clone());
+        }
+        if let Some(pid) = self.supervisor_pid {
+            v.push("--supervisor-pid".into());
+            v.push(pid.to_string());
         }
         v
     }
@@ -179,6 +212,8 @@ pub struct ServiceContext {
     pub foreign_samples: u64,
     /// Whether the supervisor still speaks (its command is republished every 100 ms).
     supervisor: SupervisorLiveness,
+    /// Which process the supervisor's topics are taken from.
+    trust: SupervisorTrust,
     /// The variant this process runs as, if any.
     pub variant: Option<aerograsp_config::VariantConfig>,
 }
@@ -230,7 +265,7 @@ impl ServiceContext {
                 &process.scheduling.cpus,
                 ensemble.lock_memory_of(&process),
             ) {
-                eprintln!("[{}] warning: {w}", process.name);
+                crate::log_line!("[{}] warning: {w}", process.name);
             }
         }
         let bus = Bus::new(&args.prefix, &process.name, index as u32, args.generation)?;
@@ -242,6 +277,7 @@ impl ServiceContext {
             let series = (process.timing.rate_hz * 600.0) as usize;
             ProcessProfile::new(&process.name, process.timing.rate_hz, series)
         });
+        let trust = SupervisorTrust::new(args.supervisor_pid, &args.run_dir);
         Ok(Self {
             args,
             ensemble,
@@ -263,6 +299,7 @@ impl ServiceContext {
             was_member: false,
             foreign_samples: 0,
             supervisor: SupervisorLiveness::default(),
+            trust,
             variant,
         })
     }
@@ -289,7 +326,12 @@ impl ServiceContext {
     /// Read the supervisor's newest active-generation table. Returns false when this
     /// generation has been retired (it was a member of its slot and no longer is).
     pub fn refresh_roster(&mut self) -> Result<bool> {
-        if let Some(r) = self.roster_sub.latest()?.copied() {
+        let (trust, rejects, name) = (&mut self.trust, &mut self.rejects, &self.process.name);
+        let now = monotonic_ns();
+        let newest = self
+            .roster_sub
+            .latest_accepted(|_, o| from_supervisor(trust, rejects, name, o, now))?;
+        if let Some(r) = newest.copied() {
             self.roster = Some(r);
             let member = r.is_member(self.index, self.args.generation);
             if member {
@@ -338,8 +380,8 @@ impl ServiceContext {
     pub fn go_epoch_ns(&mut self) -> u64 {
         match self.args.mode {
             Mode::Lockstep => 0,
-            Mode::Realtime => match self.command.latest() {
-                Ok(Some(c)) if c.run_state == RUN_STATE_GO => c.header.t_sample_ns,
+            Mode::Realtime => match self.supervisor_command() {
+                Some(c) if c.run_state == RUN_STATE_GO => c.header.t_sample_ns,
                 _ => monotonic_ns(),
             },
         }
@@ -367,7 +409,7 @@ impl ServiceContext {
         if self.stop.load(Ordering::SeqCst) {
             return true;
         }
-        if let Ok(Some(c)) = self.command.latest() {
+        if let Some(c) = self.supervisor_command() {
             if c.run_state == RUN_STATE_STOP {
                 return true;
             }
@@ -376,7 +418,19 @@ impl ServiceContext {
     }
 
     fn go_given(&mut self) -> bool {
-        matches!(self.command.latest(), Ok(Some(c)) if c.run_state == RUN_STATE_GO)
+        matches!(self.supervisor_command(), Some(c) if c.run_state == RUN_STATE_GO)
+    }
+
+    /// The supervisor's newest run-state command, from its process only (a forged one is
+    /// refused and counted).
+    fn supervisor_command(&mut self) -> Option<SupervisorCommand> {
+        let (trust, rejects, name) = (&mut self.trust, &mut self.rejects, &self.process.name);
+        let now = monotonic_ns();
+        self.command
+            .latest_accepted(|_, o| from_supervisor(trust, rejects, name, o, now))
+            .ok()
+            .flatten()
+            .copied()
     }
 
     /// Publish a heartbeat now.
@@ -416,14 +470,9 @@ impl ServiceContext {
     /// Say in the log when the supervisor went silent or came back (at heartbeats only: never
     /// inside a control cycle's work).
     fn watch_supervisor(&mut self) {
-        let beat = self
-            .command
-            .latest()
-            .ok()
-            .flatten()
-            .map(|c| c.header.t_publish_ns);
+        let beat = self.supervisor_command().map(|c| c.header.t_publish_ns);
         match self.supervisor.observe(beat, monotonic_ns()) {
-            Some(SupervisorChange::Lost { silent_s }) => eprintln!(
+            Some(SupervisorChange::Lost { silent_s }) => crate::log_line!(
                 "[{}] supervisor lost: no word for {silent_s:.1} s; flying on the last table \
                  (revision {}); `aerograsp up --adopt {}` attaches a new one",
                 self.process.name,
@@ -431,7 +480,7 @@ impl ServiceContext {
                 self.args.prefix
             ),
             Some(SupervisorChange::Back) => {
-                eprintln!("[{}] supervisor back; following it", self.process.name)
+                crate::log_line!("[{}] supervisor back; following it", self.process.name)
             }
             None => {}
         }
@@ -441,7 +490,7 @@ impl ServiceContext {
         if self.supervisor.lost() && duration_s > 0.0 {
             let now = self.now_ns();
             if self.mission_s(now) > duration_s + ORPHAN_MARGIN_S {
-                eprintln!(
+                crate::log_line!(
                     "[{}] supervisor lost and the run's {duration_s} s are over; stopping",
                     self.process.name
                 );
@@ -631,7 +680,16 @@ impl ServiceContext {
             if !woken {
                 continue;
             }
-            let Some(c) = clock.latest()?.copied() else {
+            // The clock only from the plant's listed process (a forged tick would move time).
+            let roster = self.roster;
+            let Some(c) = clock
+                .latest_accepted(|c, o| {
+                    roster.is_none_or(|r| {
+                        r.pid_of(c.header.producer as usize, c.header.generation) == Some(o.pid)
+                    })
+                })?
+                .copied()
+            else {
                 bail!("woken by plant-sim before any sim_clock sample");
             };
             let cycle = Cycle {
@@ -784,7 +842,7 @@ impl ServiceContext {
                         if waited.as_secs() >= 10
                             && waited.as_millis() % 10_000 < MEMBER_POLL.as_millis()
                         {
-                            eprintln!(
+                            crate::log_line!(
                                 "[{}] lockstep: still waiting for {name} (generation {generation}) at t = {:.3} s",
                                 self.process.name,
                                 now as f64 * 1e-9
@@ -905,14 +963,14 @@ impl ServiceContext {
         let roster = &self.roster;
         let rejects = &mut self.rejects;
         let mut refused = 0usize;
-        let accept = |s: &T| {
+        let accept = |s: &T, origin: Origin| {
             let h = s.header();
             // The clock read before the drain can be older than an honest sample that arrived
             // during it: read it again before calling a sample early.
             if realtime && from_the_future(h.t_sample_ns, now) {
                 now = monotonic_ns();
             }
-            match receive(roster.as_ref(), guard, h, now) {
+            match receive(roster.as_ref(), guard, h, origin.pid, now) {
                 Receipt::Use => true,
                 Receipt::NotInControl => false,
                 Receipt::Refused(r) => {

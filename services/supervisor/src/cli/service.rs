@@ -35,6 +35,10 @@ pub struct ServiceCmd {
     /// Run as this `[[variant]]` of the process's role.
     #[arg(long)]
     pub variant: Option<String>,
+    /// Take run state and table only from this process (the supervisor, by the pid iceoryx2
+    /// records); without it, from any process (a service started by hand).
+    #[arg(long)]
+    pub supervisor_pid: Option<u32>,
 }
 
 /// `aerograsp probe ...`: the reference probe (spawned by `aerograsp profile`).
@@ -61,7 +65,7 @@ pub struct ProbeCmd {
 
 pub fn run_probe(c: ProbeCmd) -> i32 {
     if !(c.rate_hz.is_finite() && c.rate_hz > 0.0) {
-        eprintln!("error: --rate-hz must be positive");
+        aerograsp_runtime::log_line!("error: --rate-hz must be positive");
         return 2;
     }
     let args = aerograsp_runtime::probe::ProbeArgs {
@@ -76,7 +80,7 @@ pub fn run_probe(c: ProbeCmd) -> i32 {
     match aerograsp_runtime::probe::run(args) {
         Ok(()) => 0,
         Err(e) => {
-            eprintln!("[probe] error: {e:#}");
+            aerograsp_runtime::log_line!("[probe] error: {e:#}");
             1
         }
     }
@@ -84,7 +88,7 @@ pub fn run_probe(c: ProbeCmd) -> i32 {
 
 pub fn run(c: ServiceCmd) -> i32 {
     let Some(kind) = ServiceKind::parse(&c.kind) else {
-        eprintln!("error: unknown service {:?}", c.kind);
+        aerograsp_runtime::log_line!("error: unknown service {:?}", c.kind);
         return 2;
     };
     let name = c.process.clone();
@@ -100,6 +104,7 @@ pub fn run(c: ServiceCmd) -> i32 {
         profile: c.profile,
         sched: c.sched.map(Into::into),
         variant: c.variant,
+        supervisor_pid: c.supervisor_pid,
     };
     let result = match kind {
         ServiceKind::PlantSim => plant_sim::run(args),
@@ -112,7 +117,7 @@ pub fn run(c: ServiceCmd) -> i32 {
     match result {
         Ok(()) => 0,
         Err(e) => {
-            eprintln!("[{name}] error: {e:#}");
+            aerograsp_runtime::log_line!("[{name}] error: {e:#}");
             1
         }
     }

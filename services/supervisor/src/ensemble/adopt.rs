@@ -163,6 +163,10 @@ impl Supervisor<Processes> {
             slot.down = s.down;
         }
         self.table = Table::resumed(snapshot.table.restore());
+        // Who each live generation is: the journal's pids (the image keeps no identities).
+        for m in snapshot.members.iter().filter(|m| m.alive) {
+            self.list_identity(m.slot, m.generation, m.pid);
+        }
         dead
     }
 }
@@ -217,6 +221,8 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
         profile: false,
         sched: None,
         variant: None,
+        // The pid iceoryx2 will stamp on this process's samples (its node opens below).
+        supervisor_pid: Some(aerograsp_bus::iceoryx_pid(std::process::id())),
     };
     let processes = Processes::new(ens.clone(), exe, base_args);
     let mut sup = Supervisor::new(ens.clone(), orphan.mode, &a.prefix, processes, &[]);
@@ -239,6 +245,8 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
         }
     };
     let mut ports = Ports::open(&a.prefix, journal, token)?;
+    // Before anything is published: children follow this process only once the file names it.
+    ports.announce(&run_dir)?;
     ports.set_run_state(RUN_STATE_GO, orphan.epoch_ns)?;
     let elapsed_s = wall.saturating_sub(orphan.epoch_ns) as f64 * 1e-9;
     let alive = sup.members.iter().filter(|m| m.alive()).count();

@@ -16,6 +16,7 @@ use aerograsp_config::{Ensemble, Mode, Sched, DEFAULT_ENSEMBLE, SWAPPABLE_ROLES}
 use aerograsp_protocol::*;
 use aerograsp_runtime::liveness::SUPERVISOR_BEAT_NS;
 use aerograsp_runtime::{monotonic_ns, ServiceArgs};
+use aerograsp_samples::Reject;
 use anyhow::{Context, Result};
 
 use super::control_server::{self, ControlPort};
@@ -137,6 +138,26 @@ impl Ports {
         })
     }
 
+    /// This supervisor's process id as iceoryx2 stamps it on every sample it publishes: the
+    /// one its children take run state and table from.
+    pub(crate) fn pid(&self) -> u32 {
+        self._node.pid()
+    }
+
+    /// Say who the supervisor is: `<run-dir>/supervisor.pid`, which children read before they
+    /// follow a new supervisor (see `aerograsp_runtime::trust`). Written before the first
+    /// publish.
+    pub(crate) fn announce(&self, run_dir: &Path) -> Result<()> {
+        aerograsp_runtime::trust::write_pid_file(run_dir, self.pid()).with_context(|| {
+            format!(
+                "writing {}",
+                run_dir
+                    .join(aerograsp_runtime::trust::SUPERVISOR_PID_FILE)
+                    .display()
+            )
+        })
+    }
+
     /// Set (and publish) the run state; `t_sample_ns` is what children read from it (the go's
     /// epoch).
     pub(crate) fn set_run_state(&mut self, run_state: u32, t_sample_ns: u64) -> Result<()> {
@@ -178,7 +199,8 @@ impl Ports {
     }
 
     fn read_heartbeats(&mut self, sup: &mut Supervisor<Processes>) -> Result<()> {
-        self.heartbeats.drain(|h| sup.on_heartbeat(h))?;
+        self.heartbeats
+            .drain_from(|h, origin| sup.on_heartbeat(h, origin.pid))?;
         Ok(())
     }
 
@@ -207,7 +229,13 @@ impl Ports {
         // Every output is judged twice: a swap's trial, and the watchdogs of the generations
         // in control and standing by.
         for watch in &mut self.trials {
-            watch.drain_verdicts(&mut |h, verdict| {
+            watch.drain_verdicts(&mut |h, verdict, origin| {
+                // An impostor's output must neither fail a healthy controller over nor pass
+                // a trial for it.
+                if !sup.is_listed_sender(h, origin.pid) {
+                    sup.rejects.count(Reject::ForeignPublisher);
+                    return;
+                }
                 sup.on_trial_output(h, verdict);
                 sup.on_output(h, verdict, wall);
             })?;
@@ -368,6 +396,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     let token = control_server::create_token(&run_dir)?;
     control_server::point_to(&prefix, &run_dir);
     let mut ports = Ports::open(&prefix, journal, token)?;
+    ports.announce(&run_dir)?;
     ports.set_run_state(RUN_STATE_WAIT, 0)?;
 
     let exe = std::env::current_exe().context("locating the aerograsp executable")?;
@@ -389,6 +418,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         profile: a.profile,
         sched: a.sched,
         variant: None,
+        supervisor_pid: Some(ports.pid()),
     };
     let processes = Processes::new(ens.clone(), exe.clone(), base_args);
     let mut sup = Supervisor::new(ens.clone(), mode, &prefix, processes, &a.kill_at);
@@ -400,6 +430,8 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         sup.record_stop(&exits);
         return Ok(Outcome::early(1));
     }
+    // Every process's identity, before any of them can be given the go.
+    ports.publish_table(&mut sup)?;
 
     let mut probes = if a.probes {
         spawn_probes(&exe, &prefix, &ens, a.sched, &run_dir)?
@@ -564,6 +596,7 @@ pub(crate) fn fly_and_land(
     attach_transitions(&sup.ens, &mut swaps, &mut failovers, &run_dir);
     let records = process_records(&sup);
     let degradations = sup.degradations.clone();
+    let supervisor_rejects = sup.rejects.to_map();
     drop(sup);
     finish_cleanup(ports, &prefix);
 
@@ -583,6 +616,8 @@ pub(crate) fn fly_and_land(
         },
     )?;
     let mut s = s;
+    // What the supervisor itself refused (heartbeats, outputs from unlisted processes).
+    s["supervisor"] = serde_json::json!({ "rejects": supervisor_rejects });
     let flight = verdict::attach(&mut s, &run_dir, exit_code != 0);
     summary::print_table(&s);
     eprintln!(
@@ -652,6 +687,9 @@ fn wait_until_ready(
         + Duration::try_from_secs_f64(timeout_s).unwrap_or(Duration::from_secs(3600));
     loop {
         ports.beat()?;
+        // The table carries the identities consumers check from the first sample on.
+        ports.table.update_connections()?;
+        ports.publish_table(sup)?;
         ports.read_heartbeats(sup)?;
         if let Some((slot, generation, exit)) = sup.children.reap().into_iter().next() {
             let name = sup

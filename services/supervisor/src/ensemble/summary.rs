@@ -239,6 +239,14 @@ pub fn print_table(s: &Value) {
             }
         }
     }
+    if let Some(r) = s["supervisor"]["rejects"].as_object() {
+        for (key, n) in r {
+            match n.as_u64() {
+                Some(n) if n > 0 => eprintln!("  {:<18} {n} {key}", "supervisor"),
+                _ => {}
+            }
+        }
+    }
     for d in s["degradations"].as_array().into_iter().flatten() {
         eprintln!(
             "  degraded {} ({}) at {:.3} s: {}",

@@ -59,6 +59,9 @@ pub struct Supervisor<C: Children> {
     pub(crate) watch: Watchdog,
     /// Processes lost or not restarted, the run going on without them.
     pub degradations: Vec<aerograsp_protocol::DegradationRecord>,
+    /// Samples the supervisor refused: heartbeats and controller outputs from a process other
+    /// than the one the table lists for the producer and generation they claim.
+    pub rejects: aerograsp_samples::RejectCounters,
     events: Vec<Event>,
 }
 
@@ -113,6 +116,7 @@ impl<C: Children> Supervisor<C> {
             faults,
             watch: Watchdog::default(),
             degradations: Vec::new(),
+            rejects: Default::default(),
             events: Vec::new(),
         }
     }
@@ -174,11 +178,23 @@ impl<C: Children> Supervisor<C> {
         wall_ns: u64,
     ) -> Result<(), SpawnError> {
         let pid = self.children.spawn(slot, generation, variant.as_deref())?;
+        self.list_identity(slot, generation, pid);
         let name = self.ens.processes[slot].name.clone();
         self.members.push(Member::new(
             slot, name, generation, variant, part, pid, wall_ns,
         ));
         Ok(())
+    }
+
+    /// List process `pid` in the table as generation `generation` of `slot`, so consumers take
+    /// that generation's samples from it and from no other process.
+    pub(crate) fn list_identity(&mut self, slot: usize, generation: u32, pid: u32) {
+        if let Err(e) = self
+            .table
+            .set_identity(slot, generation, aerograsp_bus::iceoryx_pid(pid))
+        {
+            self.event(Event::Warning(e.to_string()));
+        }
     }
 
     /// SIGKILL member `i`, recording why (for its exit's report).
@@ -188,7 +204,14 @@ impl<C: Children> Supervisor<C> {
         self.children.kill(m.slot, m.generation);
     }
 
-    pub fn on_heartbeat(&mut self, h: &Heartbeat) {
+    /// A heartbeat from process `origin_pid`; one from a process other than the one listed for
+    /// the producer and generation it claims is refused and counted (a forged heartbeat must
+    /// not make a healthy process look hung, nor a hung one healthy).
+    pub fn on_heartbeat(&mut self, h: &Heartbeat, origin_pid: u32) {
+        if !self.is_listed_sender(&h.header, origin_pid) {
+            self.rejects.count(Reject::ForeignPublisher);
+            return;
+        }
         if let Some(m) = self
             .members
             .iter_mut()
@@ -199,6 +222,15 @@ impl<C: Children> Supervisor<C> {
             }
             m.last = Some(*h);
         }
+    }
+
+    /// Whether a sample claiming `h`'s producer and generation comes from the process the
+    /// table lists for them.
+    pub(crate) fn is_listed_sender(&self, h: &SampleHeader, origin_pid: u32) -> bool {
+        self.table
+            .get()
+            .pid_of(h.producer as usize, h.generation)
+            .is_some_and(|pid| pid == origin_pid)
     }
 
     /// An output of a swap's new generation on trial, with its validation verdict.

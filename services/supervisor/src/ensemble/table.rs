@@ -3,7 +3,7 @@
 //! generations. Changes mark it dirty; the run loop publishes it once per pass.
 
 use aerograsp_config::Ensemble;
-use aerograsp_protocol::{ActiveGenerations, MAX_HOLDS, MAX_MEMBERS};
+use aerograsp_protocol::{ActiveGenerations, MAX_HOLDS, MAX_IDENTITIES, MAX_MEMBERS};
 
 /// Lockstep `done` event ids carry a generation modulo this (see
 /// `aerograsp_runtime::service::lockstep_done_id`).
@@ -30,6 +30,8 @@ pub enum TableError {
         "slot {slot} already has {MAX_MEMBERS} live generations; generation {generation} not added"
     )]
     SlotFull { slot: usize, generation: u32 },
+    #[error("slot {slot} already lists {MAX_IDENTITIES} processes; generation {generation} not listed (its samples will be refused)")]
+    IdentitiesFull { slot: usize, generation: u32 },
     #[error("the table has no room to announce generation {generation} of slot {slot} joining the lockstep clock")]
     JoinsFull { slot: usize, generation: u32 },
 }
@@ -92,6 +94,23 @@ impl Table {
             .find(|g| **g == 0)
             .ok_or(TableError::SlotFull { slot, generation })?;
         *free = generation;
+        self.dirty = true;
+        Ok(())
+    }
+
+    /// Generation `generation` of `slot` runs as process `pid` (as iceoryx2 records it).
+    pub fn set_identity(
+        &mut self,
+        slot: usize,
+        generation: u32,
+        pid: u32,
+    ) -> Result<(), TableError> {
+        if self.gens.pid_of(slot, generation) == Some(pid) {
+            return Ok(());
+        }
+        if !self.gens.set_identity(slot, generation, pid) {
+            return Err(TableError::IdentitiesFull { slot, generation });
+        }
         self.dirty = true;
         Ok(())
     }

@@ -25,6 +25,16 @@ fn heartbeat(slot: usize, generation: u32, state: ProcessState, clock_ns: u64) -
     h
 }
 
+/// A heartbeat from the process the table lists for its producer and generation.
+fn beat(sup: &mut Supervisor<FakeChildren>, h: Heartbeat) {
+    let pid = sup
+        .table
+        .get()
+        .pid_of(h.header.producer as usize, h.header.generation)
+        .unwrap_or(0);
+    sup.on_heartbeat(&h, pid);
+}
+
 /// A supervisor with every initial process spawned and ready, the go given at `t0`. These tests
 /// feed no heartbeats after the start: the heartbeat watchdog is given all the time in the
 /// world, except in the tests of it (`with_heartbeat_watch`).
@@ -49,7 +59,7 @@ fn ready_all(sup: &mut Supervisor<FakeChildren>, clock_ns: u64) {
         .map(|m| (m.slot, m.generation))
         .collect();
     for (slot, g) in live {
-        sup.on_heartbeat(&heartbeat(slot, g, ProcessState::Running, clock_ns));
+        beat(sup, heartbeat(slot, g, ProcessState::Running, clock_ns));
     }
 }
 
@@ -101,7 +111,7 @@ fn a_swap_commits_after_its_trial_and_the_old_generation_retires() {
             variant: Some("hinf-af".into())
         }]
     );
-    sup.on_heartbeat(&heartbeat(slot, 3, ProcessState::Ready, t));
+    beat(&mut sup, heartbeat(slot, 3, ProcessState::Ready, t));
     sup.tick(t + MS);
     let trial = sup.ens.swap.trial_cycles;
     valid_outputs(&mut sup, slot, 3, trial - 1);
@@ -194,7 +204,7 @@ fn a_swap_whose_new_process_publishes_an_invalid_output_is_aborted() {
     let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
     let slot = attitude(&sup);
     sup.request_swap("attitude", "hinf-af", Some(CallId(1)), 2 * S);
-    sup.on_heartbeat(&heartbeat(slot, 3, ProcessState::Ready, 2 * S));
+    beat(&mut sup, heartbeat(slot, 3, ProcessState::Ready, 2 * S));
     valid_outputs(&mut sup, slot, 3, 3);
     let h = SampleHeader {
         producer: slot as u32,
@@ -262,7 +272,7 @@ fn a_fixed_fallback_standby_is_kept_through_swaps_and_restarted_as_itself() {
     let mut sup = started(ensemble_with(&text), Mode::Realtime, &[]);
     let slot = attitude(&sup);
     sup.request_swap("attitude", "hinf-af", Some(CallId(1)), 2 * S);
-    sup.on_heartbeat(&heartbeat(slot, 3, ProcessState::Ready, 2 * S));
+    beat(&mut sup, heartbeat(slot, 3, ProcessState::Ready, 2 * S));
     valid_outputs(&mut sup, slot, 3, 10);
     sup.tick(2 * S + MS);
     // Committed; the fallback standby (generation 2) is not replaced.
@@ -304,7 +314,7 @@ fn restarts_back_off_doubling_and_stop_after_max_restarts_in_the_window() {
         );
         t += delay_ms * MS;
         let g = sup.members.last().unwrap().generation;
-        sup.on_heartbeat(&heartbeat(slot, g, ProcessState::Running, t));
+        beat(&mut sup, heartbeat(slot, g, ProcessState::Running, t));
         sup.tick(t);
         spawned.push(g);
         t += MS;
@@ -349,11 +359,14 @@ fn a_lockstep_planned_fault_holds_the_clock_until_the_fail_over_and_the_join_are
     let plant = sup.plant_slot;
     assert_eq!(sup.table.get().hold_at(10 * S), Some(0));
     // The clock runs up to the hold tick: nothing yet.
-    sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, 9_900 * MS));
+    beat(
+        &mut sup,
+        heartbeat(plant, 1, ProcessState::Running, 9_900 * MS),
+    );
     sup.tick(100 * S);
     assert!(sup.children.calls.is_empty());
     // Waiting at the hold: the active controller is killed, the hold is not released.
-    sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, 10 * S));
+    beat(&mut sup, heartbeat(plant, 1, ProcessState::Running, 10 * S));
     sup.tick(101 * S);
     assert_eq!(
         sup.children.calls,
@@ -377,7 +390,7 @@ fn a_lockstep_planned_fault_holds_the_clock_until_the_fail_over_and_the_join_are
         variant: Some("hinf".into())
     }));
     // Ready early, it is listed, but the clock does not wake it before its tick.
-    sup.on_heartbeat(&heartbeat(slot, 3, ProcessState::Ready, 0));
+    beat(&mut sup, heartbeat(slot, 3, ProcessState::Ready, 0));
     sup.tick(106 * S);
     let g = sup.table.get();
     assert!(g.is_member(slot, 3));
@@ -398,18 +411,18 @@ fn a_lockstep_scheduled_swap_retires_the_old_generation_at_its_flip_and_announce
     let (join, flip) = sup.schedule_ticks[0];
     // A lockstep scheduled swap starts at once (the clock waits for it at its join tick).
     assert_eq!(part_of(&sup, slot, 3), Part::Incoming);
-    sup.on_heartbeat(&heartbeat(slot, 3, ProcessState::Ready, 0));
+    beat(&mut sup, heartbeat(slot, 3, ProcessState::Ready, 0));
     sup.tick(2 * S);
     assert!(
         !sup.table.get().is_member(slot, 3),
         "joins only at its tick"
     );
-    sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, join));
+    beat(&mut sup, heartbeat(plant, 1, ProcessState::Running, join));
     sup.tick(3 * S);
     assert!(sup.table.get().is_member(slot, 3));
     assert_eq!(sup.table.get().swaps_joined, 1);
     valid_outputs(&mut sup, slot, 3, 50);
-    sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, flip));
+    beat(&mut sup, heartbeat(plant, 1, ProcessState::Running, flip));
     sup.tick(4 * S);
     let g = sup.table.get();
     assert_eq!(
@@ -433,7 +446,7 @@ fn a_lockstep_restart_that_never_gets_ready_is_killed_so_the_clock_does_not_wait
     let mut sup = started(default_ensemble(), Mode::Lockstep, &plan);
     let slot = attitude(&sup);
     let plant = sup.plant_slot;
-    sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, 10 * S));
+    beat(&mut sup, heartbeat(plant, 1, ProcessState::Running, 10 * S));
     sup.tick(100 * S);
     sup.on_exit(slot, 1, Exit::Signal(9), 100 * S);
     sup.tick(100 * S);
@@ -621,24 +634,24 @@ fn a_silent_process_is_killed_and_restarted_and_the_plant_is_never_judged() {
     sup.ens.supervisor.heartbeat_timeout_ms = 500.0;
     let (observer, _) = sup.ens.process("wind-observer").unwrap();
     let plant = sup.plant_slot;
-    let beat = |sup: &mut Supervisor<FakeChildren>, slot: usize, t: u64| {
+    let beat_at = |sup: &mut Supervisor<FakeChildren>, slot: usize, t: u64| {
         let mut h = heartbeat(slot, 1, ProcessState::Running, t);
         h.header.t_publish_ns = t;
-        sup.on_heartbeat(&h);
+        beat(sup, h);
     };
     let live: Vec<usize> = (0..sup.ens.processes.len()).collect();
     for slot in &live {
-        beat(&mut sup, *slot, 2 * S);
+        beat_at(&mut sup, *slot, 2 * S);
     }
     // Everyone but the observer (and the plant) goes on beating.
     for slot in live.iter().filter(|s| **s != observer && **s != plant) {
-        beat(&mut sup, *slot, 2 * S + 400 * MS);
+        beat_at(&mut sup, *slot, 2 * S + 400 * MS);
     }
     {
         let a = attitude(&sup);
         let mut h = heartbeat(a, 2, ProcessState::Running, 2 * S + 400 * MS);
         h.header.t_publish_ns = 2 * S + 400 * MS;
-        sup.on_heartbeat(&h);
+        beat(&mut sup, h);
     }
     sup.tick(2 * S + 500 * MS);
     assert!(sup.children.calls.is_empty(), "not before the timeout");
@@ -663,7 +676,7 @@ fn in_lockstep_a_stopped_member_that_holds_the_clock_is_killed_by_wall_time() {
     let mut sup = started(default_ensemble(), Mode::Lockstep, &[]);
     let slot = attitude(&sup);
     let plant = sup.plant_slot;
-    sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, 3 * S));
+    beat(&mut sup, heartbeat(plant, 1, ProcessState::Running, 3 * S));
     sup.tick(10 * S);
     let stall = sup.ens.supervisor.lockstep_stall_ns();
     // The clock stands; nobody is stopped: nothing to do (a slow machine is not a fault).
@@ -694,7 +707,10 @@ fn a_lockstep_clock_that_moves_is_never_judged_stalled() {
     let plant = sup.plant_slot;
     let stall = sup.ens.supervisor.lockstep_stall_ns();
     for k in 1..10u64 {
-        sup.on_heartbeat(&heartbeat(plant, 1, ProcessState::Running, k * 100 * MS));
+        beat(
+            &mut sup,
+            heartbeat(plant, 1, ProcessState::Running, k * 100 * MS),
+        );
         sup.tick(10 * S + k * stall / 2);
     }
     assert!(sup.children.calls.is_empty());
@@ -764,4 +780,28 @@ fn the_process_state_is_read_after_the_command_name() {
     assert!(process_stopped("123 (gdb'd) t 1 2"));
     assert!(!process_stopped("123 (odd) T name) S 1 2"));
     assert!(!process_stopped("123 (aerograsp) R 1"));
+}
+
+#[test]
+fn a_heartbeat_from_a_process_not_listed_for_its_generation_is_refused_and_counted() {
+    let mut sup = Supervisor::new(
+        default_ensemble(),
+        Mode::Realtime,
+        "test",
+        FakeChildren::default(),
+        &[],
+    );
+    sup.spawn_all(0).unwrap();
+    let h = heartbeat(0, 1, ProcessState::Ready, 0);
+    let listed = sup
+        .table
+        .get()
+        .pid_of(0, 1)
+        .expect("generation 1 of slot 0 is listed");
+    sup.on_heartbeat(&h, listed + 12345);
+    assert!(!sup.members[0].ready, "a forged heartbeat made it ready");
+    assert_eq!(sup.rejects.foreign_publisher, 1);
+    sup.on_heartbeat(&h, listed);
+    assert!(sup.members[0].ready);
+    assert_eq!(sup.rejects.foreign_publisher, 1);
 }

@@ -1,0 +1,208 @@
+//! End-to-end: a foreign process on a flying ensemble's bus (`aerograsp-rogue`) sends every
+//! forgery it can through the iceoryx2 API — rotor commands of zero speed and NaN under the
+//! header of the attitude controller in control, IMU samples from the future under the
+//! plant's, replayed rotor commands, the supervisor's STOP, a table retiring the controller,
+//! heartbeats with runaway misses, a control-request flood — and the vehicle flies on: nothing
+//! stops, nothing fails over, the hover stays within 5 cm, and every forgery is refused and
+//! counted as a foreign publisher where it arrived.
+
+mod common;
+
+use std::os::unix::process::CommandExt;
+use std::process::Command;
+use std::sync::Mutex;
+use std::time::Duration;
+
+use common::{spawn_until_ready, Ensemble};
+
+const ROGUE: &str = env!("CARGO_BIN_EXE_aerograsp-rogue");
+
+/// One real-time ensemble at a time: both share this machine's two cores.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn foreign(s: &serde_json::Value, process: &str) -> u64 {
+    s["processes"][process]["rejects"]["foreign_publisher"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("{process}: no foreign_publisher count in {s:#}"))
+}
+
+#[test]
+fn every_forgery_of_a_foreign_process_is_refused_and_the_vehicle_flies_on() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut e = Ensemble::new("rogue");
+    let args = e.up_args(None, "14", &[]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (mut log, rx) = spawn_until_ready(&mut e, &args, Duration::from_secs(60));
+    std::thread::sleep(Duration::from_millis(1500));
+    // 8 attacks of 1 s each, 500 samples (or requests) per second.
+    let out = Command::new(ROGUE)
+        .args(["--prefix", &e.prefix, "--run-dir"])
+        .arg(&e.run_dir)
+        .args(["--attack", "all", "--seconds", "1", "--rate-hz", "500"])
+        .output()
+        .expect("run aerograsp-rogue");
+    let report = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "rogue failed: {}\n{report}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let attacks: Vec<serde_json::Value> = report
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("one JSON object per attack"))
+        .collect();
+    assert_eq!(attacks.len(), 8, "{report}");
+    for a in &attacks {
+        if a["attack"] != "flood" {
+            assert!(a["sent"].as_u64().unwrap_or(0) > 100, "{a}");
+        }
+    }
+    let status = e
+        .child
+        .as_mut()
+        .expect("started")
+        .wait()
+        .expect("supervisor exit");
+    log.extend(rx.try_iter());
+    assert_eq!(status.code(), Some(0), "exit; log: {log:#?}");
+    let s = e.summary();
+    // Nothing stopped early, nothing was replaced.
+    assert!(
+        s["failovers"].as_array().is_some_and(|f| f.is_empty()),
+        "a forgery caused a fail-over: {:#}",
+        s["failovers"]
+    );
+    assert!(
+        s["degradations"].as_array().is_some_and(|d| d.is_empty()),
+        "{:#}",
+        s["degradations"]
+    );
+    assert_eq!(s["failsafe"]["landed_s"], serde_json::Value::Null);
+    for (name, p) in s["processes"].as_object().expect("processes") {
+        assert_eq!(p["restarts"], 0, "{name} restarted");
+    }
+    let plant_cycles = s["processes"]["plant-sim"]["cycles"].as_f64().unwrap();
+    assert!(
+        plant_cycles >= 0.8 * 14_000.0,
+        "plant stopped early: {plant_cycles}"
+    );
+    let hover_max = s["hover"]["position_error_m"]["max"].as_f64().unwrap();
+    assert!(hover_max < 0.05, "hover max error {hover_max} m");
+    assert_ne!(s["flight"]["outcome"], "lost_control");
+    // Each forgery refused where it arrived: rotor commands at the plant, IMU at the
+    // estimator, STOP and table at every process, heartbeats at the supervisor.
+    assert!(
+        foreign(&s, "plant-sim") > 1000,
+        "{:#}",
+        s["processes"]["plant-sim"]
+    );
+    assert!(foreign(&s, "state-estimator") > 100);
+    for name in ["attitude-ctl", "position-ctl", "wind-observer"] {
+        assert!(
+            foreign(&s, name) > 100,
+            "{name}: {:#}",
+            s["processes"][name]
+        );
+    }
+    assert!(
+        s["supervisor"]["rejects"]["foreign_publisher"]
+            .as_u64()
+            .unwrap_or(0)
+            > 100,
+        "{:#}",
+        s["supervisor"]
+    );
+    assert!(e.live_children().is_empty());
+}
+
+/// The uid the other-user test runs as: `nobody`.
+const NOBODY: u32 = 65534;
+
+/// A process of another user cannot reach the ensemble at all: iceoryx2's directories are
+/// 0750 and its shared memory 0600, so the rogue (run as `nobody`, from a copy it may execute)
+/// cannot even create its node, `status` cannot send a request, and the run is untouched. Needs
+/// root to switch uid; as another user it says so and checks nothing.
+#[test]
+fn a_process_of_another_user_cannot_open_a_service_or_send_a_request() {
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: switching to another uid needs root (CI runs as root)");
+        return;
+    }
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut e = Ensemble::new("otheruid");
+    let args = e.up_args(None, "6", &[]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (mut log, rx) = spawn_until_ready(&mut e, &args, Duration::from_secs(60));
+    // Copies `nobody` can execute (the build tree may sit in a directory it cannot enter).
+    let dir = e.run_dir.join("other-uid");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let copy = |from: &str, name: &str| {
+        let to = dir.join(name);
+        std::fs::copy(from, &to).expect("copy binary");
+        to
+    };
+    let rogue = copy(ROGUE, "aerograsp-rogue");
+    let cli = copy(common::exe(), "aerograsp");
+    use std::os::unix::fs::PermissionsExt;
+    for p in [&dir, &e.run_dir] {
+        std::fs::set_permissions(p, std::fs::Permissions::from_mode(0o755)).expect("chmod");
+    }
+    // The copy runs for nobody: proof that a refusal below is the bus's, not exec's.
+    let version = Command::new(&cli)
+        .arg("--version")
+        .uid(NOBODY)
+        .gid(NOBODY)
+        .output()
+        .expect("run the copy as nobody");
+    assert!(
+        version.status.success(),
+        "nobody cannot run the copy: {version:?}"
+    );
+
+    let attack = Command::new(&rogue)
+        .args(["--prefix", &e.prefix, "--run-dir"])
+        .arg(&e.run_dir)
+        .args(["--attack", "stop", "--seconds", "1"])
+        .uid(NOBODY)
+        .gid(NOBODY)
+        .output()
+        .expect("run the rogue as nobody");
+    let err = String::from_utf8_lossy(&attack.stderr);
+    assert!(
+        !attack.status.success(),
+        "the rogue reached the bus as nobody: {err}"
+    );
+    assert!(
+        attack.stdout.is_empty(),
+        "it sent something: {:?}",
+        attack.stdout
+    );
+    let status = Command::new(&cli)
+        .args(["status", "--prefix", &e.prefix, "--run-dir"])
+        .arg(&e.run_dir)
+        .uid(NOBODY)
+        .gid(NOBODY)
+        .output()
+        .expect("run status as nobody");
+    assert!(
+        !status.status.success(),
+        "status answered nobody: {}",
+        String::from_utf8_lossy(&status.stdout)
+    );
+    let exit = e
+        .child
+        .as_mut()
+        .expect("started")
+        .wait()
+        .expect("supervisor exit");
+    log.extend(rx.try_iter());
+    assert_eq!(exit.code(), Some(0), "{log:#?}");
+    let s = e.summary();
+    assert!(s["processes"]["plant-sim"]["cycles"].as_f64().unwrap() >= 0.8 * 6000.0);
+    for (name, p) in s["processes"].as_object().expect("processes") {
+        assert_eq!(
+            p["rejects"]["foreign_publisher"], 0,
+            "{name}: something arrived"
+        );
+    }
+}
