@@ -57,14 +57,7 @@ fn every_forgery_of_a_foreign_process_is_refused_and_the_vehicle_flies_on() {
             assert!(a["sent"].as_u64().unwrap_or(0) > 100, "{a}");
         }
     }
-    let status = e
-        .child
-        .as_mut()
-        .expect("started")
-        .wait()
-        .expect("supervisor exit");
-    log.extend(rx.try_iter());
-    assert_eq!(status.code(), Some(0), "exit; log: {log:#?}");
+    assert_clean_exit(&mut e, &mut log, &rx);
     let s = e.summary();
     // Nothing stopped early, nothing was replaced.
     assert!(
@@ -113,6 +106,22 @@ fn every_forgery_of_a_foreign_process_is_refused_and_the_vehicle_flies_on() {
         s["supervisor"]
     );
     assert!(e.live_children().is_empty());
+}
+
+/// Wait for the supervisor and require exit 0, with its log on failure.
+fn assert_clean_exit(
+    e: &mut Ensemble,
+    log: &mut Vec<String>,
+    rx: &std::sync::mpsc::Receiver<String>,
+) {
+    let exit = e
+        .child
+        .as_mut()
+        .expect("started")
+        .wait()
+        .expect("supervisor exit");
+    log.extend(rx.try_iter());
+    assert_eq!(exit.code(), Some(0), "exit; log: {log:#?}");
 }
 
 /// The uid the other-user test runs as: `nobody`.
@@ -189,14 +198,7 @@ fn a_process_of_another_user_cannot_open_a_service_or_send_a_request() {
         "status answered nobody: {}",
         String::from_utf8_lossy(&status.stdout)
     );
-    let exit = e
-        .child
-        .as_mut()
-        .expect("started")
-        .wait()
-        .expect("supervisor exit");
-    log.extend(rx.try_iter());
-    assert_eq!(exit.code(), Some(0), "{log:#?}");
+    assert_clean_exit(&mut e, &mut log, &rx);
     let s = e.summary();
     assert!(s["processes"]["plant-sim"]["cycles"].as_f64().unwrap() >= 0.8 * 6000.0);
     for (name, p) in s["processes"].as_object().expect("processes") {

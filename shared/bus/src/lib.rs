@@ -265,16 +265,7 @@ impl<T: Topic> Publisher<T> {
             t_sample_ns,
             t_publish_ns,
         };
-        let sample = self
-            .inner
-            .loan_uninit()
-            .map_err(failed(Op::Send, &self.service))?;
-        sample
-            .write_payload(payload)
-            .send()
-            .map_err(failed(Op::Send, &self.service))?;
-        self.wake.notify(0)?;
-        Ok(())
+        self.publish_as_is(payload)
     }
 
     /// Publish `payload` with the header it carries, whatever it claims (sequence, producer,

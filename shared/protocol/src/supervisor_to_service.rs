@@ -118,6 +118,12 @@ impl ActiveGenerations {
             .map(|i| i.pid)
     }
 
+    /// Whether a sample with header `h` comes from the process the table lists for the
+    /// producer and generation it claims (an unlisted claim is nobody's).
+    pub fn sent_by(&self, h: &SampleHeader, pid: u32) -> bool {
+        self.pid_of(h.producer as usize, h.generation) == Some(pid)
+    }
+
     /// List generation `generation` of `slot` as process `pid`. A full slot makes room by
     /// forgetting its oldest generation that is neither a member, in control, nor the one
     /// before the flip (a process long gone: identities outlive their process so that its last

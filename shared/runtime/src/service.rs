@@ -683,11 +683,7 @@ impl ServiceContext {
             // The clock only from the plant's listed process (a forged tick would move time).
             let roster = self.roster;
             let Some(c) = clock
-                .latest_accepted(|c, o| {
-                    roster.is_none_or(|r| {
-                        r.pid_of(c.header.producer as usize, c.header.generation) == Some(o.pid)
-                    })
-                })?
+                .latest_accepted(|c, o| roster.is_none_or(|r| r.sent_by(&c.header, o.pid)))?
                 .copied()
             else {
                 bail!("woken by plant-sim before any sim_clock sample");

@@ -91,16 +91,17 @@ impl SupervisorTrust {
     }
 }
 
+/// The state letter of a `/proc/PID/stat` line (`R`, `S`, `T`, `Z`, ...): it follows the
+/// command name, which is in parentheses and may hold spaces.
+pub fn proc_state(stat: &str) -> Option<&str> {
+    stat.rsplit_once(')')
+        .and_then(|(_, rest)| rest.split_whitespace().next())
+}
+
 /// Whether `pid` exists and is not a zombie.
 pub fn process_alive(pid: u32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        // The state follows the command name, which is in parentheses and may hold spaces.
-        Ok(stat) => stat
-            .rsplit_once(')')
-            .and_then(|(_, rest)| rest.split_whitespace().next())
-            .is_some_and(|state| state != "Z" && state != "X"),
-        Err(_) => false,
-    }
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .is_ok_and(|stat| proc_state(&stat).is_some_and(|s| s != "Z" && s != "X"))
 }
 
 /// The pid a supervisor wrote to `path`, if it holds one.

@@ -15,7 +15,7 @@ use aerograsp_runtime::{monotonic_ns, ServiceArgs};
 use anyhow::{Context, Result};
 
 use super::journal::{self, Entry, Journal, Snapshot};
-use super::members::{proc_state, Exit, Member, Part, Processes};
+use super::members::{Exit, Member, Part, Processes};
 use super::run::{fly_and_land, stop_flag, Flight, Outcome, Ports};
 use super::supervisor::Supervisor;
 use super::table::Table;
@@ -119,10 +119,7 @@ fn orphan_of(prefix: &str, run_dir: &std::path::Path) -> Result<Orphan, String> 
 
 /// Whether `pid` is a live (not zombie) aerograsp process.
 fn supervisor_alive(pid: u32) -> bool {
-    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
-        return false;
-    };
-    if matches!(proc_state(&stat), Some("Z" | "X")) {
+    if !aerograsp_runtime::trust::process_alive(pid) {
         return false;
     }
     std::fs::read(format!("/proc/{pid}/cmdline"))

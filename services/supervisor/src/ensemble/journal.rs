@@ -448,18 +448,10 @@ impl Part {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ensemble::testing::{default_ensemble, FakeChildren};
+    use crate::ensemble::testing::FakeChildren;
 
     fn supervisor() -> Supervisor<FakeChildren> {
-        let mut sup = Supervisor::new(
-            default_ensemble(),
-            Mode::Realtime,
-            "test",
-            FakeChildren::default(),
-            &[],
-        );
-        sup.spawn_all(0).unwrap();
-        sup
+        crate::ensemble::testing::spawned_supervisor()
     }
 
     fn dir(tag: &str) -> PathBuf {

@@ -435,8 +435,4 @@ pub fn process_stopped(stat: &str) -> bool {
     matches!(proc_state(stat), Some("T" | "t"))
 }
 
-/// The state letter of a `/proc/PID/stat` line (`R`, `S`, `T`, `Z`, ...).
-pub fn proc_state(stat: &str) -> Option<&str> {
-    stat.rsplit_once(')')
-        .and_then(|(_, rest)| rest.split_whitespace().next())
-}
+pub use aerograsp_runtime::trust::proc_state;

@@ -227,10 +227,7 @@ impl<C: Children> Supervisor<C> {
     /// Whether a sample claiming `h`'s producer and generation comes from the process the
     /// table lists for them.
     pub(crate) fn is_listed_sender(&self, h: &SampleHeader, origin_pid: u32) -> bool {
-        self.table
-            .get()
-            .pid_of(h.producer as usize, h.generation)
-            .is_some_and(|pid| pid == origin_pid)
+        self.table.get().sent_by(h, origin_pid)
     }
 
     /// An output of a swap's new generation on trial, with its validation verdict.

@@ -6,6 +6,20 @@ use aerograsp_config::{Ensemble, DEFAULT_ENSEMBLE};
 use super::members::{Children, SpawnError};
 
 /// The embedded default ensemble, parsed beside its embedded gains file.
+/// A real-time supervisor of the default ensemble over fake children, every process spawned
+/// (none ready yet).
+pub fn spawned_supervisor() -> super::supervisor::Supervisor<FakeChildren> {
+    let mut sup = super::supervisor::Supervisor::new(
+        default_ensemble(),
+        aerograsp_config::Mode::Realtime,
+        "test",
+        FakeChildren::default(),
+        &[],
+    );
+    sup.spawn_all(0).unwrap();
+    sup
+}
+
 pub fn default_ensemble() -> Ensemble {
     ensemble_with(DEFAULT_ENSEMBLE)
 }

@@ -784,14 +784,7 @@ fn the_process_state_is_read_after_the_command_name() {
 
 #[test]
 fn a_heartbeat_from_a_process_not_listed_for_its_generation_is_refused_and_counted() {
-    let mut sup = Supervisor::new(
-        default_ensemble(),
-        Mode::Realtime,
-        "test",
-        FakeChildren::default(),
-        &[],
-    );
-    sup.spawn_all(0).unwrap();
+    let mut sup = super::testing::spawned_supervisor();
     let h = heartbeat(0, 1, ProcessState::Ready, 0);
     let listed = sup
         .table
