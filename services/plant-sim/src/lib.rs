@@ -387,6 +387,9 @@ impl PlantSim {
             "actuator": {
                 "missed_cycles": self.guard.monitor.missed_total,
                 "max_command_gap_ms": self.guard.monitor.max_gap_s * 1e3,
+                // [start s, end s, missed] of every gap with a missed cycle (the first
+                // MAX_GAPS): what `aerograsp chaos` attributes to its faults.
+                "gaps": self.guard.monitor.gaps(),
             },
             "failsafe": self.guard.failsafe_report(),
             "envelope": self.envelope.report(),

@@ -45,6 +45,12 @@ enum Command {
     Swap(cli::swap::SwapArgs),
     /// End a running ensemble cleanly over its control channel (as Ctrl-C in its terminal).
     Stop(cli::stop::StopArgs),
+    /// A foreign process attacking a running ensemble's bus (what `aerograsp-rogue` runs;
+    /// used by `aerograsp chaos`).
+    #[command(hide = true)]
+    Rogue(aerograsp_supervisor::rogue::Args),
+    /// Inject seeded faults into flying ensembles and report what each did (chaos.json).
+    Chaos(cli::chaos::ChaosArgs),
     /// List what iceoryx2 still holds for an ensemble prefix (nodes, services); --clean removes
     /// what dead processes left.
     Resources(cli::resources::ResourcesArgs),
@@ -65,6 +71,8 @@ fn main() {
         Command::Status(s) => cli::status::status(s),
         Command::Swap(s) => cli::swap::swap(s),
         Command::Stop(s) => cli::stop::stop(s),
+        Command::Rogue(r) => aerograsp_supervisor::rogue::main_with(r),
+        Command::Chaos(c) => cli::chaos::run(c),
     };
     std::process::exit(code);
 }

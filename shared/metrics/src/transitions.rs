@@ -5,6 +5,9 @@
 pub const AFTER_S: f64 = 2.0;
 /// The hover error before a transition: mean error vector over this long before it, s.
 pub const BEFORE_S: f64 = 0.5;
+/// Gaps kept for the evaluation (`actuator.gaps`; `aerograsp chaos` attributes them to its
+/// faults); later ones are only counted. Allocated once, at the start.
+pub const MAX_GAPS: usize = 4096;
 
 pub use aerograsp_protocol::TransitionReport;
 
@@ -43,7 +46,7 @@ impl TransitionMonitor {
             recent_head: 0,
             open: Vec::with_capacity(8),
             done: Vec::with_capacity(32),
-            gaps: Vec::with_capacity(256),
+            gaps: Vec::with_capacity(MAX_GAPS),
             last_command_s: None,
             missed_total: 0,
             max_gap_s: 0.0,
@@ -158,6 +161,9 @@ impl TransitionMonitor {
         if missed > 0 {
             self.missed_total += missed;
             self.max_gap_s = self.max_gap_s.max(gap);
+            if self.gaps.len() < self.gaps.capacity() {
+                self.gaps.push((last, t_s, missed));
+            }
             for o in &mut self.open {
                 o.report.missed_actuator_cycles += missed;
                 o.report.max_command_gap_ms = o.report.max_command_gap_ms.max(gap * 1e3);
@@ -172,6 +178,12 @@ impl TransitionMonitor {
         v.extend(self.open.iter().map(|o| o.report.clone()));
         v.sort_by(|a, b| a.effective_s.total_cmp(&b.effective_s));
         v
+    }
+
+    /// The gaps with missed cycles so far, (start s, end s, missed), in time order (the first
+    /// [`MAX_GAPS`]).
+    pub fn gaps(&self) -> &[(f64, f64, u64)] {
+        &self.gaps
     }
 
     /// The current gap since the last valid command, s (0 before the first).

@@ -70,7 +70,7 @@ pub fn run(a: ExperimentArgs) -> i32 {
 
 /// The ensemble text of one arm: AF switch, latency, trace recording.
 /// The gains files an ensemble file names: `ensemble.gains_file` and each variant's.
-fn gains_files_of(text: &str) -> Result<Vec<String>> {
+pub(crate) fn gains_files_of(text: &str) -> Result<Vec<String>> {
     let doc = text.parse::<toml_edit::DocumentMut>()?;
     let mut files: Vec<String> = doc
         .get("ensemble")

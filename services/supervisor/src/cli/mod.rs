@@ -1,6 +1,7 @@
 //! One thin file per verb of the CLI; what they share (the ensemble run, the control channel)
 //! lives in [`crate::ensemble`] and [`control_client`].
 
+pub mod chaos;
 pub mod control_client;
 pub mod experiment;
 pub mod profile;

@@ -7,6 +7,7 @@ use clap::Args;
 
 use super::{ModeArg, EXIT_CODES};
 use crate::ensemble::adopt::{adopt, AdoptOptions};
+use crate::ensemble::recovery::FaultSpec;
 use crate::ensemble::run::{run as run_ensemble, RunOptions};
 
 #[derive(Args, Debug, Default)]
@@ -42,7 +43,12 @@ pub struct UpArgs {
     /// control of that `[[process]]` at that mission time (sim time in lockstep, where the
     /// clock waits at that tick until the fault is handled). Repeatable.
     #[arg(long = "kill-at", value_parser = parse_kill_at, hide = true)]
-    pub kill_at: Vec<(f64, String)>,
+    pub kill_at: Vec<FaultSpec>,
+    /// Fault injection (what `aerograsp chaos` uses in lockstep): `SECONDS:ACTION:PROCESS`,
+    /// ACTION `kill` (SIGKILL), `term` (SIGTERM) or `hang-MS` (SIGSTOP, SIGCONT MS ms of wall
+    /// time later if it still lives); `PROCESS/standby` aims at its standby. Repeatable.
+    #[arg(long = "fault-at", value_parser = FaultSpec::parse, hide = true)]
+    pub fault_at: Vec<FaultSpec>,
     /// Let SIGHUP stop the run like Ctrl-C. Default: SIGHUP is ignored, so a closed terminal,
     /// a dropped ssh session or `nohup` never ends a flight.
     #[arg(long)]
@@ -51,11 +57,11 @@ pub struct UpArgs {
     /// processes kept flying; this supervisor carries on watching, swapping, failing over and
     /// restarting them (state from RUN_DIR/journal.jsonl). With --duration, stops it cleanly
     /// that many seconds later; without, at the end of the run's own duration.
-    #[arg(long, value_name = "PREFIX", conflicts_with_all = ["config", "mode", "seed", "prefix", "kill_at"])]
+    #[arg(long, value_name = "PREFIX", conflicts_with_all = ["config", "mode", "seed", "prefix", "kill_at", "fault_at"])]
     pub adopt: Option<String>,
 }
 
-fn parse_kill_at(s: &str) -> Result<(f64, String), String> {
+fn parse_kill_at(s: &str) -> Result<FaultSpec, String> {
     let (t, name) = s
         .split_once(':')
         .ok_or_else(|| format!("{s:?}: expected SECONDS:PROCESS"))?;
@@ -65,7 +71,7 @@ fn parse_kill_at(s: &str) -> Result<(f64, String), String> {
     if !(t.is_finite() && t >= 0.0) || name.is_empty() {
         return Err(format!("{s:?}: expected SECONDS:PROCESS with SECONDS >= 0"));
     }
-    Ok((t, name.to_string()))
+    Ok(FaultSpec::kill(t, name))
 }
 
 pub fn run(a: UpArgs) -> i32 {
@@ -94,7 +100,7 @@ pub fn run(a: UpArgs) -> i32 {
         prefix: a.prefix,
         run_dir: a.run_dir,
         quiet: a.quiet,
-        kill_at: a.kill_at,
+        kill_at: a.kill_at.into_iter().chain(a.fault_at).collect(),
         stop_on_hup: a.stop_on_hup,
         ..Default::default()
     };

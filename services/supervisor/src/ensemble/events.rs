@@ -31,6 +31,12 @@ pub enum Event {
         generation: u32,
         part: &'static str,
     },
+    /// A restarted process is ready and listed: the slot is whole again.
+    Rejoined {
+        name: String,
+        generation: u32,
+        part: &'static str,
+    },
     /// `max_restarts` within `restart_window_s` reached.
     RestartsExhausted {
         name: String,
@@ -64,6 +70,7 @@ pub enum Event {
         generation: u32,
         pid: u32,
         at_s: f64,
+        action: super::recovery::FaultAction,
     },
     /// A retired process did not exit in time and was killed.
     Lingered {
@@ -118,6 +125,9 @@ impl std::fmt::Display for Event {
             Event::Restarted { name, generation, part } => {
                 write!(f, "restarted {name} as generation {generation} ({part})")
             }
+            Event::Rejoined { name, generation, part } => {
+                write!(f, "{name} generation {generation} is ready and listed again ({part})")
+            }
             Event::RestartsExhausted { name, max_restarts, window_s } => write!(
                 f,
                 "{name} restarted {max_restarts} times within {window_s} s: not restarting it again"
@@ -137,10 +147,15 @@ impl std::fmt::Display for Event {
                 "{} ({}) {}: {}; the run goes on degraded",
                 d.process, d.criticality, d.reason, d.effect
             ),
-            Event::InjectedKill { name, generation, pid, at_s } => write!(
-                f,
-                "--kill-at: SIGKILL to {name} (generation {generation}, pid {pid}) at t = {at_s:.3} s"
-            ),
+            Event::InjectedKill { name, generation, pid, at_s, action } => {
+                use super::recovery::FaultAction;
+                let what = match action {
+                    FaultAction::Kill => "--kill-at: SIGKILL".to_string(),
+                    FaultAction::Term => "--fault-at: SIGTERM".to_string(),
+                    FaultAction::Hang { ms } => format!("--fault-at: SIGSTOP for {ms} ms"),
+                };
+                write!(f, "{what} to {name} (generation {generation}, pid {pid}) at t = {at_s:.3} s")
+            }
             Event::Lingered { name, generation } => write!(
                 f,
                 "{name} (generation {generation}) did not exit after being retired; killing it"

@@ -59,6 +59,9 @@ pub enum Entry {
     /// A line the supervisor printed.
     Event {
         wall_ns: u64,
+        /// Mission time (sim time in lockstep), once the go was given.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        t_s: Option<f64>,
         text: String,
     },
     /// Each live process's counters (from its newest heartbeat).

@@ -181,6 +181,8 @@ pub trait Children {
     ) -> Result<u32, SpawnError>;
     /// SIGKILL, as `kill -9` would.
     fn kill(&mut self, slot: usize, generation: u32);
+    /// Any other signal (planned faults: SIGTERM, SIGSTOP, SIGCONT).
+    fn signal(&mut self, slot: usize, generation: u32, signal: i32);
     /// The OS reports it stopped (SIGSTOP, a debugger): it cannot run until continued.
     fn is_stopped(&self, slot: usize, generation: u32) -> bool;
 }
@@ -417,6 +419,16 @@ impl Children for Processes {
             .find(|r| r.slot == slot && r.generation == generation)
         {
             r.kill();
+        }
+    }
+
+    fn signal(&mut self, slot: usize, generation: u32, signal: i32) {
+        if let Some(r) = self
+            .running
+            .iter()
+            .find(|r| r.slot == slot && r.generation == generation)
+        {
+            r.signal(signal);
         }
     }
 

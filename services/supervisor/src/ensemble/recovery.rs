@@ -7,7 +7,7 @@ use aerograsp_config::{Criticality, Mode, OnMiss, ProcessConfig, RestartPolicy, 
 use aerograsp_protocol::{DegradationRecord, FailoverRecord, FlightEffect};
 
 use super::events::Event;
-use super::members::{Children, Exit, Part};
+use super::members::{Children, Part};
 use super::supervisor::Supervisor;
 
 /// What the restart policy says after an exit.
@@ -88,19 +88,123 @@ pub struct MissWindow {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum FaultState {
     Pending,
-    /// SIGKILL sent; the hold is released once its exit was handled.
+    /// SIGKILL or SIGTERM sent; the hold is released once its exit was handled.
     Killed {
         slot: usize,
         generation: u32,
     },
+    /// SIGSTOP sent; SIGCONT is due at this wall time (the hold is released at once: the
+    /// stopped process stands the clock still by itself, which is the fault).
+    Stopped {
+        slot: usize,
+        generation: u32,
+        cont_at_ns: u64,
+    },
     Done,
 }
 
-/// A planned fault (`up --kill-at SECONDS:PROCESS`).
+/// What a planned fault does to its victim.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FaultAction {
+    /// SIGKILL, as `kill -9`.
+    Kill,
+    /// SIGTERM: someone else asks it to stop.
+    Term,
+    /// SIGSTOP, then SIGCONT this long (wall clock) later if it still lives: a hang.
+    Hang { ms: f64 },
+}
+
+impl FaultAction {
+    /// The signal sent first.
+    pub fn signal(&self) -> i32 {
+        match self {
+            FaultAction::Kill => libc::SIGKILL,
+            FaultAction::Term => libc::SIGTERM,
+            FaultAction::Hang { .. } => libc::SIGSTOP,
+        }
+    }
+}
+
+/// A fault the supervisor injects at a mission time (`up --kill-at`, `up --fault-at`, what
+/// `aerograsp chaos` uses in lockstep, where only the clock's owner can time a fault).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FaultSpec {
+    pub at_s: f64,
+    /// The `[[process]]` name.
+    pub process: String,
+    /// The standby of that process rather than the one in control.
+    pub standby: bool,
+    pub action: FaultAction,
+}
+
+impl FaultSpec {
+    /// SIGKILL to the process in control (`--kill-at SECONDS:PROCESS`).
+    pub fn kill(at_s: f64, process: &str) -> Self {
+        Self {
+            at_s,
+            process: process.to_string(),
+            standby: false,
+            action: FaultAction::Kill,
+        }
+    }
+
+    /// `SECONDS:ACTION:PROCESS[/standby]`, ACTION one of `kill`, `term`, `hang-MS`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        let bad = || {
+            format!("{s:?}: expected SECONDS:ACTION:PROCESS[/standby] with ACTION kill, term or hang-MS")
+        };
+        let mut it = s.splitn(3, ':');
+        let (Some(t), Some(action), Some(target)) = (it.next(), it.next(), it.next()) else {
+            return Err(bad());
+        };
+        let at_s: f64 = t.parse().map_err(|_| bad())?;
+        if !(at_s.is_finite() && at_s >= 0.0) {
+            return Err(bad());
+        }
+        let action = match action {
+            "kill" => FaultAction::Kill,
+            "term" => FaultAction::Term,
+            a => match a.strip_prefix("hang-").map(str::parse::<f64>) {
+                Some(Ok(ms)) if ms.is_finite() && ms > 0.0 && ms <= 60_000.0 => {
+                    FaultAction::Hang { ms }
+                }
+                _ => return Err(bad()),
+            },
+        };
+        let (process, standby) = match target.strip_suffix("/standby") {
+            Some(p) => (p, true),
+            None => (target, false),
+        };
+        if process.is_empty() {
+            return Err(bad());
+        }
+        Ok(Self {
+            at_s,
+            process: process.to_string(),
+            standby,
+            action,
+        })
+    }
+
+    /// The argument `parse` reads back.
+    pub fn to_arg(&self) -> String {
+        let action = match self.action {
+            FaultAction::Kill => "kill".to_string(),
+            FaultAction::Term => "term".to_string(),
+            FaultAction::Hang { ms } => format!("hang-{ms}"),
+        };
+        let standby = if self.standby { "/standby" } else { "" };
+        format!("{}:{action}:{}{standby}", self.at_s, self.process)
+    }
+}
+
+/// A planned fault as the supervisor carries it out.
 #[derive(Debug, Clone)]
 pub struct PlannedFault {
     pub at_s: f64,
     pub process: String,
+    pub standby: bool,
+    pub action: FaultAction,
     /// Lockstep: the tick the clock waits at while the fault is carried out.
     pub hold_ns: Option<u64>,
     pub(crate) hold_index: Option<u32>,
@@ -109,21 +213,23 @@ pub struct PlannedFault {
 
 impl PlannedFault {
     /// The faults in time order; in lockstep each gets a hold on the physics grid.
-    pub fn plan(kill_plan: &[(f64, String)], mode: Mode, physics_dt_ns: u64) -> Vec<Self> {
-        let mut plan: Vec<(f64, String)> = kill_plan.to_vec();
-        plan.sort_by(|a, b| a.0.total_cmp(&b.0));
+    pub fn plan(specs: &[FaultSpec], mode: Mode, physics_dt_ns: u64) -> Vec<Self> {
+        let mut plan: Vec<FaultSpec> = specs.to_vec();
+        plan.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
         let dt = physics_dt_ns.max(1);
         plan.into_iter()
             .enumerate()
-            .map(|(k, (at_s, process))| {
+            .map(|(k, f)| {
                 let hold =
                     (mode == Mode::Lockstep && k < aerograsp_protocol::MAX_HOLDS).then(|| {
-                        let t = (at_s * 1e9).round() as u64;
+                        let t = (f.at_s * 1e9).round() as u64;
                         (t.div_ceil(dt) * dt, k as u32)
                     });
                 PlannedFault {
-                    at_s,
-                    process,
+                    at_s: f.at_s,
+                    process: f.process,
+                    standby: f.standby,
+                    action: f.action,
                     hold_ns: hold.map(|h| h.0),
                     hold_index: hold.map(|h| h.1),
                     state: FaultState::Pending,
@@ -154,7 +260,6 @@ impl<C: Children> Supervisor<C> {
         &mut self,
         slot: usize,
         generation: u32,
-        exit: Exit,
         what: String,
         wall_ns: u64,
     ) {
@@ -170,11 +275,11 @@ impl<C: Children> Supervisor<C> {
         if let Some(sb) = standby {
             let t = self.clock_ns(wall_ns);
             self.fail_over(slot, generation, sb, &what, t, wall_ns);
-            self.plan_restart(slot, exit, wall_ns);
+            self.plan_restart(slot, wall_ns);
             return;
         }
         self.table.remove_member(slot, generation);
-        let restarting = self.plan_restart(slot, exit, wall_ns);
+        let restarting = self.plan_restart(slot, wall_ns);
         self.degraded = true;
         match self.slots[slot].role.clone() {
             Some(_) if restarting => self.event(Event::RestartingWithoutStandby { what }),
@@ -241,12 +346,17 @@ impl<C: Children> Supervisor<C> {
     }
 
     /// Decide whether `slot` is restarted after `exit`; returns whether it is.
-    pub(crate) fn plan_restart(&mut self, slot: usize, exit: Exit, wall_ns: u64) -> bool {
+    /// Every exit that comes here is one the supervisor did not ask for (retired and stopped
+    /// processes never do): a child that ends by itself — a SIGTERM from someone else, a clean
+    /// exit it should not have made — has failed, whatever its status says. `on-failure` used
+    /// to read the status, so one `kill PID` (exit 0) of position-ctl left the role down and the
+    /// fail-safe landing the vehicle.
+    pub(crate) fn plan_restart(&mut self, slot: usize, wall_ns: u64) -> bool {
         if slot == self.plant_slot {
             return false;
         }
         let now = self.clock_ns(wall_ns);
-        match self.slots[slot].backoff.plan(exit.success(), now) {
+        match self.slots[slot].backoff.plan(false, now) {
             RestartPlan::NotWanted => false,
             RestartPlan::Exhausted => {
                 let p = &self.ens.processes[slot];
@@ -308,6 +418,7 @@ impl<C: Children> Supervisor<C> {
                     self.event(Event::Warning(e.to_string()));
                 }
             }
+            self.restarted.push((slot, generation));
             self.event(Event::Restarted {
                 name: self.ens.processes[slot].name.clone(),
                 generation,
@@ -404,14 +515,34 @@ impl<C: Children> Supervisor<C> {
         }
     }
 
-    /// Planned faults that are due: SIGKILL to the process in control, as `kill -9` would. In
-    /// lockstep the clock waits at the fault's tick until its exit has been handled.
+    /// Planned faults that are due: the signal to the process in control (or its standby), as
+    /// `kill` from a shell would. In lockstep the clock waits at the fault's tick until a killed
+    /// victim's exit has been handled; a hung one is continued when its time is up.
     pub(crate) fn planned_faults(&mut self, wall_ns: u64) {
         if self.mode == Mode::Realtime && self.epoch_ns == 0 {
             return;
         }
         let clock = self.clock_ns(wall_ns);
         let t = self.mission_s(clock);
+        for k in 0..self.faults.len() {
+            if let FaultState::Stopped {
+                slot,
+                generation,
+                cont_at_ns,
+            } = self.faults[k].state
+            {
+                if wall_ns >= cont_at_ns {
+                    // Continued only if nothing killed it meanwhile (a watchdog may have).
+                    if self
+                        .member_index(slot, generation)
+                        .is_some_and(|i| self.members[i].alive())
+                    {
+                        self.children.signal(slot, generation, libc::SIGCONT);
+                    }
+                    self.faults[k].state = FaultState::Done;
+                }
+            }
+        }
         for k in 0..self.faults.len() {
             let f = &self.faults[k];
             if f.state != FaultState::Pending {
@@ -426,21 +557,38 @@ impl<C: Children> Supervisor<C> {
                 // Holds come in time order: a later one is not due before this one.
                 break;
             }
+            let part = if f.standby {
+                Part::Standby
+            } else {
+                Part::Active
+            };
             let victim = self
                 .members
                 .iter()
-                .find(|m| m.name == f.process && m.part == Part::Active && m.alive())
+                .find(|m| m.name == f.process && m.part == part && m.alive())
                 .map(|m| (m.slot, m.generation, m.pid));
+            let action = f.action;
             match victim {
                 Some((slot, generation, pid)) => {
-                    self.children.kill(slot, generation);
-                    self.faults[k].state = FaultState::Killed { slot, generation };
+                    match action {
+                        FaultAction::Kill => self.children.kill(slot, generation),
+                        a => self.children.signal(slot, generation, a.signal()),
+                    }
+                    self.faults[k].state = match action {
+                        FaultAction::Hang { ms } => FaultState::Stopped {
+                            slot,
+                            generation,
+                            cont_at_ns: wall_ns + (ms * 1e6) as u64,
+                        },
+                        _ => FaultState::Killed { slot, generation },
+                    };
                     let name = self.faults[k].process.clone();
                     self.event(Event::InjectedKill {
                         name,
                         generation,
                         pid,
                         at_s: t,
+                        action,
                     });
                 }
                 None => self.faults[k].state = FaultState::Done,
@@ -460,7 +608,11 @@ impl<C: Children> Supervisor<C> {
                     self.faults[k].state = FaultState::Done;
                 }
             }
-            if self.faults[k].state == FaultState::Done {
+            let released = matches!(
+                self.faults[k].state,
+                FaultState::Done | FaultState::Stopped { .. }
+            );
+            if released {
                 if let Some(h) = self.faults[k].hold_index.take() {
                     self.table.release_hold(h);
                 }
@@ -520,8 +672,34 @@ mod tests {
     }
 
     #[test]
+    fn fault_specs_parse_and_print_back_and_bad_ones_are_refused() {
+        for arg in [
+            "9:kill:attitude-ctl",
+            "9.5:term:position-ctl",
+            "12:hang-300:attitude-ctl/standby",
+        ] {
+            let f = FaultSpec::parse(arg).unwrap();
+            assert_eq!(FaultSpec::parse(&f.to_arg()).unwrap(), f);
+        }
+        let f = FaultSpec::parse("12:hang-300:attitude-ctl/standby").unwrap();
+        assert!(f.standby);
+        assert_eq!(f.action, FaultAction::Hang { ms: 300.0 });
+        for bad in [
+            "9:kill",
+            "x:kill:a",
+            "-1:kill:a",
+            "9:nuke:a",
+            "9:hang-0:a",
+            "9:hang-1e9:a",
+            "9:kill:/standby",
+        ] {
+            assert!(FaultSpec::parse(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
     fn lockstep_faults_hold_the_clock_on_the_physics_grid_in_time_order() {
-        let plan = vec![(10.0004, "b".to_string()), (2.0, "a".to_string())];
+        let plan = vec![FaultSpec::kill(10.0004, "b"), FaultSpec::kill(2.0, "a")];
         let f = PlannedFault::plan(&plan, Mode::Lockstep, 1_000_000);
         assert_eq!(f[0].process, "a");
         assert_eq!(f[0].hold_ns, Some(2_000_000_000));

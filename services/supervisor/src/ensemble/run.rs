@@ -24,6 +24,7 @@ use super::events::Event;
 use super::journal::{self, Entry, Journal};
 use super::members::{Part, Processes};
 use super::probes::{spawn_probes, stop_probes};
+use super::recovery::FaultSpec;
 use super::summary;
 use super::supervisor::Supervisor;
 use super::{paths, verdict};
@@ -41,8 +42,8 @@ pub struct RunOptions {
     pub prefix: Option<String>,
     pub run_dir: Option<PathBuf>,
     pub quiet: bool,
-    /// Planned faults: SIGKILL to the process in control at a mission time.
-    pub kill_at: Vec<(f64, String)>,
+    /// Planned faults (`--kill-at`, `--fault-at`): a signal to a process at a mission time.
+    pub kill_at: Vec<FaultSpec>,
     /// Children record HDR histograms and write their profiles.
     pub profile: bool,
     /// Scheduling forced on every process (and probe), overriding the ensemble file.
@@ -244,14 +245,15 @@ impl Ports {
         sup.tick(wall);
         self.publish_table(sup)?;
         let mut fatal = None;
+        let t_s = sup.mission_now_s(wall);
         for e in sup.take_events() {
             match &e {
                 Event::Reply { call, reply } => self.control.answer(*call, reply),
                 Event::Fatal(what) => {
-                    self.print_event(&e, "\n", wall);
+                    self.print_event(&e, "\n", wall, t_s);
                     fatal = Some(what.clone());
                 }
-                _ => self.print_event(&e, "\n", wall),
+                _ => self.print_event(&e, "\n", wall, t_s),
             }
         }
         self.journal.sync(sup, wall);
@@ -259,10 +261,10 @@ impl Ports {
     }
 
     /// Print an event on its own line and journal it.
-    fn print_event(&mut self, e: &Event, lead: &str, wall_ns: u64) {
+    fn print_event(&mut self, e: &Event, lead: &str, wall_ns: u64, t_s: Option<f64>) {
         let text = e.to_string();
         eprintln!("{lead}aerograsp: {text}");
-        self.journal.write(&Entry::Event { wall_ns, text });
+        self.journal.write(&Entry::Event { wall_ns, t_s, text });
     }
 }
 
@@ -314,9 +316,14 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         );
         return Ok(Outcome::early(2));
     }
-    for (_, name) in &a.kill_at {
+    for f in &a.kill_at {
+        let name = &f.process;
         if ens.process(name).is_none() {
-            eprintln!("error: --kill-at: no process {name:?} in the ensemble");
+            eprintln!("error: --kill-at/--fault-at: no process {name:?} in the ensemble");
+            return Ok(Outcome::early(2));
+        }
+        if f.standby && !ens.process(name).is_some_and(|(_, p)| p.standby) {
+            eprintln!("error: --fault-at: {name:?} has no standby (standby = true)");
             return Ok(Outcome::early(2));
         }
     }
@@ -563,8 +570,9 @@ pub(crate) fn fly_and_land(
     let exits = sup.children.stop_all(&mut ports.command, shutdown_s);
     let deaths = sup.record_stop(&exits);
     let wall = monotonic_ns();
+    let t_s = sup.mission_now_s(wall);
     for e in sup.take_events() {
-        ports.print_event(&e, "", wall);
+        ports.print_event(&e, "", wall, t_s);
     }
     let refused = ports.control.refusals();
     if refused != Default::default() {
@@ -572,7 +580,7 @@ pub(crate) fn fly_and_land(
             "control channel: refused {} request(s) with a bad token, {} rate-limited",
             refused.bad_token, refused.rate_limited
         );
-        ports.print_event(&Event::Warning(text), "", wall);
+        ports.print_event(&Event::Warning(text), "", wall, t_s);
     }
     if deaths > 0 || sup.degraded {
         exit_code = 1;

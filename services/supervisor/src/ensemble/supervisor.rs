@@ -15,7 +15,7 @@ use aerograsp_samples::{Reject, SampleHeader};
 
 use super::events::Event;
 use super::members::{Children, Member, Part, SpawnError};
-use super::recovery::{Backoff, MissWindow, PlannedFault};
+use super::recovery::{Backoff, FaultSpec, MissWindow, PlannedFault};
 use super::swap::SwapOp;
 use super::table::{next_generation, Table};
 use super::watchdog::Watchdog;
@@ -62,18 +62,20 @@ pub struct Supervisor<C: Children> {
     /// Samples the supervisor refused: heartbeats and controller outputs from a process other
     /// than the one the table lists for the producer and generation they claim.
     pub rejects: aerograsp_samples::RejectCounters,
+    /// Restarted generations not ready yet: each says when it is back (`Event::Rejoined`).
+    pub(crate) restarted: Vec<(usize, u32)>,
     events: Vec<Event>,
 }
 
 impl<C: Children> Supervisor<C> {
-    /// `kill_plan`: planned faults (`up --kill-at`), (mission time s, process name). In
-    /// lockstep the clock waits at each one's tick while it is carried out.
+    /// `kill_plan`: planned faults (`up --kill-at`, `--fault-at`). In lockstep the clock waits
+    /// at each one's tick while it is carried out.
     pub fn new(
         ens: Ensemble,
         mode: Mode,
         prefix: &str,
         children: C,
-        kill_plan: &[(f64, String)],
+        kill_plan: &[FaultSpec],
     ) -> Self {
         let slots = ens
             .processes
@@ -117,6 +119,7 @@ impl<C: Children> Supervisor<C> {
             watch: Watchdog::default(),
             degradations: Vec::new(),
             rejects: Default::default(),
+            restarted: Vec::new(),
             events: Vec::new(),
         }
     }
@@ -275,6 +278,15 @@ impl<C: Children> Supervisor<C> {
         }
     }
 
+    /// Mission time at wall instant `wall_ns`, once the go was given (None before, in real
+    /// time).
+    pub fn mission_now_s(&self, wall_ns: u64) -> Option<f64> {
+        match self.mode {
+            Mode::Realtime => (self.epoch_ns != 0).then(|| self.mission_s(wall_ns)),
+            Mode::Lockstep => Some(self.mission_s(self.plant_clock_ns())),
+        }
+    }
+
     /// The member in control of `slot`.
     pub fn active_of(&self, slot: usize) -> Option<&Member> {
         self.members
@@ -339,6 +351,16 @@ impl<C: Children> Supervisor<C> {
                 let (slot, g) = (m.slot, m.generation);
                 self.add_table_member(slot, g);
                 self.members[i].in_table = true;
+                if let Some(k) = self.restarted.iter().position(|r| *r == (slot, g)) {
+                    self.restarted.swap_remove(k);
+                    let m = &self.members[i];
+                    let e = Event::Rejoined {
+                        name: m.name.clone(),
+                        generation: g,
+                        part: m.part.as_str(),
+                    };
+                    self.event(e);
+                }
             }
         }
     }
@@ -387,11 +409,11 @@ impl<C: Children> Supervisor<C> {
             Part::Standby => {
                 self.event(Event::StandbyExited { what });
                 self.table.remove_member(slot, generation);
-                self.plan_restart(slot, exit, wall_ns);
+                self.plan_restart(slot, wall_ns);
                 true
             }
             Part::Active => {
-                self.active_exited(slot, generation, exit, what, wall_ns);
+                self.active_exited(slot, generation, what, wall_ns);
                 true
             }
         }

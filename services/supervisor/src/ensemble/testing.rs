@@ -51,6 +51,11 @@ pub enum Call {
         slot: usize,
         generation: u32,
     },
+    Signal {
+        slot: usize,
+        generation: u32,
+        signal: i32,
+    },
 }
 
 #[derive(Debug, Default)]
@@ -92,6 +97,14 @@ impl Children for FakeChildren {
 
     fn kill(&mut self, slot: usize, generation: u32) {
         self.calls.push(Call::Kill { slot, generation });
+    }
+
+    fn signal(&mut self, slot: usize, generation: u32, signal: i32) {
+        self.calls.push(Call::Signal {
+            slot,
+            generation,
+            signal,
+        });
     }
 
     fn is_stopped(&self, slot: usize, generation: u32) -> bool {

@@ -8,6 +8,7 @@ use aerograsp_samples::{Reject, SampleHeader};
 
 use super::events::{CallId, Event};
 use super::members::{Exit, Part};
+use super::recovery::FaultSpec;
 use super::supervisor::Supervisor;
 use super::testing::{default_ensemble, ensemble_with, Call, FakeChildren};
 
@@ -38,7 +39,7 @@ fn beat(sup: &mut Supervisor<FakeChildren>, h: Heartbeat) {
 /// A supervisor with every initial process spawned and ready, the go given at `t0`. These tests
 /// feed no heartbeats after the start: the heartbeat watchdog is given all the time in the
 /// world, except in the tests of it (`with_heartbeat_watch`).
-fn started(ens: Ensemble, mode: Mode, kill_plan: &[(f64, String)]) -> Supervisor<FakeChildren> {
+fn started(ens: Ensemble, mode: Mode, kill_plan: &[FaultSpec]) -> Supervisor<FakeChildren> {
     let mut ens = ens;
     ens.supervisor.heartbeat_timeout_ms = 1e12;
     let mut sup = Supervisor::new(ens, mode, "test", FakeChildren::default(), kill_plan);
@@ -353,7 +354,7 @@ fn generations_skip_residues_of_live_members() {
 
 #[test]
 fn a_lockstep_planned_fault_holds_the_clock_until_the_fail_over_and_the_join_are_in_the_table() {
-    let plan = vec![(10.0, "attitude-ctl".to_string())];
+    let plan = vec![FaultSpec::kill(10.0, "attitude-ctl")];
     let mut sup = started(default_ensemble(), Mode::Lockstep, &plan);
     let slot = attitude(&sup);
     let plant = sup.plant_slot;
@@ -442,7 +443,7 @@ fn a_lockstep_scheduled_swap_retires_the_old_generation_at_its_flip_and_announce
 
 #[test]
 fn a_lockstep_restart_that_never_gets_ready_is_killed_so_the_clock_does_not_wait_forever() {
-    let plan = vec![(10.0, "attitude-ctl".to_string())];
+    let plan = vec![FaultSpec::kill(10.0, "attitude-ctl")];
     let mut sup = started(default_ensemble(), Mode::Lockstep, &plan);
     let slot = attitude(&sup);
     let plant = sup.plant_slot;
@@ -797,4 +798,61 @@ fn a_heartbeat_from_a_process_not_listed_for_its_generation_is_refused_and_count
     sup.on_heartbeat(&h, listed);
     assert!(sup.members[0].ready);
     assert_eq!(sup.rejects.foreign_publisher, 1);
+}
+
+#[test]
+fn a_controller_that_exits_cleanly_unasked_is_restarted_and_says_when_it_is_back() {
+    // SIGTERM from someone else: the service stops cleanly, exit 0. `on-failure` must still
+    // restart it: only the supervisor decides when a controller ends.
+    let mut sup = started(default_ensemble(), Mode::Realtime, &[]);
+    let (slot, _) = sup.ens.role("position").unwrap();
+    assert!(sup.on_exit(slot, 1, Exit::Code(0), 5 * S));
+    sup.tick(5 * S + 200 * MS);
+    assert_eq!(
+        sup.children.calls,
+        vec![Call::Spawn {
+            slot,
+            generation: 2,
+            variant: Some("hinf".into())
+        }]
+    );
+    sup.take_events();
+    let g = sup.members.last().unwrap().generation;
+    sup.members.last_mut().unwrap().ready = true;
+    sup.tick(5 * S + 300 * MS);
+    let events = sup.take_events();
+    assert!(
+        events
+            .iter()
+            .any(|e| matches!(e, Event::Rejoined { generation, .. } if *generation == g)),
+        "{events:?}"
+    );
+}
+
+#[test]
+fn a_planned_hang_stops_the_victim_and_continues_it_when_its_time_is_up() {
+    let plan = vec![FaultSpec::parse("10:hang-300:attitude-ctl/standby").unwrap()];
+    let mut sup = started(default_ensemble(), Mode::Realtime, &plan);
+    let slot = attitude(&sup);
+    sup.tick(S + 10 * S);
+    let stop = Call::Signal {
+        slot,
+        generation: 2,
+        signal: libc::SIGSTOP,
+    };
+    assert_eq!(sup.children.calls, vec![stop.clone()]);
+    sup.tick(S + 10 * S + 200 * MS);
+    assert_eq!(sup.children.calls.len(), 1, "not continued before 300 ms");
+    sup.tick(S + 10 * S + 301 * MS);
+    assert_eq!(
+        sup.children.calls,
+        vec![
+            stop,
+            Call::Signal {
+                slot,
+                generation: 2,
+                signal: libc::SIGCONT
+            }
+        ]
+    );
 }

@@ -26,7 +26,7 @@ use aerograsp_protocol::ProcessState;
 use aerograsp_samples::{Reject, SampleHeader};
 
 use super::events::Event;
-use super::members::{Children, Exit, Part};
+use super::members::{Children, Part};
 use super::supervisor::Supervisor;
 
 /// What the watchdog knows of one generation's outputs.
@@ -315,7 +315,7 @@ impl<C: Children> Supervisor<C> {
                 self.fail_over(f.slot, f.generation, sb, &f.why, f.detectable_ns, wall_ns);
                 self.members[i].part = Part::Killed;
                 self.kill_member(i, f.why);
-                self.plan_restart(f.slot, Exit::Signal(libc::SIGKILL), wall_ns);
+                self.plan_restart(f.slot, wall_ns);
             }
             None => self.kill_member(i, f.why),
         }
