@@ -81,6 +81,14 @@ impl ServiceKind {
             ServiceKind::WindObserver | ServiceKind::ArmCtl => Criticality::Degradable,
         }
     }
+
+    /// Whether a process of this kind may keep a hot standby without a swappable role: the
+    /// state estimator, whose estimate every controller reads (a restart would leave the
+    /// vehicle to the fail-safe while a new filter converges). A standby runs the same filter
+    /// on the same samples; consumers take only the generation in control.
+    pub fn standby_without_role(self) -> bool {
+        matches!(self, ServiceKind::StateEstimator)
+    }
 }
 
 impl SwappableRole {
@@ -271,10 +279,15 @@ impl Ensemble {
                     )?;
                 }
                 None => {
-                    require(!p.standby, &f("standby"), || {
-                        "a standby needs a role".into()
-                    })?;
+                    require(
+                        !p.standby || p.service.standby_without_role(),
+                        &f("standby"),
+                        || "a standby needs a role (or service = \"state-estimator\")".into(),
+                    )?;
                     require(p.variant.is_none(), &f("variant"), || {
+                        "a variant needs a role".into()
+                    })?;
+                    require(p.standby_variant.is_none(), &f("standby_variant"), || {
                         "a variant needs a role".into()
                     })?;
                     require(!fail_over, &f("on_miss"), || {

@@ -203,6 +203,11 @@ pub struct ServiceContext {
     trigger_publish_ns: Option<u64>,
     /// Lockstep: the sim time of the current cycle.
     lockstep_now_ns: u64,
+    /// Lockstep: the tick a generation started during the run (a restart, a replacement
+    /// standby, a swap's new one) joined the clock at. It reads only samples stamped from
+    /// then on: which earlier ones were still queued depends on how fast it started, and a
+    /// lockstep run must not.
+    lockstep_join_ns: Option<u64>,
     /// The supervisor's table of accepted generations (newest read).
     roster_sub: Subscriber<ActiveGenerations>,
     roster: Option<ActiveGenerations>,
@@ -294,6 +299,7 @@ impl ServiceContext {
             profile,
             trigger_publish_ns: None,
             lockstep_now_ns: 0,
+            lockstep_join_ns: None,
             roster_sub,
             roster: None,
             was_member: false,
@@ -695,6 +701,9 @@ impl ServiceContext {
                 since_start_ns: c.t_ns,
             };
             self.lockstep_now_ns = c.t_ns;
+            if index == 0 && c.t_ns > 0 {
+                self.lockstep_join_ns = Some(c.t_ns);
+            }
             step(self, &cycle)?;
             self.stats.record_lockstep();
             self.maybe_heartbeat(c.t_ns)?;
@@ -835,6 +844,13 @@ impl ServiceContext {
                             break;
                         }
                         waited += MEMBER_POLL;
+                        // Say where the clock stands while it waits (as `wait_swap` does): the
+                        // supervisor times what it does about the stall (a kill, the restart's
+                        // back-off) on this clock, which must not depend on how long ago the
+                        // last periodic heartbeat went out.
+                        if waited.as_millis() % 100 < MEMBER_POLL.as_millis() {
+                            self.send_heartbeat(ProcessState::Running, now)?;
+                        }
                         if waited.as_secs() >= 10
                             && waited.as_millis() % 10_000 < MEMBER_POLL.as_millis()
                         {
@@ -958,9 +974,15 @@ impl ServiceContext {
         let mut now = self.now_ns();
         let roster = &self.roster;
         let rejects = &mut self.rejects;
+        let joined = self.lockstep_join_ns;
         let mut refused = 0usize;
+        let mut before_join = 0usize;
         let accept = |s: &T, origin: Origin| {
             let h = s.header();
+            if joined.is_some_and(|j| h.t_sample_ns < j) {
+                before_join += 1;
+                return false;
+            }
             // The clock read before the drain can be older than an honest sample that arrived
             // during it: read it again before calling a sample early.
             if realtime && from_the_future(h.t_sample_ns, now) {
@@ -992,7 +1014,7 @@ impl ServiceContext {
             }
             _ => sub.drain_accepted(accept, f)?,
         };
-        self.foreign_samples += (skipped - refused) as u64;
+        self.foreign_samples += (skipped - refused - before_join) as u64;
         if hop.trigger && n > 0 {
             self.trigger_publish_ns = sub.last_seen().map(|s| s.header().t_publish_ns);
         }

@@ -93,15 +93,37 @@ pub fn processes_with_arg(arg: &str) -> Vec<u32> {
         .collect()
 }
 
-/// iceoryx2's files in /dev/shm.
+/// iceoryx2's files in /dev/shm (every ensemble's).
 pub fn shm_files() -> usize {
+    shm_files_of(&[])
+}
+
+/// iceoryx2's files in /dev/shm; with `hashes`, only the data segments of those services.
+pub fn shm_files_of(hashes: &[String]) -> usize {
     std::fs::read_dir("/dev/shm")
         .map(|d| {
             d.flatten()
-                .filter(|e| e.file_name().to_string_lossy().starts_with("iox2_"))
+                .filter(|e| {
+                    let name = e.file_name();
+                    let name = name.to_string_lossy();
+                    name.starts_with("iox2_")
+                        && (hashes.is_empty()
+                            || hashes
+                                .iter()
+                                .any(|h| name.starts_with(&format!("iox2_{h}_"))))
+                })
                 .count()
         })
         .unwrap_or(0)
+}
+
+/// Add the ensemble's service hashes as they are now to `hashes`.
+fn note_hashes(prefix: &str, hashes: &mut Vec<String>) {
+    if let Ok(h) = aerograsp_bus::ensemble_service_hashes(prefix) {
+        hashes.extend(h);
+        hashes.sort();
+        hashes.dedup();
+    }
 }
 
 fn sample_resources(prefix: &str, supervisor: Option<u32>, t_s: f64) -> ResourceSample {
@@ -187,15 +209,15 @@ fn spawn_up(exe: &Path, args: &[String], log: &Path) -> Result<Child> {
         .with_context(|| format!("starting {}", exe.display()))
 }
 
-/// Wait for `child` up to `timeout`; then SIGINT, and SIGKILL 10 s later. Its exit code
-/// (None if it was killed by a signal).
-fn wait_child(child: &mut Child, timeout: Duration) -> Option<i32> {
+/// Wait for `child` up to `timeout` (or until the campaign is interrupted); then SIGINT, and
+/// SIGKILL 10 s later. Its exit code (None if it was killed by a signal).
+fn wait_child(child: &mut Child, timeout: Duration, stop: &AtomicBool) -> Option<i32> {
     let deadline = Instant::now() + timeout;
     loop {
         if let Ok(Some(s)) = child.try_wait() {
             return s.code();
         }
-        if Instant::now() >= deadline {
+        if Instant::now() >= deadline || stop.load(Ordering::SeqCst) {
             signal(child.id(), libc::SIGINT);
             return wait_child_after_interrupt(child);
         }
@@ -223,7 +245,9 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
     let run_dir = dir.join("run");
     let prefix = format!("{}-{index}", s.prefix);
     let log = dir.join("up.log");
-    let shm_before = shm_files();
+    // The ensemble's services, noted while it flies: what of theirs is left in /dev/shm after
+    // the run is a leak (other ensembles' segments are not this run's).
+    let mut hashes: Vec<String> = Vec::new();
     let mut args: Vec<String> = vec![
         "up".into(),
         "--config".into(),
@@ -256,10 +280,23 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
                 args.push(lockstep_fault_arg(f, s.hang_ms));
             }
             let mut child = spawn_up(&s.exe, &args, &log)?;
+            let deadline = Instant::now() + Duration::from_secs(60);
+            while hashes.is_empty() && Instant::now() < deadline {
+                if let Ok(Some(_)) = child.try_wait() {
+                    break;
+                }
+                if entries(&run_dir)
+                    .iter()
+                    .any(|e| matches!(e, Entry::Go { .. }))
+                {
+                    note_hashes(&prefix, &mut hashes);
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
             let budget = Duration::from_secs_f64(
                 120.0 + ep.duration_s * 2.0 + ep.faults.len() as f64 * (s.hang_ms / 1e3 + 5.0),
             );
-            exit_code = wait_child(&mut child, budget);
+            exit_code = wait_child(&mut child, budget, s.stop);
             let lines: Vec<(f64, String)> = entries(&run_dir)
                 .into_iter()
                 .filter_map(|e| match e {
@@ -300,6 +337,7 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
         Mode::Realtime => {
             let mut sup = spawn_up(&s.exe, &args, &log)?;
             let epoch = wait_for_go(&run_dir, &mut sup)?;
+            note_hashes(&prefix, &mut hashes);
             let mut rogues: Vec<(usize, Child)> = Vec::new();
             let sample_every = 60.0;
             let mut next_sample = 0.0;
@@ -341,9 +379,13 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
                 ));
             }
             let left = ep.duration_s - mission(monotonic_ns());
-            exit_code = wait_child(&mut sup, Duration::from_secs_f64(left.max(0.0) + 60.0));
+            exit_code = wait_child(
+                &mut sup,
+                Duration::from_secs_f64(left.max(0.0) + 60.0),
+                s.stop,
+            );
             for (k, mut r) in rogues {
-                let _ = wait_child(&mut r, Duration::from_secs(30));
+                let _ = wait_child(&mut r, Duration::from_secs(30), s.stop);
                 let mut out = String::new();
                 if let Some(mut o) = r.stdout.take() {
                     let _ = o.read_to_string(&mut out);
@@ -361,7 +403,11 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
         services: aerograsp_bus::ensemble_services(&prefix)
             .map(|v| v.len())
             .unwrap_or(0),
-        shm: shm_files().saturating_sub(shm_before),
+        shm: if hashes.is_empty() {
+            0
+        } else {
+            shm_files_of(&hashes)
+        },
         processes: processes_with_arg(&prefix).len(),
     };
     if !leaks.is_clean() {

@@ -126,7 +126,9 @@ pub fn measure(
             .iter()
             .find(|n| n.injected)
             .map(|n| n.at_s)
-            .unwrap_or(end_s);
+            // The last one's window runs on past the run's end: a run-ending fault's own
+            // lines come after the plant's last tick.
+            .unwrap_or(f64::INFINITY);
         let mut r = FaultReport {
             kind: f.kind.name(),
             target: f.target.clone(),
@@ -224,10 +226,12 @@ pub fn measure(
                 .map(|(_, e)| (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt())
                 .fold(None, |m: Option<f64>, d| Some(m.map_or(d, |m| m.max(d))));
         }
+        // A gap belongs to the fault whose window holds its middle: its start is the last
+        // command before it, which can precede the injection by a cycle or two.
         r.missed_actuator_cycles = run
             .gaps
             .iter()
-            .filter(|(s, e, _)| *e > from && *s < until)
+            .filter(|(s, e, _)| (from..until).contains(&((s + e) / 2.0)))
             .map(|(_, _, m)| m)
             .sum();
         if f.kind == FaultKind::Rogue {
@@ -305,7 +309,8 @@ mod tests {
     fn record(events: &[(f64, &str)], trace: Vec<(f64, [f64; 3])>) -> RunRecord {
         RunRecord {
             trace: Some(trace),
-            gaps: vec![(8.0, 8.006, 2), (11.5, 11.7, 99)],
+            // The last one starts before the second fault (its last command) but is its.
+            gaps: vec![(8.0, 8.006, 2), (10.998, 11.3, 150), (11.5, 11.7, 99)],
             events: events.iter().map(|(t, s)| (*t, s.to_string())).collect(),
             end_s: Some(20.0),
             planned_end_s: 20.0,
@@ -339,7 +344,7 @@ mod tests {
         assert_eq!(r[0].outcome, "survived");
         assert_eq!(r[0].events.len(), 3);
         assert!((r[1].recovered_ms.unwrap() - 400.0).abs() < 1e-6);
-        assert_eq!(r[1].missed_actuator_cycles, 99);
+        assert_eq!(r[1].missed_actuator_cycles, 249);
         assert_eq!(r[1].outcome, "deviated");
         assert!((r[1].max_position_deviation_m.unwrap() - 0.07).abs() < 1e-12);
     }

@@ -133,13 +133,31 @@ pub struct ChaosOptions {
     pub rogue_rate_hz: f64,
     pub prefix: String,
     pub soak_minutes: Option<f64>,
+    /// Only these kinds (`kill9`, ...) and targets, when not empty.
+    pub kinds: Vec<String>,
+    pub targets: Vec<String>,
+}
+
+/// The (kind, target) pairs the campaign draws from: the mode's candidates, filtered.
+pub fn drawable(o: &ChaosOptions, ens: &Ensemble) -> Vec<(FaultKind, String)> {
+    plan::candidates(ens, o.mode)
+        .into_iter()
+        .filter(|(k, _)| o.kinds.is_empty() || o.kinds.iter().any(|x| x == k.name()))
+        .filter(|(_, t)| o.targets.is_empty() || o.targets.iter().any(|x| x == t))
+        .collect()
 }
 
 /// The soak's plan: one long real-time run, a fault or a swap every `spacing_s`, never one
 /// that ends the run.
-fn soak_plan(ens: &Ensemble, minutes: f64, seed: u64, pacing: Pacing) -> Episode {
+fn soak_plan(
+    ens: &Ensemble,
+    drawable: Vec<(FaultKind, String)>,
+    minutes: f64,
+    seed: u64,
+    pacing: Pacing,
+) -> Episode {
     let duration_s = minutes * 60.0 + pacing.first_at_s;
-    let candidates: Vec<(FaultKind, String)> = plan::candidates(ens, Mode::Realtime)
+    let candidates: Vec<(FaultKind, String)> = drawable
         .into_iter()
         .filter(|(k, t)| {
             !Fault {
@@ -226,12 +244,10 @@ pub fn run(o: ChaosOptions, ens: &Ensemble, config: PathBuf, stop: &AtomicBool) 
         rogue_rate_hz: o.rogue_rate_hz,
         stop,
     };
+    let c = drawable(&o, ens);
     let episodes = match o.soak_minutes {
-        Some(m) => vec![soak_plan(ens, m, o.seed, o.pacing)],
-        None => {
-            let c = plan::candidates(ens, o.mode);
-            plan::plan(ens, &c, o.faults, o.seed, o.pacing)
-        }
+        Some(m) => vec![soak_plan(ens, c, m, o.seed, o.pacing)],
+        None => plan::plan(ens, &c, o.faults, o.seed, o.pacing),
     };
     let total: usize = episodes.iter().map(|e| e.faults.len()).sum();
     let flight_s: f64 = episodes.iter().map(|e| e.duration_s).sum();
@@ -375,7 +391,7 @@ mod tests {
             spacing_s: 3.0,
             per_run: 10,
         };
-        let e = soak_plan(&ens, 2.0, 1, p);
+        let e = soak_plan(&ens, plan::candidates(&ens, Mode::Realtime), 2.0, 1, p);
         assert!(e.faults.iter().all(|f| !f.ends_run(&ens)));
         assert!(e
             .faults

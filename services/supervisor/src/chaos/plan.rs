@@ -122,7 +122,7 @@ pub fn candidates(ens: &Ensemble, mode: Mode) -> Vec<(FaultKind, String)> {
 
 /// `n` faults drawn from `candidates` as a dealer deals cards (every candidate once per
 /// shuffled deck, so a campaign of at least one deck covers every class), laid out in runs:
-/// a fault that ends its run is the last of it.
+/// a fault that ends its run has a run of its own.
 pub fn plan(
     ens: &Ensemble,
     candidates: &[(FaultKind, String)],
@@ -152,11 +152,23 @@ pub fn plan(
         }
     };
     for (kind, target) in drawn {
-        let at_s = pacing.first_at_s + current.len() as f64 * pacing.spacing_s;
-        let f = Fault { kind, target, at_s };
-        let ends = f.ends_run(ens);
+        let mut f = Fault {
+            kind,
+            target,
+            at_s: 0.0,
+        };
+        if f.ends_run(ens) {
+            // Alone in its run: a killed plant writes no trace, and the faults before it
+            // would lose theirs.
+            close(&mut current, &mut episodes);
+            f.at_s = pacing.first_at_s;
+            current.push(f);
+            close(&mut current, &mut episodes);
+            continue;
+        }
+        f.at_s = pacing.first_at_s + current.len() as f64 * pacing.spacing_s;
         current.push(f);
-        if ends || current.len() >= pacing.per_run.max(1) {
+        if current.len() >= pacing.per_run.max(1) {
             close(&mut current, &mut episodes);
         }
     }
@@ -195,7 +207,7 @@ mod tests {
     }
 
     #[test]
-    fn a_fault_that_ends_its_run_is_the_last_of_it_and_runs_are_paced() {
+    fn a_fault_that_ends_its_run_has_it_alone_and_runs_are_paced() {
         let ens = default_ensemble();
         let c = candidates(&ens, Mode::Realtime);
         let eps = plan(&ens, &c, 100, 1, PACING);
@@ -205,7 +217,7 @@ mod tests {
             for (j, f) in e.faults.iter().enumerate() {
                 assert_eq!(f.at_s, 8.0 + 3.0 * j as f64);
                 if f.ends_run(&ens) {
-                    assert_eq!(j, e.faults.len() - 1, "{e:?}");
+                    assert_eq!(e.faults.len(), 1, "{e:?}");
                 }
             }
             let last = e.faults.last().unwrap();

@@ -62,6 +62,13 @@ pub struct ChaosArgs {
     /// iceoryx2 name prefix of the runs (each adds `-N`). Default: chaos-PID.
     #[arg(long)]
     pub prefix: Option<String>,
+    /// Draw only faults of this kind (kill9, hang, sigterm, rogue). Repeatable.
+    #[arg(long = "kind", value_name = "KIND")]
+    pub kinds: Vec<String>,
+    /// Draw only faults aimed at this target (a process name, NAME/standby, supervisor, or a
+    /// rogue attack). Repeatable.
+    #[arg(long = "target", value_name = "TARGET")]
+    pub targets: Vec<String>,
     /// Soak: one real-time run of MINUTES with a fault or a swap every --spacing-s (none that
     /// ends the run), sampling RSS, fds and /dev/shm of the ensemble each minute.
     #[arg(long, value_name = "MINUTES")]
@@ -170,7 +177,22 @@ fn chaos_main(a: ChaosArgs) -> Result<i32> {
         rogue_rate_hz: a.rogue_rate_hz,
         prefix,
         soak_minutes: a.soak,
+        kinds: a.kinds.clone(),
+        targets: a.targets.clone(),
     };
+    let drawable = chaos::drawable(&opts, &ens);
+    if drawable.is_empty() {
+        return refuse(format!(
+            "--kind {:?} --target {:?}: no fault of the {} campaign matches",
+            a.kinds,
+            a.targets,
+            if mode == Mode::Realtime {
+                "real-time"
+            } else {
+                "lockstep"
+            }
+        ));
+    }
     chaos::run(opts, &ens, config, &stop)
 }
 

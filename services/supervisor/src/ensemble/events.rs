@@ -36,6 +36,8 @@ pub enum Event {
         name: String,
         generation: u32,
         part: &'static str,
+        /// Lockstep: the tick it joined the clock at.
+        at_s: Option<f64>,
     },
     /// `max_restarts` within `restart_window_s` reached.
     RestartsExhausted {
@@ -92,6 +94,18 @@ pub enum Event {
     },
 }
 
+impl Event {
+    /// The mission time the event itself names, where it is not the moment it was seen (a
+    /// planned fault's tick, a lockstep restart's join tick): what the journal records.
+    pub fn mission_s(&self) -> Option<f64> {
+        match self {
+            Event::InjectedKill { at_s, .. } => Some(*at_s),
+            Event::Rejoined { at_s, .. } => *at_s,
+            _ => None,
+        }
+    }
+}
+
 impl std::fmt::Display for Event {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
@@ -116,6 +130,11 @@ impl std::fmt::Display for Event {
                 r.from_generation.map(|g| g.to_string()).unwrap_or("-".into())
             ),
             Event::SwapRefused { reason } => write!(f, "swap request refused: {reason}"),
+            Event::FailedOver(r) if r.role.is_empty() => write!(
+                f,
+                "{}; standby generation {} took over",
+                r.cause, r.to_generation
+            ),
             Event::FailedOver(r) => write!(
                 f,
                 "{}; standby generation {} took over role {:?}",
@@ -125,7 +144,7 @@ impl std::fmt::Display for Event {
             Event::Restarted { name, generation, part } => {
                 write!(f, "restarted {name} as generation {generation} ({part})")
             }
-            Event::Rejoined { name, generation, part } => {
+            Event::Rejoined { name, generation, part, .. } => {
                 write!(f, "{name} generation {generation} is ready and listed again ({part})")
             }
             Event::RestartsExhausted { name, max_restarts, window_s } => write!(

@@ -411,14 +411,16 @@ impl<C: Children> Supervisor<C> {
                 self.table.take_over(slot, generation);
                 self.slots[slot].down = false;
             }
+            let mut join = None;
             if self.mode == Mode::Lockstep {
                 let period = self.ens.processes[slot].timing.period_ns().max(1);
                 let join_ns = due.div_ceil(period) * period;
                 if let Err(e) = self.table.announce_join(slot, generation, join_ns) {
                     self.event(Event::Warning(e.to_string()));
                 }
+                join = Some(join_ns);
             }
-            self.restarted.push((slot, generation));
+            self.restarted.push((slot, generation, join));
             self.event(Event::Restarted {
                 name: self.ens.processes[slot].name.clone(),
                 generation,

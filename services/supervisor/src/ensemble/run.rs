@@ -264,6 +264,7 @@ impl Ports {
     fn print_event(&mut self, e: &Event, lead: &str, wall_ns: u64, t_s: Option<f64>) {
         let text = e.to_string();
         eprintln!("{lead}aerograsp: {text}");
+        let t_s = e.mission_s().or(t_s);
         self.journal.write(&Entry::Event { wall_ns, t_s, text });
     }
 }
