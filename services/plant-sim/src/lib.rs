@@ -390,6 +390,7 @@ impl PlantSim {
                 // [start s, end s, missed] of every gap with a missed cycle (the first
                 // MAX_GAPS): what `aerograsp chaos` attributes to its faults.
                 "gaps": self.guard.monitor.gaps(),
+                "gaps_truncated_cycles": self.guard.monitor.gaps_truncated_cycles(),
             },
             "failsafe": self.guard.failsafe_report(),
             "envelope": self.envelope.report(),

@@ -576,25 +576,6 @@ pub fn ensemble_services(prefix: &str) -> Result<Vec<String>> {
     Ok(services)
 }
 
-/// The iceoryx2 service hashes of an ensemble's services that exist now: the names of their
-/// shared-memory data segments in /dev/shm start with `iox2_HASH_`, which is how a leak of
-/// them is told from other ensembles' segments.
-pub fn ensemble_service_hashes(prefix: &str) -> Result<Vec<String>> {
-    let config = iceoryx_config();
-    let mut hashes = Vec::new();
-    let want = format!("{prefix}/");
-    ipc::Service::list(&config, |s| {
-        if s.static_details.name().to_string().starts_with(&want) {
-            hashes.push(s.static_details.service_hash().as_str().to_string());
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(failed(Op::ListServices, prefix))?;
-    hashes.sort();
-    hashes.dedup();
-    Ok(hashes)
-}
-
 /// Remove what dead nodes (e.g. SIGKILLed children) left behind. Returns how many were cleaned.
 pub fn cleanup_dead_nodes(prefix: &str) -> Result<usize> {
     let config = iceoryx_config();

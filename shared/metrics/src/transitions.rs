@@ -67,7 +67,7 @@ impl TransitionMonitor {
             let missed = Self::missed_in_gap(gap, self.actuator_period_s);
             if missed > 0 {
                 self.missed_total += missed;
-                if self.gaps.len() < self.gaps.capacity() {
+                if self.gaps.len() < MAX_GAPS {
                     self.gaps.push((last, t_s, missed));
                 }
             }
@@ -161,7 +161,7 @@ impl TransitionMonitor {
         if missed > 0 {
             self.missed_total += missed;
             self.max_gap_s = self.max_gap_s.max(gap);
-            if self.gaps.len() < self.gaps.capacity() {
+            if self.gaps.len() < MAX_GAPS {
                 self.gaps.push((last, t_s, missed));
             }
             for o in &mut self.open {
@@ -184,6 +184,11 @@ impl TransitionMonitor {
     /// [`MAX_GAPS`]).
     pub fn gaps(&self) -> &[(f64, f64, u64)] {
         &self.gaps
+    }
+
+    /// Missed cycles in gaps beyond the first [`MAX_GAPS`] (not in [`Self::gaps`]).
+    pub fn gaps_truncated_cycles(&self) -> u64 {
+        self.missed_total - self.gaps.iter().map(|g| g.2).sum::<u64>()
     }
 
     /// The current gap since the last valid command, s (0 before the first).

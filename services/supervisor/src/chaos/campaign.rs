@@ -58,13 +58,16 @@ impl Leaks {
 }
 
 /// One sample of a soak: what the ensemble's processes and iceoryx2 hold.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct ResourceSample {
     pub t_s: f64,
     pub rss_kb: u64,
     pub fds: u64,
+    /// iceoryx2's files in /dev/shm, machine-wide (a soak runs alone).
     pub shm_files: usize,
     pub processes: usize,
+    /// RSS per process kind (`supervisor`, or the service), kB: which one grows.
+    pub rss_kb_by_kind: std::collections::BTreeMap<String, u64>,
 }
 
 /// A run's outcome for the report.
@@ -93,37 +96,16 @@ pub fn processes_with_arg(arg: &str) -> Vec<u32> {
         .collect()
 }
 
-/// iceoryx2's files in /dev/shm (every ensemble's).
+/// iceoryx2's files in /dev/shm, machine-wide: their names carry no ensemble (data segments
+/// are named by publisher id), so a run's leak is what it adds, valid when nothing else runs.
 pub fn shm_files() -> usize {
-    shm_files_of(&[])
-}
-
-/// iceoryx2's files in /dev/shm; with `hashes`, only the data segments of those services.
-pub fn shm_files_of(hashes: &[String]) -> usize {
     std::fs::read_dir("/dev/shm")
         .map(|d| {
             d.flatten()
-                .filter(|e| {
-                    let name = e.file_name();
-                    let name = name.to_string_lossy();
-                    name.starts_with("iox2_")
-                        && (hashes.is_empty()
-                            || hashes
-                                .iter()
-                                .any(|h| name.starts_with(&format!("iox2_{h}_"))))
-                })
+                .filter(|e| e.file_name().to_string_lossy().starts_with("iox2_"))
                 .count()
         })
         .unwrap_or(0)
-}
-
-/// Add the ensemble's service hashes as they are now to `hashes`.
-fn note_hashes(prefix: &str, hashes: &mut Vec<String>) {
-    if let Ok(h) = aerograsp_bus::ensemble_service_hashes(prefix) {
-        hashes.extend(h);
-        hashes.sort();
-        hashes.dedup();
-    }
 }
 
 fn sample_resources(prefix: &str, supervisor: Option<u32>, t_s: f64) -> ResourceSample {
@@ -135,13 +117,25 @@ fn sample_resources(prefix: &str, supervisor: Option<u32>, t_s: f64) -> Resource
     }
     let mut rss_kb = 0;
     let mut fds = 0;
+    let mut by_kind = std::collections::BTreeMap::new();
     for pid in &pids {
         if let Ok(status) = std::fs::read_to_string(format!("/proc/{pid}/status")) {
-            rss_kb += status
+            let rss = status
                 .lines()
                 .find_map(|l| l.strip_prefix("VmRSS:"))
                 .and_then(|v| v.split_whitespace().next()?.parse::<u64>().ok())
                 .unwrap_or(0);
+            rss_kb += rss;
+            // `aerograsp service KIND ...` for a child, anything else is a supervisor.
+            let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+            let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+            let kind = args
+                .iter()
+                .position(|a| *a == b"service")
+                .and_then(|i| args.get(i + 1))
+                .map(|k| String::from_utf8_lossy(k).to_string())
+                .unwrap_or_else(|| "supervisor".to_string());
+            *by_kind.entry(kind).or_insert(0) += rss;
         }
         fds += std::fs::read_dir(format!("/proc/{pid}/fd"))
             .map(|d| d.count() as u64)
@@ -153,6 +147,7 @@ fn sample_resources(prefix: &str, supervisor: Option<u32>, t_s: f64) -> Resource
         fds,
         shm_files: shm_files(),
         processes: pids.len(),
+        rss_kb_by_kind: by_kind,
     }
 }
 
@@ -245,9 +240,7 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
     let run_dir = dir.join("run");
     let prefix = format!("{}-{index}", s.prefix);
     let log = dir.join("up.log");
-    // The ensemble's services, noted while it flies: what of theirs is left in /dev/shm after
-    // the run is a leak (other ensembles' segments are not this run's).
-    let mut hashes: Vec<String> = Vec::new();
+    let shm_before = shm_files();
     let mut args: Vec<String> = vec![
         "up".into(),
         "--config".into(),
@@ -273,6 +266,7 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
     let mut injections = Vec::new();
     let mut samples = Vec::new();
     let exit_code;
+    let ended_at_s;
     match s.mode {
         Mode::Lockstep => {
             for f in &ep.faults {
@@ -280,23 +274,18 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
                 args.push(lockstep_fault_arg(f, s.hang_ms));
             }
             let mut child = spawn_up(&s.exe, &args, &log)?;
-            let deadline = Instant::now() + Duration::from_secs(60);
-            while hashes.is_empty() && Instant::now() < deadline {
-                if let Ok(Some(_)) = child.try_wait() {
-                    break;
-                }
-                if entries(&run_dir)
-                    .iter()
-                    .any(|e| matches!(e, Entry::Go { .. }))
-                {
-                    note_hashes(&prefix, &mut hashes);
-                }
-                std::thread::sleep(Duration::from_millis(20));
-            }
             let budget = Duration::from_secs_f64(
                 120.0 + ep.duration_s * 2.0 + ep.faults.len() as f64 * (s.hang_ms / 1e3 + 5.0),
             );
             exit_code = wait_child(&mut child, budget, s.stop);
+            // Sim time of the run's last word (its stop): where it ended.
+            ended_at_s = entries(&run_dir)
+                .iter()
+                .filter_map(|e| match e {
+                    Entry::Event { t_s, .. } => *t_s,
+                    _ => None,
+                })
+                .reduce(f64::max);
             let lines: Vec<(f64, String)> = entries(&run_dir)
                 .into_iter()
                 .filter_map(|e| match e {
@@ -307,18 +296,20 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
                 })
                 .filter(|(_, t)| t.starts_with("--kill-at:") || t.starts_with("--fault-at:"))
                 .collect();
-            let mut used = 0;
             for f in &ep.faults {
-                // The supervisor's own line says when (and whether) it was carried out.
-                let hit = lines[used.min(lines.len())..]
-                    .iter()
-                    .position(|(_, text)| text.contains(&format!(" to {} (", f.process())));
+                // The supervisor's own line says whether it was carried out: the one at the
+                // fault's tick (the physics grid, 1 ms) naming its signal and process.
+                let signal = match f.kind {
+                    FaultKind::Kill9 => "SIGKILL",
+                    FaultKind::Sigterm => "SIGTERM",
+                    _ => "SIGSTOP",
+                };
+                let victim = format!(" to {} (", f.process());
+                let hit = lines.iter().find(|(t, text)| {
+                    (t - f.at_s).abs() < 1.5e-3 && text.contains(signal) && text.contains(&victim)
+                });
                 let (injected, at_s, note) = match hit {
-                    Some(k) => {
-                        let (t, _) = lines[used + k];
-                        used += k + 1;
-                        (true, t, None)
-                    }
+                    Some((t, _)) => (true, *t, None),
                     None => (
                         false,
                         f.at_s,
@@ -337,7 +328,6 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
         Mode::Realtime => {
             let mut sup = spawn_up(&s.exe, &args, &log)?;
             let epoch = wait_for_go(&run_dir, &mut sup)?;
-            note_hashes(&prefix, &mut hashes);
             let mut rogues: Vec<(usize, Child)> = Vec::new();
             let sample_every = 60.0;
             let mut next_sample = 0.0;
@@ -348,17 +338,25 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
                 }
                 let due = epoch + (f.at_s * 1e9) as u64;
                 if soak.is_some() {
-                    while mission(monotonic_ns()) < f.at_s {
+                    while mission(monotonic_ns()) < f.at_s && !s.stop.load(Ordering::SeqCst) {
                         let t = mission(monotonic_ns());
                         if t >= next_sample {
-                            samples.push(sample_resources(&prefix, Some(sup.id()), t));
+                            let r = sample_resources(&prefix, Some(sup.id()), t);
+                            eprintln!(
+                                "  soak {:>6.0} s: RSS {} kB, {} fds, {} iceoryx2 files in /dev/shm, {} processes",
+                                r.t_s, r.rss_kb, r.fds, r.shm_files, r.processes
+                            );
+                            samples.push(r);
                             next_sample += sample_every;
                         }
                         sleep_until_mono(due.min(monotonic_ns() + 1_000_000_000), s.stop);
                     }
                 }
                 sleep_until_mono(due, s.stop);
-                let inj = inject_realtime(
+                if s.stop.load(Ordering::SeqCst) {
+                    break;
+                }
+                let injected = inject_realtime(
                     s,
                     f,
                     &prefix,
@@ -368,7 +366,30 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
                     &mut rogues,
                     injections.len(),
                     mission,
-                )?;
+                );
+                // A fault that could not be sent is reported as such; the run flies on and is
+                // stopped and checked as any other.
+                let inj = injected.unwrap_or_else(|e| Injection {
+                    fault: f.clone(),
+                    at_s: mission(monotonic_ns()),
+                    injected: false,
+                    hang_ms: None,
+                    note: Some(format!("could not inject: {e:#}")),
+                });
+                if soak.is_some() {
+                    // A soak's figures come at its end: say what it does meanwhile.
+                    eprintln!(
+                        "  {:>7.2} s: {} {}{}",
+                        inj.at_s,
+                        f.kind.name(),
+                        f.target,
+                        if inj.injected {
+                            ""
+                        } else {
+                            " (nothing to aim at)"
+                        }
+                    );
+                }
                 injections.push(inj);
             }
             if soak.is_some() {
@@ -384,6 +405,7 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
                 Duration::from_secs_f64(left.max(0.0) + 60.0),
                 s.stop,
             );
+            ended_at_s = Some(mission(monotonic_ns()));
             for (k, mut r) in rogues {
                 let _ = wait_child(&mut r, Duration::from_secs(30), s.stop);
                 let mut out = String::new();
@@ -403,11 +425,7 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
         services: aerograsp_bus::ensemble_services(&prefix)
             .map(|v| v.len())
             .unwrap_or(0),
-        shm: if hashes.is_empty() {
-            0
-        } else {
-            shm_files_of(&hashes)
-        },
+        shm: shm_files().saturating_sub(shm_before),
         processes: processes_with_arg(&prefix).len(),
     };
     if !leaks.is_clean() {
@@ -421,6 +439,7 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
     }
     let mut record = read_record(s, &run_dir, exit_code, leaks.is_clean());
     record.planned_end_s = ep.duration_s;
+    record.ended_at_s = ended_at_s;
     Ok(RunResult {
         injections,
         record,
@@ -524,7 +543,11 @@ fn inject_realtime(
         }
         FaultKind::Kill9 | FaultKind::Hang | FaultKind::Sigterm => {
             let pid = if f.target == SUPERVISOR {
-                Some(sup.id())
+                // Not a zombie of a run that already ended (and nothing to adopt then).
+                match sup.try_wait() {
+                    Ok(None) => Some(sup.id()),
+                    _ => None,
+                }
             } else {
                 // A standby or a restarted process may be on its way back: wait up to 1 s.
                 let deadline = Instant::now() + Duration::from_secs(1);
@@ -632,6 +655,7 @@ fn read_record(s: &Setup, run_dir: &Path, exit_code: Option<i32>, clean: bool) -
         .and_then(|t| serde_json::from_str(&t).ok());
     if let Some(ev) = &eval {
         rec.end_s = ev["sim_seconds"].as_f64();
+        rec.gaps_complete = ev["actuator"]["gaps_truncated_cycles"].as_u64() == Some(0);
         if let Some(gaps) = ev["actuator"]["gaps"].as_array() {
             rec.gaps = gaps
                 .iter()

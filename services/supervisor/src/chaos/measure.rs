@@ -8,6 +8,8 @@ use super::plan::{Fault, FaultKind, SUPERVISOR};
 
 /// Within this of the hover point the vehicle survived a fault, m (the 5 cm).
 pub const SURVIVE_M: f64 = 0.05;
+/// A run-ending fault ended its run if the supervisor exited within this long, s.
+pub const END_WITHIN_S: f64 = 10.0;
 
 /// One fault as it was carried out.
 #[derive(Debug, Clone)]
@@ -32,6 +34,9 @@ pub struct RunRecord {
     pub trace: Option<Vec<(f64, [f64; 3])>>,
     /// Actuator gaps with missed cycles, (start s, end s, missed).
     pub gaps: Vec<(f64, f64, u64)>,
+    /// Every gap is in `gaps` (the plant keeps the first 4096 and counts the rest); when not,
+    /// and when there is no evaluation at all, missed cycles per fault are unknown.
+    pub gaps_complete: bool,
     /// The supervisor's event lines, (mission s, text).
     pub events: Vec<(f64, String)>,
     /// Mission times a new supervisor adopted the run.
@@ -44,6 +49,8 @@ pub struct RunRecord {
     pub planned_end_s: f64,
     /// The supervisor's exit code (the last one's, after an adoption).
     pub exit_code: Option<i32>,
+    /// Mission time the (last) supervisor exited, s.
+    pub ended_at_s: Option<f64>,
     /// No iceoryx2 node, service, shared-memory file or process left.
     pub clean: bool,
     /// `[flight] max_error_m`: beyond it the flight was lost, m.
@@ -65,10 +72,12 @@ pub struct FaultReport {
     /// Largest distance from the hover point from the injection to the next fault (or the
     /// run's end), m (None: no trace, the plant died).
     pub max_position_deviation_m: Option<f64>,
-    pub missed_actuator_cycles: u64,
+    /// None when the plant wrote no evaluation (it died) or kept too many gaps to list.
+    pub missed_actuator_cycles: Option<u64>,
     /// survived, ended_clean (a fault that ends the run by design, and it did, cleanly),
     /// deviated (beyond 5 cm), lost_control (beyond max_error_m), run_ended (the run ended
-    /// when it should not have), ended_unclean, not_injected.
+    /// when it should not have), ended_unclean, did_not_end (a run-ending fault whose run flew
+    /// on), swap_aborted, not_injected, run_failed (its run could not be flown).
     pub outcome: &'static str,
     /// The run it belongs to (its directory under --out).
     pub run: usize,
@@ -136,7 +145,7 @@ pub fn measure(
             detected_ms: None,
             recovered_ms: None,
             max_position_deviation_m: None,
-            missed_actuator_cycles: 0,
+            missed_actuator_cycles: None,
             outcome: "not_injected",
             run: run_index,
             events: Vec::new(),
@@ -191,7 +200,7 @@ pub fn measure(
         r.recovered_ms = match f.kind {
             FaultKind::Swap => about
                 .iter()
-                .find(|(_, t)| t.contains("committed") || t.contains("ABORTED"))
+                .find(|(_, t)| t.contains("committed"))
                 .map(|(t, _)| ms(*t)),
             FaultKind::Rogue => None,
             _ if f.target == SUPERVISOR => match f.kind {
@@ -204,17 +213,16 @@ pub fn measure(
                 _ => None,
             },
             _ => {
-                let back = if has_standby(name) && !f.at_standby() {
-                    about.iter().find(|(_, t)| t.contains("took over"))
-                } else {
-                    about
-                        .iter()
-                        .find(|(_, t)| t.contains("is ready and listed again"))
-                };
+                // In control with a standby: the fail-over (or, with the standby gone at that
+                // moment, the restart, whichever came first); otherwise the restart.
+                let back = about.iter().find(|(_, t)| {
+                    t.contains("is ready and listed again")
+                        || (has_standby(name) && !f.at_standby() && t.contains("took over"))
+                });
                 match back {
                     Some((t, _)) => Some(ms(*t)),
-                    // A hang nothing noticed ended when it was continued.
-                    None if f.kind == FaultKind::Hang && r.detected_ms.is_none() => inj.hang_ms,
+                    // A hang nobody acted on ended when it was continued.
+                    None if f.kind == FaultKind::Hang => inj.hang_ms,
                     None => None,
                 }
             }
@@ -228,12 +236,13 @@ pub fn measure(
         }
         // A gap belongs to the fault whose window holds its middle: its start is the last
         // command before it, which can precede the injection by a cycle or two.
-        r.missed_actuator_cycles = run
-            .gaps
-            .iter()
-            .filter(|(s, e, _)| (from..until).contains(&((s + e) / 2.0)))
-            .map(|(_, _, m)| m)
-            .sum();
+        r.missed_actuator_cycles = run.gaps_complete.then(|| {
+            run.gaps
+                .iter()
+                .filter(|(s, e, _)| (from..until).contains(&((s + e) / 2.0)))
+                .map(|(_, _, m)| m)
+                .sum()
+        });
         if f.kind == FaultKind::Rogue {
             let before = run
                 .rejected
@@ -254,11 +263,17 @@ pub fn measure(
             };
         }
         r.outcome = if ends_run(f) {
-            if run.exit_code.is_some() && run.clean {
+            // It ended the run, promptly (not at the run's planned end, nor by our SIGINT).
+            let ended = run.ended_at_s.is_some_and(|e| e - from < END_WITHIN_S);
+            if !ended {
+                "did_not_end"
+            } else if run.exit_code.is_some() && run.clean {
                 "ended_clean"
             } else {
                 "ended_unclean"
             }
+        } else if f.kind == FaultKind::Swap && r.recovered_ms.is_none() {
+            "swap_aborted"
         } else if run.trace.is_none() || (end_s < run.planned_end_s - 0.5 && until >= end_s) {
             // The run stopped early, and this was the last fault before it did.
             "run_ended"
@@ -311,10 +326,12 @@ mod tests {
             trace: Some(trace),
             // The last one starts before the second fault (its last command) but is its.
             gaps: vec![(8.0, 8.006, 2), (10.998, 11.3, 150), (11.5, 11.7, 99)],
+            gaps_complete: true,
             events: events.iter().map(|(t, s)| (*t, s.to_string())).collect(),
             end_s: Some(20.0),
             planned_end_s: 20.0,
             exit_code: Some(0),
+            ended_at_s: Some(20.5),
             clean: true,
             max_error_m: 0.5,
             ..Default::default()
@@ -340,13 +357,39 @@ mod tests {
         let r = measure(&injections, &run, 0, |n| n == "attitude-ctl", |_| false);
         assert!((r[0].detected_ms.unwrap() - 1.5).abs() < 1e-6, "{r:?}");
         assert!((r[0].recovered_ms.unwrap() - 1.5).abs() < 1e-6);
-        assert_eq!(r[0].missed_actuator_cycles, 2);
+        assert_eq!(r[0].missed_actuator_cycles, Some(2));
         assert_eq!(r[0].outcome, "survived");
         assert_eq!(r[0].events.len(), 3);
         assert!((r[1].recovered_ms.unwrap() - 400.0).abs() < 1e-6);
-        assert_eq!(r[1].missed_actuator_cycles, 249);
+        assert_eq!(r[1].missed_actuator_cycles, Some(249));
         assert_eq!(r[1].outcome, "deviated");
         assert!((r[1].max_position_deviation_m.unwrap() - 0.07).abs() < 1e-12);
+    }
+
+    #[test]
+    fn without_its_standby_at_that_moment_a_restart_is_the_recovery_and_a_noticed_hang_resumes() {
+        let injections = [
+            inj(FaultKind::Kill9, "attitude-ctl", 8.0),
+            inj(FaultKind::Hang, "position-ctl", 11.0),
+        ];
+        let run = record(
+            &[
+                (
+                    8.002,
+                    "attitude-ctl generation 3 exited: signal 9; no standby: restarting it",
+                ),
+                (
+                    8.2,
+                    "attitude-ctl generation 5 is ready and listed again (active)",
+                ),
+                (11.25, "warning: position-ctl missed 12 deadlines"),
+            ],
+            flat_trace(20.0, None),
+        );
+        let r = measure(&injections, &run, 0, |n| n == "attitude-ctl", |_| false);
+        assert!((r[0].recovered_ms.unwrap() - 200.0).abs() < 1e-6, "{r:?}");
+        assert!((r[1].detected_ms.unwrap() - 250.0).abs() < 1e-6);
+        assert_eq!(r[1].recovered_ms, Some(300.0));
     }
 
     #[test]
@@ -371,9 +414,15 @@ mod tests {
         );
         run.trace = None;
         run.exit_code = Some(1);
+        run.ended_at_s = Some(8.1);
         let r = measure(&injections, &run, 0, |_| false, |_| true);
         assert_eq!(r[0].outcome, "ended_clean");
         assert!(r[0].survived());
+        // A supervisor that flew on to its planned end after the fault did not end the run.
+        run.ended_at_s = Some(30.0);
+        let r = measure(&injections, &run, 0, |_| false, |_| true);
+        assert_eq!(r[0].outcome, "did_not_end");
+        run.ended_at_s = Some(8.1);
         run.clean = false;
         let r = measure(&injections, &run, 0, |_| false, |_| true);
         assert_eq!(r[0].outcome, "ended_unclean");

@@ -66,6 +66,7 @@ pub struct Totals {
 }
 
 pub fn totals(faults: &[FaultReport], leaks: Leaks) -> Totals {
+    // A fault of a run that could not fly counts as injected and not survived.
     let injected: Vec<&FaultReport> = faults
         .iter()
         .filter(|f| f.outcome != "not_injected")
@@ -222,7 +223,8 @@ fn describe(f: &FaultReport) -> String {
         ms(f.recovered_ms),
         f.max_position_deviation_m
             .map_or("-".to_string(), |d| format!("{:.1} mm", d * 1e3)),
-        f.missed_actuator_cycles,
+        f.missed_actuator_cycles
+            .map_or("?".to_string(), |m| m.to_string()),
         f.outcome
     )
 }
@@ -266,9 +268,12 @@ pub fn run(o: ChaosOptions, ens: &Ensemble, config: PathBuf, stop: &AtomicBool) 
     let mut leaks = Leaks::default();
     let mut runs = Vec::new();
     let mut samples: Vec<ResourceSample> = Vec::new();
+    let mut failed_runs = 0usize;
+    let mut interrupted = false;
     for (k, ep) in episodes.iter().enumerate() {
         if stop.load(std::sync::atomic::Ordering::SeqCst) {
             eprintln!("aerograsp chaos: interrupted; the runs so far are in chaos.json");
+            interrupted = true;
             break;
         }
         eprintln!(
@@ -281,8 +286,27 @@ pub fn run(o: ChaosOptions, ens: &Ensemble, config: PathBuf, stop: &AtomicBool) 
         let r = match campaign::run_episode(&setup, k, ep, o.soak_minutes) {
             Ok(r) => r,
             Err(e) => {
+                // Its faults are reported, not dropped: a campaign whose runs cannot fly
+                // proves nothing, and says so in its totals and exit code.
                 eprintln!("  run {k} failed: {e:#}");
                 runs.push(json!({"run": k, "error": format!("{e:#}")}));
+                failed_runs += 1;
+                reports.extend(ep.faults.iter().map(|f| FaultReport {
+                    kind: f.kind.name(),
+                    target: f.target.clone(),
+                    at_s: f.at_s,
+                    detected_ms: None,
+                    recovered_ms: None,
+                    max_position_deviation_m: None,
+                    missed_actuator_cycles: None,
+                    outcome: "run_failed",
+                    run: k,
+                    events: Vec::new(),
+                    rejected_samples: None,
+                    rogue: None,
+                    note: Some(format!("{e:#}")),
+                }));
+                write_report(&o, &reports, leaks, &runs, &samples, t0)?;
                 continue;
             }
         };
@@ -328,11 +352,14 @@ pub fn run(o: ChaosOptions, ens: &Ensemble, config: PathBuf, stop: &AtomicBool) 
             a.rss_kb, b.rss_kb, a.fds, b.fds, a.shm_files, b.shm_files, a.processes, b.processes
         );
     }
-    Ok(if t.survived == t.injected && t.leaks.is_clean() {
-        0
-    } else {
-        1
-    })
+    // Exit 0 only for a campaign that flew every run, injected something, and lost nothing.
+    let passed = t.survived == t.injected
+        && t.injected > 0
+        && t.leaks.is_clean()
+        && failed_runs == 0
+        && !interrupted
+        && !stop.load(std::sync::atomic::Ordering::SeqCst);
+    Ok(if passed { 0 } else { 1 })
 }
 
 fn write_report(
@@ -347,7 +374,7 @@ fn write_report(
         "mode": match o.mode { Mode::Realtime => "realtime", Mode::Lockstep => "lockstep" },
         "seed": o.seed,
         "config": o.config.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "(embedded default)".into()),
-        "faults_asked": o.faults,
+        "faults_asked": if o.soak_minutes.is_some() { faults.len() } else { o.faults },
         "hang_ms": o.hang_ms,
         "spacing_s": o.pacing.spacing_s,
         "survive_within_m": measure::SURVIVE_M,

@@ -46,7 +46,7 @@ pub struct ChaosArgs {
     #[arg(long, default_value_t = 3.0)]
     pub spacing_s: f64,
     /// Faults per run at most. Default 10 in real time, 8 in lockstep (at most 8 there: the
-    /// clock holds one table carries).
+    /// table carries 8 clock holds, one per planned fault).
     #[arg(long)]
     pub per_run: Option<usize>,
     /// How long a hang lasts, ms. Default: 300 in real time; 2500 in lockstep (beyond the
@@ -144,8 +144,14 @@ fn chaos_main(a: ChaosArgs) -> Result<i32> {
         .prefix
         .clone()
         .unwrap_or_else(|| format!("chaos-{}", std::process::id()));
-    if let Err(e) = aerograsp_bus::validate_prefix(&prefix) {
-        return refuse(format!("--prefix {prefix:?}: {e:#}"));
+    // Each run adds `-N`: the longest name must still be valid.
+    if let Err(e) = aerograsp_bus::validate_prefix(&format!("{prefix}-{}", a.faults.max(1))) {
+        return refuse(format!("--prefix {prefix:?}: {e:#} (with the run's -N)"));
+    }
+    for k in &a.kinds {
+        if !["kill9", "hang", "sigterm", "rogue"].contains(&k.as_str()) {
+            return refuse(format!("--kind {k:?}: one of kill9, hang, sigterm, rogue"));
+        }
     }
     let (ens, _, _) = match load_config(a.config.as_deref()) {
         Ok(x) => x,
@@ -180,6 +186,16 @@ fn chaos_main(a: ChaosArgs) -> Result<i32> {
         kinds: a.kinds.clone(),
         targets: a.targets.clone(),
     };
+    let all = chaos::plan::candidates(&ens, mode);
+    if let Some(t) = a.targets.iter().find(|t| !all.iter().any(|(_, c)| c == *t)) {
+        let mut names: Vec<&str> = all.iter().map(|(_, c)| c.as_str()).collect();
+        names.sort();
+        names.dedup();
+        return refuse(format!(
+            "--target {t:?}: not a target here (one of {})",
+            names.join(", ")
+        ));
+    }
     let drawable = chaos::drawable(&opts, &ens);
     if drawable.is_empty() {
         return refuse(format!(

@@ -67,7 +67,7 @@ pub enum Event {
     /// without it, degraded.
     Degraded(Box<aerograsp_protocol::DegradationRecord>),
     /// A planned fault (`--kill-at`) was carried out.
-    InjectedKill {
+    InjectedFault {
         name: String,
         generation: u32,
         pid: u32,
@@ -99,7 +99,7 @@ impl Event {
     /// planned fault's tick, a lockstep restart's join tick): what the journal records.
     pub fn mission_s(&self) -> Option<f64> {
         match self {
-            Event::InjectedKill { at_s, .. } => Some(*at_s),
+            Event::InjectedFault { at_s, .. } => Some(*at_s),
             Event::Rejoined { at_s, .. } => *at_s,
             _ => None,
         }
@@ -166,7 +166,7 @@ impl std::fmt::Display for Event {
                 "{} ({}) {}: {}; the run goes on degraded",
                 d.process, d.criticality, d.reason, d.effect
             ),
-            Event::InjectedKill { name, generation, pid, at_s, action } => {
+            Event::InjectedFault { name, generation, pid, at_s, action } => {
                 use super::recovery::FaultAction;
                 let what = match action {
                     FaultAction::Kill => "--kill-at: SIGKILL".to_string(),

@@ -415,10 +415,10 @@ impl<C: Children> Supervisor<C> {
             if self.mode == Mode::Lockstep {
                 let period = self.ens.processes[slot].timing.period_ns().max(1);
                 let join_ns = due.div_ceil(period) * period;
-                if let Err(e) = self.table.announce_join(slot, generation, join_ns) {
-                    self.event(Event::Warning(e.to_string()));
+                match self.table.announce_join(slot, generation, join_ns) {
+                    Ok(()) => join = Some(join_ns),
+                    Err(e) => self.event(Event::Warning(e.to_string())),
                 }
-                join = Some(join_ns);
             }
             self.restarted.push((slot, generation, join));
             self.event(Event::Restarted {
@@ -585,7 +585,7 @@ impl<C: Children> Supervisor<C> {
                         _ => FaultState::Killed { slot, generation },
                     };
                     let name = self.faults[k].process.clone();
-                    self.event(Event::InjectedKill {
+                    self.event(Event::InjectedFault {
                         name,
                         generation,
                         pid,
