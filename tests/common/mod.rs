@@ -133,31 +133,9 @@ impl Drop for Ensemble {
     }
 }
 
-/// Live processes whose command line contains `arg` exactly.
+/// Live processes whose command line contains `arg` exactly (zombies and this test excepted).
 pub fn live_processes_with_arg(arg: &str) -> Vec<u32> {
-    let mut pids = Vec::new();
-    let Ok(dir) = std::fs::read_dir("/proc") else {
-        return pids;
-    };
-    for e in dir.flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        if pid == std::process::id() {
-            continue;
-        }
-        let Ok(cmdline) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
-            continue;
-        };
-        // Zombies have an empty cmdline and are not running.
-        if cmdline.split(|b| *b == 0).any(|a| a == arg.as_bytes()) {
-            let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-            if !stat.contains(") Z ") {
-                pids.push(pid);
-            }
-        }
-    }
-    pids
+    aerograsp_runtime::trust::processes_with_arg(arg)
 }
 
 /// Start the ensemble in the background and wait (up to `timeout`) until the supervisor says

@@ -104,6 +104,23 @@ pub fn process_alive(pid: u32) -> bool {
         .is_ok_and(|stat| proc_state(&stat).is_some_and(|s| s != "Z" && s != "X"))
 }
 
+/// Live processes (zombies excepted) with `arg` as one of their arguments, this one excepted:
+/// every process of an ensemble has its prefix on its command line.
+pub fn processes_with_arg(arg: &str) -> Vec<u32> {
+    let me = std::process::id();
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    dir.flatten()
+        .filter_map(|e| e.file_name().to_string_lossy().parse::<u32>().ok())
+        .filter(|pid| *pid != me && process_alive(*pid))
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .is_ok_and(|c| c.split(|b| *b == 0).any(|a| a == arg.as_bytes()))
+        })
+        .collect()
+}
+
 /// The pid a supervisor wrote to `path`, if it holds one.
 pub fn read_pid_file(path: &Path) -> Option<u32> {
     std::fs::read_to_string(path).ok()?.trim().parse().ok()

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use aerograsp_config::{Ensemble, Mode};
 use aerograsp_runtime::monotonic_ns;
-use aerograsp_runtime::trust::process_alive;
+use aerograsp_runtime::trust::{process_alive, processes_with_arg};
 use anyhow::{Context, Result};
 use serde::Serialize;
 
@@ -77,23 +77,6 @@ pub struct RunResult {
     pub leaks: Leaks,
     pub dir: PathBuf,
     pub samples: Vec<ResourceSample>,
-}
-
-/// Live processes with `arg` as one of their arguments (every child of an ensemble has its
-/// prefix), this one excepted.
-pub fn processes_with_arg(arg: &str) -> Vec<u32> {
-    let me = std::process::id();
-    let Ok(dir) = std::fs::read_dir("/proc") else {
-        return Vec::new();
-    };
-    dir.flatten()
-        .filter_map(|e| e.file_name().to_string_lossy().parse::<u32>().ok())
-        .filter(|pid| *pid != me && process_alive(*pid))
-        .filter(|pid| {
-            std::fs::read(format!("/proc/{pid}/cmdline"))
-                .is_ok_and(|c| c.split(|b| *b == 0).any(|a| a == arg.as_bytes()))
-        })
-        .collect()
 }
 
 /// iceoryx2's files in /dev/shm, machine-wide: their names carry no ensemble (data segments
@@ -207,29 +190,23 @@ fn spawn_up(exe: &Path, args: &[String], log: &Path) -> Result<Child> {
 /// Wait for `child` up to `timeout` (or until the campaign is interrupted); then SIGINT, and
 /// SIGKILL 10 s later. Its exit code (None if it was killed by a signal).
 fn wait_child(child: &mut Child, timeout: Duration, stop: &AtomicBool) -> Option<i32> {
-    let deadline = Instant::now() + timeout;
+    let mut deadline = Instant::now() + timeout;
+    let mut interrupted = false;
     loop {
         if let Ok(Some(s)) = child.try_wait() {
             return s.code();
         }
-        if Instant::now() >= deadline || stop.load(Ordering::SeqCst) {
+        if interrupted && Instant::now() >= deadline {
+            let _ = child.kill();
+            return child.wait().ok().and_then(|s| s.code());
+        }
+        if !interrupted && (Instant::now() >= deadline || stop.load(Ordering::SeqCst)) {
             signal(child.id(), libc::SIGINT);
-            return wait_child_after_interrupt(child);
+            interrupted = true;
+            deadline = Instant::now() + Duration::from_secs(10);
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-}
-
-fn wait_child_after_interrupt(child: &mut Child) -> Option<i32> {
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while Instant::now() < deadline {
-        if let Ok(Some(s)) = child.try_wait() {
-            return s.code();
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let _ = child.kill();
-    child.wait().ok().and_then(|s| s.code())
 }
 
 /// Run one episode of the campaign.

@@ -94,6 +94,31 @@ pub struct FaultReport {
 }
 
 impl FaultReport {
+    /// The report of `f` at `at_s` before anything is measured: `outcome`, no figures.
+    pub fn unmeasured(
+        f: &Fault,
+        at_s: f64,
+        run: usize,
+        outcome: &'static str,
+        note: Option<String>,
+    ) -> Self {
+        Self {
+            kind: f.kind.name(),
+            target: f.target.clone(),
+            at_s,
+            detected_ms: None,
+            recovered_ms: None,
+            max_position_deviation_m: None,
+            missed_actuator_cycles: None,
+            outcome,
+            run,
+            events: Vec::new(),
+            rejected_samples: None,
+            rogue: None,
+            note,
+        }
+    }
+
     pub fn survived(&self) -> bool {
         matches!(self.outcome, "survived" | "ended_clean")
     }
@@ -138,21 +163,7 @@ pub fn measure(
             // The last one's window runs on past the run's end: a run-ending fault's own
             // lines come after the plant's last tick.
             .unwrap_or(f64::INFINITY);
-        let mut r = FaultReport {
-            kind: f.kind.name(),
-            target: f.target.clone(),
-            at_s: from,
-            detected_ms: None,
-            recovered_ms: None,
-            max_position_deviation_m: None,
-            missed_actuator_cycles: None,
-            outcome: "not_injected",
-            run: run_index,
-            events: Vec::new(),
-            rejected_samples: None,
-            rogue: None,
-            note: inj.note.clone(),
-        };
+        let mut r = FaultReport::unmeasured(f, from, run_index, "not_injected", inj.note.clone());
         if f.kind == FaultKind::Rogue {
             if let Some(v) = inj
                 .note

@@ -291,20 +291,8 @@ pub fn run(o: ChaosOptions, ens: &Ensemble, config: PathBuf, stop: &AtomicBool) 
                 eprintln!("  run {k} failed: {e:#}");
                 runs.push(json!({"run": k, "error": format!("{e:#}")}));
                 failed_runs += 1;
-                reports.extend(ep.faults.iter().map(|f| FaultReport {
-                    kind: f.kind.name(),
-                    target: f.target.clone(),
-                    at_s: f.at_s,
-                    detected_ms: None,
-                    recovered_ms: None,
-                    max_position_deviation_m: None,
-                    missed_actuator_cycles: None,
-                    outcome: "run_failed",
-                    run: k,
-                    events: Vec::new(),
-                    rejected_samples: None,
-                    rogue: None,
-                    note: Some(format!("{e:#}")),
+                reports.extend(ep.faults.iter().map(|f| {
+                    FaultReport::unmeasured(f, f.at_s, k, "run_failed", Some(format!("{e:#}")))
                 }));
                 write_report(&o, &reports, leaks, &runs, &samples, t0)?;
                 continue;

@@ -65,12 +65,10 @@ impl Fault {
     /// plant) and a SIGTERM of the supervisor (a stop request, as Ctrl-C).
     pub fn ends_run(&self, ens: &Ensemble) -> bool {
         match self.kind {
-            FaultKind::Kill9 | FaultKind::Sigterm => {
-                (self.kind == FaultKind::Sigterm && self.target == SUPERVISOR)
-                    || ens
-                        .process(self.process())
-                        .is_some_and(|(_, p)| p.service == ServiceKind::PlantSim)
-            }
+            FaultKind::Sigterm if self.target == SUPERVISOR => true,
+            FaultKind::Kill9 | FaultKind::Sigterm => ens
+                .process(self.process())
+                .is_some_and(|(_, p)| p.service == ServiceKind::PlantSim),
             _ => false,
         }
     }

@@ -224,21 +224,5 @@ fn campaign_config(config: Option<&Path>, out: &Path) -> Result<PathBuf> {
     };
     let mut doc: toml_edit::DocumentMut = text.parse().context("parsing the ensemble file")?;
     doc["scenario"]["record_trace"] = toml_edit::value(true);
-    let text = doc.to_string();
-    match dir {
-        Some(d) => {
-            for gains in super::experiment::gains_files_of(&text)? {
-                let dst = out.join(&gains);
-                if let Some(parent) = dst.parent() {
-                    std::fs::create_dir_all(parent)?;
-                }
-                std::fs::copy(d.join(&gains), &dst)
-                    .with_context(|| format!("copying the gains file {gains}"))?;
-            }
-        }
-        None => aerograsp_config::write_embedded_gains(out)?,
-    }
-    let path = out.join("ensemble.toml");
-    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
-    Ok(path)
+    super::write_ensemble_copy(&doc.to_string(), dir.as_deref(), out)
 }

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use aerograsp_config::{Ensemble, Mode, DEFAULT_GAINS_NAME, WIND_GRASP_ENSEMBLE};
+use aerograsp_config::{Ensemble, Mode, WIND_GRASP_ENSEMBLE};
 use aerograsp_experiment::{
     plot_position, plot_wind, plot_workspace, summarise, table, OmegaBounds, Trace, Window,
 };
@@ -69,27 +69,6 @@ pub fn run(a: ExperimentArgs) -> i32 {
 }
 
 /// The ensemble text of one arm: AF switch, latency, trace recording.
-/// The gains files an ensemble file names: `ensemble.gains_file` and each variant's.
-pub(crate) fn gains_files_of(text: &str) -> Result<Vec<String>> {
-    let doc = text.parse::<toml_edit::DocumentMut>()?;
-    let mut files: Vec<String> = doc
-        .get("ensemble")
-        .and_then(|e| e.get("gains_file"))
-        .and_then(|g| g.as_str())
-        .map(|g| vec![g.to_string()])
-        .unwrap_or_else(|| vec![DEFAULT_GAINS_NAME.to_string()]);
-    if let Some(variants) = doc.get("variant").and_then(|v| v.as_array_of_tables()) {
-        for v in variants.iter() {
-            if let Some(g) = v.get("gains_file").and_then(|g| g.as_str()) {
-                files.push(g.to_string());
-            }
-        }
-    }
-    files.sort();
-    files.dedup();
-    Ok(files)
-}
-
 fn arm_ensemble(base: &str, af: bool, latency_ms: f64) -> Result<String> {
     let mut doc: toml_edit::DocumentMut = base.parse().context("parsing the ensemble file")?;
     doc["control"]["af"] = toml_edit::value(af);
@@ -134,22 +113,7 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
         std::fs::create_dir_all(&dir)?;
         // The arm's ensemble file, beside a copy of its gains file.
         let text = arm_ensemble(&base, af, a.latency_ms)?;
-        let cfg_path = dir.join("ensemble.toml");
-        std::fs::write(&cfg_path, &text)?;
-        match &base_dir {
-            Some(d) => {
-                // The gains files it names (its own and its variants'), beside it.
-                for gains_rel in gains_files_of(&text)? {
-                    let gains_dst = dir.join(&gains_rel);
-                    if let Some(parent) = gains_dst.parent() {
-                        std::fs::create_dir_all(parent)?;
-                    }
-                    std::fs::copy(d.join(&gains_rel), &gains_dst)
-                        .with_context(|| format!("copying the gains file {gains_rel}"))?;
-                }
-            }
-            None => aerograsp_config::write_embedded_gains(&dir)?,
-        }
+        let cfg_path = super::write_ensemble_copy(&text, base_dir.as_deref(), &dir)?;
         let ens = match Ensemble::load(&cfg_path) {
             Ok(e) => e,
             Err(e) => {

@@ -114,6 +114,11 @@ pub struct Member {
     pub in_table: bool,
     /// Why the supervisor killed it (deadline policy, planned fault), for the records.
     pub kill_reason: Option<String>,
+    /// Started by a restart: it says when it is ready and listed (`Event::Rejoined`).
+    pub restarted: bool,
+    /// Lockstep: the tick it was announced to join the clock at (where it is back in sim
+    /// time, however long it took to start).
+    pub join_ns: Option<u64>,
 }
 
 impl Member {
@@ -142,6 +147,8 @@ impl Member {
             stop_sent_ns: None,
             in_table: false,
             kill_reason: None,
+            restarted: false,
+            join_ns: None,
         }
     }
 

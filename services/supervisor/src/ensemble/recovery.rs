@@ -420,7 +420,10 @@ impl<C: Children> Supervisor<C> {
                     Err(e) => self.event(Event::Warning(e.to_string())),
                 }
             }
-            self.restarted.push((slot, generation, join));
+            if let Some(i) = self.member_index(slot, generation) {
+                self.members[i].restarted = true;
+                self.members[i].join_ns = join;
+            }
             self.event(Event::Restarted {
                 name: self.ens.processes[slot].name.clone(),
                 generation,

@@ -62,10 +62,6 @@ pub struct Supervisor<C: Children> {
     /// Samples the supervisor refused: heartbeats and controller outputs from a process other
     /// than the one the table lists for the producer and generation they claim.
     pub rejects: aerograsp_samples::RejectCounters,
-    /// Restarted generations not ready yet: each says when it is back (`Event::Rejoined`);
-    /// in lockstep with the tick it joins the clock at (where it is back in sim time, however
-    /// long it took to start).
-    pub(crate) restarted: Vec<(usize, u32, Option<u64>)>,
     events: Vec<Event>,
 }
 
@@ -121,7 +117,6 @@ impl<C: Children> Supervisor<C> {
             watch: Watchdog::default(),
             degradations: Vec::new(),
             rejects: Default::default(),
-            restarted: Vec::new(),
             events: Vec::new(),
         }
     }
@@ -353,14 +348,13 @@ impl<C: Children> Supervisor<C> {
                 let (slot, g) = (m.slot, m.generation);
                 self.add_table_member(slot, g);
                 self.members[i].in_table = true;
-                if let Some(k) = self.restarted.iter().position(|r| (r.0, r.1) == (slot, g)) {
-                    let (_, _, join) = self.restarted.swap_remove(k);
-                    let m = &self.members[i];
+                let m = &self.members[i];
+                if m.restarted {
                     let e = Event::Rejoined {
                         name: m.name.clone(),
                         generation: g,
                         part: m.part.as_str(),
-                        at_s: join.map(|j| self.mission_s(j)),
+                        at_s: m.join_ns.map(|j| self.mission_s(j)),
                     };
                     self.event(e);
                 }
