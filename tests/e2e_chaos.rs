@@ -89,15 +89,10 @@ fn check_campaign(v: &Value, injected: usize) {
     assert_eq!(t["injected"], injected, "{t}");
     assert_eq!(t["survived"], injected, "{t}");
     assert_eq!(t["lost_control"], 0, "{t}");
-    // Not `shm`: a machine-wide count, and other tests fly beside this one.
-    for k in ["nodes", "services", "processes"] {
+    // Counted per ensemble (its files in /dev/shm carry its prefix), so exact beside other tests.
+    for k in ["nodes", "services", "processes", "shm", "root"] {
         assert_eq!(t["leaks"][k], 0, "{t}");
     }
-}
-
-/// The iceoryx2 files in /dev/shm the campaign's runs added (machine-wide).
-fn shm_added(v: &Value) -> u64 {
-    v["totals"]["leaks"]["shm"].as_u64().unwrap_or(0)
 }
 
 /// What is identical between two lockstep campaigns of one seed: each fault, when it was
@@ -131,8 +126,7 @@ fn a_lockstep_campaign_survives_every_process_fault_class_and_is_reproducible() 
     let args = ["--mode", "lockstep", "--faults", "18", "--seed", "4"];
     let (code, va) = a.run(&args);
     check_campaign(&va, 18);
-    // Exit 1 only for what was asserted above, or for /dev/shm files another test added.
-    assert!(code == 0 || shm_added(&va) > 0, "exit {code}");
+    assert_eq!(code, 0);
     let mut classes: Vec<String> = va["faults"]
         .as_array()
         .unwrap()
@@ -182,8 +176,7 @@ fn a_real_time_campaign_of_hangs_and_sigterms_survives_them_supervisor_included(
     ];
     let (code, v) = c.run(&args);
     check_campaign(&v, 8);
-    // Exit 1 only for what was asserted above, or for /dev/shm files another test added.
-    assert!(code == 0 || shm_added(&v) > 0, "exit {code}");
+    assert_eq!(code, 0);
     // A SIGTERM of position-ctl (exit 0) is a failure like any other: restarted.
     let term = v["faults"]
         .as_array()

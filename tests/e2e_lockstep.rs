@@ -29,6 +29,11 @@ fn fly(tag: &str, seed: &str) -> Value {
         nodes.is_empty() && services.is_empty(),
         "left behind: {nodes:?} {services:?}"
     );
+    assert_eq!(
+        e.files_left(),
+        Vec::<String>::new(),
+        "an ended run leaves no file"
+    );
     assert!(e.live_children().is_empty(), "children still running");
     s
 }
@@ -149,6 +154,11 @@ fn a_flight_beyond_its_envelope_is_lost_control_and_exits_3() {
             "--summary",
             e.summary_path().to_str().expect("utf-8"),
         ]);
+        assert!(
+            e.summary_path().exists(),
+            "no summary: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         (out, e.summary())
     };
     let (out, s) = fly("0.001");

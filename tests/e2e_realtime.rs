@@ -50,6 +50,11 @@ fn sigint_stops_everything_cleanly() {
     let (nodes, services) = e.resources();
     assert!(nodes.is_empty(), "nodes left: {nodes:?}");
     assert!(services.is_empty(), "services left: {services:?}");
+    assert_eq!(
+        e.files_left(),
+        Vec::<String>::new(),
+        "an ended run leaves no file"
+    );
 }
 
 #[test]

@@ -124,13 +124,37 @@ fn assert_clean_exit(
     assert_eq!(exit.code(), Some(0), "exit; log: {log:#?}");
 }
 
+/// The variable that points a process at another base of iceoryx2 roots (the bus's
+/// `root::ROOT_ENV`).
+const ROOT_ENV: &str = "AEROGRASP_IOX2_ROOT";
+
+/// The ensemble's iceoryx2 root and its files in /dev/shm, as `aerograsp resources` reports them.
+fn ensemble_files(prefix: &str) -> (std::path::PathBuf, Vec<String>) {
+    let out = Command::new(common::exe())
+        .args(["resources", "--prefix", prefix, "--json"])
+        .output()
+        .expect("resources");
+    assert!(out.status.success(), "{out:?}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let root = v["root"].as_str().expect("a root while it runs").into();
+    let shm = v["shm"]
+        .as_array()
+        .expect("shm")
+        .iter()
+        .map(|f| f.as_str().expect("name").to_string())
+        .collect();
+    (root, shm)
+}
+
 /// The uid the other-user test runs as: `nobody`.
 const NOBODY: u32 = 65534;
 
-/// A process of another user cannot reach the ensemble at all: iceoryx2's directories are
-/// 0750 and its shared memory 0600, so the rogue (run as `nobody`, from a copy it may execute)
-/// cannot even create its node, `status` cannot send a request, and the run is untouched. Needs
-/// root to switch uid; as another user it says so and checks nothing.
+/// A process of another user cannot reach the ensemble at all: its iceoryx2 root is 0700 and
+/// every file it has in /dev/shm 0600 (iceoryx2's global segment included, narrowed from 0666),
+/// so `nobody` can neither list the root nor open a segment; the rogue (run as `nobody`, from a
+/// copy it may execute, pointed at this user's roots) cannot even create its node, `status`
+/// cannot send a request, and the run is untouched. Needs root to switch uid; as another user
+/// it says so and checks nothing.
 #[test]
 fn a_process_of_another_user_cannot_open_a_service_or_send_a_request() {
     if unsafe { libc::geteuid() } != 0 {
@@ -168,7 +192,44 @@ fn a_process_of_another_user_cannot_open_a_service_or_send_a_request() {
         "nobody cannot run the copy: {version:?}"
     );
 
+    // The ensemble's own files: a 0700 root, and nothing in /dev/shm others may open.
+    let (root, shm) = ensemble_files(&e.prefix);
+    let mode =
+        |p: &std::path::Path| std::fs::metadata(p).expect("stat").permissions().mode() & 0o777;
+    assert_eq!(mode(&root), 0o700, "{}", root.display());
+    let base = root.parent().expect("base").to_path_buf();
+    assert_eq!(mode(&base), 0o700, "{}", base.display());
+    assert!(
+        shm.iter().any(|f| f.ends_with(".global_mgmt")),
+        "no global segment of its own: {shm:?}"
+    );
+    for f in &shm {
+        let path = std::path::Path::new("/dev/shm").join(f);
+        assert_eq!(mode(&path) & 0o077, 0, "{f}: mode {:o}", mode(&path));
+    }
+    let as_nobody = |program: &str, args: &[&str]| {
+        Command::new(program)
+            .args(args)
+            .uid(NOBODY)
+            .gid(NOBODY)
+            .output()
+            .expect("run as nobody")
+    };
+    let listed = as_nobody("ls", &[root.to_str().expect("utf-8")]);
+    assert!(
+        !listed.status.success(),
+        "nobody listed the root: {listed:?}"
+    );
+    let segment = format!("/dev/shm/{}", shm[0]);
+    let opened = as_nobody("cat", &[&segment]);
+    assert!(!opened.status.success(), "nobody opened {segment}");
+    assert!(
+        String::from_utf8_lossy(&opened.stderr).contains("Permission denied"),
+        "{opened:?}"
+    );
+
     let attack = Command::new(&rogue)
+        .env(ROOT_ENV, &base)
         .args(["--prefix", &e.prefix, "--run-dir"])
         .arg(&e.run_dir)
         .args(["--attack", "stop", "--seconds", "1"])
@@ -187,6 +248,7 @@ fn a_process_of_another_user_cannot_open_a_service_or_send_a_request() {
         attack.stdout
     );
     let status = Command::new(&cli)
+        .env(ROOT_ENV, &base)
         .args(["status", "--prefix", &e.prefix, "--run-dir"])
         .arg(&e.run_dir)
         .uid(NOBODY)

@@ -99,18 +99,36 @@ impl Ensemble {
         live_processes_with_arg(&self.prefix)
     }
 
-    /// What iceoryx2 still holds for this prefix: (nodes, services).
-    pub fn resources(&self) -> (Vec<serde_json::Value>, Vec<serde_json::Value>) {
+    fn resources_json(&self) -> serde_json::Value {
         let out = Command::new(exe())
             .args(["resources", "--prefix", &self.prefix, "--json"])
             .output()
             .expect("resources");
         assert!(out.status.success(), "resources failed: {out:?}");
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        serde_json::from_slice(&out.stdout).expect("json")
+    }
+
+    /// What iceoryx2 still holds for this prefix: (nodes, services).
+    pub fn resources(&self) -> (Vec<serde_json::Value>, Vec<serde_json::Value>) {
+        let v = self.resources_json();
         (
             v["nodes"].as_array().cloned().unwrap_or_default(),
             v["services"].as_array().cloned().unwrap_or_default(),
         )
+    }
+
+    /// The ensemble's iceoryx2 root directory (if still there) and its files in /dev/shm.
+    pub fn files_left(&self) -> Vec<String> {
+        let v = self.resources_json();
+        let mut left: Vec<String> = v["root"].as_str().map(String::from).into_iter().collect();
+        left.extend(
+            v["shm"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter_map(|f| f.as_str().map(|f| format!("/dev/shm/{f}"))),
+        );
+        left
     }
 }
 

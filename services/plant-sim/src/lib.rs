@@ -27,7 +27,7 @@ pub use physics::{Plant, PlantConfig};
 pub(crate) const EVAL_RATE_HZ: u64 = 100;
 
 /// One trace point, kept compact (no allocation while flying; converted at the end).
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Default)]
 struct TracePoint {
     t_s: f64,
     position_error_m: [f64; 3],
@@ -118,7 +118,13 @@ impl Service for PlantSim {
         let max_cmd_age = ctx.max_input_age_ns();
         let record_trace = ens.scenario.record_trace;
         let trace = if record_trace {
-            Vec::with_capacity((ctx.args.duration_s.max(1.0) * EVAL_RATE_HZ as f64) as usize + 16)
+            let points = (ctx.args.duration_s.max(1.0) * EVAL_RATE_HZ as f64) as usize + 16;
+            let mut trace = Vec::with_capacity(points);
+            // Written once now, so the loop never takes a page fault to grow into it and the
+            // process's RSS is what it will be at the end (a soak sees it flat).
+            trace.resize(points, TracePoint::default());
+            trace.clear();
+            trace
         } else {
             Vec::new()
         };

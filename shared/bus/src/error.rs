@@ -101,6 +101,7 @@ described! {
         ListNodes => "listing the nodes of ensemble",
         ListServices => "listing the services of ensemble",
         ListEnsembles => "listing the running ensembles",
+        PrepareRoot => "preparing the iceoryx2 root of ensemble",
     }
 }
 
@@ -115,7 +116,7 @@ pub struct BusError {
     /// Service, node or prefix; empty where the call concerns none (creating a WaitSet).
     name: String,
     /// The rule a name broke, for the checks the bus makes itself (they have no iceoryx2 source).
-    rule: Option<&'static str>,
+    rule: Option<std::borrow::Cow<'static, str>>,
     #[source]
     source: Option<Box<dyn std::error::Error + Send + Sync + 'static>>,
 }
@@ -132,13 +133,29 @@ impl BusError {
         }
     }
 
+    /// A file-system step of the bus's own (the ensemble's root directory) failed.
+    pub(crate) fn io(operation: BusOperation, name: &str, source: std::io::Error) -> Self {
+        Self {
+            kind: match source.kind() {
+                std::io::ErrorKind::PermissionDenied => BusErrorKind::PermissionDenied,
+                _ => BusErrorKind::Other,
+            },
+            operation,
+            name: name.to_string(),
+            // The io error says which directory and why: part of the one line (and not repeated
+            // as a source).
+            rule: Some(source.to_string().into()),
+            source: None,
+        }
+    }
+
     /// `name` broke one of the bus's own naming rules.
     pub(crate) fn invalid_name(operation: BusOperation, name: &str, rule: &'static str) -> Self {
         Self {
             kind: BusErrorKind::InvalidName,
             operation,
             name: name.to_string(),
-            rule: Some(rule),
+            rule: Some(rule.into()),
             source: None,
         }
     }
@@ -165,7 +182,10 @@ impl BusError {
     }
 
     fn quoted_rule(&self) -> String {
-        self.rule.map(|r| format!(" ({r})")).unwrap_or_default()
+        self.rule
+            .as_ref()
+            .map(|r| format!(" ({r})"))
+            .unwrap_or_default()
     }
 }
 

@@ -16,6 +16,7 @@ use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
 
 mod error;
+pub mod root;
 pub mod topics;
 use error::{failed, BusOperation as Op};
 pub use error::{BusError, BusErrorKind, BusOperation};
@@ -23,14 +24,10 @@ pub use topics::{output_watch, OutputWatch, Topic, CONTROLLER_OUTPUTS};
 
 pub type Result<T> = std::result::Result<T, BusError>;
 
-/// The iceoryx2 configuration every process of the product uses, set in code so that no
-/// process depends on (or warns about) a missing config file.
-pub fn iceoryx_config() -> Config {
-    let mut config = Config::default();
-    // Enough room for old + new controller generations and the supervisor on every service.
-    config.defaults.publish_subscribe.max_nodes = 32;
-    config.defaults.event.max_nodes = 32;
-    config
+/// The iceoryx2 configuration of ensemble `prefix`: its own owner-only root and shared-memory
+/// namespace (see [`root`]).
+pub fn iceoryx_config(prefix: &str) -> Config {
+    root::config_for(prefix)
 }
 
 /// The one name rule: whether `name` (an ensemble prefix, or a process, role or variant name of an
@@ -75,12 +72,16 @@ impl Bus {
         validate_prefix(prefix)?;
         let node_name = format!("{prefix}/{process}");
         let name = NodeName::new(&node_name).map_err(failed(Op::CheckName, &node_name))?;
+        root::prepare(prefix).map_err(|e| BusError::io(Op::PrepareRoot, prefix, e))?;
         let node = NodeBuilder::new()
             .name(&name)
-            .config(&iceoryx_config())
+            .config(&iceoryx_config(prefix))
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(failed(Op::CreateNode, &node_name))?;
+        // iceoryx2 creates its global segment 0666; narrowed before anything is published.
+        root::restrict_global_segment(prefix)
+            .map_err(|e| BusError::io(Op::PrepareRoot, prefix, e))?;
         Ok(Self {
             node,
             prefix: prefix.to_string(),
@@ -538,8 +539,11 @@ impl Wakeup<'_, '_> {
 
 /// Nodes of an ensemble known to iceoryx2 on this machine: `(name, alive)`.
 pub fn ensemble_nodes(prefix: &str) -> Result<Vec<(String, bool)>> {
-    let config = iceoryx_config();
     let mut nodes = Vec::new();
+    if !root::ensemble_root(prefix).is_dir() {
+        return Ok(nodes);
+    }
+    let config = iceoryx_config(prefix);
     let want = format!("{prefix}/");
     Node::<ipc::Service>::list(&config, |state| {
         let (name, alive) = match &state {
@@ -560,8 +564,11 @@ pub fn ensemble_nodes(prefix: &str) -> Result<Vec<(String, bool)>> {
 
 /// Services of an ensemble that still exist on this machine.
 pub fn ensemble_services(prefix: &str) -> Result<Vec<String>> {
-    let config = iceoryx_config();
     let mut services = Vec::new();
+    if !root::ensemble_root(prefix).is_dir() {
+        return Ok(services);
+    }
+    let config = iceoryx_config(prefix);
     let want = format!("{prefix}/");
     ipc::Service::list(&config, |s| {
         let name = s.static_details.name().to_string();
@@ -578,8 +585,11 @@ pub fn ensemble_services(prefix: &str) -> Result<Vec<String>> {
 
 /// Remove what dead nodes (e.g. SIGKILLed children) left behind. Returns how many were cleaned.
 pub fn cleanup_dead_nodes(prefix: &str) -> Result<usize> {
-    let config = iceoryx_config();
     let mut dead = Vec::new();
+    if !root::ensemble_root(prefix).is_dir() {
+        return Ok(0);
+    }
+    let config = iceoryx_config(prefix);
     let want = format!("{prefix}/");
     Node::<ipc::Service>::list(&config, |state| {
         if let NodeState::Dead(v) = state {
@@ -712,22 +722,30 @@ impl ControlClient {
     }
 }
 
-/// Prefixes of the ensembles whose supervisor is alive on this machine.
+/// Prefixes of this user's ensembles whose supervisor is alive on this machine (each in its
+/// own root under [`root::base_dir`]).
 pub fn running_ensembles() -> Result<Vec<String>> {
-    let config = iceoryx_config();
     let mut found = Vec::new();
-    Node::<ipc::Service>::list(&config, |state| {
-        if let NodeState::Alive(v) = &state {
-            if let Some(d) = v.details() {
-                let name = d.name().to_string();
-                if let Some(prefix) = name.strip_suffix("/supervisor") {
-                    found.push(prefix.to_string());
+    for root in root::ensemble_roots() {
+        let tag = root
+            .file_name()
+            .map(|t| t.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Node::<ipc::Service>::list(&root::config_of_root(&root, &tag), |state| {
+            if let NodeState::Alive(v) = &state {
+                if let Some(d) = v.details() {
+                    let name = d.name().to_string();
+                    match name.strip_suffix("/supervisor") {
+                        // The root is this prefix's (not another's that hashes alike).
+                        Some(prefix) if root::tag(prefix) == tag => found.push(prefix.to_string()),
+                        _ => {}
+                    }
                 }
             }
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(failed(Op::ListEnsembles, ""))?;
+            CallbackProgression::Continue
+        })
+        .map_err(failed(Op::ListEnsembles, &tag))?;
+    }
     found.sort();
     found.dedup();
     Ok(found)

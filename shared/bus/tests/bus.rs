@@ -6,8 +6,31 @@ use std::time::Duration;
 use aerograsp_bus::{ensemble_nodes, ensemble_services, Bus, WakeSet};
 use aerograsp_samples::{HasHeader, ImuSample, Validate};
 
-fn prefix(tag: &str) -> String {
-    format!("bus-test-{tag}-{}", std::process::id())
+/// A test's ensemble prefix; dropping it removes the ensemble's iceoryx2 root and its files in
+/// /dev/shm (declared before the buses, it is dropped after them).
+struct Prefix(String);
+
+impl std::ops::Deref for Prefix {
+    type Target = str;
+    fn deref(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::fmt::Display for Prefix {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl Drop for Prefix {
+    fn drop(&mut self) {
+        let _ = aerograsp_bus::root::remove_ensemble_files(&self.0);
+    }
+}
+
+fn prefix(tag: &str) -> Prefix {
+    Prefix(format!("bus-test-{tag}-{}", std::process::id()))
 }
 
 #[test]
@@ -50,6 +73,41 @@ fn round_trip_stamps_header_and_keeps_newest() {
         ensemble_nodes(&p).expect("nodes").is_empty(),
         "nodes left behind"
     );
+    // What is left is the ensemble's root and its global segment, removed with no node alive.
+    let removed = aerograsp_bus::root::remove_ensemble_files(&p)
+        .expect("remove")
+        .expect("no node alive");
+    assert!(removed.root && removed.shm_files >= 1, "{removed:?}");
+    assert!(aerograsp_bus::root::ensemble_shm_files(&p).is_empty());
+    assert!(!aerograsp_bus::root::ensemble_root(&p).exists());
+}
+
+#[test]
+fn an_ensemble_keeps_its_files_owner_only_and_a_live_one_is_not_removed() {
+    use std::os::unix::fs::PermissionsExt;
+    let p = prefix("modes");
+    let bus = Bus::new(&p, "producer", 1, 1).expect("bus");
+    let _publisher = bus.publisher::<ImuSample>().expect("pub");
+    let root = aerograsp_bus::root::ensemble_root(&p);
+    let mode =
+        |path: &std::path::Path| std::fs::metadata(path).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode(&root), 0o700);
+    assert_eq!(mode(root.parent().unwrap()), 0o700);
+    let files = aerograsp_bus::root::ensemble_shm_files(&p);
+    assert!(
+        files.iter().any(|f| f.ends_with(".global_mgmt")),
+        "{files:?}"
+    );
+    assert!(files.len() >= 3, "segments of the service too: {files:?}");
+    for f in &files {
+        let m = mode(&std::path::Path::new("/dev/shm").join(f));
+        assert_eq!(m & 0o077, 0, "{f}: {m:o}");
+    }
+    assert_eq!(
+        aerograsp_bus::root::remove_ensemble_files(&p).expect("remove"),
+        None
+    );
+    assert!(root.exists(), "removed under a live node");
 }
 
 #[test]

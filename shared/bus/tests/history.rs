@@ -28,5 +28,7 @@ fn late_subscriber_gets_the_history_after_update_connections() {
         p.update_connections().unwrap();
     }
     let got = s.latest().unwrap().copied();
+    drop((s, other, p, bus));
+    let _ = aerograsp_bus::root::remove_ensemble_files(&prefix);
     assert_eq!(got.map(|c| c.run_state), Some(RUN_STATE_GO));
 }

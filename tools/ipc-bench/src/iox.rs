@@ -71,9 +71,11 @@ fn node(prefix: &str, side: Side) -> Result<Node<ipc::Service>> {
     let name = NodeName::new(&full)
         .map_err(iox)
         .with_context(|| format!("invalid iceoryx2 node name {full:?}"))?;
+    aerograsp_bus::root::prepare(prefix)
+        .with_context(|| format!("preparing the iceoryx2 root of {prefix:?}"))?;
     NodeBuilder::new()
         .name(&name)
-        .config(&aerograsp_bus::iceoryx_config())
+        .config(&aerograsp_bus::iceoryx_config(prefix))
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(iox)

@@ -260,6 +260,10 @@ fn run(args: &BenchArgs) -> Result<()> {
         .map(|(name, _alive)| name)
         .collect();
     let clean = leftover_services.is_empty() && leftover_nodes.is_empty();
+    if clean {
+        // The ensemble's root directory and its global segment go too.
+        let _ = aerograsp_bus::root::remove_ensemble_files(&prefix);
+    }
     eprintln!(
         "ipc-bench: shared memory {}: {} iceoryx2 services and {} nodes under {prefix}/ remain",
         if clean { "clean" } else { "NOT clean" },

@@ -40,8 +40,11 @@ pub struct Setup<'a> {
 pub struct Leaks {
     pub nodes: usize,
     pub services: usize,
+    /// The ensemble's files left in /dev/shm (their names carry the ensemble's prefix).
     pub shm: usize,
     pub processes: usize,
+    /// 1 when the ensemble's iceoryx2 root directory was left behind.
+    pub root: usize,
 }
 
 impl Leaks {
@@ -54,20 +57,27 @@ impl Leaks {
         self.services += o.services;
         self.shm += o.shm;
         self.processes += o.processes;
+        self.root += o.root;
     }
 }
 
-/// One sample of a soak: what the ensemble's processes and iceoryx2 hold.
+/// One sample of a soak: what the ensemble's processes and iceoryx2 hold. RSS, fds and
+/// `processes` are the ensemble's own (supervisor and services); a tool that names the prefix
+/// while it runs (`swap`, `rogue`) is counted apart in `tools`.
 #[derive(Debug, Clone, Serialize)]
 pub struct ResourceSample {
     pub t_s: f64,
     pub rss_kb: u64,
     pub fds: u64,
-    /// iceoryx2's files in /dev/shm, machine-wide (a soak runs alone).
+    /// The ensemble's iceoryx2 files in /dev/shm.
     pub shm_files: usize,
     pub processes: usize,
-    /// RSS per process kind (`supervisor`, or the service), kB: which one grows.
+    /// RSS per process kind (`supervisor`, or the service), kB: which one grows. A kind with a
+    /// standby sums both (`processes_by_kind` says how many were up).
     pub rss_kb_by_kind: std::collections::BTreeMap<String, u64>,
+    pub processes_by_kind: std::collections::BTreeMap<String, usize>,
+    /// Tools running against the ensemble at that moment (not in the figures above).
+    pub tools: usize,
 }
 
 /// A run's outcome for the report.
@@ -79,16 +89,20 @@ pub struct RunResult {
     pub samples: Vec<ResourceSample>,
 }
 
-/// iceoryx2's files in /dev/shm, machine-wide: their names carry no ensemble (data segments
-/// are named by publisher id), so a run's leak is what it adds, valid when nothing else runs.
-pub fn shm_files() -> usize {
-    std::fs::read_dir("/dev/shm")
-        .map(|d| {
-            d.flatten()
-                .filter(|e| e.file_name().to_string_lossy().starts_with("iox2_"))
-                .count()
-        })
-        .unwrap_or(0)
+/// What a process of the ensemble is, from its command line: the service (`aerograsp service
+/// KIND ...`), `supervisor` (`aerograsp up`, adopting or not), or the subcommand of a tool that
+/// names the prefix (`swap`, `rogue`, `status`, ...) — a tool's memory is not the ensemble's.
+fn process_kind(cmdline: &[u8]) -> String {
+    let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+    match args.get(1).copied() {
+        Some(b"service") => args
+            .get(2)
+            .map(|k| String::from_utf8_lossy(k).into_owned())
+            .unwrap_or_else(|| "service".into()),
+        Some(b"up") => "supervisor".into(),
+        Some(sub) => format!("tool:{}", String::from_utf8_lossy(sub)),
+        None => "tool".into(),
+    }
 }
 
 fn sample_resources(prefix: &str, supervisor: Option<u32>, t_s: f64) -> ResourceSample {
@@ -98,40 +112,42 @@ fn sample_resources(prefix: &str, supervisor: Option<u32>, t_s: f64) -> Resource
             pids.push(s);
         }
     }
-    let mut rss_kb = 0;
-    let mut fds = 0;
-    let mut by_kind = std::collections::BTreeMap::new();
+    let mut sample = ResourceSample {
+        t_s,
+        rss_kb: 0,
+        fds: 0,
+        shm_files: aerograsp_bus::root::ensemble_shm_files(prefix).len(),
+        processes: 0,
+        rss_kb_by_kind: Default::default(),
+        processes_by_kind: Default::default(),
+        tools: 0,
+    };
     for pid in &pids {
-        if let Ok(status) = std::fs::read_to_string(format!("/proc/{pid}/status")) {
-            let rss = status
-                .lines()
-                .find_map(|l| l.strip_prefix("VmRSS:"))
-                .and_then(|v| v.split_whitespace().next()?.parse::<u64>().ok())
-                .unwrap_or(0);
-            rss_kb += rss;
-            // `aerograsp service KIND ...` for a child, anything else is a supervisor.
-            let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-            let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
-            let kind = args
-                .iter()
-                .position(|a| *a == b"service")
-                .and_then(|i| args.get(i + 1))
-                .map(|k| String::from_utf8_lossy(k).to_string())
-                .unwrap_or_else(|| "supervisor".to_string());
-            *by_kind.entry(kind).or_insert(0) += rss;
+        let (Ok(status), Ok(cmdline)) = (
+            std::fs::read_to_string(format!("/proc/{pid}/status")),
+            std::fs::read(format!("/proc/{pid}/cmdline")),
+        ) else {
+            continue; // gone meanwhile
+        };
+        let kind = process_kind(&cmdline);
+        if kind.starts_with("tool") {
+            sample.tools += 1;
+            continue;
         }
-        fds += std::fs::read_dir(format!("/proc/{pid}/fd"))
+        let rss = status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.split_whitespace().next()?.parse::<u64>().ok())
+            .unwrap_or(0);
+        sample.rss_kb += rss;
+        sample.processes += 1;
+        sample.fds += std::fs::read_dir(format!("/proc/{pid}/fd"))
             .map(|d| d.count() as u64)
             .unwrap_or(0);
+        *sample.rss_kb_by_kind.entry(kind.clone()).or_insert(0) += rss;
+        *sample.processes_by_kind.entry(kind).or_insert(0) += 1;
     }
-    ResourceSample {
-        t_s,
-        rss_kb,
-        fds,
-        shm_files: shm_files(),
-        processes: pids.len(),
-        rss_kb_by_kind: by_kind,
-    }
+    sample
 }
 
 fn signal(pid: u32, sig: i32) {
@@ -217,7 +233,6 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
     let run_dir = dir.join("run");
     let prefix = format!("{}-{index}", s.prefix);
     let log = dir.join("up.log");
-    let shm_before = shm_files();
     let mut args: Vec<String> = vec![
         "up".into(),
         "--config".into(),
@@ -402,8 +417,9 @@ pub fn run_episode(s: &Setup, index: usize, ep: &Episode, soak: Option<f64>) -> 
         services: aerograsp_bus::ensemble_services(&prefix)
             .map(|v| v.len())
             .unwrap_or(0),
-        shm: shm_files().saturating_sub(shm_before),
+        shm: aerograsp_bus::root::ensemble_shm_files(&prefix).len(),
         processes: processes_with_arg(&prefix).len(),
+        root: aerograsp_bus::root::ensemble_root(&prefix).exists() as usize,
     };
     if !leaks.is_clean() {
         // Counted above; removed so the next run starts clean.
@@ -641,4 +657,27 @@ fn read_record(s: &Setup, run_dir: &Path, exit_code: Option<i32>, clean: bool) -
         }
     }
     rec
+}
+
+#[cfg(test)]
+mod tests {
+    use super::process_kind;
+
+    #[test]
+    fn a_soak_counts_the_ensemble_apart_from_the_tools_that_name_its_prefix() {
+        let cmd = |args: &[&str]| args.join("\0").into_bytes();
+        let kind = |args: &[&str]| process_kind(&cmd(args));
+        assert_eq!(
+            kind(&["aerograsp", "service", "plant-sim", "--prefix", "p"]),
+            "plant-sim"
+        );
+        assert_eq!(kind(&["aerograsp", "up", "--prefix", "p"]), "supervisor");
+        assert_eq!(kind(&["aerograsp", "up", "--adopt", "p"]), "supervisor");
+        assert_eq!(
+            kind(&["aerograsp", "swap", "attitude", "--prefix", "p"]),
+            "tool:swap"
+        );
+        assert_eq!(kind(&["aerograsp", "rogue", "--prefix", "p"]), "tool:rogue");
+        assert_eq!(kind(&["aerograsp"]), "tool");
+    }
 }

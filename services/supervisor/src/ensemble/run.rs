@@ -852,7 +852,12 @@ fn finish_cleanup(ports: Ports, prefix: &str) {
                 "aerograsp: warning: iceoryx2 services still present for {prefix:?}: {}",
                 left.join(", ")
             );
+            return;
         }
+    }
+    // Nothing of the ensemble is left in iceoryx2: its root directory and global segment go.
+    if let Err(e) = aerograsp_bus::root::remove_ensemble_files(prefix) {
+        eprintln!("aerograsp: warning: removing the ensemble's iceoryx2 root: {e}");
     }
 }
 
