@@ -96,9 +96,9 @@ fn check_campaign(v: &Value, injected: usize) {
 }
 
 /// What is identical between two lockstep campaigns of one seed: each fault, when it was
-/// detected and recovered (sim time), its outcome. Not the deviation and missed cycles after
-/// a restarted state estimator (the README's Faults section: a restarted filter's first
-/// samples can still differ between runs, seen 36 vs 41 missed cycles after a hang).
+/// detected and recovered (sim time), the largest deviation, the missed actuator cycles and
+/// its outcome (before a restart's join tick went out with the exit, a hung estimator's
+/// restart joined 100–600 sim ms late, wall-time dependent: 31, 81 or 671 missed cycles).
 fn sim_figures(v: &Value) -> Vec<Value> {
     v["faults"]
         .as_array()
@@ -111,6 +111,8 @@ fn sim_figures(v: &Value) -> Vec<Value> {
                 f["at_s"],
                 f["detected_ms"],
                 f["recovered_ms"],
+                f["max_position_deviation_m"],
+                f["missed_actuator_cycles"],
                 f["outcome"],
             ])
         })

@@ -30,7 +30,17 @@ fn foreign(s: &serde_json::Value, process: &str) -> u64 {
 fn every_forgery_of_a_foreign_process_is_refused_and_the_vehicle_flies_on() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut e = Ensemble::new("rogue");
-    let args = e.up_args(None, "14", &[]);
+    // The census would kill the rogue within a fraction of a second (the next test): here every
+    // forgery path is to be exercised, so it is left running.
+    let cfg = common::ensemble_file(
+        &e.run_dir,
+        "no-evict.toml",
+        &format!(
+            "{}\n[supervisor]\nevict_foreign = false\n",
+            common::deploy("default.toml")
+        ),
+    );
+    let args = e.up_args(Some(&cfg), "14", &[]);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let (mut log, rx) = spawn_until_ready(&mut e, &args, Duration::from_secs(60));
     std::thread::sleep(Duration::from_millis(1500));
@@ -122,6 +132,94 @@ fn assert_clean_exit(
         .expect("supervisor exit");
     log.extend(rx.try_iter());
     assert_eq!(exit.code(), Some(0), "exit; log: {log:#?}");
+}
+
+/// A foreign process that takes every publisher port of the rotor commands and the vehicle
+/// state is found by the supervisor's census and killed, its ports freed, so a controller
+/// restarted afterwards still starts.
+#[test]
+fn a_foreign_process_holding_ports_is_killed_and_a_restart_still_starts() {
+    use std::os::unix::process::ExitStatusExt;
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut e = Ensemble::new("hoard");
+    let args = e.up_args(None, "12", &[]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (mut log, rx) = spawn_until_ready(&mut e, &args, Duration::from_secs(60));
+    std::thread::sleep(Duration::from_millis(1000));
+    let started = std::time::Instant::now();
+    let out = Command::new(ROGUE)
+        .args(["--prefix", &e.prefix, "--run-dir"])
+        .arg(&e.run_dir)
+        .args(["--attack", "ports", "--seconds", "8"])
+        .output()
+        .expect("run aerograsp-rogue");
+    let held = started.elapsed();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        out.status.signal(),
+        Some(libc::SIGKILL),
+        "{:?}: {err}",
+        out.status
+    );
+    // The census lists every 200 ms; 4 s is what a loaded 2-core machine can honestly hold.
+    assert!(held < Duration::from_secs(4), "killed after {held:?}");
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    while !log.iter().any(|l| l.contains("not of the ensemble")) {
+        match rx.recv_timeout(deadline.saturating_duration_since(std::time::Instant::now())) {
+            Ok(l) => log.push(l),
+            Err(_) => panic!("the supervisor said nothing of it: {log:#?}"),
+        }
+    }
+    // Its ports are free again: a standby restarted now gets a rotor_command publisher.
+    let s = common::status(&e.prefix);
+    let standby = s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["role"] == "attitude" && p["active"] == false && p["ready"] == true)
+        .and_then(|p| p["pid"].as_u64())
+        .expect("a ready attitude standby") as i32;
+    // SAFETY: kill(2) of this ensemble's own standby.
+    unsafe {
+        libc::kill(standby, libc::SIGKILL);
+    }
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    while !log
+        .iter()
+        .any(|l| l.contains("attitude-ctl") && l.contains("ready and listed again"))
+    {
+        match rx.recv_timeout(deadline.saturating_duration_since(std::time::Instant::now())) {
+            Ok(l) => log.push(l),
+            Err(_) => panic!("the restarted standby never came back: {log:#?}"),
+        }
+    }
+    assert_clean_exit(&mut e, &mut log, &rx);
+    let summary = e.summary();
+    let intruders = summary["supervisor"]["intruders"]
+        .as_array()
+        .expect("intruders");
+    assert_eq!(intruders.len(), 1, "{intruders:#?}");
+    assert_eq!(intruders[0]["killed"], true);
+    assert!(intruders[0]["command"]
+        .as_str()
+        .unwrap()
+        .contains("--attack ports"));
+    assert!(
+        intruders[0]["services"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|s| s.as_str().unwrap().ends_with("/rotor_command")),
+        "{intruders:#?}"
+    );
+    assert!(
+        summary["hover"]["position_error_m"]["max"]
+            .as_f64()
+            .unwrap()
+            < 0.05,
+        "{}",
+        summary["hover"]
+    );
 }
 
 /// The variable that points a process at another base of iceoryx2 roots (the bus's

@@ -65,6 +65,9 @@ pub enum Attack {
     Heartbeat,
     /// Control requests with a wrong token, as fast as the channel takes them.
     Flood,
+    /// Every publisher port of the rotor commands and the vehicle state it can take, held for
+    /// `--seconds` (sending nothing): a restarted controller would find none. Not in `all`.
+    Ports,
     All,
 }
 
@@ -93,6 +96,7 @@ impl Attack {
             Attack::Table => "table",
             Attack::Heartbeat => "heartbeat",
             Attack::Flood => "flood",
+            Attack::Ports => "ports",
             Attack::All => "all",
         }
     }
@@ -135,6 +139,15 @@ fn run(a: &Args) -> Result<()> {
     }
     // The header fields a sample carries are the forger's to choose; the node is its own.
     let bus = Bus::new(&a.prefix, "rogue", u32::MAX, 0)?;
+    if a.attack == Attack::Ports {
+        // The ports first, before this node is attached to anything else.
+        let taken = hoard_ports(&bus, a, &stop)?;
+        println!(
+            "{}",
+            serde_json::json!({"attack": "ports", "taken": taken, "seconds": a.seconds})
+        );
+        return Ok(());
+    }
     let mut table_sub: Subscriber<ActiveGenerations> = bus.subscriber()?;
     let attacks: Vec<Attack> = if a.attack == Attack::All {
         EACH.to_vec()
@@ -148,6 +161,7 @@ fn run(a: &Args) -> Result<()> {
         let table = wait_for_table(&mut table_sub)?;
         let sent = match attack {
             Attack::Flood => flood(&bus, a, &stop)?,
+            Attack::Ports => hoard_ports(&bus, a, &stop)?,
             _ => forge(&bus, attack, &table, &targets, a, &stop)?,
         };
         println!(
@@ -162,6 +176,31 @@ fn run(a: &Args) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Take every publisher port left on the rotor commands and the vehicle state and hold them;
+/// returns how many were taken. Says on stderr how many as soon as it holds them (a test waits
+/// for that line).
+fn hoard_ports(bus: &Bus, a: &Args, stop: &AtomicBool) -> Result<u64> {
+    let mut rotor: Vec<Publisher<RotorCommand>> = Vec::new();
+    let mut state: Vec<Publisher<VehicleState>> = Vec::new();
+    while let Ok(p) = bus.publisher::<RotorCommand>() {
+        rotor.push(p);
+    }
+    while let Ok(p) = bus.publisher::<VehicleState>() {
+        state.push(p);
+    }
+    let taken = (rotor.len() + state.len()) as u64;
+    eprintln!(
+        "aerograsp-rogue: holding {} rotor_command and {} vehicle_state publisher ports",
+        rotor.len(),
+        state.len()
+    );
+    let end = Instant::now() + Duration::from_secs_f64(a.seconds);
+    while Instant::now() < end && !stop.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Ok(taken)
 }
 
 /// The attitude controller's and the plant's slots, from the ensemble file the run's journal
@@ -332,7 +371,7 @@ fn forge(
                 Ok(1)
             })
         }
-        Attack::Flood | Attack::All => unreachable!("handled by the caller"),
+        Attack::Flood | Attack::Ports | Attack::All => unreachable!("handled by the caller"),
     }
 }
 

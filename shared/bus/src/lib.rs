@@ -583,6 +583,32 @@ pub fn ensemble_services(prefix: &str) -> Result<Vec<String>> {
     Ok(services)
 }
 
+/// Which live processes are attached to which of ensemble `prefix`'s services: `(pid,
+/// service)` for every alive node registered at a service (a port, or a factory about to make
+/// one). How the supervisor finds a process that is not of the ensemble holding its ports.
+pub fn service_holders(prefix: &str) -> Result<Vec<(u32, String)>> {
+    let mut holders = Vec::new();
+    if !root::ensemble_root(prefix).is_dir() {
+        return Ok(holders);
+    }
+    let want = format!("{prefix}/");
+    ipc::Service::list(&iceoryx_config(prefix), |s| {
+        let name = s.static_details.name().to_string();
+        if name.starts_with(&want) {
+            for node in s.dynamic_details.iter().flat_map(|d| d.nodes.iter()) {
+                if let NodeState::Alive(v) = node {
+                    holders.push((node_pid(v.id()), name.clone()));
+                }
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(failed(Op::ListServices, prefix))?;
+    holders.sort();
+    holders.dedup();
+    Ok(holders)
+}
+
 /// Remove what dead nodes (e.g. SIGKILLed children) left behind. Returns how many were cleaned.
 pub fn cleanup_dead_nodes(prefix: &str) -> Result<usize> {
     let mut dead = Vec::new();

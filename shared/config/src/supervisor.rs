@@ -32,6 +32,12 @@ pub struct SupervisorConfig {
     /// Lockstep: the sim clock standing still this long (wall time) means a member it waits for
     /// is hung; members the OS reports stopped are then killed.
     pub lockstep_stall_s: f64,
+    /// A process that is not of the ensemble (not a member, not the supervisor, not a client
+    /// of the control channel only) attached to its data services is killed and its ports
+    /// freed: every topic admits a fixed number of publishers and subscribers, and a process
+    /// holding them would keep a restarted controller from starting. `false` only to study
+    /// forgeries, which are refused one by one either way.
+    pub evict_foreign: bool,
 }
 
 impl Default for SupervisorConfig {
@@ -52,6 +58,7 @@ impl Default for SupervisorConfig {
             invalid_limit: 3,
             invalid_window: 10,
             lockstep_stall_s: 2.0,
+            evict_foreign: true,
         }
     }
 }

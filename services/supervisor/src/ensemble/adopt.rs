@@ -14,7 +14,7 @@ use aerograsp_protocol::RUN_STATE_GO;
 use aerograsp_runtime::{monotonic_ns, ServiceArgs};
 use anyhow::{Context, Result};
 
-use super::journal::{self, Entry, Journal, Snapshot};
+use super::journal::{self, Entry, Journal, MemberImage, Snapshot};
 use super::members::{Exit, Member, Part, Processes};
 use super::run::{fly_and_land, stop_flag, Flight, Outcome, Ports};
 use super::supervisor::Supervisor;
@@ -131,7 +131,36 @@ impl Supervisor<Processes> {
     /// Take over the state of `snapshot`: members (watching the live ones again), per-slot
     /// variants and generation counters, and the table. Returns the members that died while
     /// unwatched, to be handled as exits.
-    fn resume(&mut self, snapshot: &Snapshot, wall_ns: u64) -> Vec<(usize, u32)> {
+    fn resume(
+        &mut self,
+        snapshot: &Snapshot,
+        retired: &[MemberImage],
+        wall_ns: u64,
+    ) -> Vec<(usize, u32)> {
+        // The generations that ended before, for the records (never watched again).
+        for m in retired {
+            if snapshot
+                .members
+                .iter()
+                .any(|s| s.slot == m.slot && s.generation == m.generation)
+            {
+                continue;
+            }
+            let part = Part::parse(&m.part).unwrap_or(Part::Exited);
+            let mut member = Member::new(
+                m.slot,
+                m.name.clone(),
+                m.generation,
+                m.variant.clone(),
+                part,
+                m.pid,
+                wall_ns,
+            );
+            member.alive = false;
+            member.ready = m.ready;
+            member.in_table = false;
+            self.members.push(member);
+        }
         let mut dead = Vec::new();
         for m in &snapshot.members {
             let part = Part::parse(&m.part).unwrap_or(Part::Exited);
@@ -225,10 +254,12 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
     let mut sup = Supervisor::new(ens.clone(), orphan.mode, &a.prefix, processes, &[]);
     sup.epoch_ns = orphan.epoch_ns;
     let wall = monotonic_ns();
-    let dead = sup.resume(&orphan.snapshot, wall);
+    let dead = sup.resume(&orphan.snapshot, &journal::retired(&orphan.entries), wall);
     let previous_pid = orphan.previous_pid;
     let mut journal = Journal::resume(&run_dir, &orphan.entries)
         .with_context(|| format!("opening the journal in {}", run_dir.display()))?;
+    // Read once: the journal's lines are not kept for the rest of the run.
+    drop(orphan.entries);
     journal.write(&Entry::Adopted {
         supervisor_pid: std::process::id(),
         previous_pid,

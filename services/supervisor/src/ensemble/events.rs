@@ -84,6 +84,8 @@ pub enum Event {
         name: String,
         generation: u32,
     },
+    /// A process that is not of the ensemble was found attached to its services (census.rs).
+    Intruder(Box<super::census::IntruderRecord>),
     /// A process died and nothing can stand in for it: the run ends.
     Fatal(String),
     Warning(String),
@@ -183,6 +185,22 @@ impl std::fmt::Display for Event {
                 f,
                 "{name} (generation {generation}) did not stop within the shutdown timeout; killed it"
             ),
+            Event::Intruder(r) => {
+                let shown: Vec<&str> = r.services.iter().take(3).map(String::as_str).collect();
+                write!(
+                    f,
+                    "a process not of the ensemble is attached to {} of its services ({}{}): pid {} `{}` {}",
+                    r.services.len(),
+                    shown.join(", "),
+                    if r.services.len() > 3 { ", ..." } else { "" },
+                    r.pid,
+                    r.command,
+                    match &r.spared {
+                        None => "killed, its ports freed".to_string(),
+                        Some(why) => format!("left running ({why})"),
+                    }
+                )
+            }
             Event::Fatal(what) => write!(f, "{what}; stopping the ensemble"),
             Event::Warning(w) => write!(f, "warning: {w}"),
             Event::Reply { call, .. } => write!(f, "reply to control call {}", call.0),

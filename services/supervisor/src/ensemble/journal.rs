@@ -48,8 +48,14 @@ pub enum Entry {
         previous_pid: u32,
         wall_ns: u64,
     },
-    /// Who is running and the table consumers obey, whenever either changed.
+    /// Who is running and the table consumers obey, whenever either changed. Only the live
+    /// members: one that ended is journaled once, as [`Entry::Retired`], so a snapshot does
+    /// not grow with every generation the run ever had (nor the journal with its square).
     Snapshot(Snapshot),
+    /// A member whose end was handled (once per generation).
+    Retired {
+        member: MemberImage,
+    },
     Swap {
         record: SwapRecord,
     },
@@ -91,6 +97,7 @@ pub struct Counters {
 pub struct Snapshot {
     pub wall_ns: u64,
     pub table: TableImage,
+    /// The members alive (or whose end is not handled yet); the others are `retired` entries.
     pub members: Vec<MemberImage>,
     pub slots: Vec<SlotImage>,
 }
@@ -219,7 +226,12 @@ impl Snapshot {
         Self {
             wall_ns,
             table: TableImage::of(sup.table.get(), sup.ens.processes.len()),
-            members: sup.members.iter().map(MemberImage::of).collect(),
+            members: sup
+                .members
+                .iter()
+                .filter(|m| m.alive())
+                .map(MemberImage::of)
+                .collect(),
             slots: sup.slots.iter().map(SlotImage::of).collect(),
         }
     }
@@ -229,11 +241,11 @@ impl Snapshot {
     fn describes<C: Children>(&self, sup: &Supervisor<C>) -> bool {
         self.table
             .describes(sup.table.get(), sup.ens.processes.len())
-            && self.members.len() == sup.members.len()
+            && self.members.len() == sup.members.iter().filter(|m| m.alive()).count()
             && self
                 .members
                 .iter()
-                .zip(&sup.members)
+                .zip(sup.members.iter().filter(|m| m.alive()))
                 .all(|(i, m)| i.describes(m))
             && self.slots.len() == sup.slots.len()
             && self
@@ -251,6 +263,8 @@ pub struct Journal {
     swaps_written: usize,
     failovers_written: usize,
     last_snapshot: Option<Snapshot>,
+    /// Members journaled as retired, by (slot, generation).
+    retired: std::collections::BTreeSet<(usize, u32)>,
     counters_at_ns: u64,
     /// A write failed (reported once).
     failed: bool,
@@ -290,7 +304,12 @@ impl Journal {
         let path = run_dir.join(JOURNAL_FILE);
         let file = OpenOptions::new().append(true).open(&path)?;
         let (swaps, failovers) = records(entries);
-        Ok(Self::on(path, file, swaps.len(), failovers.len()))
+        let mut j = Self::on(path, file, swaps.len(), failovers.len());
+        j.retired = retired(entries)
+            .iter()
+            .map(|m| (m.slot, m.generation))
+            .collect();
+        Ok(j)
     }
 
     fn on(path: PathBuf, file: File, swaps: usize, failovers: usize) -> Self {
@@ -300,6 +319,7 @@ impl Journal {
             swaps_written: swaps,
             failovers_written: failovers,
             last_snapshot: None,
+            retired: Default::default(),
             counters_at_ns: 0,
             failed: false,
         }
@@ -349,6 +369,14 @@ impl Journal {
             self.write(&e);
         }
         self.failovers_written = sup.failover_records.len();
+        // Before the snapshot that no longer lists them.
+        for m in sup.members.iter().filter(|m| !m.alive()) {
+            if self.retired.insert((m.slot, m.generation)) {
+                self.write(&Entry::Retired {
+                    member: MemberImage::of(m),
+                });
+            }
+        }
         if !self
             .last_snapshot
             .as_ref()
@@ -421,6 +449,17 @@ pub fn records(entries: &[Entry]) -> (Vec<SwapRecord>, Vec<FailoverRecord>) {
         }
     }
     (swaps, failovers)
+}
+
+/// The retired members, in the order they ended.
+pub fn retired(entries: &[Entry]) -> Vec<MemberImage> {
+    entries
+        .iter()
+        .filter_map(|e| match e {
+            Entry::Retired { member } => Some(member.clone()),
+            _ => None,
+        })
+        .collect()
 }
 
 /// The newest snapshot.
@@ -544,6 +583,38 @@ mod tests {
         let mut resumed = Journal::resume(&d, &entries).unwrap();
         resumed.sync(&sup, 5);
         assert_eq!(records(&read(resumed.path()).unwrap()).1.len(), 1);
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn an_ended_member_is_journaled_once_and_snapshots_list_only_the_live() {
+        let d = dir("retired");
+        let mut sup = supervisor();
+        let mut j = Journal::create(&d, &start()).unwrap();
+        j.sync(&sup, 1);
+        let live = sup.members.len();
+        assert!(live >= 2);
+        // Two generations end, one after the other: each is retired once, and the snapshots
+        // shrink instead of carrying them for the rest of the run.
+        sup.members[0].alive = false;
+        j.sync(&sup, 2);
+        j.sync(&sup, 3);
+        sup.members[1].alive = false;
+        j.sync(&sup, 4);
+        let entries = read(j.path()).unwrap();
+        let gone = retired(&entries);
+        assert_eq!(gone.len(), 2, "{entries:#?}");
+        assert_eq!(
+            (gone[0].slot, gone[0].generation),
+            (sup.members[0].slot, sup.members[0].generation)
+        );
+        let newest = last_snapshot(&entries).unwrap();
+        assert_eq!(newest.members.len(), live - 2);
+        assert!(newest.members.iter().all(|m| m.alive));
+        // An adopter carries on without writing them again.
+        let mut resumed = Journal::resume(&d, &entries).unwrap();
+        resumed.sync(&sup, 5);
+        assert_eq!(retired(&read(resumed.path()).unwrap()).len(), 2);
         let _ = std::fs::remove_dir_all(&d);
     }
 

@@ -18,6 +18,7 @@
 //! - [`paths`]: output paths probed writable before anything starts.
 
 pub mod adopt;
+pub mod census;
 pub mod control_server;
 pub mod events;
 pub mod journal;

@@ -19,6 +19,7 @@ use aerograsp_runtime::{monotonic_ns, ServiceArgs};
 use aerograsp_samples::Reject;
 use anyhow::{Context, Result};
 
+use super::census::{Census, CENSUS_PERIOD};
 use super::control_server::{self, ControlPort};
 use super::events::Event;
 use super::journal::{self, Entry, Journal};
@@ -95,6 +96,10 @@ pub(crate) struct Ports {
     /// generation is judged on what it publishes there.
     trials: Vec<Box<dyn OutputWatch>>,
     control: ControlPort,
+    /// Who is attached to the ensemble's services (census.rs).
+    census: Census,
+    /// Since when an evicted intruder's ports wait to be freed (its node removed once dead).
+    freeing_since: Option<u64>,
     /// What happens, as it happens (journal.rs).
     pub(crate) journal: Journal,
 }
@@ -134,6 +139,8 @@ impl Ports {
             table_beat: Republish::default(),
             trials: trial_watches(&bus)?,
             control: ControlPort::new(&bus, token)?,
+            census: Census::start(prefix, CENSUS_PERIOD),
+            freeing_since: None,
             journal,
             _node: bus,
         })
@@ -199,6 +206,28 @@ impl Ports {
         Ok(())
     }
 
+    /// Kill what the census found attached to the ensemble's services without being of it,
+    /// then free its ports: its node is removed once the OS reports it dead (tried every pass,
+    /// for at most 2 s).
+    fn evict_intruders(&mut self, sup: &mut Supervisor<Processes>, wall: u64) {
+        if let Some(holders) = self.census.latest() {
+            for pid in sup.on_census(&holders, self.pid(), wall) {
+                // SAFETY: kill(2) of a pid found attached to this ensemble's services and
+                // checked to be in this pid namespace (census::spare_reason).
+                unsafe {
+                    libc::kill(pid as i32, libc::SIGKILL);
+                }
+                self.freeing_since = Some(wall);
+            }
+        }
+        if let Some(since) = self.freeing_since {
+            let freed = aerograsp_bus::cleanup_dead_nodes(&sup.prefix).unwrap_or(0) > 0;
+            if freed || wall.saturating_sub(since) > 2_000_000_000 {
+                self.freeing_since = None;
+            }
+        }
+    }
+
     fn read_heartbeats(&mut self, sup: &mut Supervisor<Processes>) -> Result<()> {
         self.heartbeats
             .drain_from(|h, origin| sup.on_heartbeat(h, origin.pid))?;
@@ -220,11 +249,19 @@ impl Ports {
             unexpected |= sup.on_exit(slot, generation, exit, wall);
         }
         if unexpected {
+            // Lockstep: a restart's join tick goes out in the same table as the exit. The exit
+            // releases a clock that waited for the dead member, and the cleanup below can take
+            // longer than the clock needs to run past the join (seen: a restarted estimator
+            // joining 100–600 sim ms late, 671 actuator cycles missed, 383 mm off).
+            if sup.mode == Mode::Lockstep {
+                sup.restarts_due(wall);
+            }
             // A fail-over reaches the consumers first; the cleanup (milliseconds) after.
             self.publish_table(sup)?;
             // A killed process's ports count against the services' limits until removed.
             let _ = aerograsp_bus::cleanup_dead_nodes(&sup.prefix);
         }
+        self.evict_intruders(sup, wall);
         // Trial outputs after the heartbeats: every output published before the plant's
         // newest heartbeat is in (the lockstep flip tick relies on it).
         // Every output is judged twice: a swap's trial, and the watchdogs of the generations
@@ -606,6 +643,7 @@ pub(crate) fn fly_and_land(
     let records = process_records(&sup);
     let degradations = sup.degradations.clone();
     let supervisor_rejects = sup.rejects.to_map();
+    let intruders = std::mem::take(&mut sup.intruders);
     drop(sup);
     finish_cleanup(ports, &prefix);
 
@@ -626,7 +664,10 @@ pub(crate) fn fly_and_land(
     )?;
     let mut s = s;
     // What the supervisor itself refused (heartbeats, outputs from unlisted processes).
-    s["supervisor"] = serde_json::json!({ "rejects": supervisor_rejects });
+    s["supervisor"] = serde_json::json!({
+        "rejects": supervisor_rejects,
+        "intruders": intruders,
+    });
     let flight = verdict::attach(&mut s, &run_dir, exit_code != 0);
     summary::print_table(&s);
     eprintln!(

@@ -62,6 +62,8 @@ pub struct Supervisor<C: Children> {
     /// Samples the supervisor refused: heartbeats and controller outputs from a process other
     /// than the one the table lists for the producer and generation they claim.
     pub rejects: aerograsp_samples::RejectCounters,
+    /// Processes not of the ensemble found attached to its services, and what was done.
+    pub intruders: Vec<super::census::IntruderRecord>,
     events: Vec<Event>,
 }
 
@@ -117,8 +119,52 @@ impl<C: Children> Supervisor<C> {
             watch: Watchdog::default(),
             degradations: Vec::new(),
             rejects: Default::default(),
+            intruders: Vec::new(),
             events: Vec::new(),
         }
+    }
+
+    /// Judge the census's newest list of who is attached to the ensemble's services: every
+    /// process that is not a member (of any generation), not this supervisor (`own_pid`, as
+    /// iceoryx2 stamps it) and not a control-channel client is an intruder, judged once.
+    /// Returns the pids to kill now.
+    pub fn on_census(&mut self, holders: &[(u32, String)], own_pid: u32, wall_ns: u64) -> Vec<u32> {
+        let mut known: std::collections::BTreeSet<u32> =
+            self.members.iter().map(|m| m.pid).collect();
+        known.extend(
+            self.members
+                .iter()
+                .map(|m| aerograsp_bus::iceoryx_pid(m.pid)),
+        );
+        known.insert(own_pid);
+        known.extend(self.intruders.iter().map(|r| r.pid));
+        let control = format!("{}/{}", self.prefix, aerograsp_bus::CONTROL_SERVICE);
+        let mut kill = Vec::new();
+        for intruder in super::census::intruders(holders, &known, &control) {
+            let command = super::census::command_of(intruder.pid);
+            let same_view =
+                command != "?" && aerograsp_bus::iceoryx_pid(intruder.pid) == intruder.pid;
+            let spared = super::census::spare_reason(
+                self.ens.supervisor.evict_foreign,
+                same_view,
+                &command,
+                &self.prefix,
+            );
+            if spared.is_none() {
+                kill.push(intruder.pid);
+            }
+            let record = super::census::IntruderRecord {
+                pid: intruder.pid,
+                command,
+                services: intruder.services,
+                t_s: self.mission_now_s(wall_ns),
+                killed: spared.is_none(),
+                spared,
+            };
+            self.intruders.push(record.clone());
+            self.event(Event::Intruder(Box::new(record)));
+        }
+        kill
     }
 
     /// What happened since the last call, in order.

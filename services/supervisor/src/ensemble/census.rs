@@ -1,0 +1,210 @@
+//! Who is attached to the ensemble's services. Every topic admits a fixed number of publishers
+//! and subscribers (4 to 24), so a process that is not of the ensemble and takes them would
+//! keep a restarted controller from starting; its forgeries are refused one by one, its ports
+//! are not. A thread lists the services' nodes every [`CENSUS_PERIOD`] (a few ms of shared
+//! memory reads, kept off the supervisor's pass), and the pass judges each process attached:
+//! a member, the supervisor itself, or a client of the control channel only, or else an
+//! intruder — killed when `[supervisor] evict_foreign` (the default) and its ports freed.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{sync_channel, Receiver};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use serde::Serialize;
+
+/// How often the services' nodes are listed.
+pub const CENSUS_PERIOD: Duration = Duration::from_millis(200);
+
+/// The census thread and the newest list it made.
+pub struct Census {
+    rx: Receiver<Vec<(u32, String)>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Census {
+    /// List `prefix`'s service holders every `period` until dropped.
+    pub fn start(prefix: &str, period: Duration) -> Self {
+        let (tx, rx) = sync_channel(1);
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = {
+            let stop = stop.clone();
+            let prefix = prefix.to_string();
+            std::thread::Builder::new()
+                .name("census".into())
+                .spawn(move || {
+                    // A thread inherits its creator's policy: the census must never run at the
+                    // supervisor's real-time priority, above the controllers it watches.
+                    let param = libc::sched_param { sched_priority: 0 };
+                    // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid param.
+                    unsafe {
+                        libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
+                    }
+                    while !stop.load(Ordering::Relaxed) {
+                        // A failed list (a service being removed meanwhile) is tried again
+                        // next period; a full channel means the pass has not read the last.
+                        if let Ok(holders) = aerograsp_bus::service_holders(&prefix) {
+                            let _ = tx.try_send(holders);
+                        }
+                        std::thread::sleep(period);
+                    }
+                })
+                .ok()
+        };
+        Self { rx, stop, thread }
+    }
+
+    /// The newest list since the last call, if any.
+    pub fn latest(&self) -> Option<Vec<(u32, String)>> {
+        self.rx.try_iter().last()
+    }
+}
+
+impl Drop for Census {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A process attached to the ensemble's services that is not of the ensemble.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Intruder {
+    pub pid: u32,
+    /// The services it is attached to, sorted.
+    pub services: Vec<String>,
+}
+
+/// The holders that are neither `known` (members, the supervisor) nor attached to
+/// `control_service` alone (the CLI: `status`, `swap`, `stop`).
+pub fn intruders(
+    holders: &[(u32, String)],
+    known: &BTreeSet<u32>,
+    control_service: &str,
+) -> Vec<Intruder> {
+    let mut by_pid: BTreeMap<u32, Vec<String>> = BTreeMap::new();
+    for (pid, service) in holders {
+        if *pid != 0 && !known.contains(pid) {
+            by_pid.entry(*pid).or_default().push(service.clone());
+        }
+    }
+    by_pid
+        .into_iter()
+        .filter(|(_, services)| services.iter().any(|s| s != control_service))
+        .map(|(pid, mut services)| {
+            services.sort();
+            services.dedup();
+            Intruder { pid, services }
+        })
+        .collect()
+}
+
+/// What the supervisor did about one intruder (the summary's `supervisor.intruders`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct IntruderRecord {
+    pub pid: u32,
+    /// Its command line (up to 200 characters).
+    pub command: String,
+    pub services: Vec<String>,
+    /// Mission time it was found, s (None before the go).
+    pub t_s: Option<f64>,
+    /// Killed (SIGKILL) and its ports freed.
+    pub killed: bool,
+    /// Why it was left running, if it was.
+    pub spared: Option<String>,
+}
+
+/// Why an intruder must not be killed, if it must not: eviction turned off, a pid that is not
+/// the one this process sees (another pid namespace: killing it could hit someone else), or a
+/// service process of this very ensemble the table does not list (an orphan of a supervisor
+/// that died before journaling it, which flies like the others).
+pub fn spare_reason(
+    evict: bool,
+    same_pid_view: bool,
+    command: &str,
+    prefix: &str,
+) -> Option<String> {
+    if !evict {
+        return Some("evict_foreign = false".into());
+    }
+    if !same_pid_view {
+        return Some("its pid is from another pid namespace".into());
+    }
+    let args: Vec<&str> = command.split(' ').collect();
+    let ours = args.get(1) == Some(&"service")
+        && args
+            .windows(2)
+            .any(|w| w[0] == "--prefix" && w[1] == prefix);
+    if ours {
+        return Some("a service process of this ensemble the table does not list".into());
+    }
+    None
+}
+
+/// `/proc/PID/cmdline` with spaces, cut to 200 characters ("?" if it is gone).
+pub fn command_of(pid: u32) -> String {
+    match std::fs::read(format!("/proc/{pid}/cmdline")) {
+        Ok(raw) => {
+            let text: String = String::from_utf8_lossy(&raw)
+                .trim_end_matches('\0')
+                .replace('\0', " ");
+            text.chars().take(200).collect()
+        }
+        Err(_) => "?".into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn holders(v: &[(u32, &str)]) -> Vec<(u32, String)> {
+        v.iter().map(|(p, s)| (*p, s.to_string())).collect()
+    }
+
+    #[test]
+    fn members_the_supervisor_and_control_clients_are_not_intruders() {
+        let known: BTreeSet<u32> = [10, 11].into();
+        let h = holders(&[
+            (10, "p/imu"),
+            (11, "p/rotor_command"),
+            (20, "p/control"),
+            (30, "p/rotor_command"),
+            (30, "p/rotor_command.wake"),
+            (30, "p/control"),
+            (0, "p/imu"),
+        ]);
+        assert_eq!(
+            intruders(&h, &known, "p/control"),
+            vec![Intruder {
+                pid: 30,
+                services: vec![
+                    "p/control".into(),
+                    "p/rotor_command".into(),
+                    "p/rotor_command.wake".into()
+                ],
+            }]
+        );
+    }
+
+    #[test]
+    fn only_a_foreign_process_in_this_pid_namespace_is_killed() {
+        let rogue = "/x/aerograsp rogue --prefix p --attack ports";
+        assert_eq!(spare_reason(true, true, rogue, "p"), None);
+        assert!(spare_reason(false, true, rogue, "p")
+            .unwrap()
+            .contains("evict_foreign"));
+        assert!(spare_reason(true, false, rogue, "p")
+            .unwrap()
+            .contains("namespace"));
+        let orphan = "/x/aerograsp service attitude-ctl --process attitude-ctl --prefix p";
+        assert!(spare_reason(true, true, orphan, "p").is_some());
+        // A service process of another ensemble is no member of this one.
+        assert_eq!(spare_reason(true, true, orphan, "q"), None);
+    }
+}
