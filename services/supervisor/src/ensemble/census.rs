@@ -146,6 +146,30 @@ pub fn spare_reason(
     None
 }
 
+/// The parent, grandparent, ... of `pid` (up to 8 levels, from `/proc/PID/status`): a process a
+/// member started (a variant's `command` that is a wrapper script) is part of that member.
+pub fn ancestors(pid: u32) -> Vec<u32> {
+    let mut chain = Vec::new();
+    let mut at = pid;
+    for _ in 0..8 {
+        let parent = std::fs::read_to_string(format!("/proc/{at}/status"))
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find_map(|l| l.strip_prefix("PPid:"))
+                    .and_then(|v| v.trim().parse::<u32>().ok())
+            });
+        match parent {
+            Some(p) if p > 1 => {
+                chain.push(p);
+                at = p;
+            }
+            _ => break,
+        }
+    }
+    chain
+}
+
 /// `/proc/PID/cmdline` with spaces, cut to 200 characters ("?" if it is gone).
 pub fn command_of(pid: u32) -> String {
     match std::fs::read(format!("/proc/{pid}/cmdline")) {
@@ -190,6 +214,15 @@ mod tests {
                 ],
             }]
         );
+    }
+
+    #[test]
+    fn a_process_knows_its_ancestors() {
+        let me = std::process::id();
+        let chain = ancestors(me);
+        let parent = std::os::unix::process::parent_id();
+        assert_eq!(chain.first().copied(), (parent > 1).then_some(parent));
+        assert!(!chain.contains(&me));
     }
 
     #[test]

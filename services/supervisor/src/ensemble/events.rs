@@ -44,6 +44,9 @@ pub enum Event {
         name: String,
         max_restarts: u32,
         window_s: f64,
+        /// Nobody else is alive in its slot: restarted anyway, after this many seconds (the
+        /// longest back-off).
+        anyway_after_s: Option<f64>,
     },
     /// An active process died with no standby; it is being restarted meanwhile.
     RestartingWithoutStandby {
@@ -149,9 +152,23 @@ impl std::fmt::Display for Event {
             Event::Rejoined { name, generation, part, .. } => {
                 write!(f, "{name} generation {generation} is ready and listed again ({part})")
             }
-            Event::RestartsExhausted { name, max_restarts, window_s } => write!(
+            Event::RestartsExhausted {
+                name,
+                max_restarts,
+                window_s,
+                anyway_after_s: None,
+            } => write!(
                 f,
-                "{name} restarted {max_restarts} times within {window_s} s: not restarting it again"
+                "{name} restarted {max_restarts} times within {window_s} s: not restarting it again (the one in control flies on)"
+            ),
+            Event::RestartsExhausted {
+                name,
+                max_restarts,
+                window_s,
+                anyway_after_s: Some(after),
+            } => write!(
+                f,
+                "{name} restarted {max_restarts} times within {window_s} s, but nothing else holds its slot: restarting it anyway in {after} s (restart_delay_max_s)"
             ),
             Event::RestartingWithoutStandby { what } => write!(
                 f,

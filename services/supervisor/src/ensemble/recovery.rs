@@ -359,14 +359,25 @@ impl<C: Children> Supervisor<C> {
         match self.slots[slot].backoff.plan(false, now) {
             RestartPlan::NotWanted => false,
             RestartPlan::Exhausted => {
+                // The budget guards against a crash loop of a standby beside a healthy process
+                // in control. A slot with nobody alive is a role down (the fail-safe landing
+                // the vehicle) or a lost function: safety over crash-loop protection, so it is
+                // restarted anyway, at the longest back-off. Seen in a 30-minute soak: six
+                // attitude faults within a minute left no attitude controller at all.
+                let alone = !self.members.iter().any(|m| m.slot == slot && m.alive());
                 let p = &self.ens.processes[slot];
+                let after_s = p.supervision.restart_delay_max_s;
                 let e = Event::RestartsExhausted {
                     name: p.name.clone(),
                     max_restarts: p.supervision.max_restarts,
                     window_s: p.supervision.restart_window_s,
+                    anyway_after_s: alone.then_some(after_s),
                 };
                 self.event(e);
-                false
+                if alone {
+                    self.slots[slot].pending_restart = Some(now + (after_s * 1e9).round() as u64);
+                }
+                alone
             }
             RestartPlan::After(delay_ns) => {
                 self.slots[slot].pending_restart = Some(now + delay_ns);

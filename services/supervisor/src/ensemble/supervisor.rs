@@ -125,8 +125,9 @@ impl<C: Children> Supervisor<C> {
     }
 
     /// Judge the census's newest list of who is attached to the ensemble's services: every
-    /// process that is not a member (of any generation), not this supervisor (`own_pid`, as
-    /// iceoryx2 stamps it) and not a control-channel client is an intruder, judged once.
+    /// process that is not a member (of any generation) or started by one, not this supervisor
+    /// (`own_pid`, as iceoryx2 stamps it) and not a control-channel client is an intruder,
+    /// judged once.
     /// Returns the pids to kill now.
     pub fn on_census(&mut self, holders: &[(u32, String)], own_pid: u32, wall_ns: u64) -> Vec<u32> {
         let mut known: std::collections::BTreeSet<u32> =
@@ -141,6 +142,13 @@ impl<C: Children> Supervisor<C> {
         let control = format!("{}/{}", self.prefix, aerograsp_bus::CONTROL_SERVICE);
         let mut kill = Vec::new();
         for intruder in super::census::intruders(holders, &known, &control) {
+            // A process a member (or this supervisor) started is of the ensemble.
+            if super::census::ancestors(intruder.pid)
+                .iter()
+                .any(|a| known.contains(a))
+            {
+                continue;
+            }
             let command = super::census::command_of(intruder.pid);
             let same_view =
                 command != "?" && aerograsp_bus::iceoryx_pid(intruder.pid) == intruder.pid;

@@ -335,6 +335,31 @@ fn restarts_back_off_doubling_and_stop_after_max_restarts_in_the_window() {
     let before = sup.children.calls.len();
     sup.tick(t + 10 * S);
     assert_eq!(sup.children.calls.len(), before);
+    // Now the last one in control dies too: nothing else holds the slot, so it is restarted
+    // anyway, at the longest back-off (5 s), rather than leaving the role down.
+    t += 10 * S;
+    let active = sup.active_of(slot).unwrap().generation;
+    sup.on_exit(slot, active, Exit::Signal(9), t);
+    let events = sup.take_events();
+    assert!(
+        events.iter().any(|e| matches!(
+            e,
+            Event::RestartsExhausted {
+                anyway_after_s: Some(after),
+                ..
+            } if *after == 5.0
+        )),
+        "{events:#?}"
+    );
+    assert!(
+        !events.iter().any(|e| matches!(e, Event::RoleDown { .. })),
+        "{events:#?}"
+    );
+    let before = sup.children.calls.len();
+    sup.tick(t + 5 * S - MS);
+    assert_eq!(sup.children.calls.len(), before, "not before the back-off");
+    sup.tick(t + 5 * S);
+    assert_eq!(sup.children.calls.len(), before + 1, "restarted after 5 s");
 }
 
 #[test]
