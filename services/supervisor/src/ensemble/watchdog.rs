@@ -34,6 +34,9 @@ use super::supervisor::Supervisor;
 pub struct OutputHealth {
     /// Ensemble clock of its newest valid output.
     pub newest_valid_ns: Option<u64>,
+    /// Since when its valid outputs have come without a gap longer than the `gap_ns` given to
+    /// [`Self::record`]: how long it has been fresh, not only whether it is.
+    pub streak_since_ns: Option<u64>,
     /// Verdicts of its last `invalid_window` outputs (true: invalid), oldest first.
     recent: VecDeque<bool>,
     invalid: u32,
@@ -42,9 +45,23 @@ pub struct OutputHealth {
 }
 
 impl OutputHealth {
-    /// One output published at `t_ns` with its content verdict.
-    pub fn record(&mut self, t_ns: u64, verdict: Result<(), Reject>, window: u32, limit: u32) {
+    /// One output published at `t_ns` with its content verdict; a valid one more than `gap_ns`
+    /// after the previous valid one starts a new streak.
+    pub fn record(
+        &mut self,
+        t_ns: u64,
+        verdict: Result<(), Reject>,
+        window: u32,
+        limit: u32,
+        gap_ns: u64,
+    ) {
         if verdict.is_ok() {
+            let continues = self
+                .newest_valid_ns
+                .is_some_and(|n| t_ns <= n.saturating_add(gap_ns));
+            if !continues {
+                self.streak_since_ns = Some(t_ns);
+            }
             self.newest_valid_ns = Some(self.newest_valid_ns.map_or(t_ns, |n| n.max(t_ns)));
         }
         let bad = verdict.is_err();
@@ -120,11 +137,14 @@ impl<C: Children> Supervisor<C> {
         };
         let s = &self.ens.supervisor;
         let (window, limit) = (s.invalid_window, s.invalid_limit);
+        // A streak breaks at a gap of half the output timeout: what the hung rule asks of the
+        // standby it compares with.
+        let gap = self.output_timeout_ns(slot) / 2;
         self.watch
             .outputs
             .entry((slot, h.generation))
             .or_default()
-            .record(t, verdict, window, limit);
+            .record(t, verdict, window, limit, gap);
     }
 
     /// Judge every watched generation; act on what fails.
@@ -215,7 +235,19 @@ impl<C: Children> Supervisor<C> {
                 // standby must have published within half the timeout, i.e. well after the
                 // active went silent: when both stop together (an upstream death) the standby's
                 // last output is only a cycle younger, and that is no evidence of a hang.
-                self.standby_fresh_within(m.slot, now_ns, timeout / 2)?;
+                let sb = self.standby_fresh_within(m.slot, now_ns, timeout / 2)?;
+                // ... and have been publishing for half a timeout already: when both starve and
+                // their input comes back (an upstream hang ends), the standby's first output can
+                // beat the active's by a cycle. Seen in a soak: the estimator hung 300 ms and the
+                // healthy attitude controller in control was failed over as it resumed.
+                let since = self.watch.outputs.get(&(m.slot, self.members[sb].generation))?;
+                if self.mode == Mode::Realtime
+                    && since
+                        .streak_since_ns
+                        .is_none_or(|t| now_ns < t.saturating_add(timeout / 2))
+                {
+                    return None;
+                }
                 Some(Finding {
                     slot: m.slot,
                     generation: m.generation,
@@ -331,29 +363,46 @@ mod tests {
     }
 
     #[test]
+    fn a_streak_of_valid_outputs_restarts_after_a_gap() {
+        let mut h = OutputHealth::default();
+        h.record(100, Ok(()), 10, 3, 10);
+        h.record(105, Ok(()), 10, 3, 10);
+        h.record(110, bad(), 10, 3, 10);
+        h.record(115, Ok(()), 10, 3, 10);
+        assert_eq!(
+            h.streak_since_ns,
+            Some(100),
+            "no gap longer than 10 between valid ones"
+        );
+        // 40 without a valid output (an upstream hang): the next one starts a new streak.
+        h.record(155, Ok(()), 10, 3, 10);
+        assert_eq!(h.streak_since_ns, Some(155));
+    }
+
+    #[test]
     fn a_burst_is_limit_invalid_within_the_window_and_no_wider() {
         // Window 3, limit 2: bad, good, good, bad spans four outputs, so no burst.
         let mut h = OutputHealth::default();
-        h.record(1, bad(), 3, 2);
-        h.record(2, Ok(()), 3, 2);
-        h.record(3, Ok(()), 3, 2);
-        h.record(4, bad(), 3, 2);
+        h.record(1, bad(), 3, 2, 10);
+        h.record(2, Ok(()), 3, 2, 10);
+        h.record(3, Ok(()), 3, 2, 10);
+        h.record(4, bad(), 3, 2, 10);
         assert!(h.burst.is_none(), "{:?}", h.burst);
         assert_eq!(h.newest_valid_ns, Some(3));
         // good, bad, bad: two of the last three.
-        h.record(5, bad(), 3, 2);
+        h.record(5, bad(), 3, 2, 10);
         assert_eq!(h.burst, Some((5, Reject::NotFinite)));
         // The first burst is kept.
-        h.record(6, bad(), 3, 2);
+        h.record(6, bad(), 3, 2, 10);
         assert_eq!(h.burst.map(|b| b.0), Some(5));
     }
 
     #[test]
     fn a_limit_of_one_fails_on_the_first_invalid_output() {
         let mut h = OutputHealth::default();
-        h.record(1, Ok(()), 4, 1);
+        h.record(1, Ok(()), 4, 1, 10);
         assert!(h.burst.is_none());
-        h.record(2, bad(), 4, 1);
+        h.record(2, bad(), 4, 1, 10);
         assert_eq!(h.burst.map(|b| b.0), Some(2));
     }
 }
