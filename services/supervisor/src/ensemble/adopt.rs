@@ -41,7 +41,11 @@ struct Orphan {
     duration_s: f64,
     epoch_ns: u64,
     snapshot: Snapshot,
-    entries: Vec<Entry>,
+    /// The generations that ended before (the journal's `retired` entries).
+    retired: Vec<MemberImage>,
+    /// Swap and fail-over records already journaled (not written again).
+    swaps: usize,
+    failovers: usize,
     /// The pid of the supervisor that ran it last (the first, or the last to adopt it).
     previous_pid: u32,
 }
@@ -49,38 +53,47 @@ struct Orphan {
 /// Why a run cannot be adopted: one line for the user.
 fn orphan_of(prefix: &str, run_dir: &std::path::Path) -> Result<Orphan, String> {
     let path = run_dir.join(journal::JOURNAL_FILE);
-    let entries = journal::read(&path).map_err(|e| {
+    let mut start = None;
+    let mut epoch_ns = None;
+    let mut last_pid = None;
+    let mut ended = None;
+    let mut snapshot = None;
+    let mut retired = Vec::new();
+    let (mut swaps, mut failovers) = (0, 0);
+    // Line by line, keeping what adoption needs: a long run's journal is megabytes, and a
+    // supervisor that held all of it grew with every adoption (seen in a soak).
+    journal::for_each(&path, |e| match e {
+        Entry::Start {
+            prefix: p,
+            config,
+            mode,
+            seed,
+            duration_s,
+            supervisor_pid,
+            ..
+        } => {
+            start = Some((p, config, mode, seed, duration_s));
+            last_pid = Some(supervisor_pid);
+        }
+        Entry::Adopted { supervisor_pid, .. } => last_pid = Some(supervisor_pid),
+        Entry::Go { epoch_ns: t } => epoch_ns = Some(t),
+        Entry::Snapshot(s) => snapshot = Some(s),
+        Entry::Retired { member } => retired.push(member),
+        Entry::Swap { .. } => swaps += 1,
+        Entry::Failover { .. } => failovers += 1,
+        Entry::End { code, .. } => ended = Some(code),
+        Entry::Event { .. } | Entry::Counters { .. } => {}
+    })
+    .map_err(|e| {
         format!(
             "no journal of a run with prefix {prefix:?}: {e} (pass --run-dir if it ran elsewhere)"
         )
     })?;
-    let mut start = None;
-    let mut epoch_ns = None;
-    let mut last_pid = None;
-    for e in &entries {
-        match e {
-            Entry::Start {
-                prefix: p,
-                config,
-                mode,
-                seed,
-                duration_s,
-                supervisor_pid,
-                ..
-            } => {
-                start = Some((p.clone(), config.clone(), *mode, *seed, *duration_s));
-                last_pid = Some(*supervisor_pid);
-            }
-            Entry::Adopted { supervisor_pid, .. } => last_pid = Some(*supervisor_pid),
-            Entry::Go { epoch_ns: t } => epoch_ns = Some(*t),
-            Entry::End { code, .. } => {
-                return Err(format!(
-                    "the run in {} ended (exit code {code}): nothing to adopt",
-                    run_dir.display()
-                ))
-            }
-            _ => {}
-        }
+    if let Some(code) = ended {
+        return Err(format!(
+            "the run in {} ended (exit code {code}): nothing to adopt",
+            run_dir.display()
+        ));
     }
     let (p, config, mode, seed, duration_s) =
         start.ok_or_else(|| format!("{}: no start entry", path.display()))?;
@@ -102,9 +115,8 @@ fn orphan_of(prefix: &str, run_dir: &std::path::Path) -> Result<Orphan, String> 
         ));
     }
     let epoch_ns = epoch_ns.ok_or("the run never started flying (no go in its journal)")?;
-    let snapshot = journal::last_snapshot(&entries)
-        .cloned()
-        .ok_or_else(|| format!("{}: no snapshot of the ensemble", path.display()))?;
+    let snapshot =
+        snapshot.ok_or_else(|| format!("{}: no snapshot of the ensemble", path.display()))?;
     Ok(Orphan {
         config,
         mode,
@@ -112,7 +124,9 @@ fn orphan_of(prefix: &str, run_dir: &std::path::Path) -> Result<Orphan, String> 
         duration_s,
         epoch_ns,
         snapshot,
-        entries,
+        retired,
+        swaps,
+        failovers,
         previous_pid: last_pid.unwrap_or(0),
     })
 }
@@ -254,12 +268,11 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
     let mut sup = Supervisor::new(ens.clone(), orphan.mode, &a.prefix, processes, &[]);
     sup.epoch_ns = orphan.epoch_ns;
     let wall = monotonic_ns();
-    let dead = sup.resume(&orphan.snapshot, &journal::retired(&orphan.entries), wall);
+    let dead = sup.resume(&orphan.snapshot, &orphan.retired, wall);
     let previous_pid = orphan.previous_pid;
-    let mut journal = Journal::resume(&run_dir, &orphan.entries)
-        .with_context(|| format!("opening the journal in {}", run_dir.display()))?;
-    // Read once: the journal's lines are not kept for the rest of the run.
-    drop(orphan.entries);
+    let mut journal =
+        Journal::resume_after(&run_dir, orphan.swaps, orphan.failovers, &orphan.retired)
+            .with_context(|| format!("opening the journal in {}", run_dir.display()))?;
     journal.write(&Entry::Adopted {
         supervisor_pid: std::process::id(),
         previous_pid,

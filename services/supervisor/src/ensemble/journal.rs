@@ -301,14 +301,21 @@ impl Journal {
     /// Carry on the journal of a running ensemble (`up --adopt`): the records already in it
     /// are not written again.
     pub fn resume(run_dir: &Path, entries: &[Entry]) -> std::io::Result<Self> {
+        let (swaps, failovers) = records(entries);
+        Self::resume_after(run_dir, swaps.len(), failovers.len(), &retired(entries))
+    }
+
+    /// [`Self::resume`] from what a scan of the journal counted (the adopter keeps no lines).
+    pub fn resume_after(
+        run_dir: &Path,
+        swaps: usize,
+        failovers: usize,
+        retired: &[MemberImage],
+    ) -> std::io::Result<Self> {
         let path = run_dir.join(JOURNAL_FILE);
         let file = OpenOptions::new().append(true).open(&path)?;
-        let (swaps, failovers) = records(entries);
-        let mut j = Self::on(path, file, swaps.len(), failovers.len());
-        j.retired = retired(entries)
-            .iter()
-            .map(|m| (m.slot, m.generation))
-            .collect();
+        let mut j = Self::on(path, file, swaps, failovers);
+        j.retired = retired.iter().map(|m| (m.slot, m.generation)).collect();
         Ok(j)
     }
 
@@ -435,6 +442,39 @@ pub fn read(path: &Path) -> Result<Vec<Entry>, JournalError> {
             })
         })
         .collect()
+}
+
+/// Each entry of the journal at `path` in turn, read line by line (none kept): what a reader of
+/// a long run's journal uses instead of [`read`]. Same rules: a bad line is an error naming
+/// it, a last line cut short is dropped.
+pub fn for_each(path: &Path, mut f: impl FnMut(Entry)) -> Result<(), JournalError> {
+    use std::io::BufRead;
+    let io = |source| JournalError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut reader = std::io::BufReader::new(File::open(path).map_err(io)?);
+    let mut line = String::new();
+    let mut number = 0;
+    loop {
+        line.clear();
+        if reader.read_line(&mut line).map_err(io)? == 0 {
+            return Ok(());
+        }
+        number += 1;
+        if !line.ends_with('\n') {
+            return Ok(()); // the writer died mid-line
+        }
+        if line.trim().is_empty() {
+            continue;
+        }
+        let entry = serde_json::from_str(&line).map_err(|source| JournalError::Line {
+            path: path.to_path_buf(),
+            line: number,
+            source,
+        })?;
+        f(entry);
+    }
 }
 
 /// The swap and fail-over records, in the order they happened.
@@ -583,6 +623,29 @@ mod tests {
         let mut resumed = Journal::resume(&d, &entries).unwrap();
         resumed.sync(&sup, 5);
         assert_eq!(records(&read(resumed.path()).unwrap()).1.len(), 1);
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn reading_line_by_line_gives_what_reading_whole_gives() {
+        let d = dir("foreach");
+        let mut sup = supervisor();
+        let mut j = Journal::create(&d, &start()).unwrap();
+        j.sync(&sup, 1);
+        sup.members[0].alive = false;
+        j.sync(&sup, 2);
+        std::fs::write(
+            j.path(),
+            std::fs::read_to_string(j.path()).unwrap() + "{\"kind\":\"go\",\"epo",
+        )
+        .unwrap();
+        let mut seen = Vec::new();
+        for_each(j.path(), |e| seen.push(e)).unwrap();
+        assert_eq!(seen, read(j.path()).unwrap());
+        assert!(seen.iter().any(|e| matches!(e, Entry::Retired { .. })));
+        std::fs::write(j.path(), "{\"kind\":\"go\",\"epoch_ns\":1}\nnot json\n").unwrap();
+        let e = for_each(j.path(), |_| {}).unwrap_err().to_string();
+        assert!(e.contains(":2:"), "{e}");
         let _ = std::fs::remove_dir_all(&d);
     }
 

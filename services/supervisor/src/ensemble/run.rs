@@ -632,8 +632,14 @@ pub(crate) fn fly_and_land(
         code: exit_code,
     });
     // The summary's records are the journal's (what a crash would have left), read back.
-    let (mut swaps, mut failovers) = match journal::read(ports.journal.path()) {
-        Ok(entries) => journal::records(&entries),
+    let (mut swaps, mut failovers) = (Vec::new(), Vec::new());
+    let read_back = journal::for_each(ports.journal.path(), |e| match e {
+        Entry::Swap { record } => swaps.push(record),
+        Entry::Failover { record } => failovers.push(record),
+        _ => {}
+    });
+    let (mut swaps, mut failovers) = match read_back {
+        Ok(()) => (swaps, failovers),
         Err(e) => {
             eprintln!("aerograsp: warning: {e}; the summary uses the supervisor's own records");
             (sup.swap_records.clone(), sup.failover_records.clone())
