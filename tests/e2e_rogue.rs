@@ -13,7 +13,7 @@ use std::process::Command;
 use std::sync::Mutex;
 use std::time::Duration;
 
-use common::{spawn_until_ready, Ensemble};
+use common::{spawn_until_ready, wait_for_line, Ensemble};
 
 const ROGUE: &str = env!("CARGO_BIN_EXE_aerograsp-rogue");
 
@@ -163,13 +163,10 @@ fn a_foreign_process_holding_ports_is_killed_and_a_restart_still_starts() {
     );
     // The census lists every 200 ms; 4 s is what a loaded 2-core machine can honestly hold.
     assert!(held < Duration::from_secs(4), "killed after {held:?}");
-    let deadline = std::time::Instant::now() + Duration::from_secs(5);
-    while !log.iter().any(|l| l.contains("not of the ensemble")) {
-        match rx.recv_timeout(deadline.saturating_duration_since(std::time::Instant::now())) {
-            Ok(l) => log.push(l),
-            Err(_) => panic!("the supervisor said nothing of it: {log:#?}"),
-        }
-    }
+    let said = wait_for_line(&mut log, &rx, Duration::from_secs(5), |l| {
+        l.contains("not of the ensemble")
+    });
+    assert!(said, "the supervisor said nothing of it: {log:#?}");
     // Its ports are free again: a standby restarted now gets a rotor_command publisher.
     let s = common::status(&e.prefix);
     let standby = s["processes"]
@@ -183,16 +180,10 @@ fn a_foreign_process_holding_ports_is_killed_and_a_restart_still_starts() {
     unsafe {
         libc::kill(standby, libc::SIGKILL);
     }
-    let deadline = std::time::Instant::now() + Duration::from_secs(5);
-    while !log
-        .iter()
-        .any(|l| l.contains("attitude-ctl") && l.contains("ready and listed again"))
-    {
-        match rx.recv_timeout(deadline.saturating_duration_since(std::time::Instant::now())) {
-            Ok(l) => log.push(l),
-            Err(_) => panic!("the restarted standby never came back: {log:#?}"),
-        }
-    }
+    let back = wait_for_line(&mut log, &rx, Duration::from_secs(5), |l| {
+        l.contains("attitude-ctl") && l.contains("ready and listed again")
+    });
+    assert!(back, "the restarted standby never came back: {log:#?}");
     assert_clean_exit(&mut e, &mut log, &rx);
     let summary = e.summary();
     let intruders = summary["supervisor"]["intruders"]

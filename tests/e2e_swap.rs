@@ -525,10 +525,22 @@ fn a_real_kill_9_in_real_time_fails_over() {
 fn a_controller_missing_its_deadlines_is_replaced_by_its_fallback_standby() {
     let _rt = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
     let mut e = Ensemble::new("misses");
-    let text = deploy("default.toml").replace(
-        "standby = true                         # a hot standby takes over at once if it dies",
-        "standby = true\nstandby_variant = \"hinf\"\non_miss = \"fail-over\"\nmiss_limit = 50",
-    ) + r#"
+    // SCHED_FIFO, as a deadline policy wants: under SCHED_OTHER on a loaded 2-core machine (the
+    // lockstep tests of this file run beside it) a healthy controller misses 50 deadlines in a
+    // second too, and is failed over as well (README, "Faults").
+    let text = deploy("default.toml")
+        .replace(
+            "standby = true                         # a hot standby takes over at once if it dies",
+            "standby = true\nstandby_variant = \"hinf\"\non_miss = \"fail-over\"\nmiss_limit = 50",
+        )
+        .replace(
+            "sched = \"other\"                        #",
+            "sched = \"fifo\" #",
+        )
+        + r#"
+[supervisor]
+sched = "fifo"
+priority = 88
 [[variant]]
 role = "attitude"
 name = "overruns"
@@ -536,6 +548,7 @@ fault = "overrun"
 fault_at_s = 10.0
 "#;
     assert!(text.contains("standby_variant = \"hinf\""));
+    assert!(text.contains("sched = \"fifo\" #"));
     let cfg = ensemble_file(&e.run_dir.join("cfg"), "misses.toml", &text);
     start(&mut e, Some(&cfg), "16");
     std::thread::sleep(Duration::from_secs(6));
@@ -553,8 +566,21 @@ fault_at_s = 10.0
     assert_eq!(standby[0]["variant"], "hinf");
     assert_eq!(wait_for_exit(&mut e, Duration::from_secs(60)), 0);
     let s = e.summary();
-    let f = &s["failovers"].as_array().expect("failovers")[0];
-    println!("deadline fail-over: {f}");
+    // The generation the swap put in control is the one that overruns from 10 s. On a loaded
+    // 2-core machine the nominal controller (before the swap, or the standby after it) can
+    // also miss 50 deadlines in a second and be failed over by the same policy: those are
+    // printed, not failures.
+    let overrunning = s["swaps"][0]["to_generation"]
+        .as_u64()
+        .expect("swap committed");
+    let failovers = s["failovers"].as_array().expect("failovers");
+    for f in failovers {
+        println!("deadline fail-over: {f}");
+    }
+    let f = failovers
+        .iter()
+        .find(|f| f["from_generation"].as_u64() == Some(overrunning))
+        .unwrap_or_else(|| panic!("no fail-over of generation {overrunning}: {failovers:?}"));
     assert!(
         f["cause"]
             .as_str()

@@ -147,7 +147,22 @@ impl Drop for Ensemble {
         let _ = Command::new(exe())
             .args(["resources", "--prefix", &self.prefix, "--clean"])
             .output();
-        let _ = std::fs::remove_dir_all(&self.run_dir);
+        if std::thread::panicking() {
+            // A failed test keeps its run dir (logs, summary, journal) for whoever reads the
+            // failure, out of /tmp, under the target dir.
+            let kept = Path::new(env!("CARGO_TARGET_TMPDIR"))
+                .join("failed")
+                .join(&self.prefix);
+            let _ = std::fs::create_dir_all(kept.parent().expect("has a parent"));
+            let _ = std::fs::remove_dir_all(&kept);
+            let dir = match std::fs::rename(&self.run_dir, &kept) {
+                Ok(()) => kept,
+                Err(_) => self.run_dir.clone(),
+            };
+            eprintln!("the failed run's files are kept in {}", dir.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.run_dir);
+        }
     }
 }
 
@@ -172,15 +187,29 @@ pub fn spawn_until_ready(
             let _ = tx.send(line);
         }
     });
-    let deadline = std::time::Instant::now() + timeout;
     let mut log: Vec<String> = Vec::new();
-    while !log.iter().any(|l| l.contains("ready; running")) {
-        match rx.recv_timeout(deadline.saturating_duration_since(std::time::Instant::now())) {
-            Ok(l) => log.push(l),
-            Err(_) => panic!("ensemble never became ready; stderr: {log:#?}"),
-        }
+    if !wait_for_line(&mut log, &rx, timeout, |l| l.contains("ready; running")) {
+        panic!("ensemble never became ready; stderr: {log:#?}");
     }
     (log, rx)
+}
+
+/// Read the supervisor's stderr lines from `rx` into `log` until one (already there or new)
+/// satisfies `found`; false if none did within `timeout`.
+pub fn wait_for_line(
+    log: &mut Vec<String>,
+    rx: &std::sync::mpsc::Receiver<String>,
+    timeout: std::time::Duration,
+    found: impl Fn(&str) -> bool,
+) -> bool {
+    let deadline = std::time::Instant::now() + timeout;
+    while !log.iter().any(|l| found(l)) {
+        match rx.recv_timeout(deadline.saturating_duration_since(std::time::Instant::now())) {
+            Ok(l) => log.push(l),
+            Err(_) => return false,
+        }
+    }
+    true
 }
 
 /// A summary without its wall-clock measurements (`wall_seconds`, a swap's `ready_ms`): what

@@ -161,7 +161,6 @@ fn run(a: &Args) -> Result<()> {
         let table = wait_for_table(&mut table_sub)?;
         let sent = match attack {
             Attack::Flood => flood(&bus, a, &stop)?,
-            Attack::Ports => hoard_ports(&bus, a, &stop)?,
             _ => forge(&bus, attack, &table, &targets, a, &stop)?,
         };
         println!(

@@ -30,6 +30,14 @@ pub fn iceoryx_config(prefix: &str) -> Config {
     root::config_for(prefix)
 }
 
+/// The configuration of ensemble `prefix` if it has a root on this machine: a listing of an
+/// ensemble that never ran (or was cleaned up) finds nothing and creates nothing.
+fn existing_config(prefix: &str) -> Option<Config> {
+    root::ensemble_root(prefix)
+        .is_dir()
+        .then(|| iceoryx_config(prefix))
+}
+
 /// The one name rule: whether `name` (an ensemble prefix, or a process, role or variant name of an
 /// ensemble file) can be part of iceoryx2 service and node names: 1–48 characters of
 /// `[A-Za-z0-9._-]`.
@@ -540,10 +548,9 @@ impl Wakeup<'_, '_> {
 /// Nodes of an ensemble known to iceoryx2 on this machine: `(name, alive)`.
 pub fn ensemble_nodes(prefix: &str) -> Result<Vec<(String, bool)>> {
     let mut nodes = Vec::new();
-    if !root::ensemble_root(prefix).is_dir() {
+    let Some(config) = existing_config(prefix) else {
         return Ok(nodes);
-    }
-    let config = iceoryx_config(prefix);
+    };
     let want = format!("{prefix}/");
     Node::<ipc::Service>::list(&config, |state| {
         let (name, alive) = match &state {
@@ -565,10 +572,9 @@ pub fn ensemble_nodes(prefix: &str) -> Result<Vec<(String, bool)>> {
 /// Services of an ensemble that still exist on this machine.
 pub fn ensemble_services(prefix: &str) -> Result<Vec<String>> {
     let mut services = Vec::new();
-    if !root::ensemble_root(prefix).is_dir() {
+    let Some(config) = existing_config(prefix) else {
         return Ok(services);
-    }
-    let config = iceoryx_config(prefix);
+    };
     let want = format!("{prefix}/");
     ipc::Service::list(&config, |s| {
         let name = s.static_details.name().to_string();
@@ -588,11 +594,11 @@ pub fn ensemble_services(prefix: &str) -> Result<Vec<String>> {
 /// one). How the supervisor finds a process that is not of the ensemble holding its ports.
 pub fn service_holders(prefix: &str) -> Result<Vec<(u32, String)>> {
     let mut holders = Vec::new();
-    if !root::ensemble_root(prefix).is_dir() {
+    let Some(config) = existing_config(prefix) else {
         return Ok(holders);
-    }
+    };
     let want = format!("{prefix}/");
-    ipc::Service::list(&iceoryx_config(prefix), |s| {
+    ipc::Service::list(&config, |s| {
         let name = s.static_details.name().to_string();
         if name.starts_with(&want) {
             for node in s.dynamic_details.iter().flat_map(|d| d.nodes.iter()) {
@@ -612,10 +618,9 @@ pub fn service_holders(prefix: &str) -> Result<Vec<(u32, String)>> {
 /// Remove what dead nodes (e.g. SIGKILLed children) left behind. Returns how many were cleaned.
 pub fn cleanup_dead_nodes(prefix: &str) -> Result<usize> {
     let mut dead = Vec::new();
-    if !root::ensemble_root(prefix).is_dir() {
+    let Some(config) = existing_config(prefix) else {
         return Ok(0);
-    }
-    let config = iceoryx_config(prefix);
+    };
     let want = format!("{prefix}/");
     Node::<ipc::Service>::list(&config, |state| {
         if let NodeState::Dead(v) = state {

@@ -63,7 +63,11 @@ pub fn ensemble_root(prefix: &str) -> PathBuf {
 /// The name every file ensemble `prefix` has in /dev/shm (and every socket in its root) starts
 /// with.
 pub fn shm_prefix(prefix: &str) -> String {
-    format!("aerograsp_{}_", tag(prefix))
+    shm_prefix_of_tag(&tag(prefix))
+}
+
+fn shm_prefix_of_tag(tag: &str) -> String {
+    format!("aerograsp_{tag}_")
 }
 
 /// Longest Unix socket path (`sun_path` holds 108 bytes with the terminating NUL).
@@ -76,23 +80,7 @@ const EVENT_NAME_TAIL: usize = 39 + 6;
 /// code so that no process depends on (or warns about) a missing config file. `prefix` must have
 /// passed [`crate::validate_prefix`].
 pub fn config_for(prefix: &str) -> Config {
-    let mut config = Config::default();
-    // Enough room for old + new controller generations and the supervisor on every service.
-    config.defaults.publish_subscribe.max_nodes = 32;
-    config.defaults.event.max_nodes = 32;
-    let mut root = ensemble_root(prefix).to_string_lossy().into_owned();
-    if !root.ends_with('/') {
-        root.push('/');
-    }
-    // Both only fail for a path or name iceoryx2 cannot hold: then its defaults stay and the
-    // first node creation names the problem (prepare() refuses such a root first).
-    if let Ok(path) = IoxPath::new(root.as_bytes()) {
-        config.global.set_root_path(&path);
-    }
-    if let Ok(name) = FileName::new(shm_prefix(prefix).as_bytes()) {
-        config.global.prefix = name;
-    }
-    config
+    config_of_root(&ensemble_root(prefix), &tag(prefix))
 }
 
 /// Create (or check) `dir` as a directory of this user that nobody else may enter.
@@ -245,14 +233,20 @@ pub fn ensemble_roots() -> Vec<PathBuf> {
     found
 }
 
-/// The iceoryx2 configuration of the root `root` (one of [`ensemble_roots`]) before its
-/// prefix is known: enough to list its nodes.
+/// The iceoryx2 configuration of the root `root` of the ensemble tagged `tag`: what
+/// [`config_for`] gives, and what lists a root's nodes before its prefix is known (one of
+/// [`ensemble_roots`]).
 pub fn config_of_root(root: &Path, tag: &str) -> Config {
     let mut config = Config::default();
+    // Enough room for old + new controller generations and the supervisor on every service.
+    config.defaults.publish_subscribe.max_nodes = 32;
+    config.defaults.event.max_nodes = 32;
+    // Both only fail for a path or name iceoryx2 cannot hold: then its defaults stay and the
+    // first node creation names the problem (prepare() refuses such a root first).
     if let Ok(path) = IoxPath::new(format!("{}/", root.display()).as_bytes()) {
         config.global.set_root_path(&path);
     }
-    if let Ok(name) = FileName::new(format!("aerograsp_{tag}_").as_bytes()) {
+    if let Ok(name) = FileName::new(shm_prefix_of_tag(tag).as_bytes()) {
         config.global.prefix = name;
     }
     config

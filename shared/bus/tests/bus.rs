@@ -6,31 +6,11 @@ use std::time::Duration;
 use aerograsp_bus::{ensemble_nodes, ensemble_services, Bus, WakeSet};
 use aerograsp_samples::{HasHeader, ImuSample, Validate};
 
-/// A test's ensemble prefix; dropping it removes the ensemble's iceoryx2 root and its files in
-/// /dev/shm (declared before the buses, it is dropped after them).
-struct Prefix(String);
-
-impl std::ops::Deref for Prefix {
-    type Target = str;
-    fn deref(&self) -> &str {
-        &self.0
-    }
-}
-
-impl std::fmt::Display for Prefix {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl Drop for Prefix {
-    fn drop(&mut self) {
-        let _ = aerograsp_bus::root::remove_ensemble_files(&self.0);
-    }
-}
+mod common;
+use common::Prefix;
 
 fn prefix(tag: &str) -> Prefix {
-    Prefix(format!("bus-test-{tag}-{}", std::process::id()))
+    Prefix::new("bus-test", tag)
 }
 
 #[test]

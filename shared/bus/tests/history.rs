@@ -1,12 +1,14 @@
 //! A subscriber created after the last publish still gets that sample once the publisher
 //! updates its connections (how processes started mid-run read the supervisor's go).
 
+mod common;
+
 use aerograsp_bus::Bus;
 use aerograsp_protocol::{SupervisorCommand, RUN_STATE_GO};
 
 #[test]
 fn late_subscriber_gets_the_history_after_update_connections() {
-    let prefix = format!("hist-{}", std::process::id());
+    let prefix = common::Prefix::new("hist", "late");
     let bus = Bus::new(&prefix, "pub", 0, 1).unwrap();
     let mut p = bus.publisher::<SupervisorCommand>().unwrap();
     p.publish(
@@ -28,7 +30,5 @@ fn late_subscriber_gets_the_history_after_update_connections() {
         p.update_connections().unwrap();
     }
     let got = s.latest().unwrap().copied();
-    drop((s, other, p, bus));
-    let _ = aerograsp_bus::root::remove_ensemble_files(&prefix);
     assert_eq!(got.map(|c| c.run_state), Some(RUN_STATE_GO));
 }

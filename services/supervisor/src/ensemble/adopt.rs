@@ -15,7 +15,7 @@ use aerograsp_runtime::{monotonic_ns, ServiceArgs};
 use anyhow::{Context, Result};
 
 use super::journal::{self, Entry, Journal, MemberImage, Snapshot};
-use super::members::{Exit, Member, Part, Processes};
+use super::members::{Exit, Processes};
 use super::run::{fly_and_land, stop_flag, Flight, Outcome, Ports};
 use super::supervisor::Supervisor;
 use super::table::Table;
@@ -35,99 +35,69 @@ pub struct AdoptOptions {
 
 /// What the journal says of the run to adopt.
 struct Orphan {
-    config: PathBuf,
-    mode: Mode,
-    seed: u64,
-    duration_s: f64,
+    start: journal::RunStart,
     epoch_ns: u64,
     snapshot: Snapshot,
-    /// The generations that ended before (the journal's `retired` entries).
-    retired: Vec<MemberImage>,
-    /// Swap and fail-over records already journaled (not written again).
-    swaps: usize,
-    failovers: usize,
     /// The pid of the supervisor that ran it last (the first, or the last to adopt it).
     previous_pid: u32,
+    /// The rest of what the journal said (its records and retired members).
+    scan: journal::Scan,
 }
 
 /// Why a run cannot be adopted: one line for the user.
 fn orphan_of(prefix: &str, run_dir: &std::path::Path) -> Result<Orphan, String> {
     let path = run_dir.join(journal::JOURNAL_FILE);
-    let mut start = None;
-    let mut epoch_ns = None;
-    let mut last_pid = None;
-    let mut ended = None;
-    let mut snapshot = None;
-    let mut retired = Vec::new();
-    let (mut swaps, mut failovers) = (0, 0);
     // Line by line, keeping what adoption needs: a long run's journal is megabytes, and a
     // supervisor that held all of it grew with every adoption (seen in a soak).
-    journal::for_each(&path, |e| match e {
-        Entry::Start {
-            prefix: p,
-            config,
-            mode,
-            seed,
-            duration_s,
-            supervisor_pid,
-            ..
-        } => {
-            start = Some((p, config, mode, seed, duration_s));
-            last_pid = Some(supervisor_pid);
-        }
-        Entry::Adopted { supervisor_pid, .. } => last_pid = Some(supervisor_pid),
-        Entry::Go { epoch_ns: t } => epoch_ns = Some(t),
-        Entry::Snapshot(s) => snapshot = Some(s),
-        Entry::Retired { member } => retired.push(member),
-        Entry::Swap { .. } => swaps += 1,
-        Entry::Failover { .. } => failovers += 1,
-        Entry::End { code, .. } => ended = Some(code),
-        Entry::Event { .. } | Entry::Counters { .. } => {}
-    })
-    .map_err(|e| {
+    let mut scan = journal::scan(&path).map_err(|e| {
         format!(
             "no journal of a run with prefix {prefix:?}: {e} (pass --run-dir if it ran elsewhere)"
         )
     })?;
-    if let Some(code) = ended {
+    if let Some(code) = scan.end_code {
         return Err(format!(
             "the run in {} ended (exit code {code}): nothing to adopt",
             run_dir.display()
         ));
     }
-    let (p, config, mode, seed, duration_s) =
-        start.ok_or_else(|| format!("{}: no start entry", path.display()))?;
-    if p != prefix {
+    let start = scan
+        .start
+        .take()
+        .ok_or_else(|| format!("{}: no start entry", path.display()))?;
+    if start.prefix != prefix {
         return Err(format!(
-            "{} is the journal of prefix {p:?}, not {prefix:?}",
-            path.display()
+            "{} is the journal of prefix {:?}, not {prefix:?}",
+            path.display(),
+            start.prefix
         ));
     }
-    if mode == Mode::Lockstep {
+    if start.mode == Mode::Lockstep {
         return Err(
             "a lockstep run ends with its supervisor (its children go with it): nothing to adopt"
                 .into(),
         );
     }
-    if let Some(pid) = last_pid.filter(|pid| supervisor_alive(*pid)) {
+    if let Some(pid) = scan
+        .last_supervisor_pid
+        .filter(|pid| supervisor_alive(*pid))
+    {
         return Err(format!(
             "its supervisor (pid {pid}) is still running; adopt only an ensemble whose supervisor died"
         ));
     }
-    let epoch_ns = epoch_ns.ok_or("the run never started flying (no go in its journal)")?;
-    let snapshot =
-        snapshot.ok_or_else(|| format!("{}: no snapshot of the ensemble", path.display()))?;
+    let epoch_ns = scan
+        .epoch_ns
+        .ok_or("the run never started flying (no go in its journal)")?;
+    let snapshot = scan
+        .snapshot
+        .take()
+        .ok_or_else(|| format!("{}: no snapshot of the ensemble", path.display()))?;
     Ok(Orphan {
-        config,
-        mode,
-        seed,
-        duration_s,
+        start,
         epoch_ns,
         snapshot,
-        retired,
-        swaps,
-        failovers,
-        previous_pid: last_pid.unwrap_or(0),
+        previous_pid: scan.last_supervisor_pid.unwrap_or(0),
+        scan,
     })
 }
 
@@ -160,42 +130,19 @@ impl Supervisor<Processes> {
             {
                 continue;
             }
-            let part = Part::parse(&m.part).unwrap_or(Part::Exited);
-            let mut member = Member::new(
-                m.slot,
-                m.name.clone(),
-                m.generation,
-                m.variant.clone(),
-                part,
-                m.pid,
-                wall_ns,
-            );
+            let mut member = m.restore(wall_ns);
             member.alive = false;
-            member.ready = m.ready;
             member.in_table = false;
             self.members.push(member);
         }
         let mut dead = Vec::new();
         for m in &snapshot.members {
-            let part = Part::parse(&m.part).unwrap_or(Part::Exited);
             let alive = m.alive && self.children.adopt(m.slot, m.generation, m.pid);
             if m.alive && !alive {
                 dead.push((m.slot, m.generation));
             }
-            let mut member = Member::new(
-                m.slot,
-                m.name.clone(),
-                m.generation,
-                m.variant.clone(),
-                part,
-                m.pid,
-                wall_ns,
-            );
             // A dead one is reported through on_exit, which needs it alive until then.
-            member.alive = m.alive;
-            member.ready = m.ready;
-            member.in_table = m.in_table;
-            self.members.push(member);
+            self.members.push(m.restore(wall_ns));
         }
         for (slot, s) in self.slots.iter_mut().zip(&snapshot.slots) {
             slot.variant = s.variant.clone();
@@ -235,7 +182,7 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
             return Ok(Outcome::early(2));
         }
     };
-    let ens = match Ensemble::load(&orphan.config) {
+    let ens = match Ensemble::load(&orphan.start.config) {
         Ok(e) => e,
         Err(e) => {
             eprintln!("error: --adopt {}: {e}", a.prefix);
@@ -250,12 +197,12 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
 
     let exe = std::env::current_exe().context("locating the aerograsp executable")?;
     let base_args = ServiceArgs {
-        config: orphan.config.clone(),
+        config: orphan.start.config.clone(),
         process: String::new(),
         prefix: a.prefix.clone(),
-        mode: orphan.mode,
-        seed: orphan.seed,
-        duration_s: orphan.duration_s,
+        mode: orphan.start.mode,
+        seed: orphan.start.seed,
+        duration_s: orphan.start.duration_s,
         generation: 1,
         run_dir: run_dir.clone(),
         profile: false,
@@ -265,14 +212,13 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
         supervisor_pid: Some(aerograsp_bus::iceoryx_pid(std::process::id())),
     };
     let processes = Processes::new(ens.clone(), exe, base_args);
-    let mut sup = Supervisor::new(ens.clone(), orphan.mode, &a.prefix, processes, &[]);
+    let mut sup = Supervisor::new(ens.clone(), orphan.start.mode, &a.prefix, processes, &[]);
     sup.epoch_ns = orphan.epoch_ns;
     let wall = monotonic_ns();
-    let dead = sup.resume(&orphan.snapshot, &orphan.retired, wall);
+    let dead = sup.resume(&orphan.snapshot, &orphan.scan.retired, wall);
     let previous_pid = orphan.previous_pid;
-    let mut journal =
-        Journal::resume_after(&run_dir, orphan.swaps, orphan.failovers, &orphan.retired)
-            .with_context(|| format!("opening the journal in {}", run_dir.display()))?;
+    let mut journal = Journal::resume(&run_dir, &orphan.scan)
+        .with_context(|| format!("opening the journal in {}", run_dir.display()))?;
     journal.write(&Entry::Adopted {
         supervisor_pid: std::process::id(),
         previous_pid,
@@ -306,7 +252,7 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
     let duration_s = match a.duration {
         Some(d) => d,
         // The rest of the run's own duration (at least a moment, to stop it cleanly).
-        None if orphan.duration_s > 0.0 => (orphan.duration_s - elapsed_s).max(1e-3),
+        None if orphan.start.duration_s > 0.0 => (orphan.start.duration_s - elapsed_s).max(1e-3),
         None => 0.0,
     };
     let shutdown_s = ens.ensemble.shutdown_timeout_s;
@@ -315,8 +261,8 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
         ports,
         Flight {
             stop: &stop,
-            mode: orphan.mode,
-            seed: orphan.seed,
+            mode: orphan.start.mode,
+            seed: orphan.start.seed,
             t_go: Instant::now(),
             duration_s,
             epoch: orphan.epoch_ns,

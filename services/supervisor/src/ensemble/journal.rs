@@ -184,6 +184,25 @@ impl MemberImage {
         }
     }
 
+    /// The member this is an image of, as a new supervisor takes it over at `wall_ns` (its
+    /// spawn time, as far as the new one knows): alive, ready and listed as the image says.
+    pub fn restore(&self, wall_ns: u64) -> Member {
+        let part = Part::parse(&self.part).unwrap_or(Part::Exited);
+        let mut m = Member::new(
+            self.slot,
+            self.name.clone(),
+            self.generation,
+            self.variant.clone(),
+            part,
+            self.pid,
+            wall_ns,
+        );
+        m.alive = self.alive;
+        m.ready = self.ready;
+        m.in_table = self.in_table;
+        m
+    }
+
     /// Whether this is an image of `m` as it is now (compared in place: no allocation).
     fn describes(&self, m: &Member) -> bool {
         self.slot == m.slot
@@ -298,24 +317,17 @@ impl Journal {
         Ok(j)
     }
 
-    /// Carry on the journal of a running ensemble (`up --adopt`): the records already in it
-    /// are not written again.
-    pub fn resume(run_dir: &Path, entries: &[Entry]) -> std::io::Result<Self> {
-        let (swaps, failovers) = records(entries);
-        Self::resume_after(run_dir, swaps.len(), failovers.len(), &retired(entries))
-    }
-
-    /// [`Self::resume`] from what a scan of the journal counted (the adopter keeps no lines).
-    pub fn resume_after(
-        run_dir: &Path,
-        swaps: usize,
-        failovers: usize,
-        retired: &[MemberImage],
-    ) -> std::io::Result<Self> {
+    /// Carry on the journal of a running ensemble (`up --adopt`), as `scan` read it: the
+    /// records and retired members already in it are not written again.
+    pub fn resume(run_dir: &Path, scan: &Scan) -> std::io::Result<Self> {
         let path = run_dir.join(JOURNAL_FILE);
         let file = OpenOptions::new().append(true).open(&path)?;
-        let mut j = Self::on(path, file, swaps, failovers);
-        j.retired = retired.iter().map(|m| (m.slot, m.generation)).collect();
+        let mut j = Self::on(path, file, scan.swaps, scan.failovers);
+        j.retired = scan
+            .retired
+            .iter()
+            .map(|m| (m.slot, m.generation))
+            .collect();
         Ok(j)
     }
 
@@ -376,19 +388,21 @@ impl Journal {
             self.write(&e);
         }
         self.failovers_written = sup.failover_records.len();
-        // Before the snapshot that no longer lists them.
-        for m in sup.members.iter().filter(|m| !m.alive()) {
-            if self.retired.insert((m.slot, m.generation)) {
-                self.write(&Entry::Retired {
-                    member: MemberImage::of(m),
-                });
-            }
-        }
+        // A member's end changes the live members a snapshot lists, so the pass that sees no
+        // change (nearly every pass) needs no look at the retired ones either.
         if !self
             .last_snapshot
             .as_ref()
             .is_some_and(|s| s.describes(sup))
         {
+            // Before the snapshot that no longer lists them.
+            for m in sup.members.iter().filter(|m| !m.alive()) {
+                if self.retired.insert((m.slot, m.generation)) {
+                    self.write(&Entry::Retired {
+                        member: MemberImage::of(m),
+                    });
+                }
+            }
             let entry = Entry::Snapshot(Snapshot::of(sup, wall_ns));
             self.write(&entry);
             if let Entry::Snapshot(s) = entry {
@@ -417,36 +431,16 @@ impl Journal {
     }
 }
 
-/// Every entry of the journal at `path`; a bad line is an error naming it. A last line cut
-/// short (the writer died mid-line) is dropped.
+/// Every entry of the journal at `path` (see [`for_each`]).
 pub fn read(path: &Path) -> Result<Vec<Entry>, JournalError> {
-    let text = std::fs::read_to_string(path).map_err(|source| JournalError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let lines: Vec<&str> = text.lines().collect();
-    let complete = if text.ends_with('\n') {
-        lines.len()
-    } else {
-        lines.len().saturating_sub(1)
-    };
-    lines[..complete]
-        .iter()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| {
-            serde_json::from_str(l).map_err(|source| JournalError::Line {
-                path: path.to_path_buf(),
-                line: i + 1,
-                source,
-            })
-        })
-        .collect()
+    let mut entries = Vec::new();
+    for_each(path, |e| entries.push(e))?;
+    Ok(entries)
 }
 
-/// Each entry of the journal at `path` in turn, read line by line (none kept): what a reader of
-/// a long run's journal uses instead of [`read`]. Same rules: a bad line is an error naming
-/// it, a last line cut short is dropped.
+/// Each entry of the journal at `path` in turn, read line by line (none kept), so that a long
+/// run's journal (megabytes) costs no more memory than its longest line. A bad line is an error
+/// naming it; a last line cut short (the writer died mid-line) is dropped.
 pub fn for_each(path: &Path, mut f: impl FnMut(Entry)) -> Result<(), JournalError> {
     use std::io::BufRead;
     let io = |source| JournalError::Io {
@@ -477,37 +471,79 @@ pub fn for_each(path: &Path, mut f: impl FnMut(Entry)) -> Result<(), JournalErro
     }
 }
 
-/// The swap and fail-over records, in the order they happened.
-pub fn records(entries: &[Entry]) -> (Vec<SwapRecord>, Vec<FailoverRecord>) {
-    let mut swaps = Vec::new();
-    let mut failovers = Vec::new();
-    for e in entries {
-        match e {
-            Entry::Swap { record } => swaps.push(record.clone()),
-            Entry::Failover { record } => failovers.push(record.clone()),
-            _ => {}
+/// The swap and fail-over records of the journal at `path`, in the order they happened.
+pub fn records(path: &Path) -> Result<(Vec<SwapRecord>, Vec<FailoverRecord>), JournalError> {
+    let (mut swaps, mut failovers) = (Vec::new(), Vec::new());
+    for_each(path, |e| match e {
+        Entry::Swap { record } => swaps.push(record),
+        Entry::Failover { record } => failovers.push(record),
+        _ => {}
+    })?;
+    Ok((swaps, failovers))
+}
+
+/// How a run began, from its start entry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunStart {
+    pub prefix: String,
+    pub config: PathBuf,
+    pub mode: Mode,
+    pub seed: u64,
+    pub duration_s: f64,
+}
+
+/// What a journal says of its run, gathered line by line: what a new supervisor needs to carry
+/// the run on (`up --adopt`).
+#[derive(Debug, Default)]
+pub struct Scan {
+    pub start: Option<RunStart>,
+    /// The go's mission epoch.
+    pub epoch_ns: Option<u64>,
+    /// The supervisor that ran it last (the first, or the last to adopt it).
+    pub last_supervisor_pid: Option<u32>,
+    /// The newest snapshot.
+    pub snapshot: Option<Snapshot>,
+    /// The members that ended, in the order they did.
+    pub retired: Vec<MemberImage>,
+    /// Swap and fail-over records in it.
+    pub swaps: usize,
+    pub failovers: usize,
+    /// The exit code, if the run ended.
+    pub end_code: Option<i32>,
+}
+
+/// Read the journal at `path` into a [`Scan`].
+pub fn scan(path: &Path) -> Result<Scan, JournalError> {
+    let mut s = Scan::default();
+    for_each(path, |e| match e {
+        Entry::Start {
+            prefix,
+            config,
+            mode,
+            seed,
+            duration_s,
+            supervisor_pid,
+            ..
+        } => {
+            s.start = Some(RunStart {
+                prefix,
+                config,
+                mode,
+                seed,
+                duration_s,
+            });
+            s.last_supervisor_pid = Some(supervisor_pid);
         }
-    }
-    (swaps, failovers)
-}
-
-/// The retired members, in the order they ended.
-pub fn retired(entries: &[Entry]) -> Vec<MemberImage> {
-    entries
-        .iter()
-        .filter_map(|e| match e {
-            Entry::Retired { member } => Some(member.clone()),
-            _ => None,
-        })
-        .collect()
-}
-
-/// The newest snapshot.
-pub fn last_snapshot(entries: &[Entry]) -> Option<&Snapshot> {
-    entries.iter().rev().find_map(|e| match e {
-        Entry::Snapshot(s) => Some(s),
-        _ => None,
-    })
+        Entry::Adopted { supervisor_pid, .. } => s.last_supervisor_pid = Some(supervisor_pid),
+        Entry::Go { epoch_ns } => s.epoch_ns = Some(epoch_ns),
+        Entry::Snapshot(snapshot) => s.snapshot = Some(snapshot),
+        Entry::Retired { member } => s.retired.push(member),
+        Entry::Swap { .. } => s.swaps += 1,
+        Entry::Failover { .. } => s.failovers += 1,
+        Entry::End { code, .. } => s.end_code = Some(code),
+        Entry::Event { .. } | Entry::Counters { .. } => {}
+    })?;
+    Ok(s)
 }
 
 impl Part {
@@ -618,34 +654,44 @@ mod tests {
             .filter(|e| matches!(e, Entry::Snapshot(_)))
             .count();
         assert_eq!(snapshots, 1, "no change, no new snapshot: {entries:#?}");
-        assert_eq!(records(&entries).1, vec![failover]);
+        assert_eq!(records(j.path()).unwrap().1, vec![failover]);
         // Resuming (adopt) does not write the same records again.
-        let mut resumed = Journal::resume(&d, &entries).unwrap();
+        let mut resumed = Journal::resume(&d, &scan(j.path()).unwrap()).unwrap();
         resumed.sync(&sup, 5);
-        assert_eq!(records(&read(resumed.path()).unwrap()).1.len(), 1);
+        assert_eq!(records(resumed.path()).unwrap().1.len(), 1);
         let _ = std::fs::remove_dir_all(&d);
     }
 
     #[test]
-    fn reading_line_by_line_gives_what_reading_whole_gives() {
-        let d = dir("foreach");
+    fn a_scan_gathers_what_a_new_supervisor_needs() {
+        let d = dir("scan");
         let mut sup = supervisor();
         let mut j = Journal::create(&d, &start()).unwrap();
+        j.write(&Entry::Go { epoch_ns: 9 });
+        j.write(&Entry::Adopted {
+            supervisor_pid: 43,
+            previous_pid: 42,
+            wall_ns: 11,
+        });
         j.sync(&sup, 1);
         sup.members[0].alive = false;
         j.sync(&sup, 2);
-        std::fs::write(
-            j.path(),
-            std::fs::read_to_string(j.path()).unwrap() + "{\"kind\":\"go\",\"epo",
-        )
-        .unwrap();
-        let mut seen = Vec::new();
-        for_each(j.path(), |e| seen.push(e)).unwrap();
-        assert_eq!(seen, read(j.path()).unwrap());
-        assert!(seen.iter().any(|e| matches!(e, Entry::Retired { .. })));
-        std::fs::write(j.path(), "{\"kind\":\"go\",\"epoch_ns\":1}\nnot json\n").unwrap();
-        let e = for_each(j.path(), |_| {}).unwrap_err().to_string();
-        assert!(e.contains(":2:"), "{e}");
+        let s = scan(j.path()).unwrap();
+        assert_eq!(s.start.as_ref().map(|r| r.prefix.as_str()), Some("p"));
+        assert_eq!(s.start.as_ref().map(|r| r.seed), Some(1));
+        assert_eq!(s.epoch_ns, Some(9));
+        assert_eq!(s.last_supervisor_pid, Some(43), "the last to adopt it");
+        assert_eq!(s.retired.len(), 1);
+        assert_eq!(
+            s.snapshot.as_ref().map(|n| n.members.len()),
+            Some(sup.members.len() - 1)
+        );
+        assert_eq!((s.swaps, s.failovers, s.end_code), (0, 0, None));
+        j.write(&Entry::End {
+            wall_ns: 12,
+            code: 3,
+        });
+        assert_eq!(scan(j.path()).unwrap().end_code, Some(3));
         let _ = std::fs::remove_dir_all(&d);
     }
 
@@ -665,19 +711,20 @@ mod tests {
         sup.members[1].alive = false;
         j.sync(&sup, 4);
         let entries = read(j.path()).unwrap();
-        let gone = retired(&entries);
+        let seen = scan(j.path()).unwrap();
+        let gone = &seen.retired;
         assert_eq!(gone.len(), 2, "{entries:#?}");
         assert_eq!(
             (gone[0].slot, gone[0].generation),
             (sup.members[0].slot, sup.members[0].generation)
         );
-        let newest = last_snapshot(&entries).unwrap();
+        let newest = seen.snapshot.as_ref().unwrap();
         assert_eq!(newest.members.len(), live - 2);
         assert!(newest.members.iter().all(|m| m.alive));
         // An adopter carries on without writing them again.
-        let mut resumed = Journal::resume(&d, &entries).unwrap();
+        let mut resumed = Journal::resume(&d, &seen).unwrap();
         resumed.sync(&sup, 5);
-        assert_eq!(retired(&read(resumed.path()).unwrap()).len(), 2);
+        assert_eq!(scan(resumed.path()).unwrap().retired.len(), 2);
         let _ = std::fs::remove_dir_all(&d);
     }
 

@@ -98,8 +98,8 @@ pub(crate) struct Ports {
     control: ControlPort,
     /// Who is attached to the ensemble's services (census.rs).
     census: Census,
-    /// Since when an evicted intruder's ports wait to be freed (its node removed once dead).
-    freeing_since: Option<u64>,
+    /// Intruders killed whose ports are still to be freed, and when each was killed.
+    evicted: Vec<(u32, u64)>,
     /// What happens, as it happens (journal.rs).
     pub(crate) journal: Journal,
 }
@@ -140,7 +140,7 @@ impl Ports {
             trials: trial_watches(&bus)?,
             control: ControlPort::new(&bus, token)?,
             census: Census::start(prefix, CENSUS_PERIOD),
-            freeing_since: None,
+            evicted: Vec::new(),
             journal,
             _node: bus,
         })
@@ -207,8 +207,8 @@ impl Ports {
     }
 
     /// Kill what the census found attached to the ensemble's services without being of it,
-    /// then free its ports: its node is removed once the OS reports it dead (tried every pass,
-    /// for at most 2 s).
+    /// then free its ports: its node is removed once the OS reports it dead (or, failing that,
+    /// 2 s after the kill). The node list is read only then, not on every pass meanwhile.
     fn evict_intruders(&mut self, sup: &mut Supervisor<Processes>, wall: u64) {
         if let Some(holders) = self.census.latest() {
             for pid in sup.on_census(&holders, self.pid(), wall) {
@@ -217,14 +217,16 @@ impl Ports {
                 unsafe {
                     libc::kill(pid as i32, libc::SIGKILL);
                 }
-                self.freeing_since = Some(wall);
+                self.evicted.push((pid, wall));
             }
         }
-        if let Some(since) = self.freeing_since {
-            let freed = aerograsp_bus::cleanup_dead_nodes(&sup.prefix).unwrap_or(0) > 0;
-            if freed || wall.saturating_sub(since) > 2_000_000_000 {
-                self.freeing_since = None;
-            }
+        let before = self.evicted.len();
+        self.evicted.retain(|(pid, killed)| {
+            aerograsp_runtime::trust::process_alive(*pid)
+                && wall.saturating_sub(*killed) <= 2_000_000_000
+        });
+        if self.evicted.len() < before {
+            let _ = aerograsp_bus::cleanup_dead_nodes(&sup.prefix);
         }
     }
 
@@ -249,13 +251,6 @@ impl Ports {
             unexpected |= sup.on_exit(slot, generation, exit, wall);
         }
         if unexpected {
-            // Lockstep: a restart's join tick goes out in the same table as the exit. The exit
-            // releases a clock that waited for the dead member, and the cleanup below can take
-            // longer than the clock needs to run past the join (seen: a restarted estimator
-            // joining 100–600 sim ms late, 671 actuator cycles missed, 383 mm off).
-            if sup.mode == Mode::Lockstep {
-                sup.restarts_due(wall);
-            }
             // A fail-over reaches the consumers first; the cleanup (milliseconds) after.
             self.publish_table(sup)?;
             // A killed process's ports count against the services' limits until removed.
@@ -428,6 +423,18 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
             ens.realtime.lock_memory,
         ) {
             eprintln!("aerograsp: warning: supervisor: {w}");
+        }
+        // A deadline policy under SCHED_OTHER also fails over a healthy controller whenever
+        // the machine is loaded (measured: README, "Faults").
+        for p in &ens.processes {
+            let sched = a.sched.unwrap_or(ens.sched_of(p));
+            if p.supervision.on_miss == aerograsp_config::OnMiss::FailOver && sched == Sched::Other
+            {
+                eprintln!(
+                    "aerograsp: warning: {}: on_miss = \"fail-over\" under SCHED_OTHER: load alone can make a healthy controller miss {} deadlines in a second (sched = \"fifo\" avoids it)",
+                    p.name, p.supervision.miss_limit
+                );
+            }
         }
     }
     let stop = stop_flag()?;
@@ -632,14 +639,8 @@ pub(crate) fn fly_and_land(
         code: exit_code,
     });
     // The summary's records are the journal's (what a crash would have left), read back.
-    let (mut swaps, mut failovers) = (Vec::new(), Vec::new());
-    let read_back = journal::for_each(ports.journal.path(), |e| match e {
-        Entry::Swap { record } => swaps.push(record),
-        Entry::Failover { record } => failovers.push(record),
-        _ => {}
-    });
-    let (mut swaps, mut failovers) = match read_back {
-        Ok(()) => (swaps, failovers),
+    let (mut swaps, mut failovers) = match journal::records(ports.journal.path()) {
+        Ok(records) => records,
         Err(e) => {
             eprintln!("aerograsp: warning: {e}; the summary uses the supervisor's own records");
             (sup.swap_records.clone(), sup.failover_records.clone())

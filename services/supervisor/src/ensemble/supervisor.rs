@@ -130,12 +130,19 @@ impl<C: Children> Supervisor<C> {
     /// judged once.
     /// Returns the pids to kill now.
     pub fn on_census(&mut self, holders: &[(u32, String)], own_pid: u32, wall_ns: u64) -> Vec<u32> {
+        // Every member's pid, also one that ended since the census listed it, and each one as
+        // iceoryx2 sees it: the table's identities, read once at spawn (not a /proc read per
+        // member on every census, growing with every generation ever run).
         let mut known: std::collections::BTreeSet<u32> =
             self.members.iter().map(|m| m.pid).collect();
         known.extend(
-            self.members
+            self.table
+                .get()
+                .identities
                 .iter()
-                .map(|m| aerograsp_bus::iceoryx_pid(m.pid)),
+                .flatten()
+                .filter(|i| i.generation != 0)
+                .map(|i| i.pid),
         );
         known.insert(own_pid);
         known.extend(self.intruders.iter().map(|r| r.pid));
@@ -442,7 +449,7 @@ impl<C: Children> Supervisor<C> {
                 self.members[i].name
             ),
         };
-        match part {
+        let unexpected = match part {
             Part::Retiring | Part::Exited => false,
             // Failed over from already and its restart planned: only its resources remain.
             Part::Killed => true,
@@ -467,7 +474,16 @@ impl<C: Children> Supervisor<C> {
                 self.active_exited(slot, generation, what, wall_ns);
                 true
             }
+        };
+        // Lockstep: a restart starts at once and its join tick is announced now, in the same
+        // table as the exit. The exit releases a clock that waited for the dead member; a join
+        // announced later in the pass (after the dead node's cleanup) could find the clock past
+        // it: a restarted estimator then joined 100–600 sim ms late, wall-time dependent (671
+        // actuator cycles missed, 383 mm off, in one campaign).
+        if unexpected && self.mode == Mode::Lockstep {
+            self.restarts_due(wall_ns);
         }
+        unexpected
     }
 
     /// What `aerograsp status --json` prints.
