@@ -83,6 +83,8 @@ pub struct MissWindow {
     pub start_ns: u64,
     pub generation: u32,
     pub misses_at_start: u64,
+    /// The healthy standby at the window's start and its misses then (generation, misses).
+    pub standby: Option<(u32, u64)>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -444,8 +446,18 @@ impl<C: Children> Supervisor<C> {
     }
 
     /// `on_miss = "fail-over"`: an active process missing more than `miss_limit` deadlines
-    /// (late starts plus overruns) within one second is killed and its standby takes over.
+    /// (late starts plus overruns) within one second is killed and its standby takes over —
+    /// only when that helps. Without a healthy standby it stays in control: a late controller
+    /// still flies, a killed one leaves the vehicle to the fail-safe. And when the standby,
+    /// which runs beside it on the same inputs, missed more than half as many in the same
+    /// second, the machine is overloaded, not the controller. Found: under SCHED_OTHER beside
+    /// three CPU hogs the policy killed one healthy controller after the other until none was
+    /// left (3 runs of 3 ended in the fail-safe's descent; README, "Faults").
     pub(crate) fn deadline_policy(&mut self, wall_ns: u64) {
+        fn misses_of(m: &super::members::Member) -> u64 {
+            // A triggered loop that runs late shows as overruns rather than late starts.
+            m.last.map(|h| h.deadline_misses + h.overruns).unwrap_or(0)
+        }
         for slot in 0..self.slots.len() {
             let p = &self.ens.processes[slot];
             if p.supervision.on_miss != OnMiss::FailOver {
@@ -455,34 +467,55 @@ impl<C: Children> Supervisor<C> {
             let Some(active) = self.active_of(slot) else {
                 continue;
             };
-            // A triggered loop that runs late shows as overruns rather than late starts.
-            let misses = active
-                .last
-                .map(|h| h.deadline_misses + h.overruns)
-                .unwrap_or(0);
-            let generation = active.generation;
+            let (misses, generation) = (misses_of(active), active.generation);
+            let standby = self
+                .healthy_standby(slot, wall_ns)
+                .map(|i| (self.members[i].generation, misses_of(&self.members[i])));
             let fresh = MissWindow {
                 start_ns: wall_ns,
                 generation,
                 misses_at_start: misses,
+                standby,
             };
-            match self.slots[slot].miss_window {
-                Some(w) if w.generation == generation => {
-                    if misses.saturating_sub(w.misses_at_start) > limit {
-                        self.slots[slot].miss_window = None;
-                        if let Some(i) = self.member_index(slot, generation) {
-                            let why = format!(
-                                "{} (generation {generation}) missed more than {limit} deadlines within 1 s",
-                                self.members[i].name
-                            );
-                            self.kill_member(i, why.clone());
-                            self.event(Event::DeadlineKill { why });
-                        }
-                    } else if wall_ns.saturating_sub(w.start_ns) >= 1_000_000_000 {
-                        self.slots[slot].miss_window = Some(fresh);
-                    }
+            let Some(w) = self.slots[slot].miss_window else {
+                self.slots[slot].miss_window = Some(fresh);
+                continue;
+            };
+            // A new generation in control or a new standby: a new window.
+            if w.generation != generation || w.standby.map(|s| s.0) != standby.map(|s| s.0) {
+                self.slots[slot].miss_window = Some(fresh);
+                continue;
+            }
+            let missed = misses.saturating_sub(w.misses_at_start);
+            if missed <= limit {
+                if wall_ns.saturating_sub(w.start_ns) >= 1_000_000_000 {
+                    self.slots[slot].miss_window = Some(fresh);
                 }
-                _ => self.slots[slot].miss_window = Some(fresh),
+                continue;
+            }
+            self.slots[slot].miss_window = Some(fresh);
+            let Some(i) = self.member_index(slot, generation) else {
+                continue;
+            };
+            let name = self.members[i].name.clone();
+            let standby_missed = match (w.standby, standby) {
+                (Some((_, at_start)), Some((_, now))) => Some(now.saturating_sub(at_start)),
+                _ => None,
+            };
+            match standby_missed {
+                None => self.event(Event::Warning(format!(
+                    "{name} (generation {generation}) missed {missed} deadlines within 1 s (more than {limit}), but no healthy standby can take over: it stays in control"
+                ))),
+                Some(sb) if sb.saturating_mul(2) > limit => self.event(Event::Warning(format!(
+                    "{name} (generation {generation}) missed {missed} deadlines within 1 s and its standby {sb}: the machine is overloaded, not the controller; it stays in control"
+                ))),
+                Some(_) => {
+                    let why = format!(
+                        "{name} (generation {generation}) missed more than {limit} deadlines within 1 s"
+                    );
+                    self.kill_member(i, why.clone());
+                    self.event(Event::DeadlineKill { why });
+                }
             }
         }
     }

@@ -881,3 +881,91 @@ fn a_planned_hang_stops_the_victim_and_continues_it_when_its_time_is_up() {
         ]
     );
 }
+
+/// `on_miss = "fail-over"` on attitude; from 2 s to 5 s generation 1 (active) and 2 (standby)
+/// report `per_s` deadline misses a second each, and publish if listed in `publishing`.
+/// Returns the supervisor and its events.
+fn deadline_run(
+    active_per_s: u64,
+    standby_per_s: u64,
+    publishing: &[u32],
+) -> (Supervisor<FakeChildren>, Vec<Event>) {
+    let text = aerograsp_config::DEFAULT_ENSEMBLE.replace(
+        "standby = true                         # a hot standby takes over at once if it dies",
+        "standby = true\non_miss = \"fail-over\"\nmiss_limit = 50",
+    );
+    assert!(text.contains("on_miss"));
+    let mut sup = started(ensemble_with(&text), Mode::Realtime, &[]);
+    let slot = attitude(&sup);
+    let step = 100 * MS;
+    let mut events = Vec::new();
+    let mut t = 2 * S;
+    while t <= 5 * S {
+        attitude_outputs(&mut sup, publishing, t - step, t);
+        let elapsed = (t - 2 * S) / step;
+        for (g, per_s) in [(1, active_per_s), (2, standby_per_s)] {
+            let mut h = heartbeat(slot, g, ProcessState::Running, t);
+            h.header.t_publish_ns = t;
+            h.deadline_misses = per_s * elapsed / 10;
+            beat(&mut sup, h);
+        }
+        sup.tick(t);
+        events.extend(sup.take_events());
+        t += step;
+    }
+    (sup, events)
+}
+
+fn warnings(events: &[Event]) -> Vec<String> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Warning(w) => Some(w.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn the_deadline_policy_fails_over_a_late_controller_whose_standby_keeps_up() {
+    let (mut sup, events) = deadline_run(300, 0, &[1, 2]);
+    let slot = attitude(&sup);
+    assert!(sup.children.calls.contains(&Call::Kill {
+        slot,
+        generation: 1
+    }));
+    assert!(events
+        .iter()
+        .any(|e| matches!(e, Event::DeadlineKill { why } if why.contains("missed more than 50 deadlines"))));
+    // Its standby takes over when the kill is reaped.
+    sup.on_exit(slot, 1, Exit::Signal(9), 5 * S);
+    assert_eq!(sup.table.get().active[slot], 2);
+    assert_eq!(sup.failover_records.len(), 1);
+}
+
+#[test]
+fn the_deadline_policy_keeps_a_late_controller_when_its_standby_is_as_late_or_missing() {
+    // An overloaded machine: both miss (found under SCHED_OTHER beside CPU hogs, where the
+    // policy used to kill every controller in turn).
+    let (sup, events) = deadline_run(120, 100, &[1, 2]);
+    let slot = attitude(&sup);
+    assert_eq!(sup.table.get().active[slot], 1);
+    assert!(sup.failover_records.is_empty());
+    assert!(!sup
+        .children
+        .calls
+        .iter()
+        .any(|c| matches!(c, Call::Kill { .. })));
+    let w = warnings(&events);
+    assert!(w.iter().any(|w| w.contains("overloaded")), "{w:?}");
+    // No healthy standby (its outputs stopped): killing the late one would leave the fail-safe.
+    let (sup, events) = deadline_run(300, 0, &[1]);
+    assert_eq!(sup.table.get().active[slot], 1);
+    assert!(!sup
+        .children
+        .calls
+        .iter()
+        .any(|c| matches!(c, Call::Kill { .. })));
+    let w = warnings(&events);
+    assert!(w.iter().any(|w| w.contains("no healthy standby")), "{w:?}");
+}

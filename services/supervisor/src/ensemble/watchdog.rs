@@ -201,7 +201,7 @@ impl<C: Children> Supervisor<C> {
 
     /// A healthy standby of `slot` (member index): listed, ready, not failing, and (real time)
     /// its own output fresh.
-    fn healthy_standby(&self, slot: usize, now_ns: u64) -> Option<usize> {
+    pub(crate) fn healthy_standby(&self, slot: usize, now_ns: u64) -> Option<usize> {
         self.standby_fresh_within(slot, now_ns, self.output_timeout_ns(slot))
     }
 
