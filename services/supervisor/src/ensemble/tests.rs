@@ -916,14 +916,21 @@ fn deadline_run(
     (sup, events)
 }
 
-fn warnings(events: &[Event]) -> Vec<String> {
-    events
+/// Nothing was killed, and a warning containing `why` said so.
+fn kept_with_a_warning(sup: &Supervisor<FakeChildren>, events: &[Event], why: &str) {
+    assert!(!sup
+        .children
+        .calls
+        .iter()
+        .any(|c| matches!(c, Call::Kill { .. })));
+    let warnings: Vec<&String> = events
         .iter()
         .filter_map(|e| match e {
-            Event::Warning(w) => Some(w.clone()),
+            Event::Warning(w) => Some(w),
             _ => None,
         })
-        .collect()
+        .collect();
+    assert!(warnings.iter().any(|w| w.contains(why)), "{warnings:?}");
 }
 
 #[test]
@@ -951,21 +958,9 @@ fn the_deadline_policy_keeps_a_late_controller_when_its_standby_is_as_late_or_mi
     let slot = attitude(&sup);
     assert_eq!(sup.table.get().active[slot], 1);
     assert!(sup.failover_records.is_empty());
-    assert!(!sup
-        .children
-        .calls
-        .iter()
-        .any(|c| matches!(c, Call::Kill { .. })));
-    let w = warnings(&events);
-    assert!(w.iter().any(|w| w.contains("overloaded")), "{w:?}");
+    kept_with_a_warning(&sup, &events, "overloaded");
     // No healthy standby (its outputs stopped): killing the late one would leave the fail-safe.
     let (sup, events) = deadline_run(300, 0, &[1]);
     assert_eq!(sup.table.get().active[slot], 1);
-    assert!(!sup
-        .children
-        .calls
-        .iter()
-        .any(|c| matches!(c, Call::Kill { .. })));
-    let w = warnings(&events);
-    assert!(w.iter().any(|w| w.contains("no healthy standby")), "{w:?}");
+    kept_with_a_warning(&sup, &events, "no healthy standby");
 }
