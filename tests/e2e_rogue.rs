@@ -195,12 +195,16 @@ fn a_foreign_process_holding_ports_is_killed_and_a_restart_still_starts() {
         .as_str()
         .unwrap()
         .contains("--attack ports"));
+    // The services it held when the census saw it: the census may catch it before it opened
+    // all of them (seen once in CI: only `rotor_command.wake`, killed at 1.1 s), which is the
+    // eviction working early, not a miss.
+    let rotor_command = format!("{}/rotor_command", e.prefix);
     assert!(
         intruders[0]["services"]
             .as_array()
             .unwrap()
             .iter()
-            .any(|s| s.as_str().unwrap().ends_with("/rotor_command")),
+            .any(|s| s.as_str().unwrap().starts_with(&rotor_command)),
         "{intruders:#?}"
     );
     assert!(
