@@ -212,13 +212,15 @@ pub fn wait_for_line(
     true
 }
 
-/// A summary without its wall-clock measurements (`wall_seconds`, a swap's `ready_ms`): what
-/// must be byte-identical between two lockstep runs of one file and seed.
+/// A summary without its wall-clock measurements (`wall_seconds`, a swap's `ready_ms`, the
+/// `lockstep` cost figures): what must be byte-identical between two lockstep runs of one file
+/// and seed.
 pub fn without_wall_time(mut v: serde_json::Value) -> serde_json::Value {
     fn strip(v: &mut serde_json::Value) {
         match v {
             serde_json::Value::Object(m) => {
                 m.remove("wall_seconds");
+                m.remove("lockstep");
                 m.remove("ready_ms");
                 m.values_mut().for_each(strip);
             }

@@ -31,6 +31,9 @@ enum Command {
     Service(cli::service::ServiceCmd),
     /// Run an experiment: `wind-grasp` is the paper's comparison with and without AF.
     Experiment(cli::experiment::ExperimentArgs),
+    /// Fly an experiment over many seeds (lockstep, in parallel) and report means, spreads and
+    /// 95 % intervals per arm: sweep.json, sweep.csv. --emit-jobs/--collect for a cluster.
+    Sweep(cli::sweep::SweepArgs),
     /// Profile latency and jitter of every loop and hop in real time, beside a reference probe.
     Profile(cli::profile::ProfileArgs),
     /// Run the reference probe (used by `aerograsp profile`).
@@ -67,6 +70,7 @@ fn main() {
         Command::Resources(r) => cli::resources::run(r),
         Command::Profile(p) => cli::profile::run(p),
         Command::Experiment(e) => cli::experiment::run(e),
+        Command::Sweep(s) => cli::sweep::run(s),
         Command::Probe(p) => cli::service::run_probe(p),
         Command::Status(s) => cli::status::status(s),
         Command::Swap(s) => cli::swap::swap(s),

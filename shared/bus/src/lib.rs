@@ -186,16 +186,18 @@ impl Bus {
         name: &ServiceName,
     ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>>
     {
-        self.node
-            .service_builder(name)
-            .publish_subscribe::<T>()
-            .max_publishers(T::MAX_PUBLISHERS)
-            .max_subscribers(T::MAX_SUBSCRIBERS)
-            .history_size(T::HISTORY)
-            .subscriber_max_buffer_size(T::SERVICE_MAX_BUFFER)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(failed(Op::OpenService, full))
+        retry_while_in_use(|| {
+            self.node
+                .service_builder(name)
+                .publish_subscribe::<T>()
+                .max_publishers(T::MAX_PUBLISHERS)
+                .max_subscribers(T::MAX_SUBSCRIBERS)
+                .history_size(T::HISTORY)
+                .subscriber_max_buffer_size(T::SERVICE_MAX_BUFFER)
+                .enable_safe_overflow(true)
+                .open_or_create()
+                .map_err(failed(Op::OpenService, full))
+        })
     }
 
     fn open_event(
@@ -206,16 +208,17 @@ impl Bus {
         iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
     )> {
         let (full, name) = self.service_name_checked(topic)?;
-        let factory = self
-            .node
-            .service_builder(&name)
-            .event()
-            .max_notifiers(32)
-            .max_listeners(8)
-            // Lockstep `done` ids carry slot and generation (see aerograsp-runtime).
-            .event_id_max_value(MAX_EVENT_ID)
-            .open_or_create()
-            .map_err(failed(Op::OpenService, &full))?;
+        let factory = retry_while_in_use(|| {
+            self.node
+                .service_builder(&name)
+                .event()
+                .max_notifiers(32)
+                .max_listeners(8)
+                // Lockstep `done` ids carry slot and generation (see aerograsp-runtime).
+                .event_id_max_value(MAX_EVENT_ID)
+                .open_or_create()
+                .map_err(failed(Op::OpenService, &full))
+        })?;
         Ok((full, factory))
     }
 
@@ -243,6 +246,25 @@ impl Bus {
             inner,
             service: full,
         })
+    }
+}
+
+/// Run `open` (a service's open-or-create) again while another process is half-way through
+/// creating or removing the same service, up to 0.5 s: processes of one ensemble open their
+/// shared services at the same moment, and on one CPU (lockstep's placement) one of them is
+/// often preempted mid-creation. Start-up only.
+fn retry_while_in_use<T>(mut open: impl FnMut() -> Result<T>) -> Result<T> {
+    let deadline = std::time::Instant::now() + Duration::from_millis(500);
+    loop {
+        match open() {
+            Err(e)
+                if e.kind() == BusErrorKind::ServiceInUse
+                    && std::time::Instant::now() < deadline =>
+            {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            other => return other,
+        }
     }
 }
 

@@ -21,6 +21,7 @@ mod failsafe;
 mod flight;
 mod gains;
 mod locate;
+mod placement;
 mod process;
 mod roles;
 mod scenario;
@@ -46,6 +47,9 @@ pub use ensemble::{
 pub use error::{ConfigError, FieldError, UnknownVariant};
 pub use failsafe::FailsafeConfig;
 pub use flight::FlightConfig;
+pub use placement::{
+    cpu_list, LockstepPlacement, PlacementConfig, PlacementPlan, ProcessPlacement, MAX_CPU,
+};
 pub use process::{
     OnMiss, ProcessConfig, RestartPolicy, Scheduling, ServiceKind, Supervision, Timing,
     TRIGGER_TOPICS,
@@ -139,6 +143,9 @@ pub struct Ensemble {
     /// How the run judges its own flight.
     #[serde(default)]
     pub flight: FlightConfig,
+    /// Which CPU each process runs on (the supervisor's plan).
+    #[serde(default)]
+    pub placement: PlacementConfig,
     /// Resolved path of the gains file.
     #[serde(skip)]
     pub gains_path: PathBuf,
@@ -230,6 +237,7 @@ impl Ensemble {
         failsafe::validate(&self.failsafe)?;
         self.validate_supervisor()?;
         self.flight.validate()?;
+        self.placement.validate()?;
         self.validate_physics_ticks()?;
         self.sensors.validate(self.physics_dt_ns())?;
         self.scenario.validate()?;
@@ -318,6 +326,20 @@ impl Ensemble {
             Ok(())
         } else {
             Err(format!("{duration_s} s: {why} {max} s"))
+        }
+    }
+
+    /// A check that failed after loading (one that depends on the machine, such as a CPU it
+    /// lacks) as the file's error: its file, line and field.
+    pub fn field_error(&self, e: FieldError) -> ConfigError {
+        let line = std::fs::read_to_string(&self.source)
+            .ok()
+            .and_then(|text| locate::line_of_path(&text, &e.field));
+        ConfigError {
+            file: self.source.display().to_string(),
+            line,
+            field: e.field,
+            message: e.message,
         }
     }
 

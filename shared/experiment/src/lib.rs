@@ -7,6 +7,7 @@
 mod plots;
 mod spectrum;
 mod stats;
+pub mod sweep;
 mod table;
 mod trace;
 mod workspace;

@@ -92,3 +92,76 @@ pub fn die_with_parent() {
         libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
     }
 }
+
+/// The CPUs this process may run on (its affinity mask), ascending; every online CPU if the
+/// kernel will not say.
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: cpu_set_t is plain data; sched_getaffinity writes at most its size.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) == 0 {
+            return (0..libc::CPU_SETSIZE as usize)
+                .filter(|&c| libc::CPU_ISSET(c, &set))
+                .collect();
+        }
+    }
+    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (0..n).collect()
+}
+
+/// A CPU mask ready to apply between `fork` and `exec` ([`CpuMask::apply`] only makes the
+/// system call, which is async-signal-safe).
+#[derive(Clone, Copy)]
+pub struct CpuMask(libc::cpu_set_t);
+
+impl CpuMask {
+    /// The mask of `cpus`; None when empty (no restriction).
+    pub fn of(cpus: &[usize]) -> Option<Self> {
+        if cpus.is_empty() {
+            return None;
+        }
+        // SAFETY: cpu_set_t is plain data; CPU_SET writes within it for indices < CPU_SETSIZE.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            for &c in cpus {
+                if c < libc::CPU_SETSIZE as usize {
+                    libc::CPU_SET(c, &mut set);
+                }
+            }
+            Some(Self(set))
+        }
+    }
+
+    /// Restrict the calling process (and what it execs) to the mask.
+    pub fn apply(&self) -> std::io::Result<()> {
+        // SAFETY: a valid cpu_set_t of the size passed.
+        if unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &self.0) }
+            == 0
+        {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    }
+}
+
+#[cfg(test)]
+mod affinity_tests {
+    use super::*;
+
+    #[test]
+    fn the_allowed_cpus_are_nonempty_and_a_mask_of_one_of_them_applies() {
+        let cpus = allowed_cpus();
+        assert!(!cpus.is_empty());
+        assert!(CpuMask::of(&[]).is_none());
+        // In a child thread's own process? Affinity is per thread on Linux: set it on this
+        // test thread only and read it back.
+        let first = cpus[0];
+        std::thread::spawn(move || {
+            CpuMask::of(&[first]).unwrap().apply().unwrap();
+            assert_eq!(allowed_cpus(), vec![first]);
+        })
+        .join()
+        .unwrap();
+    }
+}

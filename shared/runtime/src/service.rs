@@ -221,6 +221,10 @@ pub struct ServiceContext {
     trust: SupervisorTrust,
     /// The variant this process runs as, if any.
     pub variant: Option<aerograsp_config::VariantConfig>,
+    /// Lockstep clock master: wall ns from the first tick to the newest.
+    lockstep_wall_ns: u64,
+    /// Lockstep clock master: wall ns spent on each follower's wake and done, by name.
+    lockstep_handoff: Vec<(String, u64)>,
 }
 
 impl ServiceContext {
@@ -307,6 +311,8 @@ impl ServiceContext {
             supervisor: SupervisorLiveness::default(),
             trust,
             variant,
+            lockstep_wall_ns: 0,
+            lockstep_handoff: Vec::new(),
         })
     }
 
@@ -704,8 +710,9 @@ impl ServiceContext {
             if index == 0 && c.t_ns > 0 {
                 self.lockstep_join_ns = Some(c.t_ns);
             }
+            let t0 = monotonic_ns();
             step(self, &cycle)?;
-            self.stats.record_lockstep();
+            self.stats.record_lockstep(monotonic_ns() - t0);
             self.maybe_heartbeat(c.t_ns)?;
             index += 1;
             done.notify(lockstep_done_id(self.index, self.args.generation))?;
@@ -749,8 +756,13 @@ impl ServiceContext {
             return Ok(LoopExit::Stopped);
         }
         let end_ns = (self.args.duration_s * 1e9).round() as u64;
+        // Where the wall time of the ticks goes (the summary's `lockstep` figures): one sum per
+        // follower, kept in a vector allocated here, never on the tick path.
+        self.lockstep_handoff = followers.iter().map(|(_, n, _)| (n.clone(), 0)).collect();
+        let t_first = monotonic_ns();
         let mut tick = 0u64;
         loop {
+            self.lockstep_wall_ns = monotonic_ns() - t_first;
             let now = tick * dt;
             if end_ns > 0 && now > end_ns {
                 return Ok(LoopExit::Finished);
@@ -792,8 +804,9 @@ impl ServiceContext {
                 since_start_ns: now,
             };
             self.lockstep_now_ns = now;
+            let t0 = monotonic_ns();
             step(self, &cycle)?;
-            self.stats.record_lockstep();
+            self.stats.record_lockstep(monotonic_ns() - t0);
             let c = SimClock {
                 tick,
                 t_ns: now,
@@ -801,7 +814,7 @@ impl ServiceContext {
                 ..Default::default()
             };
             clock_pub.publish(c, now, now)?;
-            for (slot, name, period) in &followers {
+            for (k, (slot, name, period)) in followers.iter().enumerate() {
                 if !now.is_multiple_of(*period) {
                     continue;
                 }
@@ -826,6 +839,7 @@ impl ServiceContext {
                             v.insert(self.bus.notifier(&lockstep_go_topic(name, generation))?)
                         }
                     };
+                    let t_wake = monotonic_ns();
                     notifier.notify(lockstep_done_id(*slot, generation))?;
                     let id = lockstep_done_id(*slot, generation);
                     let mut waited = Duration::ZERO;
@@ -861,6 +875,7 @@ impl ServiceContext {
                             );
                         }
                     }
+                    self.lockstep_handoff[k].1 += monotonic_ns() - t_wake;
                 }
             }
             self.maybe_heartbeat(now)?;
@@ -927,6 +942,9 @@ impl ServiceContext {
                 0.0
             },
             max_wake_latency_us: s.max_wake_latency_ns as f64 * 1e-3,
+            sum_exec_ns: s.sum_exec_ns,
+            lockstep_wall_ns: self.lockstep_wall_ns,
+            lockstep_handoff_ns: self.lockstep_handoff.iter().cloned().collect(),
         };
         let path = self.stats_path();
         let text = serde_json::to_string_pretty(&fin)?;

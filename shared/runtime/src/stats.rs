@@ -57,10 +57,12 @@ impl CycleStats {
         self.last_start_ns = Some(start_ns);
     }
 
-    /// Record one lockstep cycle: on the sim clock every cycle starts on time, so only the count
-    /// moves (wall-clock figures would make same-seed runs differ).
-    pub fn record_lockstep(&mut self) {
+    /// Record one lockstep cycle that took `exec_ns` of wall time: on the sim clock every cycle
+    /// starts on time, so no deadline counter moves; the execution time is only summed, for the
+    /// lockstep cost figures (wall-clock figures stay out of the deterministic counters).
+    pub fn record_lockstep(&mut self, exec_ns: u64) {
         self.cycles += 1;
+        self.sum_exec_ns += exec_ns;
     }
 }
 
@@ -84,6 +86,20 @@ pub struct FinalStats {
     pub max_exec_us: f64,
     pub mean_exec_us: f64,
     pub max_wake_latency_us: f64,
+    /// Wall time spent in the cycle's step, summed, ns (both clocks).
+    #[serde(default)]
+    pub sum_exec_ns: u64,
+    /// Lockstep clock master only: wall time from its first tick to its last, ns.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub lockstep_wall_ns: u64,
+    /// Lockstep clock master only: wall time spent waking each process (every generation) and
+    /// waiting for its done, by process name, ns: that process's step plus the hand-off's cost.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub lockstep_handoff_ns: std::collections::BTreeMap<String, u64>,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 #[cfg(test)]
@@ -111,9 +127,10 @@ mod tests {
     fn lockstep_counts_cycles_only() {
         let mut s = CycleStats::default();
         for _ in 0..10 {
-            s.record_lockstep();
+            s.record_lockstep(1_000);
         }
         assert_eq!(s.cycles, 10);
+        assert_eq!(s.sum_exec_ns, 10_000);
         assert_eq!(s.deadline_misses + s.overruns + s.slips + s.long_cycles, 0);
     }
 }

@@ -56,6 +56,98 @@ pub struct ExperimentArgs {
     pub prefix: Option<String>,
     #[arg(long)]
     pub quiet: bool,
+    /// Set a field of the ensemble file before flying, `KEY=VALUE` with KEY a dotted path
+    /// (`wind.fan.mean_mps=3.5`, `process[3].rate_hz=250`) and VALUE a TOML value (a bare word
+    /// is a string). Repeatable; applied in order, then the file is validated as usual.
+    #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
+    pub set: Vec<(String, String)>,
+    /// Write no plots (the summary and traces only): what `aerograsp sweep` runs.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+/// `KEY=VALUE` of `--set`.
+pub fn parse_set(s: &str) -> Result<(String, String), String> {
+    let (k, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?}: expected KEY=VALUE"))?;
+    let k = k.trim();
+    if k.is_empty() {
+        return Err(format!("{s:?}: the key is empty"));
+    }
+    Ok((k.to_string(), v.trim().to_string()))
+}
+
+/// Apply `--set KEY=VALUE` edits to an ensemble file's text. A KEY names a table path with
+/// optional array indices (`process[2].rate_hz`); a missing table is created, a missing index
+/// is an error. VALUE is read as TOML (`3.5`, `true`, `"x"`, `[1, 2]`), else taken as a string.
+/// What the edits mean is checked afterwards, by loading the file like any other.
+pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<String> {
+    let mut doc: toml_edit::DocumentMut = text.parse().context("parsing the ensemble file")?;
+    for (key, raw) in sets {
+        let value: toml_edit::Value = raw
+            .parse()
+            .unwrap_or_else(|_| toml_edit::Value::from(raw.as_str()));
+        let parts: Vec<&str> = key.split('.').collect();
+        set_path(doc.as_table_mut(), key, &parts, value)?;
+    }
+    Ok(doc.to_string())
+}
+
+fn set_path(
+    table: &mut dyn toml_edit::TableLike,
+    key: &str,
+    parts: &[&str],
+    value: toml_edit::Value,
+) -> Result<()> {
+    let Some((part, rest)) = parts.split_first() else {
+        bail!("--set {key}: empty key");
+    };
+    let (name, index) = match part.split_once('[') {
+        Some((n, tail)) => {
+            let idx: usize = tail
+                .strip_suffix(']')
+                .and_then(|x| x.parse().ok())
+                .with_context(|| format!("--set {key}: bad index in {part:?}"))?;
+            (n, Some(idx))
+        }
+        None => (*part, None),
+    };
+    if name.is_empty() {
+        bail!("--set {key}: an empty name in the key");
+    }
+    match (index, rest.is_empty()) {
+        (None, true) => {
+            table.insert(name, toml_edit::Item::Value(value));
+            Ok(())
+        }
+        (None, false) => {
+            if table.get(name).is_none() {
+                table.insert(name, toml_edit::Item::Table(toml_edit::Table::new()));
+            }
+            let next = table
+                .get_mut(name)
+                .and_then(|i| i.as_table_like_mut())
+                .with_context(|| format!("--set {key}: {name:?} is not a table"))?;
+            set_path(next, key, rest, value)
+        }
+        (Some(_), true) => {
+            bail!("--set {key}: a whole table cannot be set; name one of its fields")
+        }
+        (Some(idx), false) => {
+            let arr = table
+                .get_mut(name)
+                .and_then(|i| i.as_array_of_tables_mut())
+                .with_context(|| {
+                    format!("--set {key}: the file has no array of tables {name:?}")
+                })?;
+            let len = arr.len();
+            let t = arr
+                .get_mut(idx)
+                .with_context(|| format!("--set {key}: {name:?} has {len} entries, no [{idx}]"))?;
+            set_path(t, key, rest, value)
+        }
+    }
 }
 
 pub fn run(a: ExperimentArgs) -> i32 {
@@ -99,6 +191,13 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
         ),
         None => (WIND_GRASP_ENSEMBLE.to_string(), None),
     };
+    let base = match apply_sets(&base, &a.set) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return Ok(2);
+        }
+    };
     let arms: Vec<bool> = match a.af {
         AfChoice::On => vec![true],
         AfChoice::Off => vec![false],
@@ -118,6 +217,9 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
             Ok(e) => e,
             Err(e) => {
                 eprintln!("error: {e}");
+                if !a.set.is_empty() {
+                    eprintln!("(the file is the experiment's with --set applied)");
+                }
                 return Ok(2);
             }
         };
@@ -191,6 +293,13 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
         println!("{}", table(&without, &with));
     } else {
         println!("{}", serde_json::to_string_pretty(&summaries[0])?);
+    }
+    if a.no_plots {
+        eprintln!(
+            "aerograsp experiment: wrote summary.json in {}",
+            a.out.display()
+        );
+        return Ok(0);
     }
     let refs: Vec<&Trace> = traces.iter().collect();
     let omega = omega_bounds(&workspace);
@@ -286,4 +395,52 @@ fn arm_summary(
         o.insert("final_grasp_phase".into(), serde_json::json!(phase));
     }
     Ok(v)
+}
+
+#[cfg(test)]
+mod set_tests {
+    use super::*;
+
+    fn sets(kv: &[&str]) -> Vec<(String, String)> {
+        kv.iter().map(|s| parse_set(s).unwrap()).collect()
+    }
+
+    #[test]
+    fn set_edits_fields_tables_and_indexed_entries() {
+        let text =
+            "[ensemble]\nname = \"a\"\n\n[[process]]\nname = \"p\"\n\n[[process]]\nname = \"q\"\n";
+        let out = apply_sets(
+            text,
+            &sets(&[
+                "ensemble.seed=7",
+                "wind.fan.mean_mps=3.5",
+                "process[1].rate_hz=250",
+                "arm_ctl.grasp_policy=scheduled",
+            ]),
+        )
+        .unwrap();
+        let v: toml_edit::DocumentMut = out.parse().unwrap();
+        assert_eq!(v["ensemble"]["seed"].as_integer(), Some(7));
+        assert_eq!(v["ensemble"]["name"].as_str(), Some("a"));
+        assert_eq!(v["wind"]["fan"]["mean_mps"].as_float(), Some(3.5));
+        assert_eq!(v["process"][1]["rate_hz"].as_integer(), Some(250));
+        assert!(v["process"][0].get("rate_hz").is_none());
+        assert_eq!(v["arm_ctl"]["grasp_policy"].as_str(), Some("scheduled"));
+    }
+
+    #[test]
+    fn set_refuses_what_it_cannot_place() {
+        let text = "[ensemble]\nname = \"a\"\n[[process]]\nname = \"p\"\n";
+        for (kv, says) in [
+            ("process[3].rate_hz=1", "has 1 entries"),
+            ("ensemble.name.x=1", "is not a table"),
+            ("process[0]=1", "whole table"),
+            ("variant[0].af=true", "no array of tables"),
+        ] {
+            let e = apply_sets(text, &sets(&[kv])).unwrap_err().to_string();
+            assert!(e.contains(says), "{kv}: {e}");
+        }
+        assert!(parse_set("novalue").is_err());
+        assert!(parse_set("=3").is_err());
+    }
 }

@@ -10,6 +10,7 @@ pub mod service;
 pub mod status;
 pub mod stop;
 pub mod swap;
+pub mod sweep;
 pub mod up;
 
 use std::path::{Path, PathBuf};

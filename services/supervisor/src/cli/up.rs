@@ -53,6 +53,10 @@ pub struct UpArgs {
     /// a dropped ssh session or `nohup` never ends a flight.
     #[arg(long)]
     pub stop_on_hup: bool,
+    /// Print where each process would run (CPUs, scheduling class, priority, and why) for the
+    /// file, --mode and this machine, and start nothing.
+    #[arg(long)]
+    pub print_placement: bool,
     /// Attach to the running real-time ensemble with this prefix whose supervisor died: its
     /// processes kept flying; this supervisor carries on watching, swapping, failing over and
     /// restarting them (state from RUN_DIR/journal.jsonl). With --duration, stops it cleanly
@@ -102,6 +106,7 @@ pub fn run(a: UpArgs) -> i32 {
         quiet: a.quiet,
         kill_at: a.kill_at.into_iter().chain(a.fault_at).collect(),
         stop_on_hup: a.stop_on_hup,
+        print_placement: a.print_placement,
         ..Default::default()
     };
     match run_ensemble(opts) {

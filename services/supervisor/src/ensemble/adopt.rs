@@ -211,7 +211,27 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
         // The pid iceoryx2 will stamp on this process's samples (its node opens below).
         supervisor_pid: Some(aerograsp_bus::iceoryx_pid(std::process::id())),
     };
-    let processes = Processes::new(ens.clone(), exe, base_args);
+    // Restarts go where the original plan put them; a plan the machine no longer allows (a CPU
+    // gone) must not keep this supervisor from adopting a flying ensemble: then the OS decides.
+    let machine = aerograsp_runtime::realtime::allowed_cpus();
+    let placement = ens
+        .placement(orphan.start.mode, None, &machine, None)
+        .or_else(|e| {
+            eprintln!(
+                "aerograsp: warning: {}; restarted processes run where the OS puts them",
+                ens.field_error(e)
+            );
+            let mut unpinned = ens.clone();
+            unpinned.placement.lockstep = aerograsp_config::LockstepPlacement::Os;
+            unpinned.supervisor.cpus.clear();
+            unpinned
+                .processes
+                .iter_mut()
+                .for_each(|p| p.scheduling.cpus.clear());
+            unpinned.placement(orphan.start.mode, None, &machine, None)
+        })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let processes = Processes::new(ens.clone(), exe, base_args, placement.clone());
     let mut sup = Supervisor::new(ens.clone(), orphan.start.mode, &a.prefix, processes, &[]);
     sup.epoch_ns = orphan.epoch_ns;
     let wall = monotonic_ns();
@@ -274,6 +294,7 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
             ens,
             summary: a.summary,
             t_wall,
+            placement,
         },
     )
 }

@@ -4,13 +4,15 @@
 //! so that a death wakes the supervisor at once, reaping, and the stop sequence.
 
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use aerograsp_bus::Publisher;
-use aerograsp_config::Ensemble;
+use aerograsp_config::{Ensemble, PlacementPlan};
 use aerograsp_protocol::{Heartbeat, SupervisorCommand, RUN_STATE_STOP};
+use aerograsp_runtime::realtime::CpuMask;
 use aerograsp_runtime::{monotonic_ns, ServiceArgs};
 
 /// What one spawned process is to its slot.
@@ -258,15 +260,23 @@ pub struct Processes {
     ens: Ensemble,
     exe: PathBuf,
     base_args: ServiceArgs,
+    /// Where each process runs: its CPU mask is set between fork and exec.
+    placement: PlacementPlan,
     running: Vec<Running>,
 }
 
 impl Processes {
-    pub fn new(ens: Ensemble, exe: PathBuf, base_args: ServiceArgs) -> Self {
+    pub fn new(
+        ens: Ensemble,
+        exe: PathBuf,
+        base_args: ServiceArgs,
+        placement: PlacementPlan,
+    ) -> Self {
         Self {
             ens,
             exe,
             base_args,
+            placement,
             running: Vec::new(),
         }
     }
@@ -401,6 +411,21 @@ impl Children for Processes {
             c
         };
         cmd.args(args.to_args()).stdin(Stdio::null());
+        if let Some(mask) = self
+            .placement
+            .process(&p.name)
+            .and_then(|pp| CpuMask::of(&pp.cpus))
+        {
+            // SAFETY: the closure only makes one system call (async-signal-safe). Its failure
+            // is ignored: a restart mid-flight must start even if a CPU went away; it runs
+            // where the OS puts it (the plan was checked against the machine at start).
+            unsafe {
+                cmd.pre_exec(move || {
+                    let _ = mask.apply();
+                    Ok(())
+                });
+            }
+        }
         let child = cmd.spawn().map_err(|source| SpawnError {
             name: p.name.clone(),
             generation,

@@ -10,6 +10,7 @@
 //!   [`watchdog`] (the generation in control judged continuously: hung, silent, invalid
 //!   outputs) as its rooms, all taking explicit times and returning [`events::Event`]s instead of printing;
 //! - [`control_server`]: the control channel's server side;
+//! - [`cpu_claim`]: the least-shared CPU for a lockstep ensemble;
 //! - [`probes`]: reference probes for `profile`;
 //! - [`summary`]: the run's summary JSON and table;
 //! - [`journal`]: `journal.jsonl`, what happened as it happened (records, events, snapshots),
@@ -20,6 +21,7 @@
 pub mod adopt;
 pub mod census;
 pub mod control_server;
+pub mod cpu_claim;
 pub mod events;
 pub mod journal;
 pub mod members;

@@ -12,7 +12,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use aerograsp_bus::{Bus, OutputWatch, Publisher, Subscriber};
-use aerograsp_config::{Ensemble, Mode, Sched, DEFAULT_ENSEMBLE, SWAPPABLE_ROLES};
+use aerograsp_config::{Ensemble, Mode, PlacementPlan, Sched, DEFAULT_ENSEMBLE, SWAPPABLE_ROLES};
 use aerograsp_protocol::*;
 use aerograsp_runtime::liveness::SUPERVISOR_BEAT_NS;
 use aerograsp_runtime::{monotonic_ns, ServiceArgs};
@@ -54,6 +54,8 @@ pub struct RunOptions {
     /// SIGHUP stops the run like Ctrl-C (default: ignored, so a closed terminal or `nohup`
     /// never ends a flight).
     pub stop_on_hup: bool,
+    /// Print where each process would run and at which priority, and start nothing.
+    pub print_placement: bool,
 }
 
 /// How a run ended.
@@ -330,6 +332,29 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         }
     };
     let mode = a.mode.unwrap_or(ens.ensemble.mode);
+    let machine_cpus = aerograsp_runtime::realtime::allowed_cpus();
+    // Held until the run ends: other lockstep runs then choose other CPUs.
+    let cpu_claim = (mode == Mode::Lockstep
+        && ens.placement.lockstep == aerograsp_config::LockstepPlacement::OneCpu
+        && ens.placement.lockstep_cpu.is_none())
+    .then(|| super::cpu_claim::claim(&machine_cpus))
+    .flatten();
+    let placement = match ens.placement(
+        mode,
+        a.sched,
+        &machine_cpus,
+        cpu_claim.as_ref().map(|c| c.cpu),
+    ) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {}", ens.field_error(e));
+            return Ok(Outcome::early(2));
+        }
+    };
+    if a.print_placement {
+        print!("{}", placement.table());
+        return Ok(Outcome::early(0));
+    }
     let duration_s = a.duration.unwrap_or(ens.ensemble.duration_s);
     if !(duration_s.is_finite() && duration_s >= 0.0) {
         eprintln!("error: --duration must be >= 0, got {duration_s}");
@@ -458,6 +483,14 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         ens.processes.len(),
         mode.as_str()
     );
+    if let Some(cpu) = placement
+        .processes
+        .first()
+        .filter(|_| mode == Mode::Lockstep)
+        .and_then(|p| (p.cpus.len() == 1).then_some(p.cpus[0]))
+    {
+        eprintln!("aerograsp: lockstep chain on CPU {cpu} (`up --print-placement` shows the plan)");
+    }
     let base_args = ServiceArgs {
         config: config_path.clone(),
         process: String::new(),
@@ -472,7 +505,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         variant: None,
         supervisor_pid: Some(ports.pid()),
     };
-    let processes = Processes::new(ens.clone(), exe.clone(), base_args);
+    let processes = Processes::new(ens.clone(), exe.clone(), base_args, placement.clone());
     let mut sup = Supervisor::new(ens.clone(), mode, &prefix, processes, &a.kill_at);
     ports.publish_table(&mut sup)?;
     let shutdown_s = ens.ensemble.shutdown_timeout_s;
@@ -527,6 +560,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
             ens,
             summary: a.summary.clone(),
             t_wall,
+            placement,
         },
     )
 }
@@ -551,6 +585,8 @@ pub(crate) struct Flight<'a> {
     pub ens: Ensemble,
     pub summary: Option<PathBuf>,
     pub t_wall: Instant,
+    /// Where the processes run (the summary says so).
+    pub placement: PlacementPlan,
 }
 
 /// Monitor until the run ends, stop everything, and write the summary.
@@ -574,7 +610,20 @@ pub(crate) fn fly_and_land(
         ens,
         summary: summary_path,
         t_wall,
+        placement,
     } = f;
+    // Beside the summary, not in it: which CPU a lockstep run took depends on what else ran,
+    // and a lockstep summary is the same byte for byte for one file and seed.
+    let placement_path = run_dir.join("placement.json");
+    if let Err(e) = std::fs::write(
+        &placement_path,
+        serde_json::to_string_pretty(&summary::placement_json(&placement))? + "\n",
+    ) {
+        eprintln!(
+            "aerograsp: warning: writing {}: {e}",
+            placement_path.display()
+        );
+    }
     // Monitor, at a pass interval that lets the watchdogs act within their bound.
     let pass_interval = watch_pass_interval(&ens, mode);
     let tty = std::io::stderr().is_terminal() && !quiet;

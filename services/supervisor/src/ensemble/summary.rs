@@ -158,7 +158,11 @@ pub fn build(
             Value::Null
         });
     let hover = &eval["hover"];
-    Ok(json!({
+    let lockstep = match (mode, eval["sim_seconds"].as_f64()) {
+        (Mode::Lockstep, Some(sim_s)) => lockstep_costs(run_dir, procs, sim_s),
+        _ => Value::Null,
+    };
+    let mut s = json!({
         "ensemble": ens.ensemble.name,
         "mode": mode.as_str(),
         "seed": seed,
@@ -180,7 +184,72 @@ pub fn build(
         "degradations": changes.degradations,
         "actuator": eval["actuator"],
         "failsafe": eval["failsafe"],
-    }))
+    });
+    if !lockstep.is_null() {
+        s["lockstep"] = lockstep;
+    }
+    Ok(s)
+}
+
+/// Where a lockstep run's wall time went, per sim second (wall-clock figures: they differ from
+/// run to run, unlike the rest of a lockstep summary). Per process: `exec`, the µs its steps took
+/// (every generation: a standby costs a tick too), and `wait`, the µs the clock spent on it
+/// beyond that — waking it, its per-cycle bookkeeping, its done. plant-sim's `wait` is the
+/// clock master's own overhead (publishing the clock, reading the table, holds). The figures add
+/// up to `wall_us_per_sim_s`.
+pub fn lockstep_costs(run_dir: &Path, procs: &[ProcessRecord], sim_s: f64) -> Value {
+    if sim_s <= 0.0 {
+        return Value::Null;
+    }
+    let mut exec: std::collections::BTreeMap<String, u64> = Default::default();
+    let mut master: Option<FinalStats> = None;
+    for p in procs {
+        let Some(f) = final_stats(run_dir, p) else {
+            continue;
+        };
+        *exec.entry(p.name.clone()).or_default() += f.sum_exec_ns;
+        if f.lockstep_wall_ns > 0 {
+            master = Some(f);
+        }
+    }
+    let Some(master) = master else {
+        return Value::Null;
+    };
+    let us = |ns: u64| ns as f64 * 1e-3 / sim_s;
+    let handed: u64 = master.lockstep_handoff_ns.values().sum();
+    let mut per = Map::new();
+    for (name, ns) in &exec {
+        let (e, w) = if *name == master.name {
+            let own = master.sum_exec_ns;
+            (own, master.lockstep_wall_ns.saturating_sub(own + handed))
+        } else {
+            let h = master.lockstep_handoff_ns.get(name).copied().unwrap_or(0);
+            (*ns, h.saturating_sub(*ns))
+        };
+        per.insert(name.clone(), json!({"exec": us(e), "wait": us(w)}));
+    }
+    json!({
+        "sim_per_wall": sim_s / (master.lockstep_wall_ns as f64 * 1e-9),
+        "wall_us_per_sim_s": us(master.lockstep_wall_ns),
+        "per_process_us_per_sim_s": per,
+    })
+}
+
+/// The placement plan as the summary's `placement`: `{mode, machine_cpus, supervisor, processes:
+/// {NAME: {cpus, sched, priority, why}}}` (`cpus` empty: any the supervisor may use).
+pub fn placement_json(plan: &aerograsp_config::PlacementPlan) -> Value {
+    let entry = |p: &aerograsp_config::ProcessPlacement| json!({"cpus": p.cpus, "sched": p.sched.as_str(), "priority": p.priority, "why": p.why});
+    let processes: Map<String, Value> = plan
+        .processes
+        .iter()
+        .map(|p| (p.name.clone(), entry(p)))
+        .collect();
+    json!({
+        "mode": plan.mode.as_str(),
+        "machine_cpus": plan.machine_cpus,
+        "supervisor": entry(&plan.supervisor),
+        "processes": processes,
+    })
 }
 
 /// A short table on stderr.
@@ -254,6 +323,25 @@ pub fn print_table(s: &Value) {
             d["criticality"].as_str().unwrap_or("?"),
             d["at_s"].as_f64().unwrap_or(f64::NAN),
             d["reason"].as_str().unwrap_or("?")
+        );
+    }
+    if let Some(l) = s.get("lockstep") {
+        let parts: Vec<String> = l["per_process_us_per_sim_s"]
+            .as_object()
+            .into_iter()
+            .flatten()
+            .map(|(n, v)| {
+                format!(
+                    "{n} {:.0}+{:.0}",
+                    v["exec"].as_f64().unwrap_or(0.0) / 1e3,
+                    v["wait"].as_f64().unwrap_or(0.0) / 1e3
+                )
+            })
+            .collect();
+        eprintln!(
+            "  lockstep x{:.1} real time; ms of wall per sim s, exec+wait: {}",
+            l["sim_per_wall"].as_f64().unwrap_or(0.0),
+            parts.join(", ")
         );
     }
     let h = &s["hover"]["position_error_m"];

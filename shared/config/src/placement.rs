@@ -1,0 +1,363 @@
+//! `[placement]`: which CPU each process runs on, planned by the supervisor from the file and the
+//! machine. A blocking hand-off between two processes on one CPU costs a few µs, across CPUs
+//! ≈45 µs one way on this 2-vCPU machine (DESIGN.md, "Placement"); a lockstep tick is a chain of
+//! such hand-offs, so the whole lockstep ensemble runs on one CPU unless told otherwise.
+
+use serde::Deserialize;
+
+use crate::check::require;
+use crate::{Ensemble, FieldError, Mode, Sched};
+
+/// Where a lockstep ensemble runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum LockstepPlacement {
+    /// Every process on one CPU (`lockstep_cpu`): each hand-off of the tick stays on it.
+    #[default]
+    OneCpu,
+    /// Wherever the OS puts them (the processes' own `cpus` are real-time settings only).
+    Os,
+}
+
+impl LockstepPlacement {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            LockstepPlacement::OneCpu => "one-cpu",
+            LockstepPlacement::Os => "os",
+        }
+    }
+}
+
+/// `[placement]`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlacementConfig {
+    pub lockstep: LockstepPlacement,
+    /// The CPU of `lockstep = "one-cpu"`; default the one of the CPUs the supervisor may run on
+    /// (`taskset -c LIST aerograsp ...` narrows them) that the fewest other lockstep runs on
+    /// this machine use, so that runs side by side (tests, `sweep`) spread over the CPUs.
+    pub lockstep_cpu: Option<usize>,
+}
+
+/// CPU numbers a plan can name (the kernel's `CPU_SETSIZE`).
+pub const MAX_CPU: usize = 1023;
+
+impl PlacementConfig {
+    pub(crate) fn validate(&self) -> Result<(), FieldError> {
+        if let Some(c) = self.lockstep_cpu {
+            require(c <= MAX_CPU, "placement.lockstep_cpu", || {
+                format!("CPU {c} is beyond the highest CPU number Linux has ({MAX_CPU})")
+            })?;
+        }
+        Ok(())
+    }
+}
+
+/// Where one process runs and how it is scheduled: what the supervisor applies when it
+/// spawns it (the affinity before the process's own code runs).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ProcessPlacement {
+    pub name: String,
+    /// The CPUs it may run on; empty: any the supervisor may.
+    pub cpus: Vec<usize>,
+    /// Its scheduling class (lockstep: always SCHED_OTHER, the sim clock paces it).
+    pub sched: Sched,
+    /// Its SCHED_FIFO priority (`None` under SCHED_OTHER).
+    pub priority: Option<i32>,
+    /// Why it runs there, in a few words (`--print-placement`).
+    pub why: String,
+}
+
+/// The supervisor's plan for a run: every process, and the supervisor itself.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PlacementPlan {
+    pub mode: Mode,
+    /// The CPUs the supervisor may use (its affinity when it planned).
+    pub machine_cpus: Vec<usize>,
+    pub supervisor: ProcessPlacement,
+    pub processes: Vec<ProcessPlacement>,
+}
+
+impl PlacementPlan {
+    pub fn process(&self, name: &str) -> Option<&ProcessPlacement> {
+        self.processes.iter().find(|p| p.name == name)
+    }
+
+    /// The plan as a table (`aerograsp up --print-placement`).
+    pub fn table(&self) -> String {
+        let mut s = format!(
+            "placement ({} mode; the supervisor may use CPUs {}):\n",
+            self.mode.as_str(),
+            cpu_list(&self.machine_cpus)
+        );
+        s += &format!(
+            "  {:<18} {:<8} {:<6} {:>8}  why\n",
+            "process", "cpus", "sched", "priority"
+        );
+        for p in std::iter::once(&self.supervisor).chain(&self.processes) {
+            s += &format!(
+                "  {:<18} {:<8} {:<6} {:>8}  {}\n",
+                p.name,
+                if p.cpus.is_empty() {
+                    "any".to_string()
+                } else {
+                    cpu_list(&p.cpus)
+                },
+                p.sched.as_str(),
+                p.priority.map(|v| v.to_string()).unwrap_or("-".into()),
+                p.why
+            );
+        }
+        s
+    }
+}
+
+/// `0-3,6` style.
+pub fn cpu_list(cpus: &[usize]) -> String {
+    let mut sorted = cpus.to_vec();
+    sorted.sort_unstable();
+    sorted.dedup();
+    let mut parts: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < sorted.len() {
+        let mut j = i;
+        while j + 1 < sorted.len() && sorted[j + 1] == sorted[j] + 1 {
+            j += 1;
+        }
+        parts.push(if j == i {
+            sorted[i].to_string()
+        } else {
+            format!("{}-{}", sorted[i], sorted[j])
+        });
+        i = j + 1;
+    }
+    if parts.is_empty() {
+        "none".into()
+    } else {
+        parts.join(",")
+    }
+}
+
+impl Ensemble {
+    /// Plan where every process runs in `mode` on a machine whose supervisor may use
+    /// `machine_cpus`; `sched` overrides the file's class (`--rt`); `claimed` is the CPU the
+    /// supervisor claimed for a lockstep run whose file names none (the least shared by other
+    /// runs; default the first CPU). Err: the file asks for a CPU this machine does not give
+    /// (the message names the field).
+    pub fn placement(
+        &self,
+        mode: Mode,
+        sched: Option<Sched>,
+        machine_cpus: &[usize],
+        claimed: Option<usize>,
+    ) -> Result<PlacementPlan, FieldError> {
+        let plan = |supervisor, processes| PlacementPlan {
+            mode,
+            machine_cpus: machine_cpus.to_vec(),
+            supervisor,
+            processes,
+        };
+        match mode {
+            Mode::Lockstep => {
+                let supervisor = ProcessPlacement {
+                    name: "supervisor".into(),
+                    cpus: Vec::new(),
+                    sched: Sched::Other,
+                    priority: None,
+                    why: "off the tick: it reads heartbeats, the clock never waits for it".into(),
+                };
+                let processes = match self.placement.lockstep {
+                    LockstepPlacement::OneCpu => {
+                        let cpu = match self.placement.lockstep_cpu {
+                            Some(c) => {
+                                require(
+                                    machine_cpus.contains(&c),
+                                    "placement.lockstep_cpu",
+                                    || {
+                                        format!(
+                                            "CPU {c} is not one this supervisor may use (CPUs {})",
+                                            cpu_list(machine_cpus)
+                                        )
+                                    },
+                                )?;
+                                c
+                            }
+                            None => claimed
+                                .filter(|c| machine_cpus.contains(c))
+                                .or(machine_cpus.iter().min().copied())
+                                .unwrap_or(0),
+                        };
+                        self.processes
+                            .iter()
+                            .map(|p| ProcessPlacement {
+                                name: p.name.clone(),
+                                cpus: vec![cpu],
+                                sched: Sched::Other,
+                                priority: None,
+                                why: "lockstep chain on one CPU: each hand-off stays on it".into(),
+                            })
+                            .collect()
+                    }
+                    LockstepPlacement::Os => self
+                        .processes
+                        .iter()
+                        .map(|p| ProcessPlacement {
+                            name: p.name.clone(),
+                            cpus: Vec::new(),
+                            sched: Sched::Other,
+                            priority: None,
+                            why: "placement.lockstep = \"os\"".into(),
+                        })
+                        .collect(),
+                };
+                Ok(plan(supervisor, processes))
+            }
+            Mode::Realtime => {
+                let check_cpus = |field: &str, cpus: &[usize]| {
+                    let missing: Vec<usize> = cpus
+                        .iter()
+                        .copied()
+                        .filter(|c| !machine_cpus.contains(c))
+                        .collect();
+                    require(missing.is_empty(), field, || {
+                        format!(
+                            "CPUs {} are not ones this supervisor may use (CPUs {})",
+                            cpu_list(&missing),
+                            cpu_list(machine_cpus)
+                        )
+                    })
+                };
+                let s = &self.supervisor;
+                check_cpus("supervisor.cpus", &s.cpus)?;
+                let sup_sched = sched.or(s.sched).unwrap_or(self.realtime.sched);
+                let supervisor = ProcessPlacement {
+                    name: "supervisor".into(),
+                    cpus: s.cpus.clone(),
+                    sched: sup_sched,
+                    priority: (sup_sched == Sched::Fifo).then_some(s.priority),
+                    why: "[supervisor]".into(),
+                };
+                let mut processes = Vec::new();
+                for (i, p) in self.processes.iter().enumerate() {
+                    check_cpus(&format!("process[{i}].cpus"), &p.scheduling.cpus)?;
+                    let class = sched.unwrap_or(self.sched_of(p));
+                    // Children inherit the supervisor's affinity when they name none.
+                    let (cpus, why) = if !p.scheduling.cpus.is_empty() {
+                        (p.scheduling.cpus.clone(), "its [[process]] cpus")
+                    } else if !s.cpus.is_empty() {
+                        (s.cpus.clone(), "the supervisor's cpus (inherited)")
+                    } else {
+                        (Vec::new(), "left to the OS (no cpus in the file)")
+                    };
+                    processes.push(ProcessPlacement {
+                        name: p.name.clone(),
+                        cpus,
+                        sched: class,
+                        priority: (class == Sched::Fifo).then_some(p.scheduling.priority),
+                        why: why.into(),
+                    });
+                }
+                Ok(plan(supervisor, processes))
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::DEFAULT_ENSEMBLE;
+    use std::path::Path;
+
+    fn default_with(extra: &str) -> Ensemble {
+        let dir = std::env::temp_dir().join(format!(
+            "aerograsp-placement-{}-{}",
+            std::process::id(),
+            extra.len()
+        ));
+        std::fs::create_dir_all(&dir).unwrap();
+        crate::write_embedded_gains(&dir).unwrap();
+        Ensemble::parse(
+            &format!("{DEFAULT_ENSEMBLE}\n{extra}"),
+            &dir.join("ensemble.toml"),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn lockstep_puts_every_process_on_the_first_cpu_the_supervisor_may_use() {
+        let ens = default_with("");
+        let plan = ens
+            .placement(Mode::Lockstep, None, &[3, 1, 2], None)
+            .unwrap();
+        assert_eq!(plan.processes.len(), ens.processes.len());
+        assert!(plan.processes.iter().all(|p| p.cpus == vec![1]));
+        assert!(plan.supervisor.cpus.is_empty());
+        assert!(plan.processes.iter().all(|p| p.sched == Sched::Other));
+        // A claimed CPU is taken, one the machine does not give is not.
+        let claimed = ens
+            .placement(Mode::Lockstep, None, &[1, 2], Some(2))
+            .unwrap();
+        assert!(claimed.processes.iter().all(|p| p.cpus == vec![2]));
+        let stray = ens
+            .placement(Mode::Lockstep, None, &[1, 2], Some(7))
+            .unwrap();
+        assert!(stray.processes.iter().all(|p| p.cpus == vec![1]));
+    }
+
+    #[test]
+    fn lockstep_cpu_is_taken_when_the_machine_has_it_and_refused_otherwise() {
+        let ens = default_with("[placement]\nlockstep_cpu = 1\n");
+        let plan = ens
+            .placement(Mode::Lockstep, None, &[0, 1], Some(0))
+            .unwrap();
+        assert!(plan.processes.iter().all(|p| p.cpus == vec![1]));
+        let e = ens.placement(Mode::Lockstep, None, &[0], None).unwrap_err();
+        assert_eq!(e.field, "placement.lockstep_cpu");
+        assert!(e.message.contains("CPUs 0"), "{}", e.message);
+    }
+
+    #[test]
+    fn lockstep_os_leaves_placement_to_the_scheduler() {
+        let ens = default_with("[placement]\nlockstep = \"os\"\n");
+        let plan = ens
+            .placement(Mode::Lockstep, None, &[0, 1], Some(0))
+            .unwrap();
+        assert!(plan.processes.iter().all(|p| p.cpus.is_empty()));
+    }
+
+    #[test]
+    fn realtime_follows_the_file_and_the_rt_override() {
+        let ens = default_with("");
+        let plan = ens.placement(Mode::Realtime, None, &[0, 1], None).unwrap();
+        assert!(plan.processes.iter().all(|p| p.sched == Sched::Other));
+        assert!(plan.processes.iter().all(|p| p.priority.is_none()));
+        let fifo = ens
+            .placement(Mode::Realtime, Some(Sched::Fifo), &[0, 1], None)
+            .unwrap();
+        let att = fifo.process("attitude-ctl").unwrap();
+        assert_eq!((att.sched, att.priority), (Sched::Fifo, Some(80)));
+        assert_eq!(fifo.supervisor.priority, Some(89));
+    }
+
+    #[test]
+    fn an_unknown_placement_key_or_mode_is_refused_with_its_line() {
+        let dir =
+            std::env::temp_dir().join(format!("aerograsp-placement-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        crate::write_embedded_gains(&dir).unwrap();
+        let text = format!("{DEFAULT_ENSEMBLE}\n[placement]\nlockstep = \"two-cpus\"\n");
+        let e = Ensemble::parse(&text, &dir.join("e.toml")).unwrap_err();
+        assert!(e.field.contains("lockstep"), "{e}");
+        assert!(e.message.contains("one-cpu"), "{e}");
+        assert_eq!(e.line, Some(text.lines().count()), "{e}");
+        let _ = Path::new(&dir);
+    }
+
+    #[test]
+    fn cpu_lists_read_as_ranges() {
+        assert_eq!(cpu_list(&[0, 1, 2, 5, 7, 8]), "0-2,5,7-8");
+        assert_eq!(cpu_list(&[1]), "1");
+        assert_eq!(cpu_list(&[]), "none");
+    }
+}
