@@ -4,6 +4,7 @@
 //! the same step runs under either clock.
 
 pub mod af;
+pub mod baton;
 pub mod clock;
 pub mod handover;
 pub mod input;

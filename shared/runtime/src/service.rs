@@ -3,9 +3,10 @@
 //!
 //! Lockstep protocol (PX4 SITL style, deterministic): plant-sim is the clock master. At each
 //! physics tick it runs its own step, publishes `sim_clock`, then wakes every process due at that
-//! tick *in ensemble-file order* through the event `lockstep/go/<name>` and waits for its
-//! `lockstep/done` event (id = process index) before waking the next one. Each process therefore
-//! sees exactly the inputs its predecessors produced in the same tick.
+//! tick *in ensemble-file order* by passing it the baton (`baton.rs`: futex words in the run
+//! directory, one "go" and one "done" per slot and generation residue) and waits for its done
+//! before waking the next one. Each process therefore sees exactly the inputs its predecessors
+//! produced in the same tick.
 //!
 //! Every generation joins the clock at a tick fixed by the sim clock, never by how fast its
 //! process started: the initial ones (and standbys) at tick 0 (the go waits for all of them);
@@ -18,13 +19,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use aerograsp_bus::{Bus, Listener, Notifier, Origin, Publisher, Subscriber, WakeSet};
+use aerograsp_bus::{Bus, Origin, Publisher, Subscriber, WakeSet};
 use aerograsp_config::{Ensemble, Mode, ProcessConfig, Sched};
 use aerograsp_profiling::ProcessProfile;
 use aerograsp_protocol::*;
 use aerograsp_samples::*;
 use anyhow::{bail, Context, Result};
 
+use crate::baton::Batons;
 use crate::clock::{monotonic_ns, Cycle, PeriodicTimer};
 use crate::input::{receive, Receipt, SequenceGuard};
 use crate::liveness::{SupervisorChange, SupervisorLiveness};
@@ -76,14 +78,8 @@ const POLL: Duration = Duration::from_millis(50);
 /// Lockstep master: how often it re-reads the member table while waiting for a follower.
 const MEMBER_POLL: Duration = Duration::from_millis(2);
 
-/// The lockstep wake-up event of one generation of a process.
-pub fn lockstep_go_topic(process: &str, generation: u32) -> String {
-    format!("lockstep/go/{process}/g{generation}")
-}
-
-/// The id a follower's `lockstep/done` carries: its slot and generation modulo 16 (the event
-/// id space is kept at 256: larger ones made every wait slower, measured). The supervisor never
-/// gives two live generations of a slot the same residue.
+/// The baton id of one generation of a slot: its slot and generation modulo 16 (256 ids). The
+/// supervisor never gives two live generations of a slot the same residue.
 pub fn lockstep_done_id(slot: usize, generation: u32) -> usize {
     (generation as usize % 16) * MAX_SLOTS + slot
 }
@@ -671,27 +667,27 @@ impl ServiceContext {
         &mut self,
         step: &mut impl FnMut(&mut Self, &Cycle) -> Result<()>,
     ) -> Result<LoopExit> {
-        let go: Listener = self
-            .bus
-            .listener(&lockstep_go_topic(&self.process.name, self.args.generation))?;
-        let done: Notifier = self.bus.notifier("lockstep/done")?;
+        let batons = Batons::open(&self.args.run_dir)?;
+        let id = lockstep_done_id(self.index, self.args.generation);
+        let (go, done) = (batons.go(id), batons.done(id));
         let mut clock: Subscriber<SimClock> = self.bus.subscriber()?;
-        let wakeset = WakeSet::new()?;
-        let go = wakeset.attach(&go)?;
+        // Read before saying ready: the master wakes this generation only once it is listed,
+        // which is after its ready.
+        let mut seen = go.load(std::sync::atomic::Ordering::Acquire);
         self.send_heartbeat(ProcessState::Ready, 0)?;
         let mut index = 0u64;
         loop {
             if self.should_stop() {
                 return Ok(LoopExit::Stopped);
             }
-            let mut woken = false;
-            go.wait(POLL, |_| woken = true)?;
+            let now_go = Batons::wait(go, seen, POLL);
             if !self.refresh_roster()? {
                 return Ok(LoopExit::Retired);
             }
-            if !woken {
+            if now_go == seen {
                 continue;
             }
+            seen = now_go;
             // The clock only from the plant's listed process (a forged tick would move time).
             let roster = self.roster;
             let Some(c) = clock
@@ -715,7 +711,7 @@ impl ServiceContext {
             self.stats.record_lockstep(monotonic_ns() - t0);
             self.maybe_heartbeat(c.t_ns)?;
             index += 1;
-            done.notify(lockstep_done_id(self.index, self.args.generation))?;
+            Batons::pass(done);
         }
     }
 
@@ -742,10 +738,7 @@ impl ServiceContext {
             .map(|(i, p)| (i, p.name.clone(), p.timing.period_ns()))
             .collect();
         let schedule = lockstep_swap_ticks(&self.ensemble, dt);
-        let mut go: std::collections::BTreeMap<(usize, u32), Notifier> = Default::default();
-        let done_listener = self.bus.listener("lockstep/done")?;
-        let wakeset = WakeSet::new()?;
-        let done = wakeset.attach(&done_listener)?;
+        let batons = Batons::open(&self.args.run_dir)?;
         let mut clock_pub: Publisher<SimClock> = self.bus.publisher()?;
         if !self.wait_for_go()? {
             return Ok(LoopExit::Stopped);
@@ -833,20 +826,14 @@ impl ServiceContext {
                     {
                         continue;
                     }
-                    let notifier = match go.entry((*slot, generation)) {
-                        std::collections::btree_map::Entry::Occupied(o) => o.into_mut(),
-                        std::collections::btree_map::Entry::Vacant(v) => {
-                            v.insert(self.bus.notifier(&lockstep_go_topic(name, generation))?)
-                        }
-                    };
-                    let t_wake = monotonic_ns();
-                    notifier.notify(lockstep_done_id(*slot, generation))?;
                     let id = lockstep_done_id(*slot, generation);
+                    let done = batons.done(id);
+                    let before = done.load(std::sync::atomic::Ordering::Acquire);
+                    let t_wake = monotonic_ns();
+                    Batons::pass(batons.go(id));
                     let mut waited = Duration::ZERO;
                     loop {
-                        let mut got = false;
-                        done.wait(MEMBER_POLL, |d| got |= d == id)?;
-                        if got {
+                        if Batons::wait(done, before, MEMBER_POLL) != before {
                             break;
                         }
                         if self.should_stop() {

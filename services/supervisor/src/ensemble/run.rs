@@ -928,7 +928,8 @@ fn prepare_run_dir(dir: &Path) -> Result<()> {
         let entry = entry?;
         let name = entry.file_name();
         let name = name.to_string_lossy();
-        if name.ends_with(".stats.json") || name == "evaluation.json" {
+        // The lockstep baton file too: its words must start from a run of their own.
+        if name.ends_with(".stats.json") || name == "evaluation.json" || name == "lockstep.baton" {
             std::fs::remove_file(entry.path())?;
         }
     }

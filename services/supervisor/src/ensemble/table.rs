@@ -5,13 +5,13 @@
 use aerograsp_config::Ensemble;
 use aerograsp_protocol::{ActiveGenerations, MAX_HOLDS, MAX_IDENTITIES, MAX_MEMBERS};
 
-/// Lockstep `done` event ids carry a generation modulo this (see
+/// Lockstep baton ids carry a generation modulo this (see
 /// `aerograsp_runtime::service::lockstep_done_id`).
 pub const GENERATION_RESIDUES: u32 = 16;
 
 /// The next generation number at or after `candidate` whose residue modulo
 /// [`GENERATION_RESIDUES`] no live generation of the slot (`live`) has, so that two live
-/// generations never answer the lockstep clock with the same event id.
+/// generations never share a lockstep baton id.
 pub fn next_generation(candidate: u32, live: &[u32]) -> u32 {
     let mut g = candidate.max(1);
     while live
