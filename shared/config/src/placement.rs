@@ -83,6 +83,14 @@ impl PlacementPlan {
         self.processes.iter().find(|p| p.name == name)
     }
 
+    /// The one CPU a lockstep chain runs on, if the plan put it on one.
+    pub fn chain_cpu(&self) -> Option<usize> {
+        match (self.mode, self.processes.first()) {
+            (Mode::Lockstep, Some(p)) if p.cpus.len() == 1 => Some(p.cpus[0]),
+            _ => None,
+        }
+    }
+
     /// The plan as a table (`aerograsp up --print-placement`).
     pub fn table(&self) -> String {
         let mut s = format!(
@@ -151,114 +159,134 @@ impl Ensemble {
         machine_cpus: &[usize],
         claimed: Option<usize>,
     ) -> Result<PlacementPlan, FieldError> {
-        let plan = |supervisor, processes| PlacementPlan {
+        self.check_placement(mode, machine_cpus)?;
+        Ok(self.placement_within(mode, sched, machine_cpus, claimed))
+    }
+
+    /// The first CPU the file names for `mode` that this machine does not give, as its field.
+    pub fn check_placement(&self, mode: Mode, machine_cpus: &[usize]) -> Result<(), FieldError> {
+        let check = |field: &str, cpus: &[usize]| {
+            let missing: Vec<usize> = cpus
+                .iter()
+                .copied()
+                .filter(|c| !machine_cpus.contains(c))
+                .collect();
+            require(missing.is_empty(), field, || {
+                format!(
+                    "CPU(s) {} not among those this supervisor may use (CPUs {})",
+                    cpu_list(&missing),
+                    cpu_list(machine_cpus)
+                )
+            })
+        };
+        match mode {
+            Mode::Lockstep => match (self.placement.lockstep, self.placement.lockstep_cpu) {
+                (LockstepPlacement::OneCpu, Some(c)) => check("placement.lockstep_cpu", &[c]),
+                _ => Ok(()),
+            },
+            Mode::Realtime => {
+                check("supervisor.cpus", &self.supervisor.cpus)?;
+                for (i, p) in self.processes.iter().enumerate() {
+                    check(&format!("process[{i}].cpus"), &p.scheduling.cpus)?;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// The plan, keeping only the CPUs of the file this machine gives (a process left with none
+    /// runs where the OS puts it): [`Ensemble::placement`] once checked, and what `up --adopt`
+    /// restarts by when a CPU went away since the run started.
+    pub fn placement_within(
+        &self,
+        mode: Mode,
+        sched: Option<Sched>,
+        machine_cpus: &[usize],
+        claimed: Option<usize>,
+    ) -> PlacementPlan {
+        let given = |cpus: &[usize]| -> Vec<usize> {
+            cpus.iter()
+                .copied()
+                .filter(|c| machine_cpus.contains(c))
+                .collect()
+        };
+        let entry = |name: &str, cpus: Vec<usize>, class: Sched, priority: i32, why: &str| {
+            ProcessPlacement {
+                name: name.into(),
+                cpus,
+                sched: class,
+                priority: (class == Sched::Fifo).then_some(priority),
+                why: why.into(),
+            }
+        };
+        let (supervisor, processes) = match mode {
+            Mode::Lockstep => {
+                let (cpus, why) = match self.placement.lockstep {
+                    LockstepPlacement::OneCpu => {
+                        let cpu = self
+                            .placement
+                            .lockstep_cpu
+                            .or(claimed)
+                            .filter(|c| machine_cpus.contains(c))
+                            .or(machine_cpus.iter().min().copied())
+                            .unwrap_or(0);
+                        (
+                            vec![cpu],
+                            "lockstep chain on one CPU: each hand-off stays on it",
+                        )
+                    }
+                    LockstepPlacement::Os => (Vec::new(), "placement.lockstep = \"os\""),
+                };
+                let supervisor = entry(
+                    "supervisor",
+                    Vec::new(),
+                    Sched::Other,
+                    0,
+                    "off the tick: it reads heartbeats, the clock never waits for it",
+                );
+                let processes = self
+                    .processes
+                    .iter()
+                    .map(|p| entry(&p.name, cpus.clone(), Sched::Other, 0, why))
+                    .collect();
+                (supervisor, processes)
+            }
+            Mode::Realtime => {
+                let s = &self.supervisor;
+                let sup_cpus = given(&s.cpus);
+                let sup_class = sched.or(s.sched).unwrap_or(self.realtime.sched);
+                let supervisor = entry(
+                    "supervisor",
+                    sup_cpus.clone(),
+                    sup_class,
+                    s.priority,
+                    "[supervisor]",
+                );
+                let processes = self
+                    .processes
+                    .iter()
+                    .map(|p| {
+                        let own = given(&p.scheduling.cpus);
+                        // Children inherit the supervisor's affinity when they name none.
+                        let (cpus, why) = if !own.is_empty() {
+                            (own, "its [[process]] cpus")
+                        } else if !sup_cpus.is_empty() {
+                            (sup_cpus.clone(), "the supervisor's cpus (inherited)")
+                        } else {
+                            (Vec::new(), "left to the OS (no cpus in the file)")
+                        };
+                        let class = sched.unwrap_or(self.sched_of(p));
+                        entry(&p.name, cpus, class, p.scheduling.priority, why)
+                    })
+                    .collect();
+                (supervisor, processes)
+            }
+        };
+        PlacementPlan {
             mode,
             machine_cpus: machine_cpus.to_vec(),
             supervisor,
             processes,
-        };
-        match mode {
-            Mode::Lockstep => {
-                let supervisor = ProcessPlacement {
-                    name: "supervisor".into(),
-                    cpus: Vec::new(),
-                    sched: Sched::Other,
-                    priority: None,
-                    why: "off the tick: it reads heartbeats, the clock never waits for it".into(),
-                };
-                let processes = match self.placement.lockstep {
-                    LockstepPlacement::OneCpu => {
-                        let cpu = match self.placement.lockstep_cpu {
-                            Some(c) => {
-                                require(
-                                    machine_cpus.contains(&c),
-                                    "placement.lockstep_cpu",
-                                    || {
-                                        format!(
-                                            "CPU {c} is not one this supervisor may use (CPUs {})",
-                                            cpu_list(machine_cpus)
-                                        )
-                                    },
-                                )?;
-                                c
-                            }
-                            None => claimed
-                                .filter(|c| machine_cpus.contains(c))
-                                .or(machine_cpus.iter().min().copied())
-                                .unwrap_or(0),
-                        };
-                        self.processes
-                            .iter()
-                            .map(|p| ProcessPlacement {
-                                name: p.name.clone(),
-                                cpus: vec![cpu],
-                                sched: Sched::Other,
-                                priority: None,
-                                why: "lockstep chain on one CPU: each hand-off stays on it".into(),
-                            })
-                            .collect()
-                    }
-                    LockstepPlacement::Os => self
-                        .processes
-                        .iter()
-                        .map(|p| ProcessPlacement {
-                            name: p.name.clone(),
-                            cpus: Vec::new(),
-                            sched: Sched::Other,
-                            priority: None,
-                            why: "placement.lockstep = \"os\"".into(),
-                        })
-                        .collect(),
-                };
-                Ok(plan(supervisor, processes))
-            }
-            Mode::Realtime => {
-                let check_cpus = |field: &str, cpus: &[usize]| {
-                    let missing: Vec<usize> = cpus
-                        .iter()
-                        .copied()
-                        .filter(|c| !machine_cpus.contains(c))
-                        .collect();
-                    require(missing.is_empty(), field, || {
-                        format!(
-                            "CPUs {} are not ones this supervisor may use (CPUs {})",
-                            cpu_list(&missing),
-                            cpu_list(machine_cpus)
-                        )
-                    })
-                };
-                let s = &self.supervisor;
-                check_cpus("supervisor.cpus", &s.cpus)?;
-                let sup_sched = sched.or(s.sched).unwrap_or(self.realtime.sched);
-                let supervisor = ProcessPlacement {
-                    name: "supervisor".into(),
-                    cpus: s.cpus.clone(),
-                    sched: sup_sched,
-                    priority: (sup_sched == Sched::Fifo).then_some(s.priority),
-                    why: "[supervisor]".into(),
-                };
-                let mut processes = Vec::new();
-                for (i, p) in self.processes.iter().enumerate() {
-                    check_cpus(&format!("process[{i}].cpus"), &p.scheduling.cpus)?;
-                    let class = sched.unwrap_or(self.sched_of(p));
-                    // Children inherit the supervisor's affinity when they name none.
-                    let (cpus, why) = if !p.scheduling.cpus.is_empty() {
-                        (p.scheduling.cpus.clone(), "its [[process]] cpus")
-                    } else if !s.cpus.is_empty() {
-                        (s.cpus.clone(), "the supervisor's cpus (inherited)")
-                    } else {
-                        (Vec::new(), "left to the OS (no cpus in the file)")
-                    };
-                    processes.push(ProcessPlacement {
-                        name: p.name.clone(),
-                        cpus,
-                        sched: class,
-                        priority: (class == Sched::Fifo).then_some(p.scheduling.priority),
-                        why: why.into(),
-                    });
-                }
-                Ok(plan(supervisor, processes))
-            }
         }
     }
 }
@@ -315,6 +343,20 @@ mod tests {
         let e = ens.placement(Mode::Lockstep, None, &[0], None).unwrap_err();
         assert_eq!(e.field, "placement.lockstep_cpu");
         assert!(e.message.contains("CPUs 0"), "{}", e.message);
+    }
+
+    #[test]
+    fn a_plan_within_the_machine_drops_the_cpus_it_lacks() {
+        let ens = default_with("[supervisor]\ncpus = [0, 3]\n");
+        let e = ens.check_placement(Mode::Realtime, &[0, 1]).unwrap_err();
+        assert_eq!(e.field, "supervisor.cpus");
+        assert!(e.message.contains("CPU(s) 3"), "{}", e.message);
+        let plan = ens.placement_within(Mode::Realtime, None, &[0, 1], None);
+        assert_eq!(plan.supervisor.cpus, vec![0]);
+        assert!(plan.processes.iter().all(|p| p.cpus == vec![0]));
+        assert_eq!(plan.chain_cpu(), None);
+        let lockstep = ens.placement_within(Mode::Lockstep, None, &[0, 1], Some(1));
+        assert_eq!(lockstep.chain_cpu(), Some(1));
     }
 
     #[test]

@@ -34,22 +34,8 @@ fn apply_with(
     policy_flags: libc::c_int,
 ) -> Vec<String> {
     let mut warnings = Vec::new();
-    if !cpus.is_empty() {
-        // SAFETY: cpu_set_t is plain data; CPU_SET writes within it for indices < CPU_SETSIZE.
-        unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            for &c in cpus {
-                if c < libc::CPU_SETSIZE as usize {
-                    libc::CPU_SET(c, &mut set);
-                }
-            }
-            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-                warnings.push(format!(
-                    "CPU affinity {cpus:?} refused: {}",
-                    std::io::Error::last_os_error()
-                ));
-            }
-        }
+    if let Some(Err(e)) = CpuMask::of(cpus).map(|m| m.apply()) {
+        warnings.push(format!("CPU affinity {cpus:?} refused: {e}"));
     }
     if lock_memory {
         // SAFETY: mlockall takes flags only.

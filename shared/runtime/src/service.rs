@@ -673,7 +673,7 @@ impl ServiceContext {
         let mut clock: Subscriber<SimClock> = self.bus.subscriber()?;
         // Read before saying ready: the master wakes this generation only once it is listed,
         // which is after its ready.
-        let mut seen = go.load(std::sync::atomic::Ordering::Acquire);
+        let mut seen = go.load(Ordering::Acquire);
         self.send_heartbeat(ProcessState::Ready, 0)?;
         let mut index = 0u64;
         loop {
@@ -828,7 +828,7 @@ impl ServiceContext {
                     }
                     let id = lockstep_done_id(*slot, generation);
                     let done = batons.done(id);
-                    let before = done.load(std::sync::atomic::Ordering::Acquire);
+                    let before = done.load(Ordering::Acquire);
                     let t_wake = monotonic_ns();
                     Batons::pass(batons.go(id));
                     let mut waited = Duration::ZERO;

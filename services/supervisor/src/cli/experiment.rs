@@ -85,13 +85,28 @@ pub fn parse_set(s: &str) -> Result<(String, String), String> {
 pub fn apply_sets(text: &str, sets: &[(String, String)]) -> Result<String> {
     let mut doc: toml_edit::DocumentMut = text.parse().context("parsing the ensemble file")?;
     for (key, raw) in sets {
-        let value: toml_edit::Value = raw
-            .parse()
-            .unwrap_or_else(|_| toml_edit::Value::from(raw.as_str()));
+        let value = set_value(raw);
         let parts: Vec<&str> = key.split('.').collect();
         set_path(doc.as_table_mut(), key, &parts, value)?;
     }
     Ok(doc.to_string())
+}
+
+/// A `--set` VALUE as the file gets it: TOML if it reads as TOML, else the text as a string.
+pub fn set_value(raw: &str) -> toml_edit::Value {
+    raw.parse().unwrap_or_else(|_| toml_edit::Value::from(raw))
+}
+
+/// The text of the experiment's ensemble file (`--config`, else the embedded one) and the
+/// folder its gains files are read from (None: the embedded gains).
+pub fn base_text(config: Option<&Path>) -> Result<(String, Option<PathBuf>)> {
+    Ok(match config {
+        Some(p) => (
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            p.parent().map(Path::to_path_buf),
+        ),
+        None => (WIND_GRASP_ENSEMBLE.to_string(), None),
+    })
 }
 
 fn set_path(
@@ -184,13 +199,7 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
         eprintln!("error: {e}");
         return Ok(2);
     }
-    let (base, base_dir): (String, Option<PathBuf>) = match &a.config {
-        Some(p) => (
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-            p.parent().map(Path::to_path_buf),
-        ),
-        None => (WIND_GRASP_ENSEMBLE.to_string(), None),
-    };
+    let (base, base_dir) = base_text(a.config.as_deref())?;
     let base = match apply_sets(&base, &a.set) {
         Ok(t) => t,
         Err(e) => {

@@ -244,16 +244,9 @@ fn sweep(a: SweepArgs) -> Result<i32> {
     };
     let exe = std::env::current_exe().context("locating the aerograsp executable")?;
     let plan = Plan {
-        experiment: match experiment {
-            ExperimentName::WindGrasp => "wind-grasp".into(),
-        },
+        experiment: value_name(experiment),
         seeds,
-        af: match a.af {
-            AfChoice::On => "on",
-            AfChoice::Off => "off",
-            AfChoice::Both => "both",
-        }
-        .into(),
+        af: value_name(a.af),
         duration_s: a.duration,
         latency_ms: a.latency_ms,
         config,
@@ -306,16 +299,17 @@ fn sweep(a: SweepArgs) -> Result<i32> {
     Ok(code)
 }
 
+/// How a value of a clap enum is spelled on the command line (what the run lines pass back).
+fn value_name(v: impl clap::ValueEnum) -> String {
+    v.to_possible_value()
+        .map(|p| p.get_name().to_string())
+        .unwrap_or_default()
+}
+
 /// The experiment's ensemble file with the sweep's `--set` applied loads (names the file, line
 /// and field if not), so a typo costs nothing.
 fn check_runs_would_start(plan: &Plan, dir: &Path) -> Result<()> {
-    let (base, base_dir) = match &plan.config {
-        Some(p) => (
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-            p.parent().map(Path::to_path_buf),
-        ),
-        None => (aerograsp_config::WIND_GRASP_ENSEMBLE.to_string(), None),
-    };
+    let (base, base_dir) = super::experiment::base_text(plan.config.as_deref())?;
     let text = super::experiment::apply_sets(&base, &plan.set)?;
     let check_dir = dir.join("runs").join(".check");
     std::fs::create_dir_all(&check_dir)?;
@@ -535,18 +529,15 @@ pub fn collect(plan: &Plan, dir: &Path) -> Result<Value> {
     }))
 }
 
-/// A `--set` value as JSON: a TOML number or boolean as such, anything else as its text.
+/// A `--set` value as JSON, read as the file reads it (`experiment::set_value`): a TOML
+/// number or boolean as such, a string as its text, anything else (an array) as written.
 fn set_value(raw: &str) -> Value {
-    if let Ok(i) = raw.parse::<i64>() {
-        return json!(i);
-    }
-    if let Ok(f) = raw.parse::<f64>() {
-        return json!(f);
-    }
-    match raw {
-        "true" => json!(true),
-        "false" => json!(false),
-        _ => json!(raw.trim_matches('"')),
+    match super::experiment::set_value(raw) {
+        toml_edit::Value::Integer(i) => json!(*i.value()),
+        toml_edit::Value::Float(f) => json!(*f.value()),
+        toml_edit::Value::Boolean(b) => json!(*b.value()),
+        toml_edit::Value::String(t) => json!(t.value()),
+        other => json!(other.to_string().trim()),
     }
 }
 

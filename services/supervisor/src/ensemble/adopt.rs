@@ -214,23 +214,13 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
     // Restarts go where the original plan put them; a plan the machine no longer allows (a CPU
     // gone) must not keep this supervisor from adopting a flying ensemble: then the OS decides.
     let machine = aerograsp_runtime::realtime::allowed_cpus();
-    let placement = ens
-        .placement(orphan.start.mode, None, &machine, None)
-        .or_else(|e| {
-            eprintln!(
-                "aerograsp: warning: {}; restarted processes run where the OS puts them",
-                ens.field_error(e)
-            );
-            let mut unpinned = ens.clone();
-            unpinned.placement.lockstep = aerograsp_config::LockstepPlacement::Os;
-            unpinned.supervisor.cpus.clear();
-            unpinned
-                .processes
-                .iter_mut()
-                .for_each(|p| p.scheduling.cpus.clear());
-            unpinned.placement(orphan.start.mode, None, &machine, None)
-        })
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    if let Err(e) = ens.check_placement(orphan.start.mode, &machine) {
+        eprintln!(
+            "aerograsp: warning: {}; restarted processes run on the CPUs that are left",
+            ens.field_error(e)
+        );
+    }
+    let placement = ens.placement_within(orphan.start.mode, None, &machine, None);
     let processes = Processes::new(ens.clone(), exe, base_args, placement.clone());
     let mut sup = Supervisor::new(ens.clone(), orphan.start.mode, &a.prefix, processes, &[]);
     sup.epoch_ns = orphan.epoch_ns;

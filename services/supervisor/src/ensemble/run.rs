@@ -483,12 +483,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         ens.processes.len(),
         mode.as_str()
     );
-    if let Some(cpu) = placement
-        .processes
-        .first()
-        .filter(|_| mode == Mode::Lockstep)
-        .and_then(|p| (p.cpus.len() == 1).then_some(p.cpus[0]))
-    {
+    if let Some(cpu) = placement.chain_cpu() {
         eprintln!("aerograsp: lockstep chain on CPU {cpu} (`up --print-placement` shows the plan)");
     }
     let base_args = ServiceArgs {
@@ -585,7 +580,7 @@ pub(crate) struct Flight<'a> {
     pub ens: Ensemble,
     pub summary: Option<PathBuf>,
     pub t_wall: Instant,
-    /// Where the processes run (the summary says so).
+    /// Where the processes run (written to RUN_DIR/placement.json).
     pub placement: PlacementPlan,
 }
 

@@ -55,12 +55,13 @@ pub fn build(
 ) -> Result<Value> {
     let mut processes = Map::new();
     let mut generations: std::collections::BTreeMap<String, Vec<Value>> = Default::default();
-    for p in procs {
+    // Every generation's exit counters, read once.
+    let records: Vec<(&ProcessRecord, Option<FinalStats>)> =
+        procs.iter().map(|p| (p, final_stats(run_dir, p))).collect();
+    for (p, fin) in &records {
         // The exit counters where written: the last heartbeat may be up to 100 ms old, and
         // which one the supervisor read last depends on timing.
-        let cycles = final_stats(run_dir, p)
-            .map(|f| f.cycles)
-            .or(p.last.map(|h| h.cycles));
+        let cycles = fin.as_ref().map(|f| f.cycles).or(p.last.map(|h| h.cycles));
         generations.entry(p.name.clone()).or_default().push(json!({
             "generation": p.generation,
             "part": p.part,
@@ -70,21 +71,22 @@ pub fn build(
         }));
     }
     // Per name: the generation in control at the end, else the newest.
-    let mut chosen: std::collections::BTreeMap<String, &ProcessRecord> = Default::default();
-    for p in procs {
+    let mut chosen: std::collections::BTreeMap<String, &(&ProcessRecord, Option<FinalStats>)> =
+        Default::default();
+    for r in &records {
+        let p = r.0;
         let better = match chosen.get(&p.name) {
             None => true,
-            Some(q) => (p.part == "active", p.generation) > (q.part == "active", q.generation),
+            Some((q, _)) => (p.part == "active", p.generation) > (q.part == "active", q.generation),
         };
         if better {
-            chosen.insert(p.name.clone(), p);
+            chosen.insert(p.name.clone(), r);
         }
     }
-    let mut ordered: Vec<&ProcessRecord> = chosen.into_values().collect();
-    ordered.sort_by_key(|p| p.slot);
-    for p in ordered {
+    let mut ordered: Vec<&(&ProcessRecord, Option<FinalStats>)> = chosen.into_values().collect();
+    ordered.sort_by_key(|(p, _)| p.slot);
+    for (p, fin) in ordered {
         // The counters file is written on a clean exit; fall back to the last heartbeat.
-        let fin = final_stats(run_dir, p);
         let cfg = ens.process(&p.name).map(|(_, c)| c);
         let mut entry = match (&fin, &p.last) {
             (Some(f), _) => json!({
@@ -159,7 +161,7 @@ pub fn build(
         });
     let hover = &eval["hover"];
     let lockstep = match (mode, eval["sim_seconds"].as_f64()) {
-        (Mode::Lockstep, Some(sim_s)) => lockstep_costs(run_dir, procs, sim_s),
+        (Mode::Lockstep, Some(sim_s)) => lockstep_costs(&records, sim_s),
         _ => Value::Null,
     };
     let mut s = json!({
@@ -197,17 +199,17 @@ pub fn build(
 /// beyond that — waking it, its per-cycle bookkeeping, its done. plant-sim's `wait` is the
 /// clock master's own overhead (publishing the clock, reading the table, holds). The figures add
 /// up to `wall_us_per_sim_s`.
-pub fn lockstep_costs(run_dir: &Path, procs: &[ProcessRecord], sim_s: f64) -> Value {
+fn lockstep_costs(records: &[(&ProcessRecord, Option<FinalStats>)], sim_s: f64) -> Value {
     if sim_s <= 0.0 {
         return Value::Null;
     }
-    let mut exec: std::collections::BTreeMap<String, u64> = Default::default();
-    let mut master: Option<FinalStats> = None;
-    for p in procs {
-        let Some(f) = final_stats(run_dir, p) else {
+    let mut exec: std::collections::BTreeMap<&str, u64> = Default::default();
+    let mut master: Option<&FinalStats> = None;
+    for (p, fin) in records {
+        let Some(f) = fin else {
             continue;
         };
-        *exec.entry(p.name.clone()).or_default() += f.sum_exec_ns;
+        *exec.entry(p.name.as_str()).or_default() += f.sum_exec_ns;
         if f.lockstep_wall_ns > 0 {
             master = Some(f);
         }
@@ -218,15 +220,16 @@ pub fn lockstep_costs(run_dir: &Path, procs: &[ProcessRecord], sim_s: f64) -> Va
     let us = |ns: u64| ns as f64 * 1e-3 / sim_s;
     let handed: u64 = master.lockstep_handoff_ns.values().sum();
     let mut per = Map::new();
-    for (name, ns) in &exec {
-        let (e, w) = if *name == master.name {
-            let own = master.sum_exec_ns;
-            (own, master.lockstep_wall_ns.saturating_sub(own + handed))
+    for (name, ns) in exec {
+        let spent = if name == master.name {
+            master.lockstep_wall_ns.saturating_sub(handed)
         } else {
-            let h = master.lockstep_handoff_ns.get(name).copied().unwrap_or(0);
-            (*ns, h.saturating_sub(*ns))
+            master.lockstep_handoff_ns.get(name).copied().unwrap_or(0)
         };
-        per.insert(name.clone(), json!({"exec": us(e), "wait": us(w)}));
+        per.insert(
+            name.to_string(),
+            json!({"exec": us(ns), "wait": us(spent.saturating_sub(ns))}),
+        );
     }
     json!({
         "sim_per_wall": sim_s / (master.lockstep_wall_ns as f64 * 1e-9),
