@@ -4,8 +4,9 @@
 //! (default `/tmp/iceoryx2/`, shared by every user of the machine, 0750) and its shared memory
 //! in `/dev/shm`, every name starting with a configurable prefix. Each ensemble here gets
 //! - the root `BASE/TAG/`, mode 0700, under `BASE` = `$AEROGRASP_IOX2_ROOT` or
-//!   `/tmp/aerograsp-iox2-UID/`, also 0700 (both checked: a directory someone else owns, or that
-//!   others may enter, is refused, never used);
+//!   `/dev/shm/aerograsp-UID/` (`/tmp/aerograsp-iox2-UID/` where there is no /dev/shm), also
+//!   0700 (both checked: a directory someone else owns, or that others may enter, is refused,
+//!   never used);
 //! - the shared-memory prefix `aerograsp_TAG_`, so one ensemble's files can be counted and
 //!   removed apart from every other's;
 //! - its own copy of iceoryx2's global management segment (a node counter), which iceoryx2
@@ -23,7 +24,7 @@ use std::path::{Path, PathBuf};
 use iceoryx2::prelude::{Config, FileName, Path as IoxPath, SemanticString};
 
 /// Overrides the base directory of every ensemble's iceoryx2 root (default
-/// `/tmp/aerograsp-iox2-UID`).
+/// `/dev/shm/aerograsp-UID`).
 pub const ROOT_ENV: &str = "AEROGRASP_IOX2_ROOT";
 
 /// Where POSIX shared memory lives on Linux.
@@ -38,9 +39,17 @@ fn euid() -> u32 {
 }
 
 /// The directory that holds the iceoryx2 root of every ensemble of this user.
+///
+/// In memory (tmpfs) by default, never on a disk: iceoryx2 fsyncs each static service config
+/// and node record it writes (over 200 per ensemble start), and on a disk another process keeps
+/// busy one fsync took over 10 s (measured: a lockstep start-up timed out with plant-sim in
+/// fsync). A controller restarted in flight must not wait on a disk.
 pub fn base_dir() -> PathBuf {
     match std::env::var_os(ROOT_ENV) {
         Some(p) if !p.is_empty() => PathBuf::from(p),
+        _ if Path::new(SHM_DIR).is_dir() => {
+            PathBuf::from(format!("{SHM_DIR}/aerograsp-{}", euid()))
+        }
         _ => PathBuf::from(format!("/tmp/aerograsp-iox2-{}", euid())),
     }
 }

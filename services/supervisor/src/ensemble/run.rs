@@ -811,6 +811,20 @@ fn wait_until_ready(
             return Ok(Some("interrupted during start-up".into()));
         }
         if Instant::now() > deadline {
+            // Where each one is stuck, so a hang at start-up can be told from a slow start.
+            eprintln!(
+                "aerograsp: at the start-up timeout: {} heartbeat(s) received, {} refused as from an unlisted process",
+                ports.heartbeats.received(),
+                sup.rejects.foreign_publisher
+            );
+            for m in sup.members.iter().filter(|m| !m.ready && m.alive) {
+                eprintln!(
+                    "aerograsp: {} (pid {}) at the start-up timeout: {}",
+                    m.label(),
+                    m.pid,
+                    where_stuck(m.pid)
+                );
+            }
             return Ok(Some(format!(
                 "not ready within {timeout_s} s: {}",
                 waiting.join(", ")
@@ -818,6 +832,46 @@ fn wait_until_ready(
         }
         sup.children.wait(Duration::from_millis(5));
     }
+}
+
+/// What `/proc` says of a process that has not come up: the program it runs (a child still in
+/// the supervisor's image never reached exec), its state and, per thread, the kernel function
+/// it sleeps in.
+fn where_stuck(pid: u32) -> String {
+    let proc_dir = std::path::PathBuf::from(format!("/proc/{pid}"));
+    let exe = std::fs::read_link(proc_dir.join("exe"))
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|_| "?".into());
+    let mut threads = Vec::new();
+    if let Ok(tasks) = std::fs::read_dir(proc_dir.join("task")) {
+        for task in tasks.flatten() {
+            let read = |f: &str| {
+                std::fs::read_to_string(task.path().join(f))
+                    .map(|t| t.trim().to_string())
+                    .unwrap_or_default()
+            };
+            // stat: "tid (comm) S ..." — the state follows the last ')'.
+            let stat = read("stat");
+            let state = stat
+                .rsplit_once(')')
+                .and_then(|(_, rest)| rest.split_whitespace().next())
+                .unwrap_or("?")
+                .to_string();
+            let comm = read("comm");
+            let wchan = read("wchan");
+            let syscall = read("syscall");
+            let syscall = syscall.split_whitespace().next().unwrap_or("?");
+            threads.push(format!(
+                "{comm} {state} wchan={} syscall={syscall}",
+                if wchan.is_empty() || wchan == "0" {
+                    "-"
+                } else {
+                    &wchan
+                }
+            ));
+        }
+    }
+    format!("exe {exe}; threads: {}", threads.join("; "))
 }
 
 /// Records of every generation for the summary.
