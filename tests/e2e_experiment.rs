@@ -186,5 +186,13 @@ fn the_wind_has_the_scenarios_mean_and_deviation() {
     println!("wind over the window: {mean:.3} ± {std:.3} m/s");
     assert!((mean - 6.54).abs() <= 0.05 * 6.54, "mean {mean}");
     assert!((std - 1.5265).abs() <= 0.05 * 1.5265, "std {std}");
+    // The same flight, 30 000 cycles of the slowest service (100 Hz) and of every other one
+    // more: no service's code allocates in a cycle (iceoryx2's own allocations are counted
+    // apart).
+    let flight: Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("af-on").join("flight-summary.json")).expect("summary"),
+    )
+    .expect("json");
+    common::assert_no_cycle_allocations(&flight, 30_000);
     let _ = std::fs::remove_dir_all(&out);
 }

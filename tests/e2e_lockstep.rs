@@ -35,6 +35,8 @@ fn fly(tag: &str, seed: &str) -> Value {
         "an ended run leaves no file"
     );
     assert!(e.live_children().is_empty(), "children still running");
+    // 3 001 cycles of position-ctl, 30 001 of plant-sim per run; four runs make 12 004 and up.
+    common::assert_no_cycle_allocations(&s, 3_001);
     s
 }
 

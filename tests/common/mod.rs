@@ -213,8 +213,8 @@ pub fn wait_for_line(
 }
 
 /// A summary without its wall-clock measurements (`wall_seconds`, a swap's `ready_ms`, the
-/// `lockstep` cost figures): what must be byte-identical between two lockstep runs of one file
-/// and seed.
+/// `lockstep` cost figures, iceoryx2's `transport_allocations`): what must be byte-identical
+/// between two lockstep runs of one file and seed.
 pub fn without_wall_time(mut v: serde_json::Value) -> serde_json::Value {
     fn strip(v: &mut serde_json::Value) {
         match v {
@@ -222,6 +222,8 @@ pub fn without_wall_time(mut v: serde_json::Value) -> serde_json::Value {
                 m.remove("wall_seconds");
                 m.remove("lockstep");
                 m.remove("ready_ms");
+                // iceoryx2's allocations depend on when its connections are made (wall time).
+                m.remove("transport_allocations");
                 m.values_mut().for_each(strip);
             }
             serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
@@ -230,6 +232,30 @@ pub fn without_wall_time(mut v: serde_json::Value) -> serde_json::Value {
     }
     strip(&mut v);
     v
+}
+
+/// Every generation of every process of `summary` counted its allocations (the counting
+/// allocator was there) and made none in its cycles, over at least `min_cycles` cycles each.
+/// iceoryx2's own (`transport_allocations`, one per loaned sample in 0.10) are not ours and
+/// are only required to have been counted.
+pub fn assert_no_cycle_allocations(summary: &serde_json::Value, min_cycles: u64) {
+    let processes = summary["processes"].as_object().expect("processes");
+    assert!(!processes.is_empty());
+    for (name, p) in processes {
+        for g in p["generations"].as_array().expect("generations") {
+            let cycles = g["cycles"].as_u64().unwrap_or(0);
+            assert!(cycles >= min_cycles, "{name}: {cycles} cycles, {g}");
+            assert_eq!(
+                g["cycle_allocations"].as_u64(),
+                Some(0),
+                "{name}: allocations in its cycles: {g}"
+            );
+            assert!(
+                g["transport_allocations"].as_u64().is_some(),
+                "{name}: iceoryx2's allocations not counted: {g}"
+            );
+        }
+    }
 }
 
 /// A file of the repository's `deploy/` directory.

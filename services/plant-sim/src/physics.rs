@@ -316,7 +316,8 @@ impl Plant {
             body_rate_radps: Vector3::zeros(),
         };
         let q = self.body.joint_positions();
-        self.body = FloatingBase::new(&self.cfg.params, &self.cfg.arm, &base, &q)
+        self.body
+            .restart_at(&self.cfg.arm, &base, &q)
             .map_err(|e| anyhow!("arm dynamics: {e}"))?;
         self.accel = still();
         self.landed = true;

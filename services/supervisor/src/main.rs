@@ -4,6 +4,11 @@
 
 use aerograsp_supervisor::cli;
 
+/// Counts the heap allocations each service makes inside its cycles (reported per process as
+/// `cycle_allocations` and `transport_allocations`); otherwise the system allocator, unchanged.
+#[global_allocator]
+static ALLOCATOR: aerograsp_alloc::CountingAllocator = aerograsp_alloc::CountingAllocator;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]

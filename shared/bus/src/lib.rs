@@ -4,6 +4,7 @@
 //! never meet. Nodes and ports are created at start-up only; the hot path is `publish` /
 //! `latest` / `notify`, none of which allocates.
 
+use aerograsp_alloc::InTransport;
 use std::time::Duration;
 
 use aerograsp_protocol::*;
@@ -304,6 +305,7 @@ impl<T: Topic> Publisher<T> {
     /// headers to show that consumers refuse them. Gains a process nothing: the publisher's
     /// identity comes from its iceoryx2 node, not from the header.
     pub fn publish_as_is(&mut self, payload: T) -> Result<()> {
+        let _transport = InTransport::enter();
         let sample = self
             .inner
             .loan_uninit()
@@ -325,6 +327,7 @@ impl<T: Topic> Publisher<T> {
     /// periodically so that a process started later still reads the newest sample at once.
     pub fn update_connections(&self) -> Result<()> {
         use iceoryx2::port::update_connections::UpdateConnections;
+        let _transport = InTransport::enter();
         self.inner
             .update_connections()
             .map_err(failed(Op::UpdateConnections, &self.service))
@@ -378,7 +381,11 @@ impl<T: Topic> Subscriber<T> {
     pub fn drain_from(&mut self, mut f: impl FnMut(&T, Origin)) -> Result<usize> {
         let mut n = 0;
         loop {
-            match self.inner.receive() {
+            let received = {
+                let _transport = InTransport::enter();
+                self.inner.receive()
+            };
+            match received {
                 Ok(Some(sample)) => {
                     let origin = sample_origin(&sample);
                     let value: T = *sample.payload();
@@ -403,7 +410,11 @@ impl<T: Topic> Subscriber<T> {
     ) -> Result<(usize, usize)> {
         let (mut n, mut skipped) = (0, 0);
         loop {
-            match self.inner.receive() {
+            let received = {
+                let _transport = InTransport::enter();
+                self.inner.receive()
+            };
+            match received {
                 Ok(Some(sample)) => {
                     let origin = sample_origin(&sample);
                     let value: T = *sample.payload();
@@ -467,6 +478,7 @@ pub struct Notifier {
 
 impl Notifier {
     pub fn notify(&self, id: usize) -> Result<()> {
+        let _transport = InTransport::enter();
         self.inner
             .notify_with_custom_event_id(EventId::new(id))
             .map(|_| ())
@@ -484,6 +496,7 @@ impl Listener {
     /// Wait up to `timeout` for events; calls `f` with each event id received. A signal that
     /// interrupts the wait returns `Ok(0)`: the caller's stop flag decides what happens next.
     pub fn wait(&self, timeout: Duration, mut f: impl FnMut(usize)) -> Result<u64> {
+        let _transport = InTransport::enter();
         match self.inner.timed_wait(|a| f(a.id.as_value()), timeout) {
             Ok(n) => Ok(n),
             Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(0),
@@ -493,6 +506,7 @@ impl Listener {
 
     /// Collect pending events without blocking.
     pub fn try_wait(&self, mut f: impl FnMut(usize)) -> Result<u64> {
+        let _transport = InTransport::enter();
         self.inner
             .try_wait(|a| f(a.id.as_value()))
             .map_err(failed(Op::WaitForEvents, &self.service))
@@ -540,6 +554,7 @@ impl Wakeup<'_, '_> {
     /// Block until the listener has events or `timeout` passes; every pending event id is
     /// consumed (so the WaitSet does not spin) and handed to `f`. Returns how many arrived.
     pub fn wait(&self, timeout: Duration, mut f: impl FnMut(usize)) -> Result<u64> {
+        let _transport = InTransport::enter();
         let mut count = 0u64;
         let mut failure = None;
         self.set

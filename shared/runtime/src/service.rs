@@ -32,6 +32,7 @@ use crate::input::{receive, Receipt, SequenceGuard};
 use crate::liveness::{SupervisorChange, SupervisorLiveness};
 use crate::stats::{CycleStats, FinalStats};
 use crate::trust::{Admission, SupervisorTrust};
+use aerograsp_alloc::InCycle;
 
 /// Heartbeat period, ensemble time.
 const HEARTBEAT_NS: u64 = 100_000_000;
@@ -221,6 +222,8 @@ pub struct ServiceContext {
     lockstep_wall_ns: u64,
     /// Lockstep clock master: wall ns spent on each follower's wake and done, by name.
     lockstep_handoff: Vec<(String, u64)>,
+    /// Whether this process's allocator counts (`aerograsp_alloc`): else no count is reported.
+    allocations_counted: bool,
 }
 
 impl ServiceContext {
@@ -309,6 +312,7 @@ impl ServiceContext {
             variant,
             lockstep_wall_ns: 0,
             lockstep_handoff: Vec::new(),
+            allocations_counted: aerograsp_alloc::counting(),
         })
     }
 
@@ -577,6 +581,7 @@ impl ServiceContext {
         let mut index = 0u64;
         loop {
             let (scheduled, t0) = timer.wait();
+            let _cycle = InCycle::enter();
             if self.should_stop() {
                 return Ok(LoopExit::Stopped);
             }
@@ -619,6 +624,7 @@ impl ServiceContext {
         loop {
             let mut woken = false;
             wake.wait(Duration::from_nanos(2 * period), |_| woken = true)?;
+            let _cycle = InCycle::enter();
             let t0 = monotonic_ns();
             if self.should_stop() {
                 return Ok(LoopExit::Stopped);
@@ -681,6 +687,7 @@ impl ServiceContext {
                 return Ok(LoopExit::Stopped);
             }
             let now_go = Batons::wait(go, seen, POLL);
+            let _cycle = InCycle::enter();
             if !self.refresh_roster()? {
                 return Ok(LoopExit::Retired);
             }
@@ -755,6 +762,8 @@ impl ServiceContext {
         let t_first = monotonic_ns();
         let mut tick = 0u64;
         loop {
+            // The whole tick, hand-offs included, is the clock master's cycle.
+            let _cycle = InCycle::enter();
             self.lockstep_wall_ns = monotonic_ns() - t_first;
             let now = tick * dt;
             if end_ns > 0 && now > end_ns {
@@ -932,6 +941,12 @@ impl ServiceContext {
             sum_exec_ns: s.sum_exec_ns,
             lockstep_wall_ns: self.lockstep_wall_ns,
             lockstep_handoff_ns: self.lockstep_handoff.iter().cloned().collect(),
+            cycle_allocations: self
+                .allocations_counted
+                .then(aerograsp_alloc::cycle_allocations),
+            transport_allocations: self
+                .allocations_counted
+                .then(aerograsp_alloc::transport_allocations),
         };
         let path = self.stats_path();
         let text = serde_json::to_string_pretty(&fin)?;

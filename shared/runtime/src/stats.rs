@@ -96,6 +96,13 @@ pub struct FinalStats {
     /// waiting for its done, by process name, ns: that process's step plus the hand-off's cost.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub lockstep_handoff_ns: std::collections::BTreeMap<String, u64>,
+    /// Heap allocations this project's code made inside cycles (`aerograsp_alloc`); absent
+    /// when the process's allocator does not count them (not the `aerograsp` binary).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cycle_allocations: Option<u64>,
+    /// Heap allocations iceoryx2 made inside cycles (one per loaned sample in 0.10).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transport_allocations: Option<u64>,
 }
 
 fn is_zero(v: &u64) -> bool {

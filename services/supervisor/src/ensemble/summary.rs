@@ -68,6 +68,8 @@ pub fn build(
             "variant": p.variant,
             "exit": p.exit,
             "cycles": cycles,
+            "cycle_allocations": fin.as_ref().and_then(|f| f.cycle_allocations),
+            "transport_allocations": fin.as_ref().and_then(|f| f.transport_allocations),
         }));
     }
     // Per name: the generation in control at the end, else the newest.
@@ -99,6 +101,8 @@ pub fn build(
                 "skipped_periods": f.skipped_periods,
                 "rejected_samples": f.rejected_samples,
                 "rejects": f.rejects,
+                "cycle_allocations": f.cycle_allocations,
+                "transport_allocations": f.transport_allocations,
             }),
             (None, Some(h)) => json!({
                 "cycles": h.cycles,

@@ -100,6 +100,28 @@ impl FloatingBase {
     ) -> Result<Self, ParamsError> {
         params.validate()?;
         config.validate()?;
+        Self::assemble(params.clone(), config, base, q0)
+    }
+
+    /// Start again from `base` and joint angles `q0`, as [`Self::new`] would with the same
+    /// parameters, without checking them again (they were at `new`): what ground contact does
+    /// on every step the vehicle rests, which must not allocate.
+    pub fn restart_at(
+        &mut self,
+        config: &MultibodyConfig,
+        base: &BaseState,
+        q0: &JointVector,
+    ) -> Result<(), ParamsError> {
+        *self = Self::assemble(self.params.clone(), config, base, q0)?;
+        Ok(())
+    }
+
+    fn assemble(
+        params: VehicleParams,
+        config: &MultibodyConfig,
+        base: &BaseState,
+        q0: &JointVector,
+    ) -> Result<Self, ParamsError> {
         let finite = |v: &Vector3<f64>| v.iter().all(|x| x.is_finite());
         if !(finite(&base.position_o_m)
             && finite(&base.velocity_o_mps)
@@ -112,7 +134,6 @@ impl FloatingBase {
             });
         }
         let mut s = Self {
-            params: params.clone(),
             servo: ArmServo::new(config, &params.arm),
             state: State {
                 p: base.position_o_m,
@@ -127,12 +148,13 @@ impl FloatingBase {
                 linear_o_world_mps2: Vector3::zeros(),
                 angular_body_radps2: Vector3::zeros(),
             },
+            params,
         };
         // Free fall with the arm still until the first step says otherwise.
         let zero_forces = [Vector3::zeros(); ARM_DOF];
         let inputs = Inputs {
             wrench: &BaseWrench::default(),
-            gravity_world: Vector3::new(0.0, 0.0, params.gravity_mps2),
+            gravity_world: Vector3::new(0.0, 0.0, s.params.gravity_mps2),
             link_forces_world: &zero_forces,
             q_ddot: JointVector::zeros(),
         };

@@ -465,3 +465,38 @@ fn bad_inputs_are_refused_and_state_kept() {
     };
     assert_eq!(cfg.validate().unwrap_err().field(), "gripper_rate_mps");
 }
+
+/// Ground contact restarts the body in place without re-checking the parameters: the state
+/// afterwards is the one a new body at that base and posture has, to the bit.
+#[test]
+fn a_restart_in_place_equals_a_new_body_at_that_state() {
+    let start = BaseState {
+        position_o_m: Vector3::new(0.1, -0.2, 1.0),
+        velocity_o_mps: Vector3::new(0.3, 0.0, -0.1),
+        attitude: UnitQuaternion::from_euler_angles(0.05, -0.02, 0.4),
+        body_rate_radps: Vector3::new(0.1, 0.2, -0.3),
+    };
+    let mut fb = system(&start, &q_grasp());
+    let drive = JointDrive::Velocity(JointVector::from_element(0.2));
+    for _ in 0..50 {
+        step_without_loads(&mut fb, &drive);
+    }
+    let landed = BaseState {
+        position_o_m: Vector3::new(0.1, -0.2, 0.0),
+        velocity_o_mps: Vector3::zeros(),
+        attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, 0.4),
+        body_rate_radps: Vector3::zeros(),
+    };
+    let q = fb.joint_positions();
+    fb.restart_at(&MultibodyConfig::default(), &landed, &q)
+        .expect("finite");
+    let fresh = system(&landed, &q);
+    assert_eq!(fb.base_state(), fresh.base_state());
+    assert_eq!(fb.joint_positions(), fresh.joint_positions());
+    assert_eq!(fb.joint_velocities(), fresh.joint_velocities());
+    assert_eq!(fb.accelerations(), fresh.accelerations());
+    // A state that is not finite is refused, as `new` refuses it.
+    let mut bad = landed;
+    bad.velocity_o_mps.x = f64::NAN;
+    assert!(fb.restart_at(&MultibodyConfig::default(), &bad, &q).is_err());
+}
