@@ -498,5 +498,7 @@ fn a_restart_in_place_equals_a_new_body_at_that_state() {
     // A state that is not finite is refused, as `new` refuses it.
     let mut bad = landed;
     bad.velocity_o_mps.x = f64::NAN;
-    assert!(fb.restart_at(&MultibodyConfig::default(), &bad, &q).is_err());
+    assert!(fb
+        .restart_at(&MultibodyConfig::default(), &bad, &q)
+        .is_err());
 }

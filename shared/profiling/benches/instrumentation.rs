@@ -1,0 +1,36 @@
+//! What profiling adds to one cycle: the records a profiled attitude-ctl makes per cycle
+//! (the cycle's wake-up, exec and period; two input hops; the input age; the end-to-end
+//! latency), with the 10-minute series room `ServiceContext` reserves. Against a cycle's exec
+//! time (`aerograsp profile`'s exec p50) this is the instrumentation's share.
+//! `cargo bench -p aerograsp-profiling`.
+
+use aerograsp_profiling::ProcessProfile;
+use divan::black_box;
+
+fn main() {
+    divan::main();
+}
+
+const PERIOD_NS: u64 = 2_000_000;
+
+#[divan::bench]
+fn one_profiled_cycle(bencher: divan::Bencher) {
+    let mut p = ProcessProfile::new("attitude-ctl", 500.0, 500 * 600);
+    let state = p.register_hop("vehicle_state");
+    let setpoint = p.register_hop("attitude_setpoint");
+    let mut start = 0u64;
+    bencher.bench_local(|| {
+        start += PERIOD_NS;
+        // Latencies spread over the histograms' range, as a loaded machine makes them.
+        let jitter = (start / PERIOD_NS) % 997 * 150;
+        p.record_cycle(
+            black_box(start + jitter),
+            black_box(jitter),
+            black_box(14_000),
+        );
+        p.record_hop(state, black_box(48_000 + jitter));
+        p.record_hop(setpoint, black_box(90_000 + jitter));
+        p.record_input_age(black_box(60_000 + jitter));
+        p.record_end_to_end(black_box(200_000 + jitter));
+    });
+}
