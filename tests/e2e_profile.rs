@@ -16,6 +16,7 @@ fn is_distribution(v: &serde_json::Value) -> bool {
 
 #[test]
 fn short_profile_run_writes_a_well_formed_report_and_plots() {
+    common::install_deps();
     let prefix = unique_prefix("profile");
     let out = std::env::temp_dir().join("aerograsp-e2e").join(&prefix);
     let _ = std::fs::remove_dir_all(&out);
@@ -73,6 +74,36 @@ fn short_profile_run_writes_a_well_formed_report_and_plots() {
         );
     }
     assert!(report["deadlines"]["attitude-ctl"]["deadline_misses"].is_u64());
+
+    // cyclictest ran beside the ensemble, at the attitude loop's rate: at the top FIFO
+    // priority and at the attitude loop's own scheduling (SCHED_OTHER in the default file).
+    let ct = &report["cyclictest"];
+    for key in ["top", "at_attitude_priority"] {
+        assert!(is_distribution(&ct[key]), "cyclictest.{key}: {ct}");
+        let n = ct[key]["count"].as_u64().unwrap();
+        // 3 s at 500 Hz, started before the ensemble is ready: well over 1 000 wake-ups.
+        assert!(n > 1_000, "cyclictest.{key}: {n} wake-ups");
+        assert!(ct[key]["p50"].as_f64() <= ct[key]["p99"].as_f64());
+        assert_eq!(ct[key]["settings"]["interval_us"], 2000, "{ct}");
+    }
+    assert_eq!(ct["top"]["settings"]["policy"], "fifo");
+    assert_eq!(ct["top"]["settings"]["priority"], 99);
+    assert_eq!(ct["at_attitude_priority"]["settings"]["policy"], "other");
+    for k in [
+        "attitude_wake_p99_over_cyclictest_top_p99",
+        "probe_p99_over_cyclictest_p99",
+        "end_to_end_p50_us",
+    ] {
+        assert!(
+            report["criteria"][k]["met"].is_boolean(),
+            "criteria.{k}: {}",
+            report["criteria"]
+        );
+    }
+    assert!(
+        stdout.contains("cyclictest beside the ensemble"),
+        "{stdout}"
+    );
 
     let pngs: Vec<_> = std::fs::read_dir(&out)
         .expect("out dir")

@@ -13,6 +13,29 @@ pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// What the project needs from Debian (cyclictest), installed by its own `tools/install-deps`
+/// on first use, so that the README's test command is all a fresh machine needs.
+pub fn install_deps() {
+    static DONE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    let r = DONE.get_or_init(|| {
+        let out = Command::new(repo_root().join("tools/install-deps"))
+            .output()
+            .map_err(|e| format!("tools/install-deps: {e}"))?;
+        if out.status.success() {
+            Ok(())
+        } else {
+            Err(format!(
+                "tools/install-deps failed ({}): {}",
+                out.status,
+                String::from_utf8_lossy(&out.stderr)
+            ))
+        }
+    });
+    if let Err(e) = r {
+        panic!("{e}");
+    }
+}
+
 /// A unique prefix per test and process, so parallel tests never meet.
 pub fn unique_prefix(tag: &str) -> String {
     format!("e2e-{tag}-{}", std::process::id())

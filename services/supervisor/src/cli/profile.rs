@@ -10,6 +10,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 
 use super::SchedArg;
+use crate::ensemble::cyclictest;
 use crate::ensemble::probes::probe_path;
 use crate::ensemble::run::{run as run_ensemble, RunOptions};
 
@@ -63,7 +64,7 @@ fn profile(a: ProfileArgs) -> Result<i32> {
     }
     let summary_path = a.out.join("summary.json");
     eprintln!(
-        "aerograsp profile: {} s in real time{}, probes beside it; output in {}",
+        "aerograsp profile: {} s in real time{}, probes and cyclictest beside it; output in {}",
         a.duration,
         a.rt.map(|s| format!(" ({})", Sched::from(s).as_str()))
             .unwrap_or_default(),
@@ -116,6 +117,9 @@ fn profile(a: ProfileArgs) -> Result<i32> {
         summary["processes"].clone(),
     );
     let mut json = serde_json::to_value(&report)?;
+    if let Some(obj) = json.as_object_mut() {
+        obj.insert("cyclictest".into(), cyclictest::report(&run_dir));
+    }
     let crit = criteria(&json, &ens);
     if let Some(obj) = json.as_object_mut() {
         obj.insert("criteria".into(), crit.clone());
@@ -124,6 +128,7 @@ fn profile(a: ProfileArgs) -> Result<i32> {
     std::fs::write(&report_path, serde_json::to_string_pretty(&json)? + "\n")
         .with_context(|| format!("writing {}", report_path.display()))?;
     println!("{}", table(&report));
+    println!("{}", cyclictest_line(&json["cyclictest"]));
     println!(
         "criteria (this run): {}",
         serde_json::to_string_pretty(&crit)?
@@ -208,8 +213,29 @@ fn criteria(report: &serde_json::Value, ens: &aerograsp_config::Ensemble) -> ser
             let ratio = s / p.max(1e-3);
             out.insert(
                 "attitude_wake_p99_over_probe_p99".into(),
-                json!({"value": ratio, "target": "<= 1.5", "met": ratio <= 1.5,
+                json!({"value": ratio, "target": "<= 1.2", "met": ratio <= 1.2,
                        "attitude_p99_us": s, "probe_p99_us": p}),
+            );
+        }
+        // The machine's floor by a tool we did not write, in the same run.
+        let top = report["cyclictest"]["top"]["p99"].as_f64();
+        if let (Some(s), Some(c), true) = (svc, top, counted) {
+            let ratio = s / c.max(1.0);
+            out.insert(
+                "attitude_wake_p99_over_cyclictest_top_p99".into(),
+                json!({"value": ratio, "target": "<= 1.5", "met": ratio <= 1.5,
+                       "attitude_p99_us": s, "cyclictest_top_p99_us": c}),
+            );
+        }
+        // Is our probe honest? It should read what cyclictest reads at the same priority.
+        let same = report["cyclictest"]["at_attitude_priority"]["p99"].as_f64();
+        if let (Some(p), Some(c)) = (probe, same) {
+            let ratio = p / c.max(1.0);
+            out.insert(
+                "probe_p99_over_cyclictest_p99".into(),
+                json!({"value": ratio, "target": "<= 1.3 (and >= 1/1.3)",
+                       "met": (1.0 / 1.3..=1.3).contains(&ratio),
+                       "probe_p99_us": p, "cyclictest_at_attitude_priority_p99_us": c}),
             );
         }
     }
@@ -220,7 +246,16 @@ fn criteria(report: &serde_json::Value, ens: &aerograsp_config::Ensemble) -> ser
     {
         out.insert(
             "end_to_end_p99_us".into(),
-            json!({"value": e2e, "target": "< 500", "met": e2e < 500.0}),
+            json!({"value": e2e, "target": "<= 150", "met": e2e <= 150.0}),
+        );
+    }
+    if let Some(e2e) = report["end_to_end_us"]["p50"]
+        .as_f64()
+        .filter(|_| e2e_count > 0)
+    {
+        out.insert(
+            "end_to_end_p50_us".into(),
+            json!({"value": e2e, "target": "<= 60", "met": e2e <= 60.0}),
         );
     }
     let mut periods = serde_json::Map::new();
@@ -239,4 +274,29 @@ fn criteria(report: &serde_json::Value, ens: &aerograsp_config::Ensemble) -> ser
         );
     }
     serde_json::Value::Object(out)
+}
+
+/// One line of the terminal report: what cyclictest read beside the ensemble.
+fn cyclictest_line(c: &serde_json::Value) -> String {
+    if c.is_null() {
+        return "cyclictest: not run (install Debian's rt-tests: tools/install-deps)".into();
+    }
+    let mut parts = Vec::new();
+    for key in cyclictest::RUNS {
+        let r = &c[key];
+        if r.is_null() {
+            continue;
+        }
+        let f = |k: &str| r[k].as_f64().map_or("?".into(), |v| format!("{v:.0}"));
+        parts.push(format!(
+            "{key} ({} {}, CPU {}): p50 {} / p99 {} / max {} us",
+            r["settings"]["policy"].as_str().unwrap_or("?"),
+            r["settings"]["priority"],
+            r["settings"]["cpus"],
+            f("p50"),
+            f("p99"),
+            f("max")
+        ));
+    }
+    format!("cyclictest beside the ensemble: {}", parts.join("; "))
 }

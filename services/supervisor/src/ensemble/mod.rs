@@ -11,7 +11,7 @@
 //!   outputs) as its rooms, all taking explicit times and returning [`events::Event`]s instead of printing;
 //! - [`control_server`]: the control channel's server side;
 //! - [`cpu_claim`]: the least-shared CPU for a lockstep ensemble;
-//! - [`probes`]: reference probes for `profile`;
+//! - [`probes`]: reference probes for `profile`, and [`cyclictest`] beside them;
 //! - [`summary`]: the run's summary JSON and table;
 //! - [`journal`]: `journal.jsonl`, what happened as it happened (records, events, snapshots),
 //!   the summary's source of records and what `up --adopt` resumes from;
@@ -22,6 +22,7 @@ pub mod adopt;
 pub mod census;
 pub mod control_server;
 pub mod cpu_claim;
+pub mod cyclictest;
 pub mod events;
 pub mod journal;
 pub mod members;

@@ -49,7 +49,8 @@ pub struct RunOptions {
     pub profile: bool,
     /// Scheduling forced on every process (and probe), overriding the ensemble file.
     pub sched: Option<Sched>,
-    /// Run a reference probe at each distinct loop rate beside the ensemble.
+    /// Run a reference probe at each distinct loop rate beside the ensemble, and cyclictest at
+    /// the attitude loop's rate and CPU (ensemble/cyclictest.rs).
     pub probes: bool,
     /// SIGHUP stops the run like Ctrl-C (default: ignored, so a closed terminal or `nohup`
     /// never ends a flight).
@@ -514,7 +515,15 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     ports.publish_table(&mut sup)?;
 
     let mut probes = if a.probes {
-        spawn_probes(&exe, &prefix, &ens, a.sched, &run_dir)?
+        let mut p = spawn_probes(&exe, &prefix, &ens, a.sched, &run_dir)?;
+        // Bounded by the run's own length, so a supervisor that dies cannot leave it running.
+        let bound_s = (duration_s > 0.0).then_some(
+            duration_s + ens.ensemble.ready_timeout_s + ens.ensemble.shutdown_timeout_s + 10.0,
+        );
+        p.extend(super::cyclictest::spawn_beside(
+            &ens, &placement, &run_dir, bound_s,
+        ));
+        p
     } else {
         Vec::new()
     };
