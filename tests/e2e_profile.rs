@@ -81,8 +81,9 @@ fn short_profile_run_writes_a_well_formed_report_and_plots() {
     for key in ["top", "at_attitude_priority"] {
         assert!(is_distribution(&ct[key]), "cyclictest.{key}: {ct}");
         let n = ct[key]["count"].as_u64().unwrap();
-        // 3 s at 500 Hz, started before the ensemble is ready: well over 1 000 wake-ups.
-        assert!(n > 1_000, "cyclictest.{key}: {n} wake-ups");
+        // 3 s at 500 Hz from the go: 1 500 wake-ups, fewer where a loaded machine makes a
+        // SCHED_OTHER cyclictest skip some.
+        assert!(n > 500, "cyclictest.{key}: {n} wake-ups");
         assert!(ct[key]["p50"].as_f64() <= ct[key]["p99"].as_f64());
         assert_eq!(ct[key]["settings"]["interval_us"], 2000, "{ct}");
     }
@@ -103,6 +104,55 @@ fn short_profile_run_writes_a_well_formed_report_and_plots() {
     assert!(
         stdout.contains("cyclictest beside the ensemble"),
         "{stdout}"
+    );
+
+    // The raw iceoryx2 chain ran right after, and each chain hop has its overhead ratio.
+    let raw = &report["raw_chain"];
+    let published = raw["published"].as_u64().expect("raw_chain.published");
+    assert!(
+        published > 500,
+        "raw chain: {published} samples in 3 s at 500 Hz"
+    );
+    // A chain of blocking waits with 16-sample buffers loses nothing.
+    assert_eq!(
+        raw["received"]["estimator"].as_u64(),
+        Some(published),
+        "{raw}"
+    );
+    assert_eq!(
+        raw["received"]["attitude"].as_u64(),
+        Some(published),
+        "{raw}"
+    );
+    let fo = &report["framework_overhead"];
+    for (topic, from, to) in [
+        ("imu", "plant-sim", "state-estimator"),
+        ("vehicle_state", "state-estimator", "attitude-ctl"),
+    ] {
+        let h = &fo["hops"][topic];
+        assert_eq!(
+            (h["from"].as_str(), h["to"].as_str()),
+            (Some(from), Some(to)),
+            "{fo}"
+        );
+        for k in ["p50", "p99", "ensemble_p50_us", "raw_p50_us", "raw_p99_us"] {
+            assert!(
+                h[k].as_f64().is_some_and(|v| v > 0.0),
+                "framework_overhead.hops.{topic}.{k}: {fo}"
+            );
+        }
+        let ratio = h["p50"].as_f64().unwrap();
+        let quotient = h["ensemble_p50_us"].as_f64().unwrap() / h["raw_p50_us"].as_f64().unwrap();
+        assert!((ratio - quotient).abs() < 1e-9, "{fo}");
+    }
+    assert!(
+        fo["end_to_end"]["p99"].as_f64().is_some_and(|v| v > 0.0),
+        "{fo}"
+    );
+    assert!(stdout.contains("framework overhead"), "{stdout}");
+    assert!(
+        live_processes_with_arg(&format!("{prefix}-raw")).is_empty(),
+        "raw chain nodes left"
     );
 
     let pngs: Vec<_> = std::fs::read_dir(&out)

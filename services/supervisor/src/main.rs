@@ -44,6 +44,9 @@ enum Command {
     /// Run the reference probe (used by `aerograsp profile`).
     #[command(hide = true)]
     Probe(cli::service::ProbeCmd),
+    /// One node of the raw iceoryx2 chain (used by `aerograsp profile`).
+    #[command(hide = true)]
+    RawChainNode(ipc_bench::chain::NodeArgs),
     /// Show a running ensemble: processes, generations, roles and their variants, deadline
     /// figures, restarts, swaps and fail-overs.
     Status(cli::status::StatusArgs),
@@ -77,6 +80,13 @@ fn main() {
         Command::Experiment(e) => cli::experiment::run(e),
         Command::Sweep(s) => cli::sweep::run(s),
         Command::Probe(p) => cli::service::run_probe(p),
+        Command::RawChainNode(n) => match ipc_bench::chain::node_main(n) {
+            Ok(()) => 0,
+            Err(e) => {
+                eprintln!("error: raw chain node: {e:#}");
+                1
+            }
+        },
         Command::Status(s) => cli::status::status(s),
         Command::Swap(s) => cli::swap::swap(s),
         Command::Stop(s) => cli::stop::stop(s),

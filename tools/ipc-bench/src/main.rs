@@ -5,6 +5,10 @@
 //! hidden `echo` subcommand) or, for crossbeam, an echo thread returns it, and the benchmark
 //! records the round trip. All iceoryx2 services live under `ipc-bench-<pid>/`, and the run
 //! ends by checking that none of them is left.
+//!
+//! `--chain` instead runs the raw iceoryx2 three-process chain baseline of the library module
+//! [`ipc_bench::chain`] (plant → estimator → attitude, placed and scheduled like the ensemble);
+//! its nodes are this binary re-executed with the hidden `chain-node` subcommand.
 
 mod bench;
 mod channel;
@@ -23,6 +27,8 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use hdrhistogram::Histogram;
 use serde_json::json;
 
+use ipc_bench::chain::{self, ChainConfig, ChainNode, ChainSched, NodeArgs};
+
 use crate::payload::{BenchPayload, Payload4k};
 use crate::report::Summary;
 
@@ -30,7 +36,9 @@ use crate::report::Summary;
 #[command(
     name = "ipc-bench",
     about = "Round-trip times of one fixed-layout sample over iceoryx2 (polling and wake-up), \
-             a Unix domain socket and a crossbeam channel; JSON on stdout, a table on stderr",
+             a Unix domain socket and a crossbeam channel; JSON on stdout, a table on stderr. \
+             With --chain: hop latencies of a raw iceoryx2 plant → estimator → attitude chain \
+             of three processes instead",
     args_conflicts_with_subcommands = true
 )]
 struct Cli {
@@ -38,6 +46,128 @@ struct Cli {
     command: Option<Command>,
     #[command(flatten)]
     bench: BenchArgs,
+    #[command(flatten)]
+    chain: ChainArgs,
+}
+
+/// The `--chain` mode: the raw iceoryx2 baseline of the ensemble's sensing-to-actuation chain.
+#[derive(Debug, Args)]
+struct ChainArgs {
+    /// Instead of the round trips, run the raw iceoryx2 3-process chain baseline: plant (timed,
+    /// publishes imu every --imu-every-th tick) → estimator → attitude, each woken by an event,
+    /// with empty cycles. Reports per-hop latency (consumer's receive time − publish time),
+    /// end-to-end latency (rotor command publish − imu sample time) and the plant's timer
+    /// lateness, as JSON on stdout and a table on stderr. The flags below apply to it only.
+    #[arg(long, conflicts_with_all = ["iterations", "warmup", "transports", "payloads"])]
+    chain: bool,
+    /// Chain: seconds of the plant's timed loop, warm-up included.
+    #[arg(long, requires = "chain", default_value_t = 10.0, value_parser = parse_seconds)]
+    duration: f64,
+    /// Chain: seconds at the start of the loop that are not recorded.
+    #[arg(long, requires = "chain", default_value_t = 0.5, value_parser = parse_seconds)]
+    warmup_s: f64,
+    /// Chain: scheduling of the three processes (fifo: SCHED_FIFO at --priorities; needs root
+    /// or CAP_SYS_NICE).
+    #[arg(long, requires = "chain", value_enum, default_value = "other")]
+    sched: ChainSched,
+    /// Chain: CPU of plant, estimator, attitude (`any`: not pinned; `any` alone: none pinned).
+    #[arg(long, requires = "chain", default_value = "0,1,1", value_parser = parse_cpus)]
+    cpus: Cpus,
+    /// Chain: SCHED_FIFO priorities of plant, estimator, attitude (used with --sched fifo).
+    #[arg(long, requires = "chain", default_value = "90,85,80", value_parser = parse_priorities)]
+    priorities: Priorities,
+    /// Chain: mlockall(MCL_CURRENT | MCL_FUTURE) in every process.
+    #[arg(long, requires = "chain")]
+    lock_memory: bool,
+    /// Chain: rate of the plant's timed loop, Hz.
+    #[arg(long, requires = "chain", default_value_t = 1000.0, value_parser = parse_hz)]
+    tick_hz: f64,
+    /// Chain: the plant publishes an imu sample every N-th tick.
+    #[arg(long, requires = "chain", default_value_t = 2,
+          value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    imu_every: u32,
+    /// Chain: iceoryx2 service prefix (default `ipc-bench-<pid>`); services are
+    /// `<prefix>/raw-chain/…`.
+    #[arg(long, requires = "chain")]
+    prefix: Option<String>,
+}
+
+/// CPUs of plant, estimator and attitude; an empty list is "not pinned".
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct Cpus([Vec<usize>; 3]);
+
+/// SCHED_FIFO priorities of plant, estimator and attitude.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Priorities([i32; 3]);
+
+fn parse_seconds(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|e| format!("{s:?} is not a number of seconds: {e}"))?;
+    if v.is_finite() && (0.0..=86_400.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{s}: must be between 0 and 86400 seconds"))
+    }
+}
+
+fn parse_hz(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|e| format!("{s:?} is not a rate in Hz: {e}"))?;
+    if v.is_finite() && (1.0..=100_000.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{s}: must be between 1 and 100000 Hz"))
+    }
+}
+
+fn parse_cpus(s: &str) -> Result<Cpus, String> {
+    let s = s.trim();
+    if s == "any" {
+        return Ok(Cpus([vec![], vec![], vec![]]));
+    }
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [p, e, a] = parts[..] else {
+        return Err(format!(
+            "{s:?}: give three CPUs, of plant, estimator and attitude (e.g. 0,1,1), or `any`"
+        ));
+    };
+    let one = |c: &str| -> Result<Vec<usize>, String> {
+        if c == "any" {
+            return Ok(vec![]);
+        }
+        let n: usize = c
+            .parse()
+            .map_err(|e| format!("{c:?} is not a CPU number: {e}"))?;
+        if n >= libc::CPU_SETSIZE as usize {
+            return Err(format!("CPU {n} is beyond CPU_SETSIZE"));
+        }
+        Ok(vec![n])
+    };
+    Ok(Cpus([one(p)?, one(e)?, one(a)?]))
+}
+
+fn parse_priorities(s: &str) -> Result<Priorities, String> {
+    let parts: Vec<&str> = s.trim().split(',').map(str::trim).collect();
+    let [p, e, a] = parts[..] else {
+        return Err(format!(
+            "{s:?}: give three priorities, of plant, estimator and attitude (e.g. 90,85,80)"
+        ));
+    };
+    let one = |c: &str| -> Result<i32, String> {
+        let n: i32 = c
+            .parse()
+            .map_err(|e| format!("{c:?} is not a priority: {e}"))?;
+        if (1..=99).contains(&n) {
+            Ok(n)
+        } else {
+            Err(format!("priority {n}: SCHED_FIFO priorities are 1–99"))
+        }
+    };
+    Ok(Priorities([one(p)?, one(e)?, one(a)?]))
 }
 
 #[derive(Debug, Args)]
@@ -70,6 +200,9 @@ enum Command {
     /// Internal: the echo side of a process transport, started by the benchmark itself.
     #[command(hide = true)]
     Echo(EchoArgs),
+    /// Internal: one process of the `--chain` baseline, started by the chain run itself.
+    #[command(hide = true)]
+    ChainNode(NodeArgs),
 }
 
 #[derive(Debug, Args)]
@@ -145,6 +278,8 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Some(Command::Echo(args)) => echo(&args),
+        Some(Command::ChainNode(args)) => chain::node_main(args),
+        None if cli.chain.chain => run_chain(&cli.chain),
         None => run(&cli.bench),
     }
 }
@@ -300,6 +435,57 @@ fn run(args: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// `--chain`: run the three chain processes, print the report and the table.
+fn run_chain(args: &ChainArgs) -> Result<()> {
+    let prefix = args
+        .prefix
+        .clone()
+        .unwrap_or_else(|| format!("ipc-bench-{}", std::process::id()));
+    let [p_cpus, e_cpus, a_cpus] = args.cpus.0.clone();
+    let [p_prio, e_prio, a_prio] = args.priorities.0;
+    let cfg = ChainConfig {
+        duration_s: args.duration,
+        tick_hz: args.tick_hz,
+        imu_every: args.imu_every,
+        sched: args.sched,
+        lock_memory: args.lock_memory,
+        plant: ChainNode {
+            cpus: p_cpus,
+            priority: p_prio,
+        },
+        estimator: ChainNode {
+            cpus: e_cpus,
+            priority: e_prio,
+        },
+        attitude: ChainNode {
+            cpus: a_cpus,
+            priority: a_prio,
+        },
+        prefix: prefix.clone(),
+        warmup_s: args.warmup_s,
+    };
+    let exe = std::env::current_exe().context("locating the ipc-bench binary to re-execute")?;
+    eprintln!(
+        "ipc-bench: raw iceoryx2 chain plant → estimator → attitude, sched {}, {} s …",
+        cfg.sched.name(),
+        cfg.duration_s
+    );
+    let result = chain::run(&exe, &["chain-node"], &cfg);
+    // Nothing else of this prefix left (the usual case: the prefix is ours): its root goes too.
+    let unused = aerograsp_bus::ensemble_services(&prefix).is_ok_and(|s| s.is_empty())
+        && aerograsp_bus::ensemble_nodes(&prefix).is_ok_and(|n| n.is_empty());
+    if unused {
+        let _ = aerograsp_bus::root::remove_ensemble_files(&prefix);
+    }
+    let report = result?;
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&report).context("serialising the chain report")?
+    );
+    eprint!("{}", report.table());
+    Ok(())
+}
+
 /// Facts about the machine that explain the numbers: cores, kernel, CPU and load at the start.
 fn machine_info() -> serde_json::Value {
     let nproc = std::thread::available_parallelism()
@@ -413,7 +599,78 @@ mod tests {
                 assert_eq!(a.payload_bytes, 80);
                 assert_eq!(a.prefix, "ipc-bench-1");
             }
-            None => panic!("echo subcommand not parsed"),
+            _ => panic!("echo subcommand not parsed"),
+        }
+    }
+
+    #[test]
+    fn chain_flags_parse() {
+        let cli = Cli::try_parse_from(["ipc-bench", "--chain"]).unwrap();
+        assert!(cli.chain.chain);
+        assert_eq!(cli.chain.duration, 10.0);
+        assert_eq!(cli.chain.sched, ChainSched::Other);
+        assert_eq!(cli.chain.cpus, Cpus([vec![0], vec![1], vec![1]]));
+        assert_eq!(cli.chain.priorities, Priorities([90, 85, 80]));
+        assert_eq!(cli.chain.tick_hz, 1000.0);
+        assert_eq!(cli.chain.imu_every, 2);
+        assert!(!cli.chain.lock_memory);
+
+        let cli = Cli::try_parse_from([
+            "ipc-bench",
+            "--chain",
+            "--duration",
+            "5",
+            "--sched",
+            "fifo",
+            "--cpus",
+            "1,any,0",
+            "--priorities",
+            "50,40,30",
+            "--lock-memory",
+            "--imu-every",
+            "4",
+        ])
+        .unwrap();
+        assert_eq!(cli.chain.sched, ChainSched::Fifo);
+        assert_eq!(cli.chain.cpus, Cpus([vec![1], vec![], vec![0]]));
+        assert_eq!(cli.chain.priorities, Priorities([50, 40, 30]));
+        assert!(cli.chain.lock_memory);
+
+        let cli = Cli::try_parse_from(["ipc-bench", "--chain", "--cpus", "any"]).unwrap();
+        assert_eq!(cli.chain.cpus, Cpus([vec![], vec![], vec![]]));
+
+        for bad in [
+            &["ipc-bench", "--duration", "5"][..],
+            &["ipc-bench", "--chain", "--iterations", "5"],
+            &["ipc-bench", "--chain", "--sched", "rr"],
+            &["ipc-bench", "--chain", "--cpus", "0,1"],
+            &["ipc-bench", "--chain", "--priorities", "90,85,0"],
+            &["ipc-bench", "--chain", "--imu-every", "0"],
+            &["ipc-bench", "--chain", "--duration", "-1"],
+        ] {
+            assert!(Cli::try_parse_from(bad).is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn chain_node_subcommand_parses() {
+        let cli = Cli::try_parse_from([
+            "ipc-bench",
+            "chain-node",
+            "--role",
+            "plant",
+            "--prefix",
+            "p",
+            "--cpus",
+            "0",
+        ])
+        .unwrap();
+        match cli.command {
+            Some(Command::ChainNode(a)) => {
+                assert_eq!(a.role, chain::ChainRole::Plant);
+                assert_eq!(a.cpus, [0]);
+            }
+            _ => panic!("chain-node subcommand not parsed"),
         }
     }
 

@@ -37,6 +37,11 @@ pub struct ProfileArgs {
     /// iceoryx2 name prefix (default: the ensemble's name).
     #[arg(long, visible_alias = "ensemble")]
     pub prefix: Option<String>,
+    /// Seconds of the raw iceoryx2 chain (plant → estimator → attitude, empty cycles, the
+    /// ensemble's placement and scheduling) run right after the ensemble: the baseline of
+    /// report.json's framework_overhead. Default: the profile's duration, at most 30 s; 0 skips it.
+    #[arg(long)]
+    pub raw_chain_s: Option<f64>,
     #[arg(long)]
     pub seed: Option<u64>,
     #[arg(long)]
@@ -60,6 +65,11 @@ fn profile(a: ProfileArgs) -> Result<i32> {
     }
     if let Err(e) = crate::ensemble::paths::probe_dir("--out", &a.out) {
         eprintln!("error: {e}");
+        return Ok(2);
+    }
+    let raw_chain_s = a.raw_chain_s.unwrap_or(a.duration.min(30.0));
+    if !(raw_chain_s.is_finite() && raw_chain_s >= 0.0) {
+        eprintln!("error: --raw-chain-s must be >= 0, got {raw_chain_s}");
         return Ok(2);
     }
     let summary_path = a.out.join("summary.json");
@@ -120,6 +130,26 @@ fn profile(a: ProfileArgs) -> Result<i32> {
     if let Some(obj) = json.as_object_mut() {
         obj.insert("cyclictest".into(), cyclictest::report(&run_dir));
     }
+    // Right after the ensemble, on the same CPUs at the same priorities: what the transport
+    // alone costs on this machine now.
+    if raw_chain_s > 0.0 && outcome.code == 0 {
+        let prefix = a
+            .prefix
+            .clone()
+            .unwrap_or_else(|| ens.ensemble.name.clone());
+        match raw_chain(&ens, &run_dir, &prefix, raw_chain_s) {
+            Ok(raw) => {
+                let overhead = framework_overhead(&json, &ens, &raw);
+                if let Some(obj) = json.as_object_mut() {
+                    obj.insert("framework_overhead".into(), overhead);
+                    obj.insert("raw_chain".into(), serde_json::to_value(&raw)?);
+                }
+            }
+            Err(e) => {
+                eprintln!("aerograsp profile: warning: the raw chain failed, no framework_overhead: {e:#}");
+            }
+        }
+    }
     let crit = criteria(&json, &ens);
     if let Some(obj) = json.as_object_mut() {
         obj.insert("criteria".into(), crit.clone());
@@ -129,6 +159,7 @@ fn profile(a: ProfileArgs) -> Result<i32> {
         .with_context(|| format!("writing {}", report_path.display()))?;
     println!("{}", table(&report));
     println!("{}", cyclictest_line(&json["cyclictest"]));
+    println!("{}", overhead_line(&json["framework_overhead"]));
     println!(
         "criteria (this run): {}",
         serde_json::to_string_pretty(&crit)?
@@ -258,6 +289,31 @@ fn criteria(report: &serde_json::Value, ens: &aerograsp_config::Ensemble) -> ser
             json!({"value": e2e, "target": "<= 60", "met": e2e <= 60.0}),
         );
     }
+    // The chain's hops: absolute (8x faster than dora-rs's one way here) and against the raw
+    // iceoryx2 chain of the same run.
+    if let Some(hops) = report["framework_overhead"]["hops"].as_object() {
+        let mut absolute = serde_json::Map::new();
+        let mut relative = serde_json::Map::new();
+        for (topic, h) in hops {
+            if let Some(v) = h["ensemble_p50_us"].as_f64() {
+                absolute.insert(
+                    topic.clone(),
+                    json!({"value": v, "target": "<= 25", "met": v <= 25.0}),
+                );
+            }
+            if let Some(r) = h["p50"].as_f64() {
+                relative.insert(
+                    topic.clone(),
+                    json!({"value": r, "target": "<= 1.2", "met": r <= 1.2}),
+                );
+            }
+        }
+        out.insert("hop_p50_us".into(), serde_json::Value::Object(absolute));
+        out.insert(
+            "hop_p50_over_raw_p50".into(),
+            serde_json::Value::Object(relative),
+        );
+    }
     let mut periods = serde_json::Map::new();
     for p in &ens.processes {
         if let Some(err) = report["processes"][&p.name]["mean_period_error_pct"].as_f64() {
@@ -299,4 +355,160 @@ fn cyclictest_line(c: &serde_json::Value) -> String {
         ));
     }
     format!("cyclictest beside the ensemble: {}", parts.join("; "))
+}
+
+/// The chain's three processes in the ensemble, by service.
+fn chain_names(ens: &aerograsp_config::Ensemble) -> Option<[String; 3]> {
+    let name = |kind: ServiceKind| {
+        ens.processes
+            .iter()
+            .find(|p| p.service == kind)
+            .map(|p| p.name.clone())
+    };
+    Some([
+        name(ServiceKind::PlantSim)?,
+        name(ServiceKind::StateEstimator)?,
+        name(ServiceKind::AttitudeCtl)?,
+    ])
+}
+
+/// Run the raw iceoryx2 chain with the placement the ensemble ran with (RUN_DIR/placement.json).
+fn raw_chain(
+    ens: &aerograsp_config::Ensemble,
+    run_dir: &std::path::Path,
+    prefix: &str,
+    duration_s: f64,
+) -> Result<ipc_bench::chain::ChainReport> {
+    use ipc_bench::chain::{ChainConfig, ChainNode, ChainSched};
+    let names =
+        chain_names(ens).context("the ensemble has no plant → estimator → attitude chain")?;
+    let path = run_dir.join("placement.json");
+    let placement: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?,
+    )
+    .with_context(|| format!("parsing {}", path.display()))?;
+    let node = |name: &str| -> (ChainNode, bool) {
+        let p = &placement["processes"][name];
+        let cpus = p["cpus"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|c| c.as_u64().map(|c| c as usize))
+                    .collect()
+            })
+            .unwrap_or_default();
+        let fifo = p["sched"] == "fifo";
+        let priority = p["priority"].as_i64().unwrap_or(0) as i32;
+        (ChainNode { cpus, priority }, fifo)
+    };
+    let (plant, f0) = node(&names[0]);
+    let (estimator, f1) = node(&names[1]);
+    let (attitude, f2) = node(&names[2]);
+    let plant_cfg = ens.processes.iter().find(|p| p.name == names[0]);
+    let tick_hz = plant_cfg.map_or(1000.0, |p| p.timing.rate_hz);
+    let imu_every = (tick_hz / ens.sensors.imu_rate_hz).round().max(1.0) as u32;
+    let lock_memory = ens
+        .processes
+        .iter()
+        .find(|p| p.name == names[2])
+        .is_some_and(|p| ens.lock_memory_of(p));
+    let cfg = ChainConfig {
+        duration_s,
+        tick_hz,
+        imu_every,
+        // One class for the chain: FIFO only where the ensemble's whole chain ran FIFO.
+        sched: if f0 && f1 && f2 {
+            ChainSched::Fifo
+        } else {
+            ChainSched::Other
+        },
+        lock_memory,
+        plant,
+        estimator,
+        attitude,
+        prefix: format!("{prefix}-raw"),
+        warmup_s: 0.5,
+    };
+    eprintln!(
+        "aerograsp profile: raw iceoryx2 chain for {duration_s} s ({}; the baseline of framework_overhead)",
+        cfg.sched.name()
+    );
+    let exe = std::env::current_exe().context("finding this executable")?;
+    let report = ipc_bench::chain::run(&exe, &["raw-chain-node"], &cfg)?;
+    if let Err(e) = aerograsp_bus::root::remove_ensemble_files(&cfg.prefix) {
+        eprintln!("aerograsp profile: warning: cleaning up the raw chain's iceoryx2 root: {e}");
+    }
+    Ok(report)
+}
+
+/// report.json's framework_overhead: each chain hop and the end-to-end latency in the ensemble
+/// over the same in the raw chain (p50 and p99), with both figures beside the ratio.
+fn framework_overhead(
+    report: &serde_json::Value,
+    ens: &aerograsp_config::Ensemble,
+    raw: &ipc_bench::chain::ChainReport,
+) -> serde_json::Value {
+    use serde_json::json;
+    let Some(names) = chain_names(ens) else {
+        return serde_json::Value::Null;
+    };
+    let ratio = |ens_us: Option<f64>, raw_us: f64| ens_us.map(|e| e / raw_us.max(1e-3));
+    let entry = |ensemble: &serde_json::Value, raw: &ipc_bench::chain::LatencyUs| {
+        let (e50, e99) = (ensemble["p50"].as_f64(), ensemble["p99"].as_f64());
+        json!({
+            "p50": ratio(e50, raw.p50), "p99": ratio(e99, raw.p99),
+            "ensemble_p50_us": e50, "ensemble_p99_us": e99,
+            "raw_p50_us": raw.p50, "raw_p99_us": raw.p99,
+        })
+    };
+    let mut hops = serde_json::Map::new();
+    for (topic, from, to) in [
+        ("imu", &names[0], &names[1]),
+        ("vehicle_state", &names[1], &names[2]),
+    ] {
+        let in_ensemble = report["hops"]
+            .as_array()
+            .and_then(|hs| {
+                hs.iter()
+                    .find(|h| h["topic"] == topic && h["from"] == **from && h["to"] == **to)
+            })
+            .map(|h| h["latency_us"].clone())
+            .unwrap_or_default();
+        if let Some(r) = raw.hop(topic) {
+            let mut e = entry(&in_ensemble, &r.latency_us);
+            if let Some(o) = e.as_object_mut() {
+                o.insert("from".into(), json!(from));
+                o.insert("to".into(), json!(to));
+            }
+            hops.insert(topic.to_string(), e);
+        }
+    }
+    json!({
+        "hops": hops,
+        "end_to_end": entry(&report["end_to_end_us"], &raw.end_to_end_us),
+        "raw_chain_sched": raw.sched,
+    })
+}
+
+/// One line of the terminal report: the ensemble over the raw chain.
+fn overhead_line(o: &serde_json::Value) -> String {
+    if o.is_null() {
+        return "framework overhead: not measured (no raw chain run)".into();
+    }
+    let f = |v: &serde_json::Value| v.as_f64().map_or("?".into(), |x| format!("{x:.2}"));
+    let mut parts = Vec::new();
+    if let Some(hops) = o["hops"].as_object() {
+        for (topic, h) in hops {
+            parts.push(format!("{topic} hop {}x / {}x", f(&h["p50"]), f(&h["p99"])));
+        }
+    }
+    parts.push(format!(
+        "end-to-end {}x / {}x",
+        f(&o["end_to_end"]["p50"]),
+        f(&o["end_to_end"]["p99"])
+    ));
+    format!(
+        "framework overhead (ensemble / raw iceoryx2 chain, p50 / p99): {}",
+        parts.join(", ")
+    )
 }

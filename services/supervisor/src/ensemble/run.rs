@@ -515,15 +515,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     ports.publish_table(&mut sup)?;
 
     let mut probes = if a.probes {
-        let mut p = spawn_probes(&exe, &prefix, &ens, a.sched, &run_dir)?;
-        // Bounded by the run's own length, so a supervisor that dies cannot leave it running.
-        let bound_s = (duration_s > 0.0).then_some(
-            duration_s + ens.ensemble.ready_timeout_s + ens.ensemble.shutdown_timeout_s + 10.0,
-        );
-        p.extend(super::cyclictest::spawn_beside(
-            &ens, &placement, &run_dir, bound_s,
-        ));
-        p
+        spawn_probes(&exe, &prefix, &ens, a.sched, &run_dir)?
     } else {
         Vec::new()
     };
@@ -537,6 +529,17 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         drop(sup);
         finish_cleanup(ports, &prefix);
         return Ok(Outcome::early(1));
+    }
+    if a.probes {
+        // From the go on, as the services' own histograms: start-up's churn (processes
+        // loading, services created) is not what the machine does while the ensemble flies.
+        // Bounded by the run's own length, so a supervisor that dies cannot leave it running.
+        let bound_s = (duration_s > 0.0).then_some(
+            duration_s + ens.ensemble.ready_timeout_s + ens.ensemble.shutdown_timeout_s + 10.0,
+        );
+        probes.extend(super::cyclictest::spawn_beside(
+            &ens, &placement, &run_dir, bound_s,
+        ));
     }
     let epoch = monotonic_ns();
     sup.epoch_ns = epoch;

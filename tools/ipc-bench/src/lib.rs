@@ -1,0 +1,4 @@
+//! `ipc_bench` as a library: the raw iceoryx2 chain baseline ([`chain`]), which the supervisor
+//! runs to compare the ensemble's hop latencies with those of empty cycles over raw iceoryx2.
+
+pub mod chain;
