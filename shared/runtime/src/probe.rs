@@ -48,7 +48,10 @@ pub fn run(a: ProbeArgs) -> Result<()> {
     }
     let period_ns = (1e9 / a.rate_hz).round() as u64;
     let mut profile = ProcessProfile::new(&name, a.rate_hz, (a.rate_hz * 600.0) as usize);
-    let mut timer = PeriodicTimer::start(period_ns, 0);
+    // Off the services' grid, at whatever phase the probe starts (as cyclictest does): at phase
+    // 0 it would wake with the loops of its rate and measure how long it waits behind them (2x
+    // cyclictest's p99 at the same priority, README "Profiling"), not what the machine can do.
+    let mut timer = PeriodicTimer::start(period_ns, monotonic_ns() % period_ns);
     while !stop.load(Ordering::SeqCst) {
         let (scheduled, t0) = timer.wait();
         // The services' loops check their stop flag here too; the probe's body is otherwise empty.
