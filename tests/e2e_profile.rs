@@ -113,7 +113,7 @@ fn short_profile_run_writes_a_well_formed_report_and_plots() {
         published > 500,
         "raw chain: {published} samples in 3 s at 500 Hz"
     );
-    // A chain of blocking waits with 16-sample buffers loses nothing.
+    // A chain of blocking waits with 256-sample buffers (0.5 s) loses nothing.
     assert_eq!(
         raw["received"]["estimator"].as_u64(),
         Some(published),
@@ -150,10 +150,24 @@ fn short_profile_run_writes_a_well_formed_report_and_plots() {
         "{fo}"
     );
     assert!(stdout.contains("framework overhead"), "{stdout}");
+    let raw_prefix = format!("{prefix}-raw");
     assert!(
-        live_processes_with_arg(&format!("{prefix}-raw")).is_empty(),
+        live_processes_with_arg(&raw_prefix).is_empty(),
         "raw chain nodes left"
     );
+    // Nor anything of the raw chain in iceoryx2 or /dev/shm.
+    for p in [prefix.as_str(), raw_prefix.as_str()] {
+        let out = Command::new(common::exe())
+            .args(["resources", "--prefix", p, "--json"])
+            .output()
+            .expect("resources");
+        let left: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        assert_eq!(
+            left,
+            serde_json::json!({"nodes": [], "root": null, "services": [], "shm": []}),
+            "left behind for {p}"
+        );
+    }
 
     let pngs: Vec<_> = std::fs::read_dir(&out)
         .expect("out dir")

@@ -298,11 +298,12 @@ mod tests {
     use std::path::Path;
 
     fn default_with(extra: &str) -> Ensemble {
-        let dir = std::env::temp_dir().join(format!(
-            "aerograsp-placement-{}-{}",
-            std::process::id(),
-            extra.len()
-        ));
+        // One folder per call: tests run in parallel threads, and two writing the same gains
+        // file while a third parses it read a half-written file (a flake seen in CI).
+        static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let dir =
+            std::env::temp_dir().join(format!("aerograsp-placement-{}-{n}", std::process::id(),));
         std::fs::create_dir_all(&dir).unwrap();
         crate::write_embedded_gains(&dir).unwrap();
         Ensemble::parse(

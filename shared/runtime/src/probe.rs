@@ -33,6 +33,21 @@ impl ProbeArgs {
     }
 }
 
+/// The probe's phase in its period: 500 µs before the period's end, i.e. 500 µs after a whole
+/// millisecond, where the services' loops (on the millisecond grid, done within ≈ 400 µs) are not
+/// running. At phase 0 it woke with the loops of its rate and measured how long it waited behind
+/// them (p99 2.0x cyclictest's at the same priority, README "Profiling"), not what the machine
+/// can do. cyclictest beside it is aligned to the same phase (`--secaligned`), so the two
+/// measure the same moment.
+pub fn phase_ns(period_ns: u64) -> u64 {
+    const BEFORE_END_NS: u64 = 500_000;
+    if period_ns > 2 * BEFORE_END_NS {
+        period_ns - BEFORE_END_NS
+    } else {
+        period_ns / 2
+    }
+}
+
 /// Run until SIGINT/SIGTERM, then write the profile.
 pub fn run(a: ProbeArgs) -> Result<()> {
     crate::realtime::die_with_parent();
@@ -48,10 +63,7 @@ pub fn run(a: ProbeArgs) -> Result<()> {
     }
     let period_ns = (1e9 / a.rate_hz).round() as u64;
     let mut profile = ProcessProfile::new(&name, a.rate_hz, (a.rate_hz * 600.0) as usize);
-    // Off the services' grid, at whatever phase the probe starts (as cyclictest does): at phase
-    // 0 it would wake with the loops of its rate and measure how long it waits behind them (2x
-    // cyclictest's p99 at the same priority, README "Profiling"), not what the machine can do.
-    let mut timer = PeriodicTimer::start(period_ns, monotonic_ns() % period_ns);
+    let mut timer = PeriodicTimer::start(period_ns, phase_ns(period_ns));
     while !stop.load(Ordering::SeqCst) {
         let (scheduled, t0) = timer.wait();
         // The services' loops check their stop flag here too; the probe's body is otherwise empty.
@@ -63,4 +75,17 @@ pub fn run(a: ProbeArgs) -> Result<()> {
         .save(&a.out)
         .map_err(|e| anyhow::anyhow!("writing {}: {e}", a.out.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::phase_ns;
+
+    #[test]
+    fn the_probe_wakes_half_a_millisecond_after_a_whole_millisecond() {
+        assert_eq!(phase_ns(1_000_000), 500_000); // 1 kHz
+        assert_eq!(phase_ns(2_000_000), 1_500_000); // 500 Hz
+        assert_eq!(phase_ns(10_000_000), 9_500_000); // 100 Hz
+        assert_eq!(phase_ns(500_000), 250_000); // 2 kHz: mid-period
+    }
 }

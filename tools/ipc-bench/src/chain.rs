@@ -28,6 +28,7 @@
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::Path;
 use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
@@ -56,7 +57,7 @@ const READY: &str = "ready";
 
 /// Samples a subscriber can hold before the oldest is overwritten (a blocked consumer on a busy
 /// machine catches up instead of losing samples).
-const BUFFER: usize = 16;
+const BUFFER: usize = 256;
 
 /// How long one blocking wait lasts before a consumer checks that its parent is still there.
 const WAKE_SLICE: Duration = Duration::from_millis(100);
@@ -569,6 +570,16 @@ impl Drop for Children {
 /// the report. Errors if a node fails, a time-out passes, or resources of `{prefix}/raw-chain`
 /// are left in iceoryx2; every child still running is then killed.
 pub fn run(exe: &Path, node_args: &[&str], cfg: &ChainConfig) -> Result<ChainReport> {
+    run_until(exe, node_args, cfg, &AtomicBool::new(false))
+}
+
+/// [`run`], ended early (nodes killed, an error returned) once `stop` is set: a caller's Ctrl-C.
+pub fn run_until(
+    exe: &Path,
+    node_args: &[&str],
+    cfg: &ChainConfig,
+    stop: &AtomicBool,
+) -> Result<ChainReport> {
     use std::os::unix::process::CommandExt;
 
     cfg.validate()?;
@@ -630,7 +641,7 @@ pub fn run(exe: &Path, node_args: &[&str], cfg: &ChainConfig) -> Result<ChainRep
                     let _ = tx.send(Line::Eof(role));
                 })
                 .context("starting a reader thread")?;
-            let line = next_line(&rx, Instant::now() + START_TIMEOUT, "to be ready")?;
+            let line = next_line(&rx, Instant::now() + START_TIMEOUT, "to be ready", stop)?;
             match line {
                 (r, text) if r == role && text.trim() == READY => {}
                 (r, text) => bail!(
@@ -644,7 +655,7 @@ pub fn run(exe: &Path, node_args: &[&str], cfg: &ChainConfig) -> Result<ChainRep
         let deadline = Instant::now() + Duration::from_secs_f64(cfg.duration_s) + REPORT_GRACE;
         let mut reports: [Option<NodeReport>; 3] = [None, None, None];
         while reports.iter().any(Option::is_none) {
-            let (role, text) = next_line(&rx, deadline, "to report")?;
+            let (role, text) = next_line(&rx, deadline, "to report", stop)?;
             let report: NodeReport = serde_json::from_str(&text).with_context(|| {
                 format!("the {} node printed {text:?}, not its report", role.name())
             })?;
@@ -740,20 +751,31 @@ fn next_line(
     rx: &mpsc::Receiver<Line>,
     deadline: Instant,
     waiting_for: &str,
+    stop: &AtomicBool,
 ) -> Result<(ChainRole, String)> {
-    let left = deadline.saturating_duration_since(Instant::now());
-    match rx.recv_timeout(left) {
-        Ok(Line::Text(role, text)) => Ok((role, text)),
-        Ok(Line::Eof(role)) => bail!(
-            "the {} node ended (closed its stdout) while waiting for the nodes {waiting_for}",
-            role.name()
-        ),
-        Err(mpsc::RecvTimeoutError::Timeout) => {
-            bail!("timed out waiting for the chain's nodes {waiting_for}")
+    loop {
+        if stop.load(Ordering::SeqCst) {
+            bail!("stopped (Ctrl-C) while waiting for the chain's nodes {waiting_for}");
         }
-        Err(mpsc::RecvTimeoutError::Disconnected) => bail!("all chain nodes are gone"),
+        let left = deadline.saturating_duration_since(Instant::now());
+        // In slices, so that a stop request ends the chain within one.
+        match rx.recv_timeout(left.min(STOP_SLICE)) {
+            Ok(Line::Text(role, text)) => return Ok((role, text)),
+            Ok(Line::Eof(role)) => bail!(
+                "the {} node ended (closed its stdout) while waiting for the nodes {waiting_for}",
+                role.name()
+            ),
+            Err(mpsc::RecvTimeoutError::Timeout) if left > STOP_SLICE => {}
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                bail!("timed out waiting for the chain's nodes {waiting_for}")
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => bail!("all chain nodes are gone"),
+        }
     }
 }
+
+/// How often a waiting [`run_until`] looks at its stop flag.
+const STOP_SLICE: Duration = Duration::from_millis(100);
 
 // ---------------------------------------------------------------------------------------------
 // A node
@@ -888,8 +910,12 @@ impl ParentWatch {
         Self(std::os::unix::process::parent_id())
     }
 
+    fn orphaned_at_start(&self) -> bool {
+        self.0 == 1
+    }
+
     fn check(&self) -> Result<()> {
-        if std::os::unix::process::parent_id() != self.0 {
+        if self.orphaned_at_start() || std::os::unix::process::parent_id() != self.0 {
             bail!(
                 "the parent process (pid {}) is gone; the node stops",
                 self.0
@@ -1135,11 +1161,18 @@ pub fn node_main(args: NodeArgs) -> Result<()> {
 }
 
 fn node_body(args: &NodeArgs) -> Result<()> {
+    // Before anything that can block: a node whose parent died while it set up must not wait
+    // forever holding its ports (the kernel signals it; the watch covers a death before prctl).
+    let parent = ParentWatch::new();
+    // SAFETY: prctl with PR_SET_PDEATHSIG takes a signal number.
+    unsafe {
+        libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+    }
+    parent.check()?;
     aerograsp_bus::validate_prefix(&args.prefix)
         .with_context(|| format!("prefix {:?}", args.prefix))?;
     apply_placement(args)?;
     let iox_node = ChainNodeIox::open(&args.prefix, args.role)?;
-    let parent = ParentWatch::new();
     // Each arm's ports live until its loop returned, i.e. until after `finish`.
     let _report = match args.role {
         ChainRole::Plant => {
@@ -1208,7 +1241,9 @@ fn plant_loop(args: &NodeArgs, imu: &Out, parent: &ParentWatch) -> Result<NodeRe
         }
         if tick % imu_every == 0 {
             sample.seq = tick / imu_every;
-            sample.t_sample_ns = monotonic_ns();
+            // The deadline, as plant-sim stamps its IMU samples (the cycle's scheduled start):
+            // both end-to-end figures then include the plant's own wake-up.
+            sample.t_sample_ns = deadline;
             sample.flags = if recorded { RECORDED } else { 0 };
             let (_, delivered) = imu.send(sample)?;
             if delivered == 0 {

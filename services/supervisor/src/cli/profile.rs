@@ -132,12 +132,13 @@ fn profile(a: ProfileArgs) -> Result<i32> {
     }
     // Right after the ensemble, on the same CPUs at the same priorities: what the transport
     // alone costs on this machine now.
-    if raw_chain_s > 0.0 && outcome.code == 0 {
+    let stop = crate::ensemble::run::stop_flag()?;
+    if raw_chain_s > 0.0 && outcome.code == 0 && !stop.load(std::sync::atomic::Ordering::SeqCst) {
         let prefix = a
             .prefix
             .clone()
             .unwrap_or_else(|| ens.ensemble.name.clone());
-        match raw_chain(&ens, &run_dir, &prefix, raw_chain_s) {
+        match raw_chain(&ens, &run_dir, &prefix, raw_chain_s, &stop) {
             Ok(raw) => {
                 let overhead = framework_overhead(&json, &ens, &raw);
                 if let Some(obj) = json.as_object_mut() {
@@ -378,6 +379,7 @@ fn raw_chain(
     run_dir: &std::path::Path,
     prefix: &str,
     duration_s: f64,
+    stop: &std::sync::atomic::AtomicBool,
 ) -> Result<ipc_bench::chain::ChainReport> {
     use ipc_bench::chain::{ChainConfig, ChainNode, ChainSched};
     let names =
@@ -434,11 +436,12 @@ fn raw_chain(
         cfg.sched.name()
     );
     let exe = std::env::current_exe().context("finding this executable")?;
-    let report = ipc_bench::chain::run(&exe, &["raw-chain-node"], &cfg)?;
+    let report = ipc_bench::chain::run_until(&exe, &["raw-chain-node"], &cfg, stop);
+    // Whether it succeeded or not: its nodes are gone by now (killed on any error).
     if let Err(e) = aerograsp_bus::root::remove_ensemble_files(&cfg.prefix) {
         eprintln!("aerograsp profile: warning: cleaning up the raw chain's iceoryx2 root: {e}");
     }
-    Ok(report)
+    report
 }
 
 /// report.json's framework_overhead: each chain hop and the end-to-end latency in the ensemble

@@ -4,6 +4,7 @@
 //! priority and CPU with the services and waits behind them; cyclictest at the top priority
 //! does not, so it is the honest floor to compare the attitude wake-up against.
 
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
@@ -14,6 +15,9 @@ use serde::Serialize;
 const TOP_PRIORITY: i32 = 99;
 /// The histogram's range (µs): a wake-up later than this is counted as an overflow.
 const HISTOGRAM_US: u32 = 20_000;
+
+/// The name of a cyclictest child among the probes (its failure is a warning, not the run's).
+pub const CHILD_NAME: &str = "cyclictest";
 
 /// The two runs, by their report keys.
 pub const RUNS: [&str; 2] = ["top", "at_attitude_priority"];
@@ -63,30 +67,7 @@ pub fn spawn_beside(
     let mut children = Vec::new();
     for (key, (policy, priority)) in RUNS.into_iter().zip([("fifo", TOP_PRIORITY), own]) {
         let hist = histogram_path(run_dir, key);
-        let mut args: Vec<String> = vec![
-            "-q".into(),
-            "-m".into(),
-            "-t".into(),
-            "1".into(),
-            format!("--policy={policy}"),
-            "-p".into(),
-            priority.to_string(),
-            "-i".into(),
-            interval_us.to_string(),
-            "-h".into(),
-            HISTOGRAM_US.to_string(),
-            format!("--histfile={}", hist.display()),
-            // Leave power management as the ensemble has it: cyclictest would otherwise hold
-            // /dev/cpu_dma_latency at 0 while it runs and flatter the ensemble beside it.
-            "--default-system".into(),
-        ];
-        if let Some(b) = bound_s {
-            args.push(format!("--duration={}", b.ceil() as u64));
-        }
-        if !cpus.is_empty() {
-            args.push("-a".into());
-            args.push(aerograsp_config::cpu_list(&cpus));
-        }
+        let args = command_line(policy, priority, interval_us, &hist, &cpus, bound_s);
         let settings = Settings {
             cpus: cpus.clone(),
             policy: policy.into(),
@@ -94,18 +75,26 @@ pub fn spawn_beside(
             interval_us,
             command: format!("cyclictest {}", args.join(" ")),
         };
-        let spawned = Command::new("cyclictest")
-            .args(&args)
+        let mut cmd = Command::new("cyclictest");
+        cmd.args(&args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn();
+            .stderr(Stdio::piped());
+        // SAFETY: one prctl call between fork and exec (async-signal-safe): a FIFO-99 loop
+        // must not outlive a supervisor that was killed.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
+        let spawned = cmd.spawn();
         match spawned {
             Ok(child) => {
                 if let Ok(text) = serde_json::to_string_pretty(&settings) {
                     let _ = std::fs::write(settings_path(run_dir, key), text + "\n");
                 }
-                children.push((format!("cyclictest ({key})"), child));
+                children.push((format!("{CHILD_NAME} ({key})"), child));
             }
             Err(e) => {
                 eprintln!(
@@ -117,6 +106,56 @@ pub fn spawn_beside(
         }
     }
     children
+}
+
+/// cyclictest's arguments for one run: one thread, memory locked, at `interval_us`, its
+/// histogram to `hist`.
+fn command_line(
+    policy: &str,
+    priority: i32,
+    interval_us: u64,
+    hist: &Path,
+    cpus: &[usize],
+    bound_s: Option<f64>,
+) -> Vec<String> {
+    let mut args: Vec<String> = vec![
+        "-q".into(),
+        "-m".into(),
+        "-t".into(),
+        "1".into(),
+        format!("--policy={policy}"),
+        "-i".into(),
+        interval_us.to_string(),
+        "-h".into(),
+        HISTOGRAM_US.to_string(),
+        format!("--histfile={}", hist.display()),
+        // Leave power management as the ensemble has it: cyclictest would otherwise hold
+        // /dev/cpu_dma_latency at 0 while it runs and flatter the ensemble beside it.
+        "--default-system".into(),
+    ];
+    // At the attitude loop's priority, the probe's phase on the whole-second grid
+    // (CLOCK_MONOTONIC, as the probe's): the two wake at one instant, so they measure the same
+    // moment of the period (either may wait a few µs for the other; 200 µs apart they read
+    // 2.2x and 0.64x in two runs, README "Profiling"). The top-priority run keeps cyclictest's
+    // own phase: it preempts the services anyway.
+    if policy != "fifo" || priority != TOP_PRIORITY {
+        let probe_us = aerograsp_runtime::probe::phase_ns(interval_us * 1000) / 1000;
+        args.push(format!("--secaligned={probe_us}"));
+    }
+    // Only for FIFO: cyclictest's -p switches any other policy to SCHED_FIFO (and a priority
+    // of 0 to 2), which would run the SCHED_OTHER baseline above the services.
+    if policy == "fifo" {
+        args.push("-p".into());
+        args.push(priority.to_string());
+    }
+    if let Some(b) = bound_s {
+        args.push(format!("--duration={}", b.ceil() as u64));
+    }
+    if !cpus.is_empty() {
+        args.push("-a".into());
+        args.push(aerograsp_config::cpu_list(cpus));
+    }
+    args
 }
 
 /// One run's wake-up latency (µs), from its histogram.
@@ -284,6 +323,31 @@ mod tests {
         assert_eq!(l.p50, 10.0);
         assert_eq!(l.p99, 25_000.0);
         assert_eq!(l.overflows, 2);
+    }
+
+    #[test]
+    fn a_sched_other_run_has_no_priority_flag_and_a_fifo_run_has_its_own() {
+        let hist = Path::new("/tmp/h");
+        let other = command_line("other", 0, 2000, hist, &[], Some(12.2));
+        assert!(other.contains(&"--policy=other".to_string()));
+        // 500 µs before the end of the 2 ms period, as the probe.
+        assert!(
+            other.contains(&"--secaligned=1500".to_string()),
+            "{other:?}"
+        );
+        assert!(!other.iter().any(|a| a == "-p"), "{other:?}");
+        assert!(other.contains(&"--duration=13".to_string()));
+        assert!(!other.iter().any(|a| a == "-a"));
+        let fifo = command_line("fifo", 99, 2000, hist, &[1], None);
+        let p = fifo.iter().position(|a| a == "-p").expect("-p");
+        assert_eq!(fifo[p + 1], "99");
+        let a = fifo.iter().position(|a| a == "-a").expect("-a");
+        assert_eq!(fifo[a + 1], "1");
+        assert!(!fifo.iter().any(|a| a.starts_with("--duration")));
+        // The top priority keeps cyclictest's own phase; the attitude loop's FIFO priority not.
+        assert!(!fifo.iter().any(|a| a.starts_with("--secaligned")));
+        let own = command_line("fifo", 80, 2000, hist, &[1], None);
+        assert!(own.contains(&"--secaligned=1500".to_string()), "{own:?}");
     }
 
     #[test]

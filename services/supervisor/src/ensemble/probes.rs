@@ -98,6 +98,23 @@ pub fn stop_probes(probes: &mut Vec<(String, Child)>) -> usize {
             }
         };
         if !status.is_some_and(|s| s.success()) {
+            // cyclictest (a tool we did not write, refused FIFO 99 without real-time rights)
+            // failing leaves its report null; it does not fail the run.
+            if name.starts_with(super::cyclictest::CHILD_NAME) {
+                let why = c.stderr.take().and_then(|mut e| {
+                    let mut text = String::new();
+                    std::io::Read::read_to_string(&mut e, &mut text).ok()?;
+                    Some(text.trim().to_string())
+                });
+                eprintln!(
+                    "aerograsp: warning: {name} ended badly ({:?}){}; its report is left out",
+                    status.map(describe_exit),
+                    why.filter(|w| !w.is_empty())
+                        .map(|w| format!(": {w}"))
+                        .unwrap_or_default()
+                );
+                continue;
+            }
             eprintln!(
                 "aerograsp: {name} ended badly ({:?})",
                 status.map(describe_exit)
