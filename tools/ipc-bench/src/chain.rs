@@ -802,40 +802,10 @@ pub const RECORDED: u64 = 1;
 
 const _: () = assert!(core::mem::size_of::<ChainSample>() == 80);
 
-/// CLOCK_MONOTONIC in nanoseconds (the ensemble's clock).
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the valid timespec we pass.
-    unsafe {
-        libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts);
-    }
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-/// Sleep until the absolute CLOCK_MONOTONIC time `t_ns` (restarts after signals).
-fn sleep_until_ns(t_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (t_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (t_ns % 1_000_000_000) as libc::c_long,
-    };
-    loop {
-        // SAFETY: a valid timespec; a null remainder is allowed with TIMER_ABSTIME.
-        let rc = unsafe {
-            libc::clock_nanosleep(
-                libc::CLOCK_MONOTONIC,
-                libc::TIMER_ABSTIME,
-                &ts,
-                std::ptr::null_mut(),
-            )
-        };
-        if rc != libc::EINTR || monotonic_ns() >= t_ns {
-            return;
-        }
-    }
-}
+/// The ensemble's own clock and timer (CLOCK_MONOTONIC; an absolute `clock_nanosleep`), so the
+/// raw chain times its loop exactly as the services do.
+pub use aerograsp_runtime::clock::monotonic_ns;
+use aerograsp_runtime::clock::sleep_until_ns;
 
 /// Pin, lock and schedule the calling process as `args` says; any refusal is an error.
 fn apply_placement(args: &NodeArgs) -> Result<()> {
