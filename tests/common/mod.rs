@@ -236,8 +236,8 @@ pub fn wait_for_line(
 }
 
 /// A summary without its wall-clock measurements (`wall_seconds`, a swap's `ready_ms`, the
-/// `lockstep` cost figures, iceoryx2's `transport_allocations`): what must be byte-identical
-/// between two lockstep runs of one file and seed.
+/// `lockstep` section: cost figures and iceoryx2's `transport_allocations`): what must be
+/// byte-identical between two lockstep runs of one file and seed.
 pub fn without_wall_time(mut v: serde_json::Value) -> serde_json::Value {
     fn strip(v: &mut serde_json::Value) {
         match v {
@@ -245,8 +245,6 @@ pub fn without_wall_time(mut v: serde_json::Value) -> serde_json::Value {
                 m.remove("wall_seconds");
                 m.remove("lockstep");
                 m.remove("ready_ms");
-                // iceoryx2's allocations depend on when its connections are made (wall time).
-                m.remove("transport_allocations");
                 m.values_mut().for_each(strip);
             }
             serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
@@ -264,8 +262,22 @@ pub fn without_wall_time(mut v: serde_json::Value) -> serde_json::Value {
 pub fn assert_no_cycle_allocations(summary: &serde_json::Value, min_cycles: u64) {
     let processes = summary["processes"].as_object().expect("processes");
     assert!(!processes.is_empty());
+    let lockstep = summary["mode"] == "lockstep";
     for (name, p) in processes {
-        for g in p["generations"].as_array().expect("generations") {
+        let generations = p["generations"].as_array().expect("generations");
+        if lockstep {
+            // In lockstep they are wall-clock figures, in the `lockstep` section, one per
+            // generation.
+            let counted = summary["lockstep"]["transport_allocations"][name]
+                .as_array()
+                .unwrap_or_else(|| panic!("{name}: no lockstep.transport_allocations"));
+            assert_eq!(counted.len(), generations.len(), "{name}: {counted:?}");
+            assert!(
+                counted.iter().all(|n| n.as_u64().is_some()),
+                "{name}: iceoryx2's allocations not counted: {counted:?}"
+            );
+        }
+        for g in generations {
             let cycles = g["cycles"].as_u64().unwrap_or(0);
             assert!(cycles >= min_cycles, "{name}: {cycles} cycles, {g}");
             assert_eq!(
@@ -273,10 +285,12 @@ pub fn assert_no_cycle_allocations(summary: &serde_json::Value, min_cycles: u64)
                 Some(0),
                 "{name}: allocations in its cycles: {g}"
             );
-            assert!(
-                g["transport_allocations"].as_u64().is_some(),
-                "{name}: iceoryx2's allocations not counted: {g}"
-            );
+            if !lockstep {
+                assert!(
+                    g["transport_allocations"].as_u64().is_some(),
+                    "{name}: iceoryx2's allocations not counted: {g}"
+                );
+            }
         }
     }
 }

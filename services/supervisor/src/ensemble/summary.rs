@@ -62,15 +62,18 @@ pub fn build(
         // The exit counters where written: the last heartbeat may be up to 100 ms old, and
         // which one the supervisor read last depends on timing.
         let cycles = fin.as_ref().map(|f| f.cycles).or(p.last.map(|h| h.cycles));
-        generations.entry(p.name.clone()).or_default().push(json!({
+        let mut g = json!({
             "generation": p.generation,
             "part": p.part,
             "variant": p.variant,
             "exit": p.exit,
             "cycles": cycles,
             "cycle_allocations": fin.as_ref().and_then(|f| f.cycle_allocations),
-            "transport_allocations": fin.as_ref().and_then(|f| f.transport_allocations),
-        }));
+        });
+        if mode == Mode::Realtime {
+            g["transport_allocations"] = json!(fin.as_ref().and_then(|f| f.transport_allocations));
+        }
+        generations.entry(p.name.clone()).or_default().push(g);
     }
     // Per name: the generation in control at the end, else the newest.
     let mut chosen: std::collections::BTreeMap<String, &(&ProcessRecord, Option<FinalStats>)> =
@@ -102,7 +105,6 @@ pub fn build(
                 "rejected_samples": f.rejected_samples,
                 "rejects": f.rejects,
                 "cycle_allocations": f.cycle_allocations,
-                "transport_allocations": f.transport_allocations,
             }),
             (None, Some(h)) => json!({
                 "cycles": h.cycles,
@@ -127,6 +129,10 @@ pub fn build(
             );
             if mode == Mode::Realtime {
                 if let Some(f) = &fin {
+                    obj.insert(
+                        "transport_allocations".into(),
+                        json!(f.transport_allocations),
+                    );
                     obj.insert("max_exec_us".into(), json!(f.max_exec_us));
                     obj.insert("mean_exec_us".into(), json!(f.mean_exec_us));
                     obj.insert("max_wake_latency_us".into(), json!(f.max_wake_latency_us));
@@ -209,7 +215,14 @@ fn lockstep_costs(records: &[(&ProcessRecord, Option<FinalStats>)], sim_s: f64) 
     }
     let mut exec: std::collections::BTreeMap<&str, u64> = Default::default();
     let mut master: Option<&FinalStats> = None;
+    // iceoryx2's own allocations depend on when its connections were made, i.e. on wall time:
+    // here, not beside the deterministic counters (per generation, in record order).
+    let mut transport: std::collections::BTreeMap<&str, Vec<Option<u64>>> = Default::default();
     for (p, fin) in records {
+        transport
+            .entry(p.name.as_str())
+            .or_default()
+            .push(fin.as_ref().and_then(|f| f.transport_allocations));
         let Some(f) = fin else {
             continue;
         };
@@ -239,6 +252,7 @@ fn lockstep_costs(records: &[(&ProcessRecord, Option<FinalStats>)], sim_s: f64) 
         "sim_per_wall": sim_s / (master.lockstep_wall_ns as f64 * 1e-9),
         "wall_us_per_sim_s": us(master.lockstep_wall_ns),
         "per_process_us_per_sim_s": per,
+        "transport_allocations": transport,
     })
 }
 
