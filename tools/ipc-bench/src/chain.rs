@@ -43,6 +43,8 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use serde::{Deserialize, Serialize};
 
+use crate::iox_util::{iox, new_histogram, wait_for_events, waitset};
+
 /// The transport name in the report (the same as `ipc-bench`'s event-woken iceoryx2 mode).
 pub const TRANSPORT: &str = "iceoryx2-wait";
 
@@ -863,15 +865,6 @@ fn apply_placement(args: &NodeArgs) -> Result<()> {
     Ok(())
 }
 
-/// iceoryx2 errors are plain enums; keep their `Debug` text, which names the failure.
-fn iox<E: core::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow!("{e:?}")
-}
-
-fn new_histogram() -> Histogram<u64> {
-    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("constant histogram bounds are valid")
-}
-
 /// Lets a node notice that the process that started it is gone.
 struct ParentWatch(u32);
 
@@ -1015,6 +1008,7 @@ impl ChainNodeIox {
             listener,
             _service: service,
             _event: event,
+            wake_name: format!("{name}_wake"),
             name,
         })
     }
@@ -1062,34 +1056,15 @@ struct In {
     _service: PubSubFactory<ipc::Service, ChainSample, ()>,
     _event: EventFactory<ipc::Service>,
     name: String,
+    /// The event service's name, made once (errors name it; the wait must not allocate).
+    wake_name: String,
 }
 
 impl In {
     /// Block in `ws` until the listener fires or `WAKE_SLICE` passes; drain the listener's
     /// events. Returns whether it fired.
     fn wait(&self, ws: &WaitSet<ipc::Service>) -> Result<bool> {
-        let mut woke = false;
-        let mut failure = None;
-        ws.wait_and_process_once_with_timeout(
-            |_attachment| {
-                woke = true;
-                match self.listener.try_wait(|_event| {}) {
-                    Ok(_) => CallbackProgression::Continue,
-                    Err(e) => {
-                        failure = Some(e);
-                        CallbackProgression::Stop
-                    }
-                }
-            },
-            WAKE_SLICE,
-        )
-        .map_err(iox)
-        .with_context(|| format!("waiting for a wake-up on {:?}_wake", self.name))?;
-        if let Some(e) = failure {
-            return Err(iox(e))
-                .with_context(|| format!("consuming events on {:?}_wake", self.name));
-        }
-        Ok(woke)
+        wait_for_events(ws, &self.listener, WAKE_SLICE, &self.wake_name)
     }
 
     /// Take the next sample if there is one; `now` is read right after the receive.
@@ -1105,14 +1080,6 @@ impl In {
             (*s.payload(), now)
         }))
     }
-}
-
-fn waitset() -> Result<WaitSet<ipc::Service>> {
-    WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(iox)
-        .context("creating an iceoryx2 WaitSet")
 }
 
 fn print_line(text: &str) -> Result<()> {

@@ -8,7 +8,7 @@
 
 use std::time::Duration;
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{bail, Context, Result};
 use hdrhistogram::Histogram;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -17,6 +17,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+
+use ipc_bench::iox_util::{iox, wait_for_events, waitset};
 
 use crate::bench::{measure, ParentWatch, Patience};
 use crate::echo::{announce_ready, EchoProcess};
@@ -57,11 +59,6 @@ enum Side {
 
 /// How long one blocking wait lasts before the waiter re-checks its patience or its parent.
 const WAKE_SLICE: Duration = Duration::from_millis(100);
-
-/// iceoryx2 errors are plain enums; keep their `Debug` text, which names the failure.
-fn iox<E: core::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow!("{e:?}")
-}
 
 fn node(prefix: &str, side: Side) -> Result<Node<ipc::Service>> {
     let full = match side {
@@ -242,42 +239,6 @@ impl<P: BenchPayload> Endpoint<P> {
     }
 }
 
-/// The WaitSet of a `wait`-mode end, with the listener attached.
-fn waitset() -> Result<WaitSet<ipc::Service>> {
-    WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(iox)
-        .context("creating an iceoryx2 WaitSet")
-}
-
-/// Block until the listener has an event or `timeout` passes; consume the events so the WaitSet
-/// does not spin. Returns whether an event woke it. A signal interrupting the wait counts as
-/// "no event": the caller re-checks the subscriber and its patience.
-fn wait_for_wake(ws: &WaitSet<ipc::Service>, wake: &Wake, timeout: Duration) -> Result<bool> {
-    let mut woke = false;
-    let mut failure = None;
-    ws.wait_and_process_once_with_timeout(
-        |_attachment| {
-            woke = true;
-            match wake.listener.try_wait(|_event| {}) {
-                Ok(_events) => CallbackProgression::Continue,
-                Err(e) => {
-                    failure = Some(iox(e));
-                    CallbackProgression::Stop
-                }
-            }
-        },
-        timeout,
-    )
-    .map_err(iox)
-    .with_context(|| format!("waiting for a wake-up on {:?}", wake.incoming_name))?;
-    if let Some(e) = failure {
-        return Err(e).with_context(|| format!("consuming events on {:?}", wake.incoming_name));
-    }
-    Ok(woke)
-}
-
 /// One round trip from the benchmark side: publish `out`, then poll or wait for the echo.
 fn round_trip<P: BenchPayload>(
     ep: &Endpoint<P>,
@@ -294,7 +255,7 @@ fn round_trip<P: BenchPayload>(
         }
         match (ws, &ep.wake) {
             (Some(ws), Some(wake)) => {
-                wait_for_wake(ws, wake, WAKE_SLICE)?;
+                wait_for_events(ws, &wake.listener, WAKE_SLICE, &wake.incoming_name)?;
                 patience.check()?;
             }
             _ => {
@@ -376,7 +337,7 @@ pub fn serve<P: BenchPayload>(prefix: &str, mode: Mode) -> Result<()> {
         }
         match (&ws, &ep.wake) {
             (Some(ws), Some(wake)) => {
-                if !wait_for_wake(ws, wake, WAKE_SLICE)? {
+                if !wait_for_events(ws, &wake.listener, WAKE_SLICE, &wake.incoming_name)? {
                     parent.check()?;
                 }
             }

@@ -2,3 +2,4 @@
 //! runs to compare the ensemble's hop latencies with those of empty cycles over raw iceoryx2.
 
 pub mod chain;
+pub mod iox_util;

@@ -3,6 +3,7 @@
 //! Everything here is pure (no clocks, no I/O), so it is unit-tested with known values.
 
 use hdrhistogram::Histogram;
+pub use ipc_bench::iox_util::new_histogram;
 use serde::{Serialize, Serializer};
 use serde_json::Value;
 
@@ -14,11 +15,6 @@ pub const CROSSBEAM: &str = "crossbeam";
 
 /// Transports the other ones are compared with, in this order.
 const BASELINES: [&str; 2] = [IOX_POLL, IOX_WAIT];
-
-/// Round trips are recorded in nanoseconds, from 1 ns to 60 s, at 3 significant digits.
-pub fn new_histogram() -> Histogram<u64> {
-    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("constant histogram bounds are valid")
-}
 
 /// Percentiles of one (transport, payload) measurement, in nanoseconds.
 #[derive(Debug, Clone, PartialEq)]

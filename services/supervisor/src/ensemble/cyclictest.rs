@@ -6,18 +6,17 @@
 
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 
 use aerograsp_config::{Ensemble, PlacementPlan, Sched, ServiceKind};
 use serde::Serialize;
+
+use super::probes::Beside;
 
 /// The highest SCHED_FIFO priority (`sched_get_priority_max(SCHED_FIFO)` on Linux).
 const TOP_PRIORITY: i32 = 99;
 /// The histogram's range (µs): a wake-up later than this is counted as an overflow.
 const HISTOGRAM_US: u32 = 20_000;
-
-/// The name of a cyclictest child among the probes (its failure is a warning, not the run's).
-pub const CHILD_NAME: &str = "cyclictest";
 
 /// The two runs, by their report keys.
 pub const RUNS: [&str; 2] = ["top", "at_attitude_priority"];
@@ -49,7 +48,7 @@ pub fn spawn_beside(
     plan: &PlacementPlan,
     run_dir: &Path,
     bound_s: Option<f64>,
-) -> Vec<(String, Child)> {
+) -> Vec<Beside> {
     let Some(att) = ens
         .processes
         .iter()
@@ -94,7 +93,11 @@ pub fn spawn_beside(
                 if let Ok(text) = serde_json::to_string_pretty(&settings) {
                     let _ = std::fs::write(settings_path(run_dir, key), text + "\n");
                 }
-                children.push((format!("{CHILD_NAME} ({key})"), child));
+                children.push(Beside {
+                    name: format!("cyclictest ({key})"),
+                    child,
+                    required: false,
+                });
             }
             Err(e) => {
                 eprintln!(

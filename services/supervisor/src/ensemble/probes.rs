@@ -11,6 +11,15 @@ use anyhow::{Context, Result};
 
 use super::members::describe_exit;
 
+/// A measuring process run beside the ensemble: a probe (ours: its failure fails the run) or
+/// cyclictest (a tool we did not write, refused FIFO 99 without real-time rights: its failure
+/// leaves its report out and is a warning).
+pub struct Beside {
+    pub name: String,
+    pub child: Child,
+    pub required: bool,
+}
+
 /// One reference probe per distinct loop rate, with the scheduling of the highest-priority
 /// process at that rate (or the forced one).
 pub fn spawn_probes(
@@ -19,7 +28,7 @@ pub fn spawn_probes(
     ens: &Ensemble,
     sched: Option<Sched>,
     run_dir: &Path,
-) -> Result<Vec<(String, Child)>> {
+) -> Result<Vec<Beside>> {
     let mut by_rate: BTreeMap<u64, &aerograsp_config::ProcessConfig> = BTreeMap::new();
     for p in &ens.processes {
         let key = p.timing.rate_hz.round() as u64;
@@ -64,7 +73,11 @@ pub fn spawn_probes(
         let child = cmd
             .spawn()
             .with_context(|| format!("starting {}", args.name()))?;
-        probes.push((args.name(), child));
+        probes.push(Beside {
+            name: args.name(),
+            child,
+            required: true,
+        });
     }
     Ok(probes)
 }
@@ -74,16 +87,21 @@ pub fn probe_path(run_dir: &Path, rate_hz: f64) -> PathBuf {
     run_dir.join(format!("probe-{rate_hz}.profile.json"))
 }
 
-/// SIGTERM every probe and wait; returns how many failed.
-pub fn stop_probes(probes: &mut Vec<(String, Child)>) -> usize {
-    for (_, c) in probes.iter() {
+/// SIGTERM every probe and wait; returns how many required ones failed.
+pub fn stop_probes(probes: &mut Vec<Beside>) -> usize {
+    for Beside { child: c, .. } in probes.iter() {
         // SAFETY: SIGTERM to our own child.
         unsafe {
             libc::kill(c.id() as i32, libc::SIGTERM);
         }
     }
     let mut failed = 0;
-    for (name, mut c) in probes.drain(..) {
+    for Beside {
+        name,
+        child: mut c,
+        required,
+    } in probes.drain(..)
+    {
         let deadline = Instant::now() + Duration::from_secs(3);
         let status = loop {
             match c.try_wait() {
@@ -98,9 +116,7 @@ pub fn stop_probes(probes: &mut Vec<(String, Child)>) -> usize {
             }
         };
         if !status.is_some_and(|s| s.success()) {
-            // cyclictest (a tool we did not write, refused FIFO 99 without real-time rights)
-            // failing leaves its report null; it does not fail the run.
-            if name.starts_with(super::cyclictest::CHILD_NAME) {
+            if !required {
                 let why = c.stderr.take().and_then(|mut e| {
                     let mut text = String::new();
                     std::io::Read::read_to_string(&mut e, &mut text).ok()?;

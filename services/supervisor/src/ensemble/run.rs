@@ -585,7 +585,7 @@ pub(crate) struct Flight<'a> {
     /// The mission epoch (CLOCK_MONOTONIC of the go).
     pub epoch: u64,
     pub quiet: bool,
-    pub probes: Vec<(String, std::process::Child)>,
+    pub probes: Vec<super::probes::Beside>,
     pub shutdown_s: f64,
     pub run_dir: PathBuf,
     pub prefix: String,
