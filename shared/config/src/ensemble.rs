@@ -32,6 +32,10 @@ pub enum Sched {
     #[default]
     Other,
     Fifo,
+    /// SCHED_BATCH: what the supervisor gives a lockstep chain (a process it wakes does not
+    /// preempt the waker, so a hand-off is one context switch, not two). Not a file setting.
+    #[serde(skip)]
+    Batch,
 }
 
 impl Sched {
@@ -39,6 +43,7 @@ impl Sched {
         match self {
             Sched::Other => "other",
             Sched::Fifo => "fifo",
+            Sched::Batch => "batch",
         }
     }
     pub fn parse(s: &str) -> Option<Self> {

@@ -232,10 +232,14 @@ impl Ensemble {
                             .unwrap_or(0);
                         (
                             vec![cpu],
-                            "lockstep chain on one CPU: each hand-off stays on it",
+                            "lockstep chain on one CPU: each hand-off stays on it; batch: \
+                             a wake-up does not preempt the waker",
                         )
                     }
-                    LockstepPlacement::Os => (Vec::new(), "placement.lockstep = \"os\""),
+                    LockstepPlacement::Os => (
+                        Vec::new(),
+                        "placement.lockstep = \"os\"; batch: a wake-up does not preempt the waker",
+                    ),
                 };
                 let supervisor = entry(
                     "supervisor",
@@ -247,7 +251,7 @@ impl Ensemble {
                 let processes = self
                     .processes
                     .iter()
-                    .map(|p| entry(&p.name, cpus.clone(), Sched::Other, 0, why))
+                    .map(|p| entry(&p.name, cpus.clone(), Sched::Batch, 0, why))
                     .collect();
                 (supervisor, processes)
             }
@@ -322,7 +326,10 @@ mod tests {
         assert_eq!(plan.processes.len(), ens.processes.len());
         assert!(plan.processes.iter().all(|p| p.cpus == vec![1]));
         assert!(plan.supervisor.cpus.is_empty());
-        assert!(plan.processes.iter().all(|p| p.sched == Sched::Other));
+        // SCHED_BATCH along the chain, the supervisor off it as it is.
+        assert!(plan.processes.iter().all(|p| p.sched == Sched::Batch));
+        assert!(plan.processes.iter().all(|p| p.priority.is_none()));
+        assert_eq!(plan.supervisor.sched, Sched::Other);
         // A claimed CPU is taken, one the machine does not give is not.
         let claimed = ens
             .placement(Mode::Lockstep, None, &[1, 2], Some(2))
@@ -367,6 +374,7 @@ mod tests {
             .placement(Mode::Lockstep, None, &[0, 1], Some(0))
             .unwrap();
         assert!(plan.processes.iter().all(|p| p.cpus.is_empty()));
+        assert!(plan.processes.iter().all(|p| p.sched == Sched::Batch));
     }
 
     #[test]

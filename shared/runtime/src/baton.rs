@@ -1,33 +1,54 @@
-//! Lockstep hand-offs: the clock master wakes one follower and waits for its done through two
-//! futex words per (slot, generation residue) in a small file of the run directory, mapped
-//! shared by every process of the ensemble.
+//! Lockstep hand-offs: the baton of a tick goes along a chain of processes through futex words
+//! in a small file of the run directory, mapped shared by every process of the ensemble.
 //!
 //! Why not iceoryx2 events, as before: on this machine an iceoryx2 event and WaitSet round trip
 //! costs 34 µs even with both processes on one CPU (`taskset -c 0 ipc-bench`: a Unix socket
-//! 16 µs), four system calls a side (sendto, epoll_wait, recvfrom, fcntl), and a lockstep tick is
-//! a chain of up to five such round trips. A futex hand-off is one wake and one wait. The data
-//! still flows over iceoryx2; only "your turn" and "done" go through the file.
+//! 16 µs), four system calls a side (sendto, epoll_wait, recvfrom, fcntl). A futex hand-off is
+//! one wake and one wait. The data still flows over iceoryx2; only "your turn" goes through the
+//! file.
 //!
-//! Each word only ever grows (wrapping): the master adds one to `go[id]` and wakes it; the
-//! follower runs its cycle and adds one to `done[id]`. A waiter compares with the value it last
-//! saw, so a wake-up that comes early or twice is harmless, and a process that is retired
-//! mid-cycle can only move its own id's word. The file is created 0600 (the ensemble's user
-//! only) and emptied by the supervisor before every run.
+//! Why a chain, not a star: the clock master used to wake each due process and wait for its
+//! done before waking the next, two context switches per process and tick. Now it lays out the
+//! tick's route (the ids due, in order) and wakes the first; each process, when its cycle is
+//! done, wakes the next one itself, and the last wakes the master: one switch per process.
+//!
+//! Words: `go[id]` only ever grows (wrapping): whoever hands the baton to `id` adds one and
+//! wakes it; a waiter compares with the value it last saw, so a wake-up that comes early or
+//! twice is harmless. `cursor` counts hand-ons over the whole run: position `p` of the tick
+//! that started at `base` hands on by moving it from `base + p` to `base + p + 1` with a
+//! compare-exchange, so when the master hands on for a process that died or was retired
+//! holding the baton, and that process wakes up late, only one of them passes it on: no
+//! process is ever woken twice in a tick. The file is created 0600 (the ensemble's user only)
+//! and emptied by the supervisor before every run.
 
 use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
-use aerograsp_protocol::MAX_SLOTS;
+use aerograsp_protocol::{MAX_MEMBERS, MAX_SLOTS};
 use anyhow::{Context, Result};
+use std::sync::atomic::AtomicU64;
 
 /// Generation residues per slot (`lockstep_done_id`).
 const RESIDUES: usize = 16;
 /// Ids (slot × residue).
 pub const BATON_IDS: usize = RESIDUES * MAX_SLOTS;
-const WORDS: usize = 2 * BATON_IDS;
+/// The longest route of a tick: every member of every slot.
+pub const MAX_ROUTE: usize = MAX_SLOTS * MAX_MEMBERS;
+// Word layout: go[BATON_IDS], position[BATON_IDS] (of each id in the current route), then the
+// tick's header, its route, and the hand-off stamp (a u64, 8-aligned).
+const GO: usize = 0;
+const POSITION: usize = BATON_IDS;
+const CURSOR: usize = 2 * BATON_IDS;
+const BASE: usize = CURSOR + 1;
+const LEN: usize = CURSOR + 2;
+const REVISION: usize = CURSOR + 3;
+const ROUTE: usize = CURSOR + 4;
+const HANDED_AT: usize = ROUTE + MAX_ROUTE;
+const WORDS: usize = HANDED_AT + 2;
 const BYTES: usize = WORDS * 4;
+const _: () = assert!(HANDED_AT.is_multiple_of(2), "the u64 stamp must be 8-aligned");
 
 /// The baton file of a run.
 pub fn baton_path(run_dir: &Path) -> PathBuf {
@@ -86,12 +107,102 @@ impl Batons {
         unsafe { &*self.base.add(index) }
     }
 
+    /// The "your turn" word of `id`.
     pub fn go(&self, id: usize) -> &AtomicU32 {
-        self.word(id % BATON_IDS)
+        self.word(GO + id % BATON_IDS)
     }
 
-    pub fn done(&self, id: usize) -> &AtomicU32 {
-        self.word(BATON_IDS + id % BATON_IDS)
+    /// The hand-on counter the clock master waits on.
+    pub fn cursor(&self) -> &AtomicU32 {
+        self.word(CURSOR)
+    }
+
+    fn handed_at_word(&self) -> &AtomicU64 {
+        // SAFETY: HANDED_AT is even and the base page-aligned, so the two words are one
+        // 8-aligned u64 inside the mapping.
+        unsafe { &*self.base.add(HANDED_AT).cast::<AtomicU64>() }
+    }
+
+    /// When (CLOCK_MONOTONIC ns) the baton was last handed on: a process woken by it reads
+    /// this to know how long the hand-off took.
+    pub fn handed_at(&self) -> u64 {
+        self.handed_at_word().load(Ordering::Acquire)
+    }
+
+    /// The table revision the clock master read for the current tick: a follower re-reads the
+    /// table only when it differs from its own.
+    pub fn revision(&self) -> u32 {
+        self.word(REVISION).load(Ordering::Acquire)
+    }
+
+    /// Clock master: lay out a tick's `route` (ids, in the order they run), say which table
+    /// `revision` it was planned from, and hand the baton to the first. Returns the tick's
+    /// base: the tick is over when `cursor() == base + route.len()`. `route` must not be empty.
+    pub fn start_tick(&self, route: &[u32], revision: u32, now_ns: u64) -> u32 {
+        assert!(!route.is_empty() && route.len() <= MAX_ROUTE);
+        for (p, id) in route.iter().enumerate() {
+            self.word(ROUTE + p).store(*id, Ordering::Relaxed);
+            self.word(POSITION + *id as usize % BATON_IDS)
+                .store(p as u32, Ordering::Relaxed);
+        }
+        self.word(LEN).store(route.len() as u32, Ordering::Relaxed);
+        self.word(REVISION).store(revision, Ordering::Relaxed);
+        let base = self.cursor().load(Ordering::Acquire);
+        // Whoever reads this base (acquire) sees the route, positions and length above.
+        self.word(BASE).store(base, Ordering::Release);
+        self.hand_to(route[0], now_ns);
+        base
+    }
+
+    /// A follower's cycle is done: hand the baton on from its place in the current tick's
+    /// route, to the next id or back to the master after the last. False, and nothing moves,
+    /// if `id` does not hold the baton now: the master gave up on it and handed on for it, and
+    /// it woke too late (a retired or dying process).
+    pub fn hand_on(&self, id: usize, now_ns: u64) -> bool {
+        let position = self.position_of(id);
+        let base = self.word(BASE).load(Ordering::Acquire);
+        if position as usize >= MAX_ROUTE
+            || self.word(ROUTE + position as usize).load(Ordering::Relaxed) != id as u32
+        {
+            return false;
+        }
+        self.hand_on_from(base, position, now_ns)
+    }
+
+    /// Clock master: hand on from `position` of the tick that started at `base`, for a process
+    /// that holds the baton and is no longer a member. False if it handed on meanwhile.
+    pub fn take_over(&self, base: u32, position: u32, now_ns: u64) -> bool {
+        self.hand_on_from(base, position, now_ns)
+    }
+
+    fn position_of(&self, id: usize) -> u32 {
+        self.word(POSITION + id % BATON_IDS).load(Ordering::Relaxed)
+    }
+
+    fn hand_on_from(&self, base: u32, position: u32, now_ns: u64) -> bool {
+        let len = self.word(LEN).load(Ordering::Relaxed);
+        let at = base.wrapping_add(position);
+        // Only one hand-on per position: the one that moves the cursor past it.
+        if self
+            .cursor()
+            .compare_exchange(at, at.wrapping_add(1), Ordering::AcqRel, Ordering::Acquire)
+            .is_err()
+        {
+            return false;
+        }
+        let next = position + 1;
+        if next < len {
+            let id = self.word(ROUTE + next as usize).load(Ordering::Relaxed);
+            self.hand_to(id, now_ns);
+        } else {
+            futex_wake(self.cursor());
+        }
+        true
+    }
+
+    fn hand_to(&self, id: u32, now_ns: u64) {
+        self.handed_at_word().store(now_ns, Ordering::Relaxed);
+        Self::pass(self.go(id as usize));
     }
 
     /// Add one to `word` and wake its waiter.
@@ -157,11 +268,17 @@ fn futex_wait(word: &AtomicU32, seen: u32, timeout: Duration) {
 mod tests {
     use super::*;
 
-    #[test]
-    fn a_pass_is_seen_across_two_mappings_and_a_wait_times_out_without_one() {
-        let dir = std::env::temp_dir().join(format!("aerograsp-baton-{}", std::process::id()));
+    fn scratch(name: &str) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("aerograsp-baton-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn a_pass_is_seen_across_two_mappings_and_a_wait_times_out_without_one() {
+        let dir = scratch("pass");
         let a = Batons::open(&dir).unwrap();
         let b = Batons::open(&dir).unwrap();
         let seen = b.go(5).load(Ordering::Acquire);
@@ -173,16 +290,95 @@ mod tests {
             while v == seen {
                 v = Batons::wait(b.go(5), seen, Duration::from_secs(2));
             }
-            Batons::pass(b.done(5));
             v
         });
         std::thread::sleep(Duration::from_millis(10));
-        let before = a.done(5).load(Ordering::Acquire);
         Batons::pass(a.go(5));
         assert_eq!(waiter.join().unwrap(), seen.wrapping_add(1));
-        assert_eq!(a.done(5).load(Ordering::Acquire), before.wrapping_add(1));
         // Other ids are untouched.
         assert_eq!(a.go(6).load(Ordering::Acquire), 0);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Three followers, each in its own thread and mapping, run in route order, each exactly
+    /// once per tick, and the last hands back to the master.
+    #[test]
+    fn a_tick_runs_its_route_in_order_each_once() {
+        let dir = scratch("route");
+        let master = Batons::open(&dir).unwrap();
+        let order = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let ids = [7usize, 3, 40];
+        let ticks = 50;
+        let threads: Vec<_> = ids
+            .iter()
+            .map(|&id| {
+                let (dir, order) = (dir.clone(), order.clone());
+                let b = Batons::open(&dir).unwrap();
+                let mut seen = b.go(id).load(Ordering::Acquire);
+                std::thread::spawn(move || {
+                    for _ in 0..ticks {
+                        let mut v = seen;
+                        while v == seen {
+                            v = Batons::wait(b.go(id), seen, Duration::from_secs(5));
+                        }
+                        assert_eq!(v, seen.wrapping_add(1), "woken twice for one tick");
+                        seen = v;
+                        order.lock().unwrap().push(id);
+                        assert!(b.hand_on(id, 1));
+                        // A second hand-on for the same tick moves nothing.
+                        assert!(!b.hand_on(id, 1));
+                    }
+                })
+            })
+            .collect();
+        let route: Vec<u32> = ids.iter().map(|i| *i as u32).collect();
+        for _ in 0..ticks {
+            let base = master.start_tick(&route, 9, 1);
+            let end = base.wrapping_add(route.len() as u32);
+            loop {
+                let v = master.cursor().load(Ordering::Acquire);
+                if v == end {
+                    break;
+                }
+                Batons::wait(master.cursor(), v, Duration::from_secs(5));
+            }
+        }
+        for t in threads {
+            t.join().unwrap();
+        }
+        let order = order.lock().unwrap();
+        assert_eq!(order.len(), ids.len() * ticks);
+        for chunk in order.chunks(ids.len()) {
+            assert_eq!(chunk, ids);
+        }
+        assert_eq!(master.revision(), 9);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// The master hands on for a process that holds the baton and will never finish; when that
+    /// process wakes up late, in the same tick or a later one, its hand-on is refused.
+    #[test]
+    fn a_take_over_hands_on_once_and_a_late_hand_on_is_refused() {
+        let dir = scratch("take-over");
+        let b = Batons::open(&dir).unwrap();
+        let route = [1u32, 2];
+        let base = b.start_tick(&route, 1, 0);
+        // Id 1 holds the baton and stalls: the master hands on for it, to id 2.
+        let go2 = b.go(2).load(Ordering::Acquire);
+        assert!(b.take_over(base, 0, 0));
+        assert_eq!(b.go(2).load(Ordering::Acquire), go2.wrapping_add(1));
+        // Id 1 comes back in the same tick: refused, id 2 is not woken again.
+        assert!(!b.hand_on(1, 0));
+        assert_eq!(b.go(2).load(Ordering::Acquire), go2.wrapping_add(1));
+        assert!(b.hand_on(2, 0));
+        assert_eq!(b.cursor().load(Ordering::Acquire), base.wrapping_add(2));
+        // Next tick without id 1: its late hand-on is refused there too, though its old
+        // position is where the baton now is.
+        let base = b.start_tick(&[2, 5], 2, 0);
+        assert!(!b.hand_on(1, 0));
+        assert_eq!(b.cursor().load(Ordering::Acquire), base);
+        assert!(b.hand_on(2, 0) && b.hand_on(5, 0));
+        assert!(!b.take_over(base, 1, 0), "already handed on");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -26,7 +26,7 @@ use aerograsp_protocol::*;
 use aerograsp_samples::*;
 use anyhow::{bail, Context, Result};
 
-use crate::baton::Batons;
+use crate::baton::{Batons, MAX_ROUTE};
 use crate::clock::{monotonic_ns, Cycle, PeriodicTimer};
 use crate::input::{receive, Receipt, SequenceGuard};
 use crate::liveness::{SupervisorChange, SupervisorLiveness};
@@ -220,8 +220,8 @@ pub struct ServiceContext {
     pub variant: Option<aerograsp_config::VariantConfig>,
     /// Lockstep clock master: wall ns from the first tick to the newest.
     lockstep_wall_ns: u64,
-    /// Lockstep clock master: wall ns spent on each follower's wake and done, by name.
-    lockstep_handoff: Vec<(String, u64)>,
+    /// Lockstep follower: wall ns from each hand-off that woke it to its own hand-on.
+    lockstep_held_ns: u64,
     /// Whether this process's allocator counts (`aerograsp_alloc`): else no count is reported.
     allocations_counted: bool,
 }
@@ -311,7 +311,7 @@ impl ServiceContext {
             trust,
             variant,
             lockstep_wall_ns: 0,
-            lockstep_handoff: Vec::new(),
+            lockstep_held_ns: 0,
             allocations_counted: aerograsp_alloc::counting(),
         })
     }
@@ -466,7 +466,8 @@ impl ServiceContext {
         Ok(())
     }
 
-    fn maybe_heartbeat(&mut self, clock_ns: u64) -> Result<()> {
+    /// Heart-beat if one is due at `clock_ns`; whether one went out.
+    fn maybe_heartbeat(&mut self, clock_ns: u64) -> Result<bool> {
         let due = match self.last_heartbeat_ns {
             None => true,
             Some(t) => clock_ns >= t + HEARTBEAT_NS,
@@ -476,7 +477,7 @@ impl ServiceContext {
             self.send_heartbeat(ProcessState::Running, clock_ns)?;
             self.watch_supervisor();
         }
-        Ok(())
+        Ok(due)
     }
 
     /// Say in the log when the supervisor went silent or came back (at heartbeats only: never
@@ -675,7 +676,7 @@ impl ServiceContext {
     ) -> Result<LoopExit> {
         let batons = Batons::open(&self.args.run_dir)?;
         let id = lockstep_done_id(self.index, self.args.generation);
-        let (go, done) = (batons.go(id), batons.done(id));
+        let go = batons.go(id);
         let mut clock: Subscriber<SimClock> = self.bus.subscriber()?;
         // Read before saying ready: the master wakes this generation only once it is listed,
         // which is after its ready.
@@ -683,18 +684,33 @@ impl ServiceContext {
         self.send_heartbeat(ProcessState::Ready, 0)?;
         let mut index = 0u64;
         loop {
-            if self.should_stop() {
+            // The signal flag every cycle; the supervisor's stop command (an iceoryx2 receive)
+            // only while idle and at heartbeats: its SIGTERM follows the command anyway.
+            if self.stop.load(Ordering::SeqCst) {
                 return Ok(LoopExit::Stopped);
             }
             let now_go = Batons::wait(go, seen, POLL);
             let _cycle = InCycle::enter();
-            if !self.refresh_roster()? {
-                return Ok(LoopExit::Retired);
-            }
             if now_go == seen {
+                if self.should_stop() {
+                    return Ok(LoopExit::Stopped);
+                }
+                if !self.refresh_roster()? {
+                    return Ok(LoopExit::Retired);
+                }
                 continue;
             }
             seen = now_go;
+            let handed_at = batons.handed_at();
+            // The table only when the master planned this tick from another revision than the
+            // one held (a swap, a restart): one receive fewer per cycle otherwise.
+            let revision = batons.revision();
+            if self.roster.is_none_or(|r| r.revision as u32 != revision)
+                && !self.refresh_roster()?
+            {
+                // Retired while the baton was on its way: the master hands on for it.
+                return Ok(LoopExit::Retired);
+            }
             // The clock only from the plant's listed process (a forged tick would move time).
             let roster = self.roster;
             let Some(c) = clock
@@ -716,9 +732,14 @@ impl ServiceContext {
             let t0 = monotonic_ns();
             step(self, &cycle)?;
             self.stats.record_lockstep(monotonic_ns() - t0);
-            self.maybe_heartbeat(c.t_ns)?;
+            if self.maybe_heartbeat(c.t_ns)? && self.should_stop() {
+                return Ok(LoopExit::Stopped);
+            }
             index += 1;
-            Batons::pass(done);
+            let t_on = monotonic_ns();
+            batons.hand_on(id, t_on);
+            // From the hand-off that woke it to its own: the wall time of the tick it holds.
+            self.lockstep_held_ns += monotonic_ns().saturating_sub(handed_at);
         }
     }
 
@@ -756,9 +777,10 @@ impl ServiceContext {
             return Ok(LoopExit::Stopped);
         }
         let end_ns = (self.args.duration_s * 1e9).round() as u64;
-        // Where the wall time of the ticks goes (the summary's `lockstep` figures): one sum per
-        // follower, kept in a vector allocated here, never on the tick path.
-        self.lockstep_handoff = followers.iter().map(|(_, n, _)| (n.clone(), 0)).collect();
+        // The tick's route (baton ids in wake order) and, per entry, whose it is: sized once
+        // here, never allocated on the tick path.
+        let mut route = [0u32; MAX_ROUTE];
+        let mut route_of = [(0usize, 0u32, 0usize); MAX_ROUTE];
         let t_first = monotonic_ns();
         let mut tick = 0u64;
         loop {
@@ -816,7 +838,9 @@ impl ServiceContext {
                 ..Default::default()
             };
             clock_pub.publish(c, now, now)?;
-            for (k, (slot, name, period)) in followers.iter().enumerate() {
+            // The processes due at this tick, in order: every live generation of each slot.
+            let mut len = 0;
+            for (k, (slot, _, period)) in followers.iter().enumerate() {
                 if !now.is_multiple_of(*period) {
                     continue;
                 }
@@ -835,47 +859,85 @@ impl ServiceContext {
                     {
                         continue;
                     }
-                    let id = lockstep_done_id(*slot, generation);
-                    let done = batons.done(id);
-                    let before = done.load(Ordering::Acquire);
-                    let t_wake = monotonic_ns();
-                    Batons::pass(batons.go(id));
-                    let mut waited = Duration::ZERO;
-                    loop {
-                        if Batons::wait(done, before, MEMBER_POLL) != before {
-                            break;
-                        }
-                        if self.should_stop() {
-                            return Ok(LoopExit::Stopped);
-                        }
-                        // A member that died or was retired is not waited for.
-                        self.refresh_roster()?;
-                        if self.roster.is_some_and(|r| !r.is_member(*slot, generation)) {
-                            break;
-                        }
-                        waited += MEMBER_POLL;
-                        // Say where the clock stands while it waits (as `wait_swap` does): the
-                        // supervisor times what it does about the stall (a kill, the restart's
-                        // back-off) on this clock, which must not depend on how long ago the
-                        // last periodic heartbeat went out.
-                        if waited.as_millis() % 100 < MEMBER_POLL.as_millis() {
-                            self.send_heartbeat(ProcessState::Running, now)?;
-                        }
-                        if waited.as_secs() >= 10
-                            && waited.as_millis() % 10_000 < MEMBER_POLL.as_millis()
-                        {
-                            crate::log_line!(
-                                "[{}] lockstep: still waiting for {name} (generation {generation}) at t = {:.3} s",
-                                self.process.name,
-                                now as f64 * 1e-9
-                            );
-                        }
-                    }
-                    self.lockstep_handoff[k].1 += monotonic_ns() - t_wake;
+                    route[len] = lockstep_done_id(*slot, generation) as u32;
+                    route_of[len] = (*slot, generation, k);
+                    len += 1;
                 }
+            }
+            if len > 0
+                && !self.run_chain(&batons, &route[..len], &route_of[..len], &followers, now)?
+            {
+                return Ok(LoopExit::Stopped);
             }
             self.maybe_heartbeat(now)?;
             tick += 1;
+        }
+    }
+
+    /// Hand the tick's baton along `route` and wait until the last process hands it back.
+    /// A process that holds it and is no longer a member (it died or was retired) is handed on
+    /// for; one that is a member is waited for however long it takes, heart-beating the tick's
+    /// time meanwhile. False on stop.
+    fn run_chain(
+        &mut self,
+        batons: &Batons,
+        route: &[u32],
+        route_of: &[(usize, u32, usize)],
+        followers: &[(usize, String, u64)],
+        now: u64,
+    ) -> Result<bool> {
+        let revision = self.roster.map(|r| r.revision as u32).unwrap_or(0);
+        let base = batons.start_tick(route, revision, monotonic_ns());
+        let end = base.wrapping_add(route.len() as u32);
+        let cursor = batons.cursor();
+        // Since when the baton has not moved, and when the clock last said where it stands and
+        // logged whom it waits for.
+        let mut stalled: Option<(u32, u64)> = None;
+        let (mut last_beat, mut last_log) = (None::<u64>, None::<u64>);
+        loop {
+            let at = cursor.load(Ordering::Acquire);
+            if at == end {
+                return Ok(true);
+            }
+            Batons::wait(cursor, at, MEMBER_POLL);
+            if cursor.load(Ordering::Acquire) != at {
+                continue;
+            }
+            let t = monotonic_ns();
+            let since = match stalled {
+                Some((a, since)) if a == at => since,
+                _ => {
+                    stalled = Some((at, t));
+                    continue;
+                }
+            };
+            if self.should_stop() {
+                return Ok(false);
+            }
+            let position = at.wrapping_sub(base);
+            let (slot, generation, k) = route_of[position as usize];
+            // A member that died or was retired is not waited for: hand on for it.
+            self.refresh_roster()?;
+            if self.roster.is_some_and(|r| !r.is_member(slot, generation)) {
+                batons.take_over(base, position, t);
+                continue;
+            }
+            // Say where the clock stands while it waits (as `wait_swap` does): the supervisor
+            // times what it does about the stall (a kill, the restart's back-off) on this
+            // clock, which must not depend on how long ago the last periodic heartbeat went out.
+            if t >= last_beat.unwrap_or(since) + HEARTBEAT_NS {
+                self.send_heartbeat(ProcessState::Running, now)?;
+                last_beat = Some(t);
+            }
+            if t >= last_log.unwrap_or(since) + 10_000_000_000 {
+                last_log = Some(t);
+                crate::log_line!(
+                    "[{}] lockstep: still waiting for {} (generation {generation}) at t = {:.3} s",
+                    self.process.name,
+                    followers[k].1,
+                    now as f64 * 1e-9
+                );
+            }
         }
     }
 
@@ -940,7 +1002,7 @@ impl ServiceContext {
             max_wake_latency_us: s.max_wake_latency_ns as f64 * 1e-3,
             sum_exec_ns: s.sum_exec_ns,
             lockstep_wall_ns: self.lockstep_wall_ns,
-            lockstep_handoff_ns: self.lockstep_handoff.iter().cloned().collect(),
+            lockstep_held_ns: self.lockstep_held_ns,
             cycle_allocations: self
                 .allocations_counted
                 .then(aerograsp_alloc::cycle_allocations),

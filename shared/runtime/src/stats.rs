@@ -92,10 +92,10 @@ pub struct FinalStats {
     /// Lockstep clock master only: wall time from its first tick to its last, ns.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub lockstep_wall_ns: u64,
-    /// Lockstep clock master only: wall time spent waking each process (every generation) and
-    /// waiting for its done, by process name, ns: that process's step plus the hand-off's cost.
-    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
-    pub lockstep_handoff_ns: std::collections::BTreeMap<String, u64>,
+    /// Lockstep followers only: wall time from each hand-off that woke this process to its own
+    /// hand-on, summed, ns: its step plus the hand-off's and its bookkeeping's cost.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub lockstep_held_ns: u64,
     /// Heap allocations this project's code made inside cycles (`aerograsp_alloc`); absent
     /// when the process's allocator does not count them (not the `aerograsp` binary).
     #[serde(default, skip_serializing_if = "Option::is_none")]

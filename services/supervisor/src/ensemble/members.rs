@@ -10,7 +10,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use aerograsp_bus::Publisher;
-use aerograsp_config::{Ensemble, PlacementPlan};
+use aerograsp_config::{Ensemble, PlacementPlan, Sched};
 use aerograsp_protocol::{Heartbeat, SupervisorCommand, RUN_STATE_STOP};
 use aerograsp_runtime::realtime::CpuMask;
 use aerograsp_runtime::{monotonic_ns, ServiceArgs};
@@ -411,17 +411,25 @@ impl Children for Processes {
             c
         };
         cmd.args(args.to_args()).stdin(Stdio::null());
-        if let Some(mask) = self
-            .placement
-            .process(&p.name)
-            .and_then(|pp| CpuMask::of(&pp.cpus))
-        {
-            // SAFETY: the closure only makes one system call (async-signal-safe). Its failure
+        let planned = self.placement.process(&p.name);
+        let mask = planned.and_then(|pp| CpuMask::of(&pp.cpus));
+        // SCHED_BATCH (a lockstep chain) is set here too; FIFO the process sets itself, with a
+        // warning where it is refused.
+        let batch = planned.is_some_and(|pp| pp.sched == Sched::Batch);
+        if mask.is_some() || batch {
+            // SAFETY: the closure only makes system calls (async-signal-safe). Their failure
             // is ignored: a restart mid-flight must start even if a CPU went away; it runs
-            // where the OS puts it (the plan was checked against the machine at start).
+            // where the OS puts it (the plan was checked against the machine at start), and a
+            // refused SCHED_BATCH only makes the hand-offs slower.
             unsafe {
                 cmd.pre_exec(move || {
-                    let _ = mask.apply();
+                    if let Some(mask) = &mask {
+                        let _ = mask.apply();
+                    }
+                    if batch {
+                        let param = libc::sched_param { sched_priority: 0 };
+                        libc::sched_setscheduler(0, libc::SCHED_BATCH, &param);
+                    }
                     Ok(())
                 });
             }

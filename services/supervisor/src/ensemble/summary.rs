@@ -205,15 +205,17 @@ pub fn build(
 
 /// Where a lockstep run's wall time went, per sim second (wall-clock figures: they differ from
 /// run to run, unlike the rest of a lockstep summary). Per process: `exec`, the µs its steps took
-/// (every generation: a standby costs a tick too), and `wait`, the µs the clock spent on it
-/// beyond that — waking it, its per-cycle bookkeeping, its done. plant-sim's `wait` is the
-/// clock master's own overhead (publishing the clock, reading the table, holds). The figures add
-/// up to `wall_us_per_sim_s`.
+/// (every generation: a standby costs a tick too), and `wait`, the µs it held the tick beyond
+/// that, from the hand-off that woke it to its own hand-on (the wake-up, its per-cycle
+/// bookkeeping). plant-sim's `wait` is the rest of the wall time: the clock master's own
+/// overhead (publishing the clock, reading the table, holds) and that of followers which did
+/// not write their counters (killed). The figures add up to `wall_us_per_sim_s`.
 fn lockstep_costs(records: &[(&ProcessRecord, Option<FinalStats>)], sim_s: f64) -> Value {
     if sim_s <= 0.0 {
         return Value::Null;
     }
     let mut exec: std::collections::BTreeMap<&str, u64> = Default::default();
+    let mut held: std::collections::BTreeMap<&str, u64> = Default::default();
     let mut master: Option<&FinalStats> = None;
     // iceoryx2's own allocations depend on when its connections were made, i.e. on wall time:
     // here, not beside the deterministic counters (per generation, in record order).
@@ -227,6 +229,7 @@ fn lockstep_costs(records: &[(&ProcessRecord, Option<FinalStats>)], sim_s: f64) 
             continue;
         };
         *exec.entry(p.name.as_str()).or_default() += f.sum_exec_ns;
+        *held.entry(p.name.as_str()).or_default() += f.lockstep_held_ns;
         if f.lockstep_wall_ns > 0 {
             master = Some(f);
         }
@@ -235,13 +238,13 @@ fn lockstep_costs(records: &[(&ProcessRecord, Option<FinalStats>)], sim_s: f64) 
         return Value::Null;
     };
     let us = |ns: u64| ns as f64 * 1e-3 / sim_s;
-    let handed: u64 = master.lockstep_handoff_ns.values().sum();
+    let handed: u64 = held.values().sum();
     let mut per = Map::new();
     for (name, ns) in exec {
         let spent = if name == master.name {
             master.lockstep_wall_ns.saturating_sub(handed)
         } else {
-            master.lockstep_handoff_ns.get(name).copied().unwrap_or(0)
+            held.get(name).copied().unwrap_or(0)
         };
         per.insert(
             name.to_string(),
