@@ -11,6 +11,10 @@ const CORPUS: &[(&str, &[&str])] = &[
     ("syntax-error.toml", &["syntax-error.toml:9:"]),
     ("unknown-field.toml", &["unknown-field.toml:7:", "sede"]),
     (
+        "unknown-placement.toml",
+        &["unknown-placement.toml:34:", "realtime", "fastest"],
+    ),
+    (
         "negative-rate.toml",
         &["negative-rate.toml:21:", "process[1].rate_hz", "-500"],
     ),

@@ -187,3 +187,59 @@ fn a_flight_beyond_its_envelope_is_lost_control_and_exits_3() {
     assert_eq!(s["flight"]["reasons"], serde_json::json!([]));
     assert!(e.live_children().is_empty(), "children still running");
 }
+
+/// `--print-placement` prints the plan and starts nothing: a lockstep chain on one CPU under
+/// SCHED_BATCH, and the real-time chain plan of deploy/realtime-chain.toml (plant-sim above
+/// the estimator and attitude loop on one CPU, the attitude loop above the estimator).
+#[test]
+fn the_placement_plans_are_printed_and_nothing_starts() {
+    let prefix = common::unique_prefix("print-placement");
+    let print = |args: &[&str]| {
+        let out = std::process::Command::new(common::exe())
+            .args(["up", "--prefix", &prefix, "--print-placement"])
+            .args(args)
+            .output()
+            .expect("spawn");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).to_string()
+    };
+    let row = |table: &str, name: &str| -> Vec<String> {
+        table
+            .lines()
+            .find(|l| l.trim_start().starts_with(&format!("{name} ")))
+            .unwrap_or_else(|| panic!("no {name} in {table}"))
+            .split_whitespace()
+            .map(str::to_string)
+            .collect()
+    };
+    let lockstep = print(&["--mode", "lockstep"]);
+    for name in [
+        "plant-sim",
+        "state-estimator",
+        "attitude-ctl",
+        "position-ctl",
+    ] {
+        let r = row(&lockstep, name);
+        assert_eq!(r[2], "batch", "{lockstep}");
+    }
+    assert_eq!(row(&lockstep, "supervisor")[2], "other", "{lockstep}");
+    let cfg = common::repo_root().join("deploy/realtime-chain.toml");
+    let chain = print(&["--config", cfg.to_str().expect("utf-8")]);
+    let (plant, est, att) = (
+        row(&chain, "plant-sim"),
+        row(&chain, "state-estimator"),
+        row(&chain, "attitude-ctl"),
+    );
+    assert!(plant[1] == est[1] && est[1] == att[1], "{chain}");
+    let prio = |r: &[String]| r[3].parse::<i32>().expect("a priority");
+    assert!(
+        prio(&plant) > prio(&att) && prio(&att) > prio(&est),
+        "{chain}"
+    );
+    assert!(chain.contains("chain plan"), "{chain}");
+    assert!(common::live_processes_with_arg(&prefix).is_empty());
+}

@@ -238,14 +238,18 @@ impl PlantSim {
 
     fn publish_sensors(&mut self, ctx: &mut ServiceContext, now: u64, t: u64) -> Result<()> {
         let grid = now;
+        // The IMU sample is taken first (its noise drawn in the same order as ever) but
+        // published last: it triggers the estimator, which then finds this tick's motion
+        // capture already out, and on a CPU shared with the chain (`placement.realtime =
+        // "chain"`) the plant's tick has nothing left to do when the estimator is woken.
+        let mut imu_due = None;
         if grid >= self.next_imu_ns {
             let r = self.plant.imu(&noise6(&mut self.rng, self.noise_on));
-            let s = ImuSample {
+            imu_due = Some(ImuSample {
                 specific_force_mps2: r.specific_force_mps2.into(),
                 body_rate_radps: r.body_rate_radps.into(),
                 ..Default::default()
-            };
-            self.imu.publish(s, now, ctx.now_ns())?;
+            });
             self.next_imu_ns = (grid / self.imu_period_ns + 1) * self.imu_period_ns;
         }
         if grid >= self.next_mocap_ns {
@@ -274,6 +278,9 @@ impl PlantSim {
             self.next_eval_ns = (grid / self.eval_period_ns + 1) * self.eval_period_ns;
             self.publish_slow(ctx, &truth, now)?;
             self.evaluate(ctx, &truth, now, t)?;
+        }
+        if let Some(s) = imu_due {
+            self.imu.publish(s, now, ctx.now_ns())?;
         }
         Ok(())
     }

@@ -48,7 +48,8 @@ pub use error::{ConfigError, FieldError, UnknownVariant};
 pub use failsafe::FailsafeConfig;
 pub use flight::FlightConfig;
 pub use placement::{
-    cpu_list, LockstepPlacement, PlacementConfig, PlacementPlan, ProcessPlacement, MAX_CPU,
+    cpu_list, LockstepPlacement, PlacementConfig, PlacementPlan, ProcessPlacement,
+    RealtimePlacement, MAX_CPU,
 };
 pub use process::{
     OnMiss, ProcessConfig, RestartPolicy, Scheduling, ServiceKind, Supervision, Timing,

@@ -6,7 +6,7 @@
 use serde::Deserialize;
 
 use crate::check::require;
-use crate::{Ensemble, FieldError, Mode, Sched};
+use crate::{Ensemble, FieldError, Mode, ProcessConfig, Sched, ServiceKind};
 
 /// Where a lockstep ensemble runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
@@ -28,11 +28,38 @@ impl LockstepPlacement {
     }
 }
 
+/// Where a real-time ensemble runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum RealtimePlacement {
+    /// Each process's own `cpus` and `priority`, as the file says.
+    #[default]
+    File,
+    /// The supervisor's plan: the sensing-to-actuation chain (plant-sim → state-estimator →
+    /// attitude-ctl) together on one CPU, plant-sim above it (the vehicle's physics is never
+    /// starved by a controller), the estimator and attitude loop with SCHED_FIFO priorities
+    /// rising along it (a publish hands the CPU straight to its consumer); every other loop on
+    /// another CPU, where it cannot delay the chain. The chain's priorities are the file's,
+    /// redistributed; the file's `cpus` are not used.
+    Chain,
+}
+
+impl RealtimePlacement {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            RealtimePlacement::File => "file",
+            RealtimePlacement::Chain => "chain",
+        }
+    }
+}
+
 /// `[placement]`.
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlacementConfig {
     pub lockstep: LockstepPlacement,
+    /// Real time: the file's placement or the supervisor's chain plan.
+    pub realtime: RealtimePlacement,
     /// The CPU of `lockstep = "one-cpu"`; default the one of the CPUs the supervisor may run on
     /// (`taskset -c LIST aerograsp ...` narrows them) that the fewest other lockstep runs on
     /// this machine use, so that runs side by side (tests, `sweep`) spread over the CPUs.
@@ -266,23 +293,26 @@ impl Ensemble {
                     s.priority,
                     "[supervisor]",
                 );
-                let processes = self
-                    .processes
-                    .iter()
-                    .map(|p| {
-                        let own = given(&p.scheduling.cpus);
-                        // Children inherit the supervisor's affinity when they name none.
-                        let (cpus, why) = if !own.is_empty() {
-                            (own, "its [[process]] cpus")
-                        } else if !sup_cpus.is_empty() {
-                            (sup_cpus.clone(), "the supervisor's cpus (inherited)")
-                        } else {
-                            (Vec::new(), "left to the OS (no cpus in the file)")
-                        };
-                        let class = sched.unwrap_or(self.sched_of(p));
-                        entry(&p.name, cpus, class, p.scheduling.priority, why)
-                    })
-                    .collect();
+                let processes = match self.placement.realtime {
+                    RealtimePlacement::File => self
+                        .processes
+                        .iter()
+                        .map(|p| {
+                            let own = given(&p.scheduling.cpus);
+                            // Children inherit the supervisor's affinity when they name none.
+                            let (cpus, why) = if !own.is_empty() {
+                                (own, "its [[process]] cpus")
+                            } else if !sup_cpus.is_empty() {
+                                (sup_cpus.clone(), "the supervisor's cpus (inherited)")
+                            } else {
+                                (Vec::new(), "left to the OS (no cpus in the file)")
+                            };
+                            let class = sched.unwrap_or(self.sched_of(p));
+                            entry(&p.name, cpus, class, p.scheduling.priority, why)
+                        })
+                        .collect(),
+                    RealtimePlacement::Chain => self.chain_plan(sched, machine_cpus),
+                };
                 (supervisor, processes)
             }
         };
@@ -292,6 +322,75 @@ impl Ensemble {
             supervisor,
             processes,
         }
+    }
+
+    /// `placement.realtime = "chain"`: see [`RealtimePlacement::Chain`].
+    fn chain_plan(&self, sched: Option<Sched>, machine_cpus: &[usize]) -> Vec<ProcessPlacement> {
+        let mut cpus = machine_cpus.to_vec();
+        cpus.sort_unstable();
+        // The chain on the highest CPU, the other loops on the lowest; one CPU holds both.
+        let chain_cpu = cpus.last().copied().unwrap_or(0);
+        let other_cpu = cpus.first().copied().unwrap_or(chain_cpu);
+        // The chain's order after the plant: sensor side first. Its priorities are the file's
+        // own for these processes, sorted, so that the last stage gets the highest.
+        let stage = |p: &ProcessConfig| match p.service {
+            ServiceKind::StateEstimator => Some(0),
+            ServiceKind::AttitudeCtl => Some(1),
+            _ => None,
+        };
+        let mut chain: Vec<&ProcessConfig> = self
+            .processes
+            .iter()
+            .filter(|p| stage(p).is_some())
+            .collect();
+        chain.sort_by_key(|p| stage(p));
+        let mut rising: Vec<i32> = chain.iter().map(|p| p.scheduling.priority).collect();
+        rising.sort_unstable();
+        let (lowest, highest) = (rising.first().copied(), rising.last().copied());
+        self.processes
+            .iter()
+            .map(|p| {
+                let class = sched.unwrap_or(self.sched_of(p));
+                let place = |cpu: usize, priority: i32, why: String| ProcessPlacement {
+                    name: p.name.clone(),
+                    cpus: vec![cpu],
+                    sched: class,
+                    priority: (class == Sched::Fifo).then_some(priority.clamp(1, 99)),
+                    why,
+                };
+                if p.service == ServiceKind::PlantSim {
+                    let own = p.scheduling.priority;
+                    let top = highest.map_or(own, |h| own.max(h + 1));
+                    return place(
+                        chain_cpu,
+                        top,
+                        "chain plan: the physics first, above the chain: never starved by it"
+                            .into(),
+                    );
+                }
+                if let Some(k) = chain.iter().position(|c| c.name == p.name) {
+                    return place(
+                        chain_cpu,
+                        rising[k],
+                        format!(
+                            "chain plan: stage {} of {} after the plant, priorities rising",
+                            k + 1,
+                            chain.len()
+                        ),
+                    );
+                }
+                let own = p.scheduling.priority;
+                match lowest {
+                    // Sharing the chain's only CPU: below the chain.
+                    Some(l) if other_cpu == chain_cpu && own >= l => place(
+                        other_cpu,
+                        l - 1,
+                        format!("chain plan: off the chain, below it (file: {own})"),
+                    ),
+                    _ => place(other_cpu, own, "chain plan: off the chain's CPU".into()),
+                }
+            })
+            .collect()
     }
 }
 
@@ -375,6 +474,47 @@ mod tests {
             .unwrap();
         assert!(plan.processes.iter().all(|p| p.cpus.is_empty()));
         assert!(plan.processes.iter().all(|p| p.sched == Sched::Batch));
+    }
+
+    #[test]
+    fn the_realtime_chain_plan_keeps_the_plant_on_top_and_priorities_rising_along_the_chain() {
+        let ens = default_with("[placement]\nrealtime = \"chain\"\n");
+        let plan = ens
+            .placement(Mode::Realtime, Some(Sched::Fifo), &[0, 1], None)
+            .unwrap();
+        let at = |n: &str| {
+            let p = plan.process(n).unwrap();
+            (p.cpus.clone(), p.priority.unwrap())
+        };
+        let (plant, est, att) = (at("plant-sim"), at("state-estimator"), at("attitude-ctl"));
+        // The chain together on the highest CPU, the plant first, then rising.
+        assert_eq!(
+            (plant.0.clone(), est.0.clone(), att.0.clone()),
+            (vec![1], vec![1], vec![1])
+        );
+        assert!(
+            plant.1 > att.1 && att.1 > est.1,
+            "{plant:?} {est:?} {att:?}"
+        );
+        // The chain's priorities are the file's (85 and 80 in the default), redistributed.
+        assert_eq!((est.1, att.1), (80, 85));
+        // Every other loop on the other CPU, where it cannot delay the chain.
+        for name in ["position-ctl", "wind-observer"] {
+            assert_eq!(at(name).0, vec![0], "{name}");
+        }
+        // On one CPU, the others go below the chain.
+        let one = ens
+            .placement(Mode::Realtime, Some(Sched::Fifo), &[3], None)
+            .unwrap();
+        let p = |n: &str| one.process(n).unwrap().priority.unwrap();
+        assert!(one.processes.iter().all(|p| p.cpus == vec![3]));
+        assert!(p("wind-observer") < p("state-estimator"), "{}", one.table());
+        assert!(p("position-ctl") < p("state-estimator"));
+        // The file's placement stays the default.
+        let file = default_with("")
+            .placement(Mode::Realtime, Some(Sched::Fifo), &[0, 1], None)
+            .unwrap();
+        assert_eq!(file.process("attitude-ctl").unwrap().priority, Some(80));
     }
 
     #[test]

@@ -48,7 +48,10 @@ const ROUTE: usize = CURSOR + 4;
 const HANDED_AT: usize = ROUTE + MAX_ROUTE;
 const WORDS: usize = HANDED_AT + 2;
 const BYTES: usize = WORDS * 4;
-const _: () = assert!(HANDED_AT.is_multiple_of(2), "the u64 stamp must be 8-aligned");
+const _: () = assert!(
+    HANDED_AT.is_multiple_of(2),
+    "the u64 stamp must be 8-aligned"
+);
 
 /// The baton file of a run.
 pub fn baton_path(run_dir: &Path) -> PathBuf {

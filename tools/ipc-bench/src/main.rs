@@ -27,6 +27,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use hdrhistogram::Histogram;
 use serde_json::json;
 
+use ipc_bench::baton::{self, BatonNodeArgs};
 use ipc_bench::chain::{self, ChainConfig, ChainNode, ChainSched, NodeArgs};
 
 use crate::payload::{BenchPayload, Payload4k};
@@ -48,6 +49,48 @@ struct Cli {
     bench: BenchArgs,
     #[command(flatten)]
     chain: ChainArgs,
+    #[command(flatten)]
+    baton: BatonArgs,
+}
+
+/// The `--baton` mode: the raw lockstep hand-off ring.
+#[derive(Debug, Args)]
+struct BatonArgs {
+    /// Instead of the round trips, run the raw lockstep baton ring: this process and
+    /// --baton-processes others hand the lockstep baton (aerograsp_runtime::baton, futex words
+    /// in a shared file) round a ring with empty cycles, --baton-ticks times, all on one CPU
+    /// under SCHED_BATCH as the supervisor places a lockstep chain. Reports the tick's wall time
+    /// and the cost of one hand-off as JSON on stdout: the floor under a lockstep tick.
+    #[arg(long, conflicts_with_all = ["iterations", "warmup", "transports", "payloads", "chain"])]
+    baton: bool,
+    /// Baton: followers in the ring (the default ensemble's busy tick wakes 4: estimator,
+    /// wind-observer, attitude-ctl and its standby).
+    #[arg(long, requires = "baton", default_value_t = 4,
+          value_parser = clap::value_parser!(u64).range(1..=64))]
+    baton_processes: u64,
+    /// Baton: ticks recorded (after 1000 not recorded).
+    #[arg(long, requires = "baton", default_value_t = 20_000,
+          value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    baton_ticks: u64,
+    /// Baton: the CPU of every process of the ring (`any`: not pinned).
+    #[arg(long, requires = "baton", default_value = "0", value_parser = parse_ring_cpu)]
+    baton_cpu: RingCpu,
+    /// Baton: scheduling class of the ring.
+    #[arg(long, requires = "baton", value_enum, default_value = "batch")]
+    baton_sched: baton::RingSched,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct RingCpu(Option<usize>);
+
+fn parse_ring_cpu(s: &str) -> Result<RingCpu, String> {
+    match s.trim() {
+        "any" => Ok(RingCpu(None)),
+        t => t
+            .parse()
+            .map(|c| RingCpu(Some(c)))
+            .map_err(|e| format!("{s:?} is neither a CPU number nor `any`: {e}")),
+    }
 }
 
 /// The `--chain` mode: the raw iceoryx2 baseline of the ensemble's sensing-to-actuation chain.
@@ -203,6 +246,9 @@ enum Command {
     /// Internal: one process of the `--chain` baseline, started by the chain run itself.
     #[command(hide = true)]
     ChainNode(NodeArgs),
+    /// Internal: one process of the `--baton` ring, started by the ring run itself.
+    #[command(hide = true)]
+    BatonNode(BatonNodeArgs),
 }
 
 #[derive(Debug, Args)]
@@ -279,9 +325,35 @@ fn main() -> Result<()> {
     match cli.command {
         Some(Command::Echo(args)) => echo(&args),
         Some(Command::ChainNode(args)) => chain::node_main(args),
+        Some(Command::BatonNode(args)) => baton::node_main(args),
         None if cli.chain.chain => run_chain(&cli.chain),
+        None if cli.baton.baton => run_baton(&cli.baton),
         None => run(&cli.bench),
     }
+}
+
+fn run_baton(args: &BatonArgs) -> Result<()> {
+    let exe = std::env::current_exe().context("finding this executable")?;
+    let cfg = baton::RingConfig {
+        processes: args.baton_processes as usize,
+        ticks: args.baton_ticks,
+        warmup_ticks: 1000,
+        cpu: args.baton_cpu.0,
+        sched: args.baton_sched,
+    };
+    let report = baton::run(&cfg, &exe)?;
+    eprintln!(
+        "baton ring: {} processes on CPU {}, {}: tick p50 {:.1} us, p99 {:.1} us; one hand-off {:.2} us (p50 / {})",
+        report["processes"],
+        args.baton_cpu.0.map(|c| c.to_string()).unwrap_or("any".into()),
+        cfg.sched.as_str(),
+        report["tick_us"]["p50"].as_f64().unwrap_or(0.0),
+        report["tick_us"]["p99"].as_f64().unwrap_or(0.0),
+        report["hand_off_us"]["p50"].as_f64().unwrap_or(0.0),
+        report["hand_offs_per_tick"],
+    );
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    Ok(())
 }
 
 fn echo(args: &EchoArgs) -> Result<()> {
