@@ -196,3 +196,55 @@ fn the_wind_has_the_scenarios_mean_and_deviation() {
     common::assert_no_cycle_allocations(&flight, 30_000);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// Found in a 100-seed sweep (README, "Sweeps"): seed 59's AF-on flight is lost in its take-off
+/// — the yaw error runs to −0.7 rad from about 2.9 s and the tilt passes control.tilt_max_rad at
+/// 4.22 s — while its AF-off flight holds (degraded: the estimator refuses 49 samples). Pinned
+/// so that whoever changes it sees it, and updates the README.
+#[test]
+fn seed_59_is_lost_in_its_af_on_take_off_as_found() {
+    let prefix = unique_prefix("exp-seed59");
+    let out = std::env::temp_dir().join("aerograsp-e2e").join(&prefix);
+    let _ = std::fs::remove_dir_all(&out);
+    let o = Command::new(common::exe())
+        .args([
+            "experiment",
+            "wind-grasp",
+            "--quiet",
+            "--no-plots",
+            "--seed",
+            "59",
+            "--duration",
+            "25",
+            "--prefix",
+            &prefix,
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .expect("spawn");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("the AF-on flight failed (exit 3, flight lost_control)"),
+        "{stderr}"
+    );
+    let arm = |tag: &str| -> Value {
+        serde_json::from_str(
+            &std::fs::read_to_string(out.join(tag).join("flight-summary.json")).expect(tag),
+        )
+        .expect("json")
+    };
+    assert_eq!(arm("af-off")["flight"]["outcome"], "degraded");
+    let on = arm("af-on");
+    assert_eq!(on["flight"]["outcome"], "lost_control");
+    let reasons = on["flight"]["reasons"].to_string();
+    assert!(
+        reasons.contains("tilt beyond") && reasons.contains("4.22 s"),
+        "{reasons}"
+    );
+    // The lost flight's trace is kept for whoever investigates it.
+    assert!(out.join("af-on").join("run").join("trace.jsonl").exists());
+    assert!(live_processes_with_arg(&prefix).is_empty());
+    let _ = std::fs::remove_dir_all(&out);
+}
