@@ -212,6 +212,9 @@ impl Ensemble {
                 _ => Ok(()),
             },
             Mode::Realtime => {
+                if self.placement.realtime == RealtimePlacement::Chain {
+                    self.check_chain_priorities()?;
+                }
                 check("supervisor.cpus", &self.supervisor.cpus)?;
                 for (i, p) in self.processes.iter().enumerate() {
                     check(&format!("process[{i}].cpus"), &p.scheduling.cpus)?;
@@ -324,6 +327,41 @@ impl Ensemble {
         }
     }
 
+    /// The chain plan needs room for strict order: distinct priorities along the chain, one
+    /// above it for plant-sim, one below it for the other loops.
+    fn check_chain_priorities(&self) -> Result<(), FieldError> {
+        let mut chain: Vec<(String, i32)> = self
+            .processes
+            .iter()
+            .filter(|p| {
+                matches!(
+                    p.service,
+                    ServiceKind::StateEstimator | ServiceKind::AttitudeCtl
+                )
+            })
+            .map(|p| (p.name.clone(), p.scheduling.priority))
+            .collect();
+        chain.sort_by_key(|(_, prio)| *prio);
+        let field = "placement.realtime";
+        for pair in chain.windows(2) {
+            require(pair[0].1 != pair[1].1, field, || {
+                format!(
+                    "\"chain\" needs distinct priorities along the chain to make them rise; {:?} and {:?} both have {}",
+                    pair[0].0, pair[1].0, pair[0].1
+                )
+            })?;
+        }
+        if let (Some((_, low)), Some((high_name, high))) = (chain.first(), chain.last()) {
+            require(*high < 99, field, || {
+                format!("\"chain\" puts plant-sim above the chain, but {high_name:?} already has {high}")
+            })?;
+            require(*low > 1, field, || {
+                format!("\"chain\" needs room below the chain's lowest priority ({low})")
+            })?;
+        }
+        Ok(())
+    }
+
     /// `placement.realtime = "chain"`: see [`RealtimePlacement::Chain`].
     fn chain_plan(&self, sched: Option<Sched>, machine_cpus: &[usize]) -> Vec<ProcessPlacement> {
         let mut cpus = machine_cpus.to_vec();
@@ -359,6 +397,17 @@ impl Ensemble {
                     why,
                 };
                 if p.service == ServiceKind::PlantSim {
+                    // The chain's class, so that a FIFO chain never starves the plant.
+                    let class = chain
+                        .last()
+                        .map_or(class, |c| sched.unwrap_or(self.sched_of(c)));
+                    let place = |cpu: usize, priority: i32, why: String| ProcessPlacement {
+                        name: p.name.clone(),
+                        cpus: vec![cpu],
+                        sched: class,
+                        priority: (class == Sched::Fifo).then_some(priority.clamp(1, 99)),
+                        why,
+                    };
                     let own = p.scheduling.priority;
                     let top = highest.map_or(own, |h| own.max(h + 1));
                     return place(
@@ -515,6 +564,29 @@ mod tests {
             .placement(Mode::Realtime, Some(Sched::Fifo), &[0, 1], None)
             .unwrap();
         assert_eq!(file.process("attitude-ctl").unwrap().priority, Some(80));
+    }
+
+    #[test]
+    fn a_chain_plan_without_room_for_strict_order_is_refused() {
+        // The default's attitude-ctl (80) raised to the estimator's 85.
+        let mut ens = default_with("[placement]\nrealtime = \"chain\"\n");
+        for p in ens.processes.iter_mut() {
+            if p.service == ServiceKind::AttitudeCtl {
+                p.scheduling.priority = 85;
+            }
+        }
+        let e = ens.check_placement(Mode::Realtime, &[0, 1]).unwrap_err();
+        assert_eq!(e.field, "placement.realtime");
+        assert!(e.message.contains("distinct"), "{}", e.message);
+        for p in ens.processes.iter_mut() {
+            if p.service == ServiceKind::AttitudeCtl {
+                p.scheduling.priority = 99;
+            }
+        }
+        let e = ens.check_placement(Mode::Realtime, &[0, 1]).unwrap_err();
+        assert!(e.message.contains("above the chain"), "{}", e.message);
+        // Lockstep does not use it.
+        assert!(ens.check_placement(Mode::Lockstep, &[0, 1]).is_ok());
     }
 
     #[test]

@@ -14,11 +14,12 @@
 //!
 //! Words: `go[id]` only ever grows (wrapping): whoever hands the baton to `id` adds one and
 //! wakes it; a waiter compares with the value it last saw, so a wake-up that comes early or
-//! twice is harmless. `cursor` counts hand-ons over the whole run: position `p` of the tick
-//! that started at `base` hands on by moving it from `base + p` to `base + p + 1` with a
-//! compare-exchange, so when the master hands on for a process that died or was retired
-//! holding the baton, and that process wakes up late, only one of them passes it on: no
-//! process is ever woken twice in a tick. The file is created 0600 (the ensemble's user only)
+//! twice is harmless. `cursor` counts hand-ons over the whole run: whoever hands the baton to
+//! an id also gives it a ticket, the cursor's value while it holds it, and the id hands on by
+//! moving the cursor from its ticket to the next value with a compare-exchange. So when the
+//! master hands on for a process that died or was retired holding the baton, and that process
+//! wakes up late, in that tick or any later one, its ticket is behind the cursor and its
+//! hand-on is refused: no process is ever woken twice in a tick, none skipped. The file is created 0600 (the ensemble's user only)
 //! and emptied by the supervisor before every run.
 
 use std::os::fd::AsRawFd;
@@ -36,10 +37,11 @@ const RESIDUES: usize = 16;
 pub const BATON_IDS: usize = RESIDUES * MAX_SLOTS;
 /// The longest route of a tick: every member of every slot.
 pub const MAX_ROUTE: usize = MAX_SLOTS * MAX_MEMBERS;
-// Word layout: go[BATON_IDS], position[BATON_IDS] (of each id in the current route), then the
-// tick's header, its route, and the hand-off stamp (a u64, 8-aligned).
+// Word layout: go[BATON_IDS], ticket[BATON_IDS] (the cursor value at which each id was last
+// handed the baton), then the tick's header, its route, and the hand-off stamp (a u64,
+// 8-aligned).
 const GO: usize = 0;
-const POSITION: usize = BATON_IDS;
+const TICKET: usize = BATON_IDS;
 const CURSOR: usize = 2 * BATON_IDS;
 const BASE: usize = CURSOR + 1;
 const LEN: usize = CURSOR + 2;
@@ -145,47 +147,47 @@ impl Batons {
         assert!(!route.is_empty() && route.len() <= MAX_ROUTE);
         for (p, id) in route.iter().enumerate() {
             self.word(ROUTE + p).store(*id, Ordering::Relaxed);
-            self.word(POSITION + *id as usize % BATON_IDS)
-                .store(p as u32, Ordering::Relaxed);
         }
         self.word(LEN).store(route.len() as u32, Ordering::Relaxed);
         self.word(REVISION).store(revision, Ordering::Relaxed);
         let base = self.cursor().load(Ordering::Acquire);
-        // Whoever reads this base (acquire) sees the route, positions and length above.
-        self.word(BASE).store(base, Ordering::Release);
-        self.hand_to(route[0], now_ns);
+        // Whoever is woken from here on (the go's release, acquired by the woken) sees the
+        // route, the length and the base.
+        self.word(BASE).store(base, Ordering::Relaxed);
+        self.hand_to(route[0], base, now_ns);
         base
     }
 
-    /// A follower's cycle is done: hand the baton on from its place in the current tick's
-    /// route, to the next id or back to the master after the last. False, and nothing moves,
-    /// if `id` does not hold the baton now: the master gave up on it and handed on for it, and
-    /// it woke too late (a retired or dying process).
-    pub fn hand_on(&self, id: usize, now_ns: u64) -> bool {
-        let position = self.position_of(id);
-        let base = self.word(BASE).load(Ordering::Acquire);
-        if position as usize >= MAX_ROUTE
-            || self.word(ROUTE + position as usize).load(Ordering::Relaxed) != id as u32
-        {
-            return false;
-        }
-        self.hand_on_from(base, position, now_ns)
+    /// The ticket `id` was last handed the baton with: read it once woken, hand on with it.
+    pub fn ticket(&self, id: usize) -> u32 {
+        self.word(TICKET + id % BATON_IDS).load(Ordering::Relaxed)
+    }
+
+    /// A follower's cycle is done: hand the baton on, to the next id of the tick's route or
+    /// back to the master after the last, with the `ticket` it was woken with. False, and
+    /// nothing moves, if the baton is no longer where that ticket says (the master gave up on
+    /// this process and handed on for it: a retired or dying process that woke too late).
+    pub fn hand_on(&self, ticket: u32, now_ns: u64) -> bool {
+        self.hand_on_at(ticket, now_ns)
     }
 
     /// Clock master: hand on from `position` of the tick that started at `base`, for a process
     /// that holds the baton and is no longer a member. False if it handed on meanwhile.
     pub fn take_over(&self, base: u32, position: u32, now_ns: u64) -> bool {
-        self.hand_on_from(base, position, now_ns)
+        self.hand_on_at(base.wrapping_add(position), now_ns)
     }
 
-    fn position_of(&self, id: usize) -> u32 {
-        self.word(POSITION + id % BATON_IDS).load(Ordering::Relaxed)
-    }
-
-    fn hand_on_from(&self, base: u32, position: u32, now_ns: u64) -> bool {
+    fn hand_on_at(&self, at: u32, now_ns: u64) -> bool {
+        // Read the tick's layout before the compare-exchange: once it succeeds and the tick is
+        // over, the master may lay out the next one. If it succeeds, the cursor was at `at`, so
+        // the tick holding `at` was still running and these are its words (a later tick's
+        // start needs the cursor past `at`).
+        let base = self.word(BASE).load(Ordering::Relaxed);
         let len = self.word(LEN).load(Ordering::Relaxed);
-        let at = base.wrapping_add(position);
-        // Only one hand-on per position: the one that moves the cursor past it.
+        let next = at.wrapping_sub(base).wrapping_add(1);
+        let next_id = (next < len && (next as usize) < MAX_ROUTE)
+            .then(|| self.word(ROUTE + next as usize).load(Ordering::Relaxed));
+        // Only one hand-on per ticket: the one that moves the cursor past it.
         if self
             .cursor()
             .compare_exchange(at, at.wrapping_add(1), Ordering::AcqRel, Ordering::Acquire)
@@ -193,17 +195,16 @@ impl Batons {
         {
             return false;
         }
-        let next = position + 1;
-        if next < len {
-            let id = self.word(ROUTE + next as usize).load(Ordering::Relaxed);
-            self.hand_to(id, now_ns);
-        } else {
-            futex_wake(self.cursor());
+        match next_id {
+            Some(id) => self.hand_to(id, at.wrapping_add(1), now_ns),
+            None => futex_wake(self.cursor()),
         }
         true
     }
 
-    fn hand_to(&self, id: u32, now_ns: u64) {
+    fn hand_to(&self, id: u32, ticket: u32, now_ns: u64) {
+        self.word(TICKET + id as usize % BATON_IDS)
+            .store(ticket, Ordering::Relaxed);
         self.handed_at_word().store(now_ns, Ordering::Relaxed);
         Self::pass(self.go(id as usize));
     }
@@ -326,10 +327,11 @@ mod tests {
                         }
                         assert_eq!(v, seen.wrapping_add(1), "woken twice for one tick");
                         seen = v;
+                        let ticket = b.ticket(id);
                         order.lock().unwrap().push(id);
-                        assert!(b.hand_on(id, 1));
+                        assert!(b.hand_on(ticket, 1));
                         // A second hand-on for the same tick moves nothing.
-                        assert!(!b.hand_on(id, 1));
+                        assert!(!b.hand_on(ticket, 1));
                     }
                 })
             })
@@ -364,24 +366,52 @@ mod tests {
     fn a_take_over_hands_on_once_and_a_late_hand_on_is_refused() {
         let dir = scratch("take-over");
         let b = Batons::open(&dir).unwrap();
-        let route = [1u32, 2];
-        let base = b.start_tick(&route, 1, 0);
+        let base = b.start_tick(&[1, 2], 1, 0);
+        let stale = b.ticket(1);
         // Id 1 holds the baton and stalls: the master hands on for it, to id 2.
         let go2 = b.go(2).load(Ordering::Acquire);
         assert!(b.take_over(base, 0, 0));
         assert_eq!(b.go(2).load(Ordering::Acquire), go2.wrapping_add(1));
         // Id 1 comes back in the same tick: refused, id 2 is not woken again.
-        assert!(!b.hand_on(1, 0));
+        assert!(!b.hand_on(stale, 0));
         assert_eq!(b.go(2).load(Ordering::Acquire), go2.wrapping_add(1));
-        assert!(b.hand_on(2, 0));
+        assert!(b.hand_on(b.ticket(2), 0));
         assert_eq!(b.cursor().load(Ordering::Acquire), base.wrapping_add(2));
-        // Next tick without id 1: its late hand-on is refused there too, though its old
-        // position is where the baton now is.
+        // Next tick without id 1: its late hand-on is refused there too.
         let base = b.start_tick(&[2, 5], 2, 0);
-        assert!(!b.hand_on(1, 0));
+        assert!(!b.hand_on(stale, 0));
         assert_eq!(b.cursor().load(Ordering::Acquire), base);
-        assert!(b.hand_on(2, 0) && b.hand_on(5, 0));
+        assert!(b.hand_on(b.ticket(2), 0) && b.hand_on(b.ticket(5), 0));
         assert!(!b.take_over(base, 1, 0), "already handed on");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A process retired mid-tick in a long route wakes up late at the end of a later, shorter
+    /// tick, where its old position is where the cursor stands: refused (it once was accepted,
+    /// which moved the cursor past the tick's end and stalled the master).
+    #[test]
+    fn a_late_hand_on_at_the_end_of_a_shorter_tick_is_refused() {
+        let dir = scratch("shorter");
+        let b = Batons::open(&dir).unwrap();
+        let base = b.start_tick(&[1, 2, 3, 4], 1, 0);
+        assert!(b.hand_on(b.ticket(1), 0) && b.hand_on(b.ticket(2), 0));
+        let stale = b.ticket(3);
+        assert_eq!(stale, base.wrapping_add(2));
+        assert!(b.take_over(base, 2, 0));
+        assert!(b.hand_on(b.ticket(4), 0));
+        // Tick T+1: [1, 2]; after both, the cursor stands at its end, two past its base — as
+        // far as id 3's old position.
+        let base = b.start_tick(&[1, 2], 2, 0);
+        assert!(b.hand_on(b.ticket(1), 0) && b.hand_on(b.ticket(2), 0));
+        let end = base.wrapping_add(2);
+        assert_eq!(b.cursor().load(Ordering::Acquire), end);
+        assert!(!b.hand_on(stale, 0));
+        assert_eq!(b.cursor().load(Ordering::Acquire), end);
+        // And at the start of the tick after: refused, the first of the route keeps its turn.
+        let base = b.start_tick(&[1, 2, 4], 3, 0);
+        assert!(!b.hand_on(stale, 0));
+        assert_eq!(b.cursor().load(Ordering::Acquire), base);
+        assert!(b.hand_on(b.ticket(1), 0));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -125,6 +125,11 @@ pub struct ServiceArgs {
     /// The supervisor's process id (as iceoryx2 records it): run state and table are taken
     /// only from it (`None`: started by hand, from anyone).
     pub supervisor_pid: Option<u32>,
+    /// Real time: the SCHED_FIFO priority and CPUs of the supervisor's placement plan, which
+    /// override the file's (`placement.realtime = "chain"` redistributes them). `None`: the
+    /// file's.
+    pub planned_priority: Option<i32>,
+    pub planned_cpus: Option<Vec<usize>>,
 }
 
 impl ServiceArgs {
@@ -162,6 +167,19 @@ impl ServiceArgs {
         if let Some(pid) = self.supervisor_pid {
             v.push("--supervisor-pid".into());
             v.push(pid.to_string());
+        }
+        if let Some(p) = self.planned_priority {
+            v.push("--priority".into());
+            v.push(p.to_string());
+        }
+        if let Some(cpus) = self.planned_cpus.as_ref().filter(|c| !c.is_empty()) {
+            v.push("--cpus".into());
+            v.push(
+                cpus.iter()
+                    .map(|c| c.to_string())
+                    .collect::<Vec<_>>()
+                    .join(","),
+            );
         }
         v
     }
@@ -269,8 +287,10 @@ impl ServiceContext {
         if args.mode == Mode::Realtime {
             for w in crate::realtime::apply(
                 args.sched.unwrap_or(ensemble.sched_of(&process)),
-                process.scheduling.priority,
-                &process.scheduling.cpus,
+                args.planned_priority.unwrap_or(process.scheduling.priority),
+                args.planned_cpus
+                    .as_deref()
+                    .unwrap_or(&process.scheduling.cpus),
                 ensemble.lock_memory_of(&process),
             ) {
                 crate::log_line!("[{}] warning: {w}", process.name);
@@ -701,7 +721,7 @@ impl ServiceContext {
                 continue;
             }
             seen = now_go;
-            let handed_at = batons.handed_at();
+            let (ticket, handed_at) = (batons.ticket(id), batons.handed_at());
             // The table only when the master planned this tick from another revision than the
             // one held (a swap, a restart): one receive fewer per cycle otherwise.
             let revision = batons.revision();
@@ -736,10 +756,11 @@ impl ServiceContext {
                 return Ok(LoopExit::Stopped);
             }
             index += 1;
+            // From the hand-off that woke it to its own: the wall time of the tick it held (the
+            // wake it gives is the next one's).
             let t_on = monotonic_ns();
-            batons.hand_on(id, t_on);
-            // From the hand-off that woke it to its own: the wall time of the tick it holds.
-            self.lockstep_held_ns += monotonic_ns().saturating_sub(handed_at);
+            self.lockstep_held_ns += t_on.saturating_sub(handed_at);
+            batons.hand_on(ticket, t_on);
         }
     }
 
@@ -896,7 +917,8 @@ impl ServiceContext {
         let (mut last_beat, mut last_log) = (None::<u64>, None::<u64>);
         loop {
             let at = cursor.load(Ordering::Acquire);
-            if at == end {
+            // Past the end would be a hand-on too many (the tickets exclude it): over anyway.
+            if at == end || at.wrapping_sub(base) >= route.len() as u32 {
                 return Ok(true);
             }
             Batons::wait(cursor, at, MEMBER_POLL);
@@ -915,7 +937,9 @@ impl ServiceContext {
                 return Ok(false);
             }
             let position = at.wrapping_sub(base);
-            let (slot, generation, k) = route_of[position as usize];
+            let Some(&(slot, generation, k)) = route_of.get(position as usize) else {
+                continue;
+            };
             // A member that died or was retired is not waited for: hand on for it.
             self.refresh_roster()?;
             if self.roster.is_some_and(|r| !r.is_member(slot, generation)) {

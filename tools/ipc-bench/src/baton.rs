@@ -82,7 +82,7 @@ pub fn node_main(args: BatonNodeArgs) -> Result<()> {
             continue;
         }
         seen = now;
-        batons.hand_on(args.id, monotonic_ns());
+        batons.hand_on(batons.ticket(args.id), monotonic_ns());
     }
 }
 

@@ -39,6 +39,13 @@ pub struct ServiceCmd {
     /// records); without it, from any process (a service started by hand).
     #[arg(long)]
     pub supervisor_pid: Option<u32>,
+    /// Real time: the SCHED_FIFO priority of the supervisor's placement plan (instead of the
+    /// file's).
+    #[arg(long)]
+    pub priority: Option<i32>,
+    /// Real time: the CPUs of the supervisor's placement plan (instead of the file's).
+    #[arg(long, value_delimiter = ',')]
+    pub cpus: Option<Vec<usize>>,
 }
 
 /// `aerograsp probe ...`: the reference probe (spawned by `aerograsp profile`).
@@ -105,6 +112,8 @@ pub fn run(c: ServiceCmd) -> i32 {
         sched: c.sched.map(Into::into),
         variant: c.variant,
         supervisor_pid: c.supervisor_pid,
+        planned_priority: c.priority,
+        planned_cpus: c.cpus,
     };
     let result = match kind {
         ServiceKind::PlantSim => plant_sim::run(args),

@@ -210,6 +210,8 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
         variant: None,
         // The pid iceoryx2 will stamp on this process's samples (its node opens below).
         supervisor_pid: Some(aerograsp_bus::iceoryx_pid(std::process::id())),
+        planned_priority: None,
+        planned_cpus: None,
     };
     // Restarts go where the original plan put them; a plan the machine no longer allows (a CPU
     // gone) must not keep this supervisor from adopting a flying ensemble: then the OS decides.

@@ -401,6 +401,10 @@ impl Children for Processes {
         args.process = p.name.clone();
         args.generation = generation;
         args.variant = variant.map(str::to_string);
+        // The plan's priority and CPUs, which the process applies itself (real time).
+        let planned = self.placement.process(&p.name);
+        args.planned_priority = planned.and_then(|pp| pp.priority);
+        args.planned_cpus = planned.map(|pp| pp.cpus.clone()).filter(|c| !c.is_empty());
         let mut cmd = if command.is_empty() {
             let mut c = Command::new(&self.exe);
             c.arg("service").arg(p.service.as_str());
@@ -411,7 +415,6 @@ impl Children for Processes {
             c
         };
         cmd.args(args.to_args()).stdin(Stdio::null());
-        let planned = self.placement.process(&p.name);
         let mask = planned.and_then(|pp| CpuMask::of(&pp.cpus));
         // SCHED_BATCH (a lockstep chain) is set here too; FIFO the process sets itself, with a
         // warning where it is refused.

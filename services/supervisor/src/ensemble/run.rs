@@ -500,6 +500,8 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         sched: a.sched,
         variant: None,
         supervisor_pid: Some(ports.pid()),
+        planned_priority: None,
+        planned_cpus: None,
     };
     let processes = Processes::new(ens.clone(), exe.clone(), base_args, placement.clone());
     let mut sup = Supervisor::new(ens.clone(), mode, &prefix, processes, &a.kill_at);
