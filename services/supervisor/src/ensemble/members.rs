@@ -404,6 +404,14 @@ impl Children for Processes {
         // The plan's priority and CPUs, which the process applies itself (real time).
         let planned = self.placement.process(&p.name);
         args.planned_priority = planned.and_then(|pp| pp.priority);
+        // ... and its class: the chain plan gives plant-sim the chain's, whatever the file says
+        // of plant-sim (a SCHED_OTHER plant beside a FIFO chain would be starved). Real time
+        // only: a lockstep chain's SCHED_BATCH is set below, before exec.
+        if args.mode == aerograsp_config::Mode::Realtime {
+            if let Some(pp) = planned.filter(|pp| pp.sched != Sched::Batch) {
+                args.sched = Some(pp.sched);
+            }
+        }
         args.planned_cpus = planned.map(|pp| pp.cpus.clone()).filter(|c| !c.is_empty());
         let mut cmd = if command.is_empty() {
             let mut c = Command::new(&self.exe);
