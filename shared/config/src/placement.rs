@@ -388,7 +388,13 @@ impl Ensemble {
         self.processes
             .iter()
             .map(|p| {
-                let class = sched.unwrap_or(self.sched_of(p));
+                // plant-sim takes the chain's class, so that a FIFO chain never starves it.
+                let class = match chain.last() {
+                    Some(c) if p.service == ServiceKind::PlantSim => {
+                        sched.unwrap_or(self.sched_of(c))
+                    }
+                    _ => sched.unwrap_or(self.sched_of(p)),
+                };
                 let place = |cpu: usize, priority: i32, why: String| ProcessPlacement {
                     name: p.name.clone(),
                     cpus: vec![cpu],
@@ -397,17 +403,6 @@ impl Ensemble {
                     why,
                 };
                 if p.service == ServiceKind::PlantSim {
-                    // The chain's class, so that a FIFO chain never starves the plant.
-                    let class = chain
-                        .last()
-                        .map_or(class, |c| sched.unwrap_or(self.sched_of(c)));
-                    let place = |cpu: usize, priority: i32, why: String| ProcessPlacement {
-                        name: p.name.clone(),
-                        cpus: vec![cpu],
-                        sched: class,
-                        priority: (class == Sched::Fifo).then_some(priority.clamp(1, 99)),
-                        why,
-                    };
                     let own = p.scheduling.priority;
                     let top = highest.map_or(own, |h| own.max(h + 1));
                     return place(
@@ -559,6 +554,18 @@ mod tests {
         assert!(one.processes.iter().all(|p| p.cpus == vec![3]));
         assert!(p("wind-observer") < p("state-estimator"), "{}", one.table());
         assert!(p("position-ctl") < p("state-estimator"));
+        // A FIFO chain beside a plant-sim the file leaves SCHED_OTHER: the plant takes the
+        // chain's class, never starvable by it.
+        let mut mixed = default_with("[placement]\nrealtime = \"chain\"\n");
+        for p in mixed.processes.iter_mut() {
+            if matches!(p.service, ServiceKind::StateEstimator | ServiceKind::AttitudeCtl) {
+                p.scheduling.sched = Some(Sched::Fifo);
+            }
+        }
+        let plan = mixed.placement(Mode::Realtime, None, &[0, 1], None).unwrap();
+        let plant = plan.process("plant-sim").unwrap();
+        assert_eq!((plant.sched, plant.priority), (Sched::Fifo, Some(90)));
+        assert_eq!(plan.process("position-ctl").unwrap().sched, Sched::Other);
         // The file's placement stays the default.
         let file = default_with("")
             .placement(Mode::Realtime, Some(Sched::Fifo), &[0, 1], None)
