@@ -558,11 +558,16 @@ mod tests {
         // chain's class, never starvable by it.
         let mut mixed = default_with("[placement]\nrealtime = \"chain\"\n");
         for p in mixed.processes.iter_mut() {
-            if matches!(p.service, ServiceKind::StateEstimator | ServiceKind::AttitudeCtl) {
+            if matches!(
+                p.service,
+                ServiceKind::StateEstimator | ServiceKind::AttitudeCtl
+            ) {
                 p.scheduling.sched = Some(Sched::Fifo);
             }
         }
-        let plan = mixed.placement(Mode::Realtime, None, &[0, 1], None).unwrap();
+        let plan = mixed
+            .placement(Mode::Realtime, None, &[0, 1], None)
+            .unwrap();
         let plant = plan.process("plant-sim").unwrap();
         assert_eq!((plant.sched, plant.priority), (Sched::Fifo, Some(90)));
         assert_eq!(plan.process("position-ctl").unwrap().sched, Sched::Other);
