@@ -147,6 +147,16 @@ impl PlacementPlan {
     }
 }
 
+/// Where a service stands in the real-time chain plan after plant-sim (sensor side first);
+/// `None`: off the chain.
+fn chain_stage(kind: ServiceKind) -> Option<usize> {
+    match kind {
+        ServiceKind::StateEstimator => Some(0),
+        ServiceKind::AttitudeCtl => Some(1),
+        _ => None,
+    }
+}
+
 /// `0-3,6` style.
 pub fn cpu_list(cpus: &[usize]) -> String {
     let mut sorted = cpus.to_vec();
@@ -333,12 +343,7 @@ impl Ensemble {
         let mut chain: Vec<(String, i32)> = self
             .processes
             .iter()
-            .filter(|p| {
-                matches!(
-                    p.service,
-                    ServiceKind::StateEstimator | ServiceKind::AttitudeCtl
-                )
-            })
+            .filter(|p| chain_stage(p.service).is_some())
             .map(|p| (p.name.clone(), p.scheduling.priority))
             .collect();
         chain.sort_by_key(|(_, prio)| *prio);
@@ -371,17 +376,12 @@ impl Ensemble {
         let other_cpu = cpus.first().copied().unwrap_or(chain_cpu);
         // The chain's order after the plant: sensor side first. Its priorities are the file's
         // own for these processes, sorted, so that the last stage gets the highest.
-        let stage = |p: &ProcessConfig| match p.service {
-            ServiceKind::StateEstimator => Some(0),
-            ServiceKind::AttitudeCtl => Some(1),
-            _ => None,
-        };
         let mut chain: Vec<&ProcessConfig> = self
             .processes
             .iter()
-            .filter(|p| stage(p).is_some())
+            .filter(|p| chain_stage(p.service).is_some())
             .collect();
-        chain.sort_by_key(|p| stage(p));
+        chain.sort_by_key(|p| chain_stage(p.service));
         let mut rising: Vec<i32> = chain.iter().map(|p| p.scheduling.priority).collect();
         rising.sort_unstable();
         let (lowest, highest) = (rising.first().copied(), rising.last().copied());

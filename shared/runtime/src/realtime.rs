@@ -61,6 +61,18 @@ fn apply_with(
     warnings
 }
 
+/// SCHED_BATCH for the calling process: what a lockstep chain runs under (a process it wakes
+/// does not preempt the waker). Async-signal-safe: one system call, usable between fork and
+/// exec.
+pub fn set_sched_batch() -> std::io::Result<()> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: a valid sched_param for the calling process.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_BATCH, &param) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
 /// Ignore SIGHUP (a closed terminal, an ended ssh session, `nohup`): a flight ends when its
 /// supervisor says so, not when a terminal goes away.
 pub fn ignore_hangup() {

@@ -102,11 +102,7 @@ fn apply_placement(cpu: Option<usize>, sched: RingSched) -> Result<()> {
         mask.apply().context("pinning to the ring's CPU")?;
     }
     if sched == RingSched::Batch {
-        let param = libc::sched_param { sched_priority: 0 };
-        // SAFETY: a valid sched_param for the calling process.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_BATCH, &param) } != 0 {
-            bail!("SCHED_BATCH refused: {}", std::io::Error::last_os_error());
-        }
+        aerograsp_runtime::realtime::set_sched_batch().context("SCHED_BATCH refused")?;
     }
     Ok(())
 }

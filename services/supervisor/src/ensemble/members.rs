@@ -438,8 +438,7 @@ impl Children for Processes {
                         let _ = mask.apply();
                     }
                     if batch {
-                        let param = libc::sched_param { sched_priority: 0 };
-                        libc::sched_setscheduler(0, libc::SCHED_BATCH, &param);
+                        let _ = aerograsp_runtime::realtime::set_sched_batch();
                     }
                     Ok(())
                 });
