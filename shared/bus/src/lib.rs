@@ -606,6 +606,28 @@ pub fn ensemble_nodes(prefix: &str) -> Result<Vec<(String, bool)>> {
     Ok(nodes)
 }
 
+/// Every node in ensemble `prefix`'s iceoryx2 root, whatever its name or state, as sorted
+/// ids: the census's cheap look (about a tenth of [`service_holders`]). A process must make a
+/// node before it can take a port, so an unchanged set says no newcomer has come.
+pub fn node_fingerprint(prefix: &str) -> Result<Vec<u128>> {
+    let mut ids = Vec::new();
+    let Some(config) = existing_config(prefix) else {
+        return Ok(ids);
+    };
+    Node::<ipc::Service>::list(&config, |state| {
+        let id = match &state {
+            NodeState::Alive(v) => Some(v.id().value()),
+            NodeState::Dead(v) => Some(v.id().value()),
+            NodeState::Inaccessible(id) | NodeState::Undefined(id) => Some(id.value()),
+        };
+        ids.extend(id);
+        CallbackProgression::Continue
+    })
+    .map_err(failed(Op::ListNodes, prefix))?;
+    ids.sort_unstable();
+    Ok(ids)
+}
+
 /// Services of an ensemble that still exist on this machine.
 pub fn ensemble_services(prefix: &str) -> Result<Vec<String>> {
     let mut services = Vec::new();

@@ -5,18 +5,65 @@
 //! memory reads, kept off the supervisor's pass), and the pass judges each process attached:
 //! a member, the supervisor itself, or a client of the control channel only, or else an
 //! intruder — killed when `[supervisor] evict_foreign` (the default) and its ports freed.
+//!
+//! Listing every service's holders costs about 11 ms on the machine we measured (29 services:
+//! each static config parsed, each dynamic config mapped): 5 % of a CPU at 200 ms, taken from
+//! the flights of a sweep. Listing the root's nodes costs a tenth of that, and a newcomer must
+//! make a node before it can take a port, so the full look runs when the nodes changed, for
+//! [`SETTLE`] after (the newcomer may still be taking ports), and at least every
+//! [`FULL_REFRESH`] (a process already judged, e.g. a control client, taking another port).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
 /// How often the services' nodes are listed.
 pub const CENSUS_PERIOD: Duration = Duration::from_millis(200);
+/// How long after the root's nodes changed every period lists all holders.
+pub const SETTLE: Duration = Duration::from_secs(1);
+/// The longest time between two full listings when no node came or went.
+pub const FULL_REFRESH: Duration = Duration::from_secs(1);
+
+/// When a census period must list every service's holders and when the node fingerprint
+/// ([`aerograsp_bus::node_fingerprint`]) shows nothing new.
+#[derive(Debug, Default)]
+pub struct LookPlan {
+    nodes: Option<Vec<u128>>,
+    changed_at: Option<Instant>,
+    full_at: Option<Instant>,
+}
+
+impl LookPlan {
+    /// Whether the period at `now`, which found `nodes`, must make the full listing. A failed
+    /// node listing passes `None`: the full look is tried.
+    pub fn needs_full(&mut self, nodes: Option<Vec<u128>>, now: Instant) -> bool {
+        let Some(nodes) = nodes else {
+            self.nodes = None;
+            return true;
+        };
+        if self.nodes.as_ref() != Some(&nodes) {
+            self.nodes = Some(nodes);
+            self.changed_at = Some(now);
+        }
+        let settling = self
+            .changed_at
+            .is_none_or(|t| now.duration_since(t) < SETTLE);
+        let stale = self
+            .full_at
+            .is_none_or(|t| now.duration_since(t) >= FULL_REFRESH);
+        settling || stale
+    }
+
+    /// A full listing was made at `now`.
+    pub fn full_done(&mut self, now: Instant) {
+        self.full_at = Some(now);
+    }
+}
 
 /// The census thread and the newest list it made.
 pub struct Census {
@@ -43,11 +90,17 @@ impl Census {
                     unsafe {
                         libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
                     }
+                    let mut plan = LookPlan::default();
                     while !stop.load(Ordering::Relaxed) {
+                        let nodes = aerograsp_bus::node_fingerprint(&prefix).ok();
+                        let now = Instant::now();
                         // A failed list (a service being removed meanwhile) is tried again
                         // next period; a full channel means the pass has not read the last.
-                        if let Ok(holders) = aerograsp_bus::service_holders(&prefix) {
-                            let _ = tx.try_send(holders);
+                        if plan.needs_full(nodes, now) {
+                            if let Ok(holders) = aerograsp_bus::service_holders(&prefix) {
+                                plan.full_done(now);
+                                let _ = tx.try_send(holders);
+                            }
                         }
                         std::thread::sleep(period);
                     }
@@ -186,6 +239,38 @@ pub fn command_of(pid: u32) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_full_look_runs_on_a_new_node_while_it_settles_and_at_the_refresh() {
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        let mut plan = LookPlan::default();
+        let mut look = |plan: &mut LookPlan, nodes: &[u128], ms: u64| {
+            let full = plan.needs_full(Some(nodes.to_vec()), at(ms));
+            if full {
+                plan.full_done(at(ms));
+            }
+            full
+        };
+        // The first period, and every period of the first second (the members still coming).
+        assert!(look(&mut plan, &[1, 2], 0));
+        assert!(look(&mut plan, &[1, 2], 800));
+        // Settled, and listed less than FULL_REFRESH ago: the fingerprint is enough.
+        assert!(!look(&mut plan, &[1, 2], 1000));
+        assert!(!look(&mut plan, &[1, 2], 1600));
+        // FULL_REFRESH after the last full look, with nothing new: listed again.
+        assert!(look(&mut plan, &[1, 2], 1800));
+        assert!(!look(&mut plan, &[1, 2], 2000));
+        // A newcomer: listed at once and every period for SETTLE, then quiet again.
+        assert!(look(&mut plan, &[1, 2, 9], 2200));
+        assert!(look(&mut plan, &[1, 2, 9], 2400));
+        assert!(look(&mut plan, &[1, 2, 9], 3000));
+        assert!(!look(&mut plan, &[1, 2, 9], 3200));
+        // One that leaves changes the set too.
+        assert!(look(&mut plan, &[1, 2], 3400));
+        // A failed node listing never skips the full look.
+        assert!(plan.needs_full(None, at(3600)));
+    }
 
     fn holders(v: &[(u32, &str)]) -> Vec<(u32, String)> {
         v.iter().map(|(p, s)| (*p, s.to_string())).collect()
