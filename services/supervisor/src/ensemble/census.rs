@@ -245,7 +245,7 @@ mod tests {
         let t0 = Instant::now();
         let at = |ms: u64| t0 + Duration::from_millis(ms);
         let mut plan = LookPlan::default();
-        let mut look = |plan: &mut LookPlan, nodes: &[u128], ms: u64| {
+        let look = |plan: &mut LookPlan, nodes: &[u128], ms: u64| {
             let full = plan.needs_full(Some(nodes.to_vec()), at(ms));
             if full {
                 plan.full_done(at(ms));
