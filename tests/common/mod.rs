@@ -36,6 +36,64 @@ pub fn install_deps() {
     }
 }
 
+/// The Python of a virtual environment under target/ with tests/requirements.txt installed
+/// (tools we did not write: the `mcap` reader), made on first use. Test binaries run in
+/// parallel: the first takes a lock and builds it, the others wait on the lock.
+pub fn python() -> PathBuf {
+    use std::os::fd::AsRawFd;
+    static DONE: std::sync::OnceLock<Result<PathBuf, String>> = std::sync::OnceLock::new();
+    let r = DONE.get_or_init(|| {
+        let target = Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .parent()
+            .expect("target/tmp has a parent")
+            .to_path_buf();
+        let requirements = repo_root().join("tests/requirements.txt");
+        let wanted = std::fs::read_to_string(&requirements).map_err(|e| e.to_string())?;
+        let env = target.join("pyenv");
+        let stamp = env.join("requirements.txt");
+        let lock = std::fs::File::create(target.join("pyenv.lock")).map_err(|e| e.to_string())?;
+        // SAFETY: flock on a descriptor we own; released when `lock` is dropped.
+        if unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX) } != 0 {
+            return Err(format!(
+                "locking pyenv.lock: {}",
+                std::io::Error::last_os_error()
+            ));
+        }
+        if std::fs::read_to_string(&stamp).ok().as_deref() != Some(wanted.as_str()) {
+            let _ = std::fs::remove_dir_all(&env);
+            let run = |cmd: &mut Command| -> Result<(), String> {
+                let out = cmd.output().map_err(|e| format!("{cmd:?}: {e}"))?;
+                if out.status.success() {
+                    Ok(())
+                } else {
+                    Err(format!(
+                        "{cmd:?} failed ({}): {}",
+                        out.status,
+                        String::from_utf8_lossy(&out.stderr)
+                    ))
+                }
+            };
+            run(Command::new("python3").arg("-m").arg("venv").arg(&env))?;
+            run(Command::new(env.join("bin/python"))
+                .args([
+                    "-m",
+                    "pip",
+                    "install",
+                    "--quiet",
+                    "--disable-pip-version-check",
+                    "-r",
+                ])
+                .arg(&requirements))?;
+            std::fs::write(&stamp, &wanted).map_err(|e| e.to_string())?;
+        }
+        Ok(env.join("bin/python"))
+    });
+    match r {
+        Ok(p) => p.clone(),
+        Err(e) => panic!("setting up the Python test tools: {e}"),
+    }
+}
+
 /// A unique prefix per test and process, so parallel tests never meet.
 pub fn unique_prefix(tag: &str) -> String {
     format!("e2e-{tag}-{}", std::process::id())

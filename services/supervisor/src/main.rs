@@ -39,6 +39,10 @@ enum Command {
     /// Fly an experiment over many seeds (lockstep, in parallel) and report means, spreads and
     /// 95 % intervals per arm: sweep.json, sweep.csv. --emit-jobs/--collect for a cluster.
     Sweep(cli::sweep::SweepArgs),
+    /// Record every topic of a running ensemble into an MCAP file (Foxglove, PlotJuggler):
+    /// one channel per topic, JSON with its schema, losses counted. `up --record FILE` records
+    /// a run from its first sample.
+    Record(cli::record::RecordArgs),
     /// Profile latency and jitter of every loop and hop in real time, beside a reference probe.
     Profile(cli::profile::ProfileArgs),
     /// Run the reference probe (used by `aerograsp profile`).
@@ -77,6 +81,7 @@ fn main() {
         Command::Service(s) => cli::service::run(s),
         Command::Resources(r) => cli::resources::run(r),
         Command::Profile(p) => cli::profile::run(p),
+        Command::Record(r) => cli::record::run(r),
         Command::Experiment(e) => cli::experiment::run(e),
         Command::Sweep(s) => cli::sweep::run(s),
         Command::Probe(p) => cli::service::run_probe(p),

@@ -5,6 +5,9 @@
 //! `latest` / `notify`, none of which allocates.
 
 use aerograsp_alloc::InTransport;
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use aerograsp_protocol::*;
@@ -21,7 +24,7 @@ pub mod root;
 pub mod topics;
 use error::{failed, BusOperation as Op};
 pub use error::{BusError, BusErrorKind, BusOperation};
-pub use topics::{output_watch, OutputWatch, Topic, CONTROLLER_OUTPUTS};
+pub use topics::{output_watch, OutputWatch, Topic, CONTROLLER_OUTPUTS, RECORD_DEPTH};
 
 pub type Result<T> = std::result::Result<T, BusError>;
 
@@ -143,6 +146,7 @@ impl Bus {
         Ok(Publisher {
             inner,
             wake,
+            sent: register_published(&full),
             service: full,
             sequence: 0,
             generation: self.generation,
@@ -157,6 +161,11 @@ impl Bus {
 
     pub fn subscriber_on<T: Topic>(&self, topic: &str) -> Result<Subscriber<T>> {
         self.subscriber_sized::<T>(topic, T::SUBSCRIBER_BUFFER)
+    }
+
+    /// The recorder's subscriber of topic `T`: a queue of [`topics::RECORD_DEPTH`].
+    pub fn subscriber_recording<T: Topic>(&self) -> Result<Subscriber<T>> {
+        self.subscriber_sized::<T>(T::NAME, topics::RECORD_DEPTH)
     }
 
     /// A subscriber with a deeper queue (up to the topic's `SERVICE_MAX_BUFFER`), for a
@@ -280,6 +289,8 @@ fn sample_origin<T: Topic>(sample: &iceoryx2::sample::Sample<ipc::Service, T, ()
 pub struct Publisher<T: Topic> {
     inner: IoxPublisher<ipc::Service, T, ()>,
     wake: Notifier,
+    /// Samples sent, shared with [`published_counts`].
+    sent: Arc<AtomicU64>,
     service: String,
     sequence: u64,
     generation: u32,
@@ -314,6 +325,7 @@ impl<T: Topic> Publisher<T> {
             .write_payload(payload)
             .send()
             .map_err(failed(Op::Send, &self.service))?;
+        self.sent.fetch_add(1, Ordering::Relaxed);
         self.wake.notify(0)?;
         Ok(())
     }
@@ -332,6 +344,34 @@ impl<T: Topic> Publisher<T> {
             .update_connections()
             .map_err(failed(Op::UpdateConnections, &self.service))
     }
+}
+
+/// Every publisher this process made: its topic and its count of samples sent.
+static PUBLISHED: Mutex<Vec<(String, Arc<AtomicU64>)>> = Mutex::new(Vec::new());
+
+fn register_published(topic: &str) -> Arc<AtomicU64> {
+    let sent = Arc::new(AtomicU64::new(0));
+    if let Ok(mut all) = PUBLISHED.lock() {
+        all.push((topic.to_string(), sent.clone()));
+    }
+    sent
+}
+
+/// Samples this process has sent on each topic of ensemble `prefix`, over every publisher it
+/// ever made there (dropped ones too), by topic name: what a process reports when it exits, so
+/// a recording's message counts can be checked against the counts of those who published.
+/// Allocates; never call it in a cycle.
+pub fn published_counts(prefix: &str) -> BTreeMap<String, u64> {
+    let want = format!("{prefix}/");
+    let mut counts = BTreeMap::new();
+    if let Ok(all) = PUBLISHED.lock() {
+        for (service, sent) in all.iter() {
+            if let Some(topic) = service.strip_prefix(&want) {
+                *counts.entry(topic.to_string()).or_insert(0) += sent.load(Ordering::Relaxed);
+            }
+        }
+    }
+    counts
 }
 
 /// Who published a received sample: the process id in the publishing node's iceoryx2 id,

@@ -16,9 +16,19 @@ pub trait Topic: ZeroCopySend + HasHeader + Copy + Default + core::fmt::Debug + 
     /// A newly started subscriber gets the last sample at once.
     const HISTORY: usize = 1;
     const SUBSCRIBER_BUFFER: usize = 4;
-    /// Deepest queue a subscriber may ask for (`Bus::subscriber_deep`).
-    const SERVICE_MAX_BUFFER: usize = Self::SUBSCRIBER_BUFFER;
+    /// Deepest queue a subscriber may ask for (`Bus::subscriber_deep`): at least
+    /// [`RECORD_DEPTH`], the recorder's.
+    const SERVICE_MAX_BUFFER: usize = if Self::SUBSCRIBER_BUFFER > RECORD_DEPTH {
+        Self::SUBSCRIBER_BUFFER
+    } else {
+        RECORD_DEPTH
+    };
 }
+
+/// The recorder's queue on every topic. In lockstep the clock master lets the recorder fall at
+/// most `aerograsp_runtime::record_gate::SLACK_TICKS` behind, and no topic gets more than 3
+/// samples a tick (an active, a standby and an incoming generation), so none is lost.
+pub const RECORD_DEPTH: usize = 64;
 
 macro_rules! topic {
     ($t:ty, $name:expr) => {

@@ -25,6 +25,9 @@ pub const CONTROL_STATUS: u32 = 1;
 pub const CONTROL_SWAP: u32 = 2;
 /// End the run cleanly, as Ctrl-C would (`aerograsp stop`).
 pub const CONTROL_STOP: u32 = 3;
+/// Count the requester as an observer of the run (a recorder attaching to it), not an
+/// intruder: `role` carries its process id as iceoryx2 records it, in decimal.
+pub const CONTROL_OBSERVE: u32 = 4;
 /// Bytes of a control token.
 pub const CONTROL_TOKEN_LEN: usize = 16;
 

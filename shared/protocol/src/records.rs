@@ -190,7 +190,8 @@ pub enum ControlReply {
     Status(Box<StatusReport>),
     Swap(Box<SwapRecord>),
     Refused(Refusal),
-    /// `{"result":"stopping"}`: the run is ending (a stop request).
+    /// `{"result":"stopping"}`: the run is ending (a stop request); also any other plain
+    /// acknowledgement (`{"result":"observing"}`), see [`ControlReply::ack`].
     Stopping(Ack),
 }
 
@@ -232,5 +233,13 @@ impl ControlReply {
 
     pub fn from_json(text: &str) -> Result<Self, serde_json::Error> {
         serde_json::from_str(text)
+    }
+
+    /// The result of a plain acknowledgement (`stopping`, `observing`), if this is one.
+    pub fn ack(&self) -> Option<&str> {
+        match self {
+            ControlReply::Stopping(a) => Some(&a.result),
+            _ => None,
+        }
     }
 }

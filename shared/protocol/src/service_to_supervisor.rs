@@ -30,7 +30,9 @@ impl ProcessState {
 
 /// Per-process deadline and health counters, published ~10 Hz and once more on exit.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::Heartbeat")]
 pub struct Heartbeat {
     pub header: SampleHeader,

@@ -6,7 +6,9 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// Supervisor → ensemble: run state. `history_size(1)` so late joiners see it at once.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::SupervisorCommand")]
 pub struct SupervisorCommand {
     pub header: SampleHeader,
@@ -37,7 +39,9 @@ pub const MAX_IDENTITIES: usize = 6;
 /// A flip is atomic at one cycle boundary: every consumer accepts `previous[s]` before
 /// `effective_ns[s]` and `active[s]` from then on, whenever it happened to read this sample.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::ActiveGenerations")]
 pub struct ActiveGenerations {
     pub header: SampleHeader,
@@ -69,7 +73,9 @@ pub struct ActiveGenerations {
 
 /// Generation `generation` of a slot runs as process `pid` (as iceoryx2 records it).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::Identity")]
 pub struct Identity {
     pub generation: u32,
@@ -81,7 +87,9 @@ pub struct Identity {
 /// until the generation is a member and does not wake it before. An empty entry has
 /// generation 0.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::LockstepJoin")]
 pub struct LockstepJoin {
     pub slot: u32,

@@ -71,39 +71,8 @@ unsafe impl Send for Batons {}
 impl Batons {
     /// Map the run's baton file, creating it if it is not there yet.
     pub fn open(run_dir: &Path) -> Result<Self> {
-        use std::os::unix::fs::OpenOptionsExt;
-        let path = baton_path(run_dir);
-        let file = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .mode(0o600)
-            .open(&path)
-            .with_context(|| format!("opening the lockstep baton file {}", path.display()))?;
-        if file.metadata()?.len() < BYTES as u64 {
-            file.set_len(BYTES as u64)
-                .with_context(|| format!("sizing {}", path.display()))?;
-        }
-        // SAFETY: a shared read-write mapping of BYTES of a file at least that long; the
-        // mapping outlives the descriptor (closed when `file` drops), as mmap allows.
-        let base = unsafe {
-            libc::mmap(
-                std::ptr::null_mut(),
-                BYTES,
-                libc::PROT_READ | libc::PROT_WRITE,
-                libc::MAP_SHARED,
-                file.as_raw_fd(),
-                0,
-            )
-        };
-        if base == libc::MAP_FAILED {
-            return Err(std::io::Error::last_os_error())
-                .with_context(|| format!("mapping {}", path.display()));
-        }
-        Ok(Self {
-            base: base.cast::<AtomicU32>(),
-        })
+        let base = map_words(&baton_path(run_dir), BYTES, "the lockstep baton file")?;
+        Ok(Self { base })
     }
 
     fn word(&self, index: usize) -> &AtomicU32 {
@@ -236,7 +205,42 @@ impl Drop for Batons {
     }
 }
 
-fn futex_wake(word: &AtomicU32) {
+/// Map `bytes` of the file at `path` shared read-write (created 0600 and sized if need be):
+/// the futex words of a run that its processes share.
+pub(crate) fn map_words(path: &Path, bytes: usize, what: &str) -> Result<*mut AtomicU32> {
+    use std::os::unix::fs::OpenOptionsExt;
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .mode(0o600)
+        .open(path)
+        .with_context(|| format!("opening {what} {}", path.display()))?;
+    if file.metadata()?.len() < bytes as u64 {
+        file.set_len(bytes as u64)
+            .with_context(|| format!("sizing {}", path.display()))?;
+    }
+    // SAFETY: a shared read-write mapping of `bytes` of a file at least that long; the
+    // mapping outlives the descriptor (closed when `file` drops), as mmap allows.
+    let base = unsafe {
+        libc::mmap(
+            std::ptr::null_mut(),
+            bytes,
+            libc::PROT_READ | libc::PROT_WRITE,
+            libc::MAP_SHARED,
+            file.as_raw_fd(),
+            0,
+        )
+    };
+    if base == libc::MAP_FAILED {
+        return Err(std::io::Error::last_os_error())
+            .with_context(|| format!("mapping {}", path.display()));
+    }
+    Ok(base.cast::<AtomicU32>())
+}
+
+pub(crate) fn futex_wake(word: &AtomicU32) {
     // SAFETY: FUTEX_WAKE on a valid, aligned u32 in shared memory (not FUTEX_PRIVATE: the
     // waiters are other processes).
     unsafe {
@@ -250,7 +254,7 @@ fn futex_wake(word: &AtomicU32) {
     }
 }
 
-fn futex_wait(word: &AtomicU32, seen: u32, timeout: Duration) {
+pub(crate) fn futex_wait(word: &AtomicU32, seen: u32, timeout: Duration) {
     let ts = libc::timespec {
         tv_sec: timeout.as_secs() as libc::time_t,
         tv_nsec: timeout.subsec_nanos() as libc::c_long,

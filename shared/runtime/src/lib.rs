@@ -12,6 +12,7 @@ pub mod liveness;
 pub mod log;
 pub mod probe;
 pub mod realtime;
+pub mod record_gate;
 pub mod runner;
 pub mod service;
 pub mod stats;

@@ -61,6 +61,16 @@ fn apply_with(
     warnings
 }
 
+/// Put the calling thread under SCHED_OTHER at nice 0 whatever it inherited: what a helper
+/// off the real-time path (the recorder) runs at, so it can never delay a control loop.
+pub fn set_sched_other() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid param.
+    unsafe {
+        libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
+    }
+}
+
 /// SCHED_BATCH for the calling process: what a lockstep chain runs under (a process it wakes
 /// does not preempt the waker). Async-signal-safe: one system call, usable between fork and
 /// exec.

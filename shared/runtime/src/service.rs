@@ -788,6 +788,8 @@ impl ServiceContext {
             .collect();
         let schedule = lockstep_swap_ticks(&self.ensemble, dt);
         let batons = Batons::open(&self.args.run_dir)?;
+        // A recorded run: no tick starts while the recorder is too far behind to keep up.
+        let record_gate = crate::record_gate::RecordGate::open_if_recorded(&self.args.run_dir)?;
         let mut clock_pub: Publisher<SimClock> = self.bus.publisher()?;
         if !self.wait_for_go()? {
             return Ok(LoopExit::Stopped);
@@ -814,6 +816,9 @@ impl ServiceContext {
             }
             if self.stop.load(Ordering::SeqCst) {
                 return Ok(LoopExit::Stopped);
+            }
+            if let Some(gate) = &record_gate {
+                gate.before_tick(tick, &self.stop);
             }
             // Scheduled swaps: wait for the supervisor at their join and flip ticks.
             for (k, (join_ns, flip_ns)) in schedule.iter().enumerate() {
@@ -1033,6 +1038,8 @@ impl ServiceContext {
             transport_allocations: self
                 .allocations_counted
                 .then(aerograsp_alloc::transport_allocations),
+            // Read after the last heartbeat above: every sample this process sent.
+            published: aerograsp_bus::published_counts(&self.args.prefix),
         };
         let path = self.stats_path();
         let text = serde_json::to_string_pretty(&fin)?;

@@ -103,6 +103,10 @@ pub struct FinalStats {
     /// Heap allocations iceoryx2 made inside cycles (one per loaned sample in 0.10).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub transport_allocations: Option<u64>,
+    /// Samples this process sent per topic (`aerograsp_bus::published_counts`), over all its
+    /// publishers: what a recording's message counts are checked against.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub published: std::collections::BTreeMap<String, u64>,
 }
 
 fn is_zero(v: &u64) -> bool {

@@ -11,7 +11,9 @@ pub use validate::{from_the_future, Reject, RejectCounters, Validate, FUTURE_TOL
 
 /// Header every sample starts with (PX4's `timestamp` / `timestamp_sample`).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::SampleHeader")]
 pub struct SampleHeader {
     /// Per-publisher sequence number, starting at 1 (0 means "never written").
@@ -46,7 +48,9 @@ macro_rules! has_header {
 
 /// Lockstep simulation clock, published by plant-sim before it wakes the services due at a tick.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::SimClock")]
 pub struct SimClock {
     pub header: SampleHeader,
@@ -57,7 +61,9 @@ pub struct SimClock {
 
 /// IMU sample at the body reference point O (FRD body frame).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::ImuSample")]
 pub struct ImuSample {
     pub header: SampleHeader,
@@ -68,7 +74,9 @@ pub struct ImuSample {
 
 /// Motion-capture pose of the body reference point, stamped with the time it was taken.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::MocapPose")]
 pub struct MocapPose {
     pub header: SampleHeader,
@@ -85,7 +93,9 @@ pub const ROTORS: usize = 6;
 
 /// Measured arm joint angles and gripper opening.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::JointState")]
 pub struct JointState {
     pub header: SampleHeader,
@@ -96,7 +106,9 @@ pub struct JointState {
 
 /// Simulator ground truth. For evaluation only: controllers and estimators never read it.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::GroundTruth")]
 pub struct GroundTruth {
     pub header: SampleHeader,
@@ -111,7 +123,9 @@ pub struct GroundTruth {
 
 /// Estimated vehicle state, published by state-estimator; what the controllers fly on.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::VehicleState")]
 pub struct VehicleState {
     pub header: SampleHeader,
@@ -130,7 +144,9 @@ pub struct VehicleState {
 
 /// Output of position-ctl: collective thrust and attitude setpoint, and the ν1 it applied.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::AttitudeSetpoint")]
 pub struct AttitudeSetpoint {
     pub header: SampleHeader,
@@ -146,7 +162,9 @@ pub struct AttitudeSetpoint {
 
 /// Output of attitude-ctl: rotor speed commands, and the ν2 and torque it applied.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::RotorCommand")]
 pub struct RotorCommand {
     pub header: SampleHeader,
@@ -162,7 +180,9 @@ pub struct RotorCommand {
 
 /// Output of arm-ctl: joint velocity and gripper commands.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::JointCommand")]
 pub struct JointCommand {
     pub header: SampleHeader,
@@ -175,7 +195,9 @@ pub struct JointCommand {
 /// Motion-capture position of the target object (a marker on it), and whether the plant's
 /// contact model says the gripper holds it.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::TargetPose")]
 pub struct TargetPose {
     pub header: SampleHeader,
@@ -187,7 +209,9 @@ pub struct TargetPose {
 /// arm-ctl's state for the hex-rotor controllers and the evaluation: the CoM offset r_oc(q),
 /// the grasp phase and the operational-space check.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::ArmStatus")]
 pub struct ArmStatus {
     pub header: SampleHeader,
@@ -228,7 +252,9 @@ pub mod arm_phase {
 
 /// Output of wind-observer: the acceleration-feedback terms (Q(s)·Δ̂) for both loops.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::DisturbanceEstimate")]
 pub struct DisturbanceEstimate {
     pub header: SampleHeader,
@@ -241,7 +267,9 @@ pub struct DisturbanceEstimate {
 /// A controller's state for the one that replaces it (bumpless transfer), published by the
 /// active generation of a role every cycle and tracked by its standby or successor.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::ControllerHandover")]
 pub struct ControllerHandover {
     pub header: SampleHeader,

@@ -25,7 +25,9 @@ pub const FUTURE_TOLERANCE_NS: u64 = 1_000_000;
 
 /// Counts of refused samples by reason. Fixed layout: heartbeats carry it to the supervisor.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("aerograsp::RejectCounters")]
 pub struct RejectCounters {
     pub not_finite: u64,

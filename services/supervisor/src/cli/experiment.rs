@@ -64,6 +64,23 @@ pub struct ExperimentArgs {
     /// Write no plots (the summary and traces only): what `aerograsp sweep` runs.
     #[arg(long)]
     pub no_plots: bool,
+    /// Record each arm's flight into MCAP: FILE `wg.mcap` gives `wg-af-off.mcap` and
+    /// `wg-af-on.mcap` (as `up --record`).
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+}
+
+/// The recording of arm `tag` for `--record FILE`: FILE's stem, `-TAG`, FILE's extension.
+pub fn arm_recording(file: &Path, tag: &str) -> PathBuf {
+    let stem = file
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "recording".into());
+    let ext = file
+        .extension()
+        .map(|e| e.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "mcap".into());
+    file.with_file_name(format!("{stem}-{tag}.{ext}"))
 }
 
 /// `KEY=VALUE` of `--set`.
@@ -255,6 +272,7 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
             prefix: Some(prefix),
             run_dir: Some(run_dir.clone()),
             quiet: a.quiet,
+            record: a.record.as_deref().map(|f| arm_recording(f, tag)),
             ..Default::default()
         })?;
         let flight = outcome

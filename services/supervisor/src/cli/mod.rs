@@ -5,6 +5,7 @@ pub mod chaos;
 pub mod control_client;
 pub mod experiment;
 pub mod profile;
+pub mod record;
 pub mod resources;
 pub mod service;
 pub mod status;

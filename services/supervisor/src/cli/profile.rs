@@ -46,6 +46,10 @@ pub struct ProfileArgs {
     pub seed: Option<u64>,
     #[arg(long)]
     pub quiet: bool,
+    /// Record every topic into this MCAP file while profiling (as `up --record`): what the
+    /// recorder costs the loops shows in the report itself.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
 }
 
 pub fn run(a: ProfileArgs) -> i32 {
@@ -92,6 +96,7 @@ fn profile(a: ProfileArgs) -> Result<i32> {
         profile: !a.no_histograms,
         sched: rt,
         probes: true,
+        record: a.record.clone(),
         ..Default::default()
     })?;
     let (Some(ens), Some(run_dir), Some(summary)) =

@@ -57,11 +57,17 @@ pub struct UpArgs {
     /// file, --mode and this machine, and start nothing.
     #[arg(long)]
     pub print_placement: bool,
+    /// Record every topic into this MCAP file (Foxglove, PlotJuggler, the Python `mcap`
+    /// reader): one channel per topic, JSON with its schema, the ensemble file, summary and
+    /// journal attached. Complete in lockstep; in real time losses are counted (summary:
+    /// `recording`).
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
     /// Attach to the running real-time ensemble with this prefix whose supervisor died: its
     /// processes kept flying; this supervisor carries on watching, swapping, failing over and
     /// restarting them (state from RUN_DIR/journal.jsonl). With --duration, stops it cleanly
     /// that many seconds later; without, at the end of the run's own duration.
-    #[arg(long, value_name = "PREFIX", conflicts_with_all = ["config", "mode", "seed", "prefix", "kill_at", "fault_at"])]
+    #[arg(long, value_name = "PREFIX", conflicts_with_all = ["config", "mode", "seed", "prefix", "kill_at", "fault_at", "record"])]
     pub adopt: Option<String>,
 }
 
@@ -107,6 +113,7 @@ pub fn run(a: UpArgs) -> i32 {
         kill_at: a.kill_at.into_iter().chain(a.fault_at).collect(),
         stop_on_hup: a.stop_on_hup,
         print_placement: a.print_placement,
+        record: a.record,
         ..Default::default()
     };
     match run_ensemble(opts) {

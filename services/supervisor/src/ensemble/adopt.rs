@@ -287,6 +287,8 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
             summary: a.summary,
             t_wall,
             placement,
+            // An adopted run keeps the recorder it had, if any, as it was (its own child).
+            record: None,
         },
     )
 }

@@ -85,11 +85,7 @@ impl Census {
                 .spawn(move || {
                     // A thread inherits its creator's policy: the census must never run at the
                     // supervisor's real-time priority, above the controllers it watches.
-                    let param = libc::sched_param { sched_priority: 0 };
-                    // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid param.
-                    unsafe {
-                        libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
-                    }
+                    aerograsp_runtime::realtime::set_sched_other();
                     let mut plan = LookPlan::default();
                     while !stop.load(Ordering::Relaxed) {
                         let nodes = aerograsp_bus::node_fingerprint(&prefix).ok();

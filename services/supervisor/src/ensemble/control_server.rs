@@ -15,7 +15,8 @@ use std::path::{Path, PathBuf};
 
 use aerograsp_bus::{Bus, ControlCall, ControlServer};
 use aerograsp_protocol::{
-    Ack, ControlReply, Refusal, CONTROL_STATUS, CONTROL_STOP, CONTROL_SWAP, CONTROL_TOKEN_LEN,
+    Ack, ControlReply, Refusal, CONTROL_OBSERVE, CONTROL_STATUS, CONTROL_STOP, CONTROL_SWAP,
+    CONTROL_TOKEN_LEN,
 };
 use anyhow::{Context, Result};
 
@@ -260,6 +261,16 @@ impl ControlPort {
                     });
                     let _ = self.server.reply(&call, &reply.to_json());
                 }
+                CONTROL_OBSERVE => match req.role().parse::<u32>() {
+                    Ok(pid) if pid > 1 => {
+                        sup.observers.insert(pid);
+                        let reply = ControlReply::Stopping(Ack {
+                            result: "observing".into(),
+                        });
+                        let _ = self.server.reply(&call, &reply.to_json());
+                    }
+                    _ => self.refuse(&call, "observe: the request carries no process id"),
+                },
                 other => self.refuse(&call, &format!("unknown request kind {other}")),
             }
         }

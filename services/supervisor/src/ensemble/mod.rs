@@ -28,6 +28,7 @@ pub mod journal;
 pub mod members;
 pub mod paths;
 pub mod probes;
+pub mod recording;
 pub mod recovery;
 pub mod run;
 pub mod summary;

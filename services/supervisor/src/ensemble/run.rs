@@ -25,6 +25,7 @@ use super::events::Event;
 use super::journal::{self, Entry, Journal};
 use super::members::{Part, Processes};
 use super::probes::{spawn_probes, stop_probes};
+use super::recording::{finish_recording, RecorderChild, Recording};
 use super::recovery::FaultSpec;
 use super::summary;
 use super::supervisor::Supervisor;
@@ -57,6 +58,8 @@ pub struct RunOptions {
     pub stop_on_hup: bool,
     /// Print where each process would run and at which priority, and start nothing.
     pub print_placement: bool,
+    /// Record every topic into this MCAP file (`--record`), from the first sample.
+    pub record: Option<PathBuf>,
 }
 
 /// How a run ended.
@@ -473,11 +476,23 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     }
     let token = control_server::create_token(&run_dir)?;
     control_server::point_to(&prefix, &run_dir);
+    let exe = std::env::current_exe().context("locating the aerograsp executable")?;
+    // The recorder first: it listens on every topic before anything is published.
+    let record = match &a.record {
+        Some(out) => match RecorderChild::start(&exe, &prefix, &run_dir, out, &placement) {
+            Ok(r) => Some(r),
+            Err(e) => {
+                eprintln!("error: --record {}: {e:#}", out.display());
+                return Ok(Outcome::early(1));
+            }
+        },
+        None => None,
+    };
+    let supervisor_published_before = aerograsp_bus::published_counts(&prefix);
     let mut ports = Ports::open(&prefix, journal, token)?;
     ports.announce(&run_dir)?;
     ports.set_run_state(RUN_STATE_WAIT, 0)?;
 
-    let exe = std::env::current_exe().context("locating the aerograsp executable")?;
     eprintln!(
         "aerograsp: ensemble {:?} ({} processes, {}, seed {seed}, prefix {prefix:?})",
         ens.ensemble.name,
@@ -511,6 +526,9 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         eprintln!("error: {e}");
         let exits = sup.children.stop_all(&mut ports.command, shutdown_s);
         sup.record_stop(&exits);
+        if let Some(r) = record {
+            r.abandon();
+        }
         return Ok(Outcome::early(1));
     }
     // Every process's identity, before any of them can be given the go.
@@ -530,6 +548,9 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         stop_probes(&mut probes);
         drop(sup);
         finish_cleanup(ports, &prefix);
+        if let Some(r) = record {
+            r.abandon();
+        }
         return Ok(Outcome::early(1));
     }
     if a.probes {
@@ -570,6 +591,11 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
             summary: a.summary.clone(),
             t_wall,
             placement,
+            record: record.map(|child| Recording {
+                child,
+                config: config_path.clone(),
+                supervisor_published_before,
+            }),
         },
     )
 }
@@ -596,6 +622,8 @@ pub(crate) struct Flight<'a> {
     pub t_wall: Instant,
     /// Where the processes run (written to RUN_DIR/placement.json).
     pub placement: PlacementPlan,
+    /// `--record`: the recorder started before the run.
+    pub record: Option<Recording>,
 }
 
 /// Monitor until the run ends, stop everything, and write the summary.
@@ -620,6 +648,7 @@ pub(crate) fn fly_and_land(
         summary: summary_path,
         t_wall,
         placement,
+        record,
     } = f;
     // Beside the summary, not in it: which CPU a lockstep run took depends on what else ran,
     // and a lockstep summary is the same byte for byte for one file and seed.
@@ -710,6 +739,18 @@ pub(crate) fn fly_and_land(
     let supervisor_rejects = sup.rejects.to_map();
     let intruders = std::mem::take(&mut sup.intruders);
     drop(sup);
+    // Every process has stopped and published its last: what is queued is the rest.
+    let mut record = record;
+    let record_counts = match record.as_mut().map(|r| r.child.drain()) {
+        Some(Ok(c)) => Some(c),
+        Some(Err(e)) => {
+            eprintln!("aerograsp: warning: the recording: {e:#}");
+            exit_code = 1;
+            None
+        }
+        None => None,
+    };
+    let journal_path = ports.journal.path().to_path_buf();
     finish_cleanup(ports, &prefix);
 
     // Summary.
@@ -752,6 +793,21 @@ pub(crate) fn fly_and_land(
     );
     if !flight.kept_control() {
         exit_code = verdict::EXIT_FLIGHT_LOST;
+    }
+    if let Some(rec) = record {
+        if !finish_recording(
+            rec,
+            record_counts.as_ref(),
+            &mut s,
+            &run_dir,
+            &journal_path,
+            &prefix,
+            mode,
+            seed,
+            duration_s,
+        ) {
+            exit_code = exit_code.max(1);
+        }
     }
     if let Some(path) = &summary_path {
         std::fs::write(path, serde_json::to_string_pretty(&s)? + "\n")
@@ -992,7 +1048,12 @@ fn prepare_run_dir(dir: &Path) -> Result<()> {
         let name = entry.file_name();
         let name = name.to_string_lossy();
         // The lockstep baton file too: its words must start from a run of their own.
-        if name.ends_with(".stats.json") || name == "evaluation.json" || name == "lockstep.baton" {
+        // The recorder's gate too: an unrecorded run must not find one.
+        if name.ends_with(".stats.json")
+            || name == "evaluation.json"
+            || name == "lockstep.baton"
+            || name == "recorder.gate"
+        {
             std::fs::remove_file(entry.path())?;
         }
     }

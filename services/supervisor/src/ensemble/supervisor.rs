@@ -64,6 +64,9 @@ pub struct Supervisor<C: Children> {
     pub rejects: aerograsp_samples::RejectCounters,
     /// Processes not of the ensemble found attached to its services, and what was done.
     pub intruders: Vec<super::census::IntruderRecord>,
+    /// Processes the run's owner asked to be counted as observers (`aerograsp record`
+    /// attaching): never judged intruders.
+    pub observers: std::collections::BTreeSet<u32>,
     events: Vec<Event>,
 }
 
@@ -120,6 +123,7 @@ impl<C: Children> Supervisor<C> {
             degradations: Vec::new(),
             rejects: Default::default(),
             intruders: Vec::new(),
+            observers: Default::default(),
             events: Vec::new(),
         }
     }
@@ -146,6 +150,7 @@ impl<C: Children> Supervisor<C> {
         );
         known.insert(own_pid);
         known.extend(self.intruders.iter().map(|r| r.pid));
+        known.extend(self.observers.iter().copied());
         let control = format!("{}/{}", self.prefix, aerograsp_bus::CONTROL_SERVICE);
         let mut kill = Vec::new();
         for intruder in super::census::intruders(holders, &known, &control) {

@@ -1,0 +1,362 @@
+//! Recordings of an ensemble's bus in MCAP, the format Foxglove and PlotJuggler open.
+//!
+//! One channel per topic (`/imu`, `/vehicle_state`, ...), each message the sample as JSON
+//! (`message_encoding = "json"`) with the channel's JSON Schema derived from the sample type
+//! itself (schemars), so schema and layout cannot drift apart. Every message carries the
+//! sample's header (sequence, generation, producer, `t_sample_ns`, `t_publish_ns`) and
+//! `publisher_pid`, the process iceoryx2 says published it. MCAP log time is `t_publish_ns`,
+//! publish time `t_sample_ns` (CLOCK_MONOTONIC in real time, sim time in lockstep).
+//!
+//! JSON has no NaN: a non-finite value (a faulty sample, which consumers refuse) is written as
+//! `null`. Integers above 2^53 (clock stamps in ns) are exact in the file and in Python, but a
+//! JavaScript reader (Foxglove) rounds them to the nearest representable double.
+//!
+//! Losses are counted, never silent: per publisher (its pid, producer slot and generation) a
+//! sequence number that jumps counts the samples between as lost.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use aerograsp_bus::{Bus, Origin, Subscriber, Topic};
+use aerograsp_protocol::{ActiveGenerations, Heartbeat, SupervisorCommand};
+use aerograsp_samples::*;
+use anyhow::{Context, Result};
+use serde::Serialize;
+
+/// What was recorded on one channel.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+pub struct ChannelCounts {
+    /// Messages written.
+    pub recorded: u64,
+    /// Samples missing between two recorded ones of the same publisher (sequence jumps).
+    pub lost: u64,
+    /// Samples a publisher sent before its first recorded one (its first sequence was above
+    /// 1): sent before the recorder was listening.
+    pub before_start: u64,
+    /// Samples whose sequence was not above their publisher's last (a replay or a forgery);
+    /// recorded all the same.
+    pub out_of_order: u64,
+}
+
+/// Sequence bookkeeping of one channel.
+#[derive(Debug, Default)]
+struct Sequences {
+    counts: ChannelCounts,
+    /// Last sequence per (publisher pid, producer, generation).
+    last: BTreeMap<(u32, u32, u32), u64>,
+}
+
+impl Sequences {
+    fn seen(&mut self, header: &SampleHeader, origin: Origin) {
+        self.counts.recorded += 1;
+        let key = (origin.pid, header.producer, header.generation);
+        match self.last.get(&key).copied() {
+            None => {
+                self.counts.before_start += header.sequence.saturating_sub(1);
+                self.last.insert(key, header.sequence);
+            }
+            Some(last) if header.sequence > last => {
+                self.counts.lost += header.sequence - last - 1;
+                self.last.insert(key, header.sequence);
+            }
+            Some(_) => self.counts.out_of_order += 1,
+        }
+    }
+}
+
+/// The writer and a reusable encoding buffer.
+struct Sink {
+    writer: mcap::Writer<BufWriter<File>>,
+    buf: Vec<u8>,
+}
+
+impl Sink {
+    fn write<T: Topic + Serialize>(
+        &mut self,
+        channel: u16,
+        sample: &T,
+        origin: Origin,
+    ) -> Result<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, sample)?;
+        // The object's closing brace gives way to the publisher's pid.
+        if self.buf.last() == Some(&b'}') {
+            self.buf.pop();
+            use std::io::Write;
+            write!(self.buf, ",\"publisher_pid\":{}}}", origin.pid)?;
+        }
+        let h = sample.header();
+        self.writer.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                // MCAP sequences are 32 bits; the full one is in the message.
+                sequence: h.sequence as u32,
+                log_time: h.t_publish_ns,
+                publish_time: h.t_sample_ns,
+            },
+            &self.buf,
+        )?;
+        Ok(())
+    }
+}
+
+/// One topic's subscriber and channel.
+trait Tap {
+    fn topic(&self) -> &'static str;
+    fn drain(&mut self, sink: &mut Sink) -> Result<usize>;
+    fn counts(&self) -> ChannelCounts;
+}
+
+struct TopicTap<T: Topic> {
+    subscriber: Subscriber<T>,
+    channel: u16,
+    sequences: Sequences,
+}
+
+impl<T: Topic + Serialize> Tap for TopicTap<T> {
+    fn topic(&self) -> &'static str {
+        T::NAME
+    }
+
+    fn drain(&mut self, sink: &mut Sink) -> Result<usize> {
+        let mut failed = None;
+        let (channel, sequences) = (self.channel, &mut self.sequences);
+        let n = self.subscriber.drain_from(|sample, origin| {
+            sequences.seen(sample.header(), origin);
+            if failed.is_none() {
+                failed = sink.write(channel, sample, origin).err();
+            }
+        })?;
+        match failed {
+            Some(e) => Err(e),
+            None => Ok(n),
+        }
+    }
+
+    fn counts(&self) -> ChannelCounts {
+        self.sequences.counts
+    }
+}
+
+/// The JSON Schema of `T`'s messages: its own, plus `publisher_pid`; self-contained (the
+/// header inlined, no `$ref`), which every viewer's schema reader understands.
+fn schema_of<T: schemars::JsonSchema>() -> Result<Vec<u8>> {
+    let generator = schemars::generate::SchemaSettings::draft2020_12()
+        .with(|s| s.inline_subschemas = true)
+        .into_generator();
+    let mut schema = serde_json::to_value(generator.into_root_schema_for::<T>())?;
+    if let Some(props) = schema.get_mut("properties").and_then(|p| p.as_object_mut()) {
+        props.insert(
+            "publisher_pid".into(),
+            serde_json::json!({
+                "type": "integer",
+                "description": "The process that published the sample, as iceoryx2 records it."
+            }),
+        );
+    }
+    Ok(serde_json::to_vec(&schema)?)
+}
+
+fn tap<T: Topic + Serialize + schemars::JsonSchema>(
+    bus: &Bus,
+    writer: &mut mcap::Writer<BufWriter<File>>,
+) -> Result<Box<dyn Tap>> {
+    let type_name = std::any::type_name::<T>()
+        .rsplit("::")
+        .next()
+        .unwrap_or(T::NAME);
+    let schema = writer.add_schema(
+        &format!("aerograsp.{type_name}"),
+        "jsonschema",
+        &schema_of::<T>()?,
+    )?;
+    let metadata = BTreeMap::from([("service".to_string(), bus.service_name(T::NAME))]);
+    let channel = writer.add_channel(schema, &format!("/{}", T::NAME), "json", &metadata)?;
+    Ok(Box::new(TopicTap {
+        subscriber: bus.subscriber_recording::<T>()?,
+        channel,
+        sequences: Sequences::default(),
+    }))
+}
+
+/// Every topic of an ensemble, in the order of the bus's topic table: the taps and the list
+/// of names from one list. A topic added there must be added here (the end-to-end test
+/// compares the channels with the services a flight creates).
+macro_rules! recorded_topics {
+    ($($t:ty),+ $(,)?) => {
+        fn all_taps(bus: &Bus, w: &mut mcap::Writer<BufWriter<File>>) -> Result<Vec<Box<dyn Tap>>> {
+            Ok(vec![$(tap::<$t>(bus, w)?),+])
+        }
+
+        /// The topic names a recording has a channel for (each as `/NAME`).
+        pub const RECORDED_TOPICS: &[&str] = &[$(<$t as Topic>::NAME),+];
+    };
+}
+
+recorded_topics!(
+    SimClock,
+    ImuSample,
+    MocapPose,
+    JointState,
+    GroundTruth,
+    VehicleState,
+    AttitudeSetpoint,
+    RotorCommand,
+    ControllerHandover,
+    ActiveGenerations,
+    Heartbeat,
+    SupervisorCommand,
+    JointCommand,
+    TargetPose,
+    ArmStatus,
+    DisturbanceEstimate,
+);
+
+/// A file being recorded.
+pub struct Recorder {
+    sink: Sink,
+    taps: Vec<Box<dyn Tap>>,
+    path: PathBuf,
+}
+
+/// Something to attach to the recording at its end.
+pub struct Attachment {
+    pub name: String,
+    pub media_type: String,
+    pub data: Vec<u8>,
+}
+
+impl Recorder {
+    /// Start recording every topic of `bus`'s ensemble into `path` (zstd-compressed chunks).
+    pub fn create(bus: &Bus, path: &Path) -> Result<Self> {
+        let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let mut writer = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Lz4))
+            .profile("")
+            .library(format!("aerograsp {}", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::new(file))
+            .with_context(|| format!("writing {}", path.display()))?;
+        let taps = all_taps(bus, &mut writer)?;
+        Ok(Self {
+            sink: Sink {
+                writer,
+                buf: Vec::with_capacity(4096),
+            },
+            taps,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Drain every queue once; returns how many samples were written.
+    pub fn pass(&mut self) -> Result<usize> {
+        let mut n = 0;
+        for tap in &mut self.taps {
+            n += tap
+                .drain(&mut self.sink)
+                .with_context(|| format!("recording /{}", tap.topic()))?;
+        }
+        Ok(n)
+    }
+
+    /// Counts per topic so far.
+    pub fn counts(&self) -> BTreeMap<String, ChannelCounts> {
+        self.taps
+            .iter()
+            .map(|t| (t.topic().to_string(), t.counts()))
+            .collect()
+    }
+
+    /// Write the attachments and metadata records and close the file (its summary section
+    /// and index). Returns the file's size, bytes.
+    pub fn finish(
+        mut self,
+        attachments: &[Attachment],
+        metadata: &[(String, BTreeMap<String, String>)],
+    ) -> Result<u64> {
+        for a in attachments {
+            self.sink.writer.attach(&mcap::Attachment {
+                log_time: 0,
+                create_time: 0,
+                name: a.name.clone(),
+                media_type: a.media_type.clone(),
+                data: std::borrow::Cow::Borrowed(&a.data),
+            })?;
+        }
+        for (name, map) in metadata {
+            self.sink.writer.write_metadata(&mcap::records::Metadata {
+                name: name.clone(),
+                metadata: map.clone(),
+            })?;
+        }
+        self.sink.writer.finish()?;
+        drop(self.sink);
+        Ok(std::fs::metadata(&self.path)?.len())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(sequence: u64, producer: u32, generation: u32) -> SampleHeader {
+        SampleHeader {
+            sequence,
+            producer,
+            generation,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn sequence_jumps_count_as_lost_per_publisher_and_generation() {
+        let mut s = Sequences::default();
+        let a = Origin { pid: 10 };
+        let b = Origin { pid: 11 };
+        for seq in [1, 2, 3, 6] {
+            s.seen(&header(seq, 0, 1), a);
+        }
+        // Another publisher of the topic interleaved: its own sequence.
+        for seq in [1, 2] {
+            s.seen(&header(seq, 0, 2), b);
+        }
+        // A publisher first heard at 5: 4 sent before the recorder listened.
+        s.seen(&header(5, 1, 1), a);
+        // A replay.
+        s.seen(&header(2, 0, 1), a);
+        assert_eq!(
+            s.counts,
+            ChannelCounts {
+                recorded: 8,
+                lost: 2,
+                before_start: 4,
+                out_of_order: 1
+            }
+        );
+    }
+
+    #[test]
+    fn every_schema_is_an_object_with_the_header_and_the_publisher() {
+        let schema: serde_json::Value =
+            serde_json::from_slice(&schema_of::<ImuSample>().unwrap()).unwrap();
+        let props = schema["properties"].as_object().unwrap();
+        assert!(props.contains_key("header"));
+        assert!(props.contains_key("specific_force_mps2"));
+        assert_eq!(props["publisher_pid"]["type"], "integer");
+        // The header inline, not a reference a viewer would have to resolve.
+        assert!(!String::from_utf8(schema_of::<ImuSample>().unwrap())
+            .unwrap()
+            .contains("$ref"));
+        let h = &props["header"];
+        for field in [
+            "sequence",
+            "generation",
+            "producer",
+            "t_sample_ns",
+            "t_publish_ns",
+        ] {
+            assert!(h["properties"].get(field).is_some(), "{field}");
+        }
+    }
+}

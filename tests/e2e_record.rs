@@ -1,0 +1,178 @@
+//! Recordings (`--record`, `aerograsp record`), read back by the Python `mcap` reader, a tool we
+//! did not write (tests/requirements.txt, installed under target/ on first use).
+
+mod common;
+
+use common::*;
+use std::path::Path;
+use std::process::Command;
+
+/// What tests/python/check_recording.py reads from a recording.
+fn read_back(mcap: &Path, summary: &Path) -> serde_json::Value {
+    let out = Command::new(python())
+        .arg(repo_root().join("tests/python/check_recording.py"))
+        .arg(mcap)
+        .arg(summary)
+        .output()
+        .expect("run the Python checker");
+    assert!(
+        out.status.success(),
+        "the mcap reader failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("checker prints JSON")
+}
+
+#[test]
+fn a_lockstep_recording_holds_every_published_sample_and_leaves_the_flight_unchanged() {
+    let e = Ensemble::new("record-ls");
+    let mcap = e.run_dir.join("flight.mcap");
+    let mcap_arg = mcap.display().to_string();
+    let args = e.up_args(None, "30", &["--mode", "lockstep", "--record", &mcap_arg]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = e.run(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let recorded = e.summary();
+    let rec = &recorded["recording"];
+    assert_eq!(rec["complete"], true, "{rec:#}");
+    assert_eq!(rec["lost"], 0);
+
+    let back = read_back(&mcap, &e.summary_path());
+    // Every channel: JSON messages with a JSON Schema, named after its sample type.
+    let channels = back["channels"].as_object().expect("channels");
+    assert_eq!(channels.len(), rec["channels"].as_object().unwrap().len());
+    for (topic, ch) in channels {
+        assert_eq!(ch["schema_encoding"], "jsonschema", "{topic}");
+        assert_eq!(ch["message_encoding"], "json", "{topic}");
+        assert!(ch["schema_name"]
+            .as_str()
+            .unwrap()
+            .starts_with("aerograsp."));
+    }
+    // Per channel, what the reader counts is what the processes say they published.
+    for (topic, c) in rec["channels"].as_object().unwrap() {
+        let published = c["published"]
+            .as_u64()
+            .expect("every process left counters");
+        assert_eq!(
+            back["counts"][format!("/{topic}")].as_u64(),
+            Some(published),
+            "/{topic}"
+        );
+    }
+    for busy in [
+        "imu",
+        "vehicle_state",
+        "rotor_command",
+        "ground_truth",
+        "heartbeat",
+    ] {
+        assert!(
+            rec["channels"][busy]["published"].as_u64().unwrap() > 100,
+            "{busy}"
+        );
+    }
+    // The hover figure recomputed from the recorded ground truth and the attached file.
+    let rms = recorded["hover"]["position_error_m"]["rms"]
+        .as_f64()
+        .unwrap();
+    let again = back["hover_rms_m"].as_f64().unwrap();
+    assert!(
+        (rms - again).abs() < 1e-9,
+        "summary {rms}, recording {again}"
+    );
+    assert!(back["hover_points"].as_u64().unwrap() > 1000);
+    assert_eq!(
+        back["attachments"],
+        serde_json::json!(["ensemble.toml", "journal.jsonl", "summary.json"])
+    );
+    assert_eq!(back["attached_summary_equal"], true);
+    assert_eq!(back["metadata"]["aerograsp.run"]["mode"], "lockstep");
+
+    // The same flight without the recorder: the recorder only ever delays the clock.
+    let plain = Ensemble::new("record-plain");
+    let args = plain.up_args(None, "30", &["--mode", "lockstep"]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = plain.run(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut recorded = without_wall_time(recorded);
+    recorded.as_object_mut().unwrap().remove("recording");
+    assert_eq!(recorded, without_wall_time(plain.summary()));
+}
+
+#[test]
+fn a_real_time_recording_counts_what_it_lost() {
+    let e = Ensemble::new("record-rt");
+    let mcap = e.run_dir.join("rt.mcap");
+    let mcap_arg = mcap.display().to_string();
+    let args = e.up_args(None, "4", &["--record", &mcap_arg]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = e.run(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = e.summary();
+    let back = read_back(&mcap, &e.summary_path());
+    // A loaded 2-core machine may drop samples; whatever is missing is counted, never silent.
+    for (topic, c) in s["recording"]["channels"].as_object().unwrap() {
+        let in_file = back["counts"][format!("/{topic}")].as_u64().unwrap();
+        assert_eq!(in_file, c["recorded"].as_u64().unwrap(), "/{topic}");
+        let published = c["published"].as_u64().unwrap();
+        assert!(in_file <= published, "/{topic}: {in_file} > {published}");
+        assert!(
+            in_file + c["lost"].as_u64().unwrap() <= published,
+            "/{topic}"
+        );
+    }
+    let missing: u64 = s["recording"]["channels"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|c| c["published"].as_u64().unwrap() - c["recorded"].as_u64().unwrap())
+        .sum();
+    assert_eq!(s["recording"]["complete"], missing == 0);
+    assert!(back["counts"]["/imu"].as_u64().unwrap() > 1000);
+}
+
+#[test]
+fn record_attaches_to_a_running_ensemble_as_an_observer_not_an_intruder() {
+    let mut e = Ensemble::new("record-attach");
+    let args = e.up_args(None, "8", &[]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (_log, _rx) = spawn_until_ready(&mut e, &args, std::time::Duration::from_secs(60));
+    let mcap = e.run_dir.join("attached.mcap");
+    let out = Command::new(exe())
+        .args(["record", "--prefix", &e.prefix, "--duration", "2", "--out"])
+        .arg(&mcap)
+        .arg("--run-dir")
+        .arg(&e.run_dir)
+        .output()
+        .expect("run record");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let status = e.child.as_mut().unwrap().wait().expect("up ends");
+    assert!(status.success());
+    let s = e.summary();
+    assert_eq!(s["supervisor"]["intruders"], serde_json::json!([]), "{s:#}");
+    let back = read_back(&mcap, &e.summary_path());
+    // Two seconds of a 500 Hz IMU, give or take the machine.
+    assert!(back["counts"]["/imu"].as_u64().unwrap() > 300, "{back:#}");
+    assert!(back["attachments"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|a| a == "ensemble.toml"));
+}
