@@ -218,3 +218,81 @@ fn every_bad_file_is_refused_with_one_line_and_nothing_starts() {
         println!("{file}: {}", lines[0]);
     }
 }
+
+/// `aerograsp completions` and `aerograsp man`, checked by the tools that read them: bash parses
+/// the completion script, and man (groff) renders every page without a warning.
+#[test]
+fn completions_parse_in_bash_and_every_man_page_renders() {
+    let out = Command::new(common::exe())
+        .args(["completions", "bash"])
+        .output()
+        .expect("completions");
+    assert!(out.status.success());
+    let script =
+        std::env::temp_dir().join(format!("aerograsp-completion-{}.bash", std::process::id()));
+    std::fs::write(&script, &out.stdout).expect("write script");
+    let bash = Command::new("bash")
+        .arg("-n")
+        .arg(&script)
+        .output()
+        .expect("bash -n");
+    assert!(
+        bash.status.success(),
+        "{}",
+        String::from_utf8_lossy(&bash.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("record"));
+    let _ = std::fs::remove_file(&script);
+
+    let dir = std::env::temp_dir().join(format!("aerograsp-man-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = Command::new(common::exe())
+        .args(["man", "--out"])
+        .arg(&dir)
+        .output()
+        .expect("man");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let pages: Vec<_> = std::fs::read_dir(&dir)
+        .expect("pages")
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    for verb in [
+        "up",
+        "record",
+        "profile",
+        "experiment",
+        "sweep",
+        "status",
+        "swap",
+        "stop",
+    ] {
+        assert!(
+            pages
+                .iter()
+                .any(|p| p.ends_with(format!("aerograsp-{verb}.1"))),
+            "no page for {verb}: {pages:?}"
+        );
+    }
+    // The hidden commands (service, probe, rogue) get none.
+    assert!(!pages.iter().any(|p| p.ends_with("aerograsp-service.1")));
+    for page in &pages {
+        let r = Command::new("groff")
+            // -k: through preconv, as man does (the help texts are UTF-8: µ, →, —).
+            .args(["-k", "-man", "-Tutf8", "-ww", "-z"])
+            .arg(page)
+            .output()
+            .expect("groff");
+        assert!(
+            r.status.success() && r.stderr.is_empty(),
+            "{}: {}",
+            page.display(),
+            String::from_utf8_lossy(&r.stderr)
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

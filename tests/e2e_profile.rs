@@ -55,6 +55,42 @@ fn short_profile_run_writes_a_well_formed_report_and_plots() {
             assert!(is_distribution(&p[k]), "{name}.{k}: {}", p[k]);
         }
     }
+    // The same histograms in the HdrHistogram log format, read by the Python `hdrhistogram`
+    // package (a reader we did not write): counts equal, percentiles within the buckets' 0.1 %.
+    let hlog = std::process::Command::new(common::python())
+        .arg(common::repo_root().join("tests/python/check_hlog.py"))
+        .arg(out.join("histograms.hlog"))
+        .output()
+        .expect("run the hdrh reader");
+    assert!(
+        hlog.status.success(),
+        "{}",
+        String::from_utf8_lossy(&hlog.stderr)
+    );
+    let hlog: serde_json::Value = serde_json::from_slice(&hlog.stdout).expect("json");
+    let wake = &hlog["attitude-ctl/wake_latency"];
+    let ours = &report["processes"]["attitude-ctl"]["wake_latency_us"];
+    assert_eq!(wake["count"], ours["count"], "{wake} vs {ours}");
+    let close = |ns: &serde_json::Value, us: &serde_json::Value| {
+        let (a, b) = (ns.as_f64().unwrap() / 1e3, us.as_f64().unwrap());
+        (a - b).abs() <= 0.002 * b.max(1.0)
+    };
+    // The median and the maximum agree to the bucket; at p99 of ~1500 samples the two readers
+    // round the rank differently (nearest vs ceiling), which on a sparse tail is a neighbouring
+    // sample, so only that it lies between our p90 and p99.9 is asserted.
+    assert!(close(&wake["p50"], &ours["p50"]), "{wake} vs {ours}");
+    assert!(close(&wake["max"], &ours["max"]), "{wake} vs {ours}");
+    let p99 = wake["p99"].as_f64().unwrap() / 1e3;
+    assert!(
+        p99 >= ours["p90"].as_f64().unwrap() * 0.998
+            && p99 <= ours["p999"].as_f64().unwrap() * 1.002,
+        "{wake} vs {ours}"
+    );
+    assert!(hlog
+        .as_object()
+        .unwrap()
+        .keys()
+        .any(|k| k.starts_with("state-estimator/hop/")));
     let hops = report["hops"].as_array().expect("hops");
     assert!(
         hops.iter()

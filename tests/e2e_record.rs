@@ -124,22 +124,24 @@ fn a_real_time_recording_counts_what_it_lost() {
     let s = e.summary();
     let back = read_back(&mcap, &e.summary_path());
     // A loaded 2-core machine may drop samples; whatever is missing is counted, never silent.
+    // (Counters of a process killed by a fail-over are missing: `published` is then null and
+    // the recording is not called complete.)
+    let mut missing = 0;
     for (topic, c) in s["recording"]["channels"].as_object().unwrap() {
         let in_file = back["counts"][format!("/{topic}")].as_u64().unwrap();
         assert_eq!(in_file, c["recorded"].as_u64().unwrap(), "/{topic}");
-        let published = c["published"].as_u64().unwrap();
-        assert!(in_file <= published, "/{topic}: {in_file} > {published}");
-        assert!(
-            in_file + c["lost"].as_u64().unwrap() <= published,
-            "/{topic}"
-        );
+        match c["published"].as_u64() {
+            Some(published) => {
+                assert!(in_file <= published, "/{topic}: {in_file} > {published}");
+                assert!(
+                    in_file + c["lost"].as_u64().unwrap() <= published,
+                    "/{topic}"
+                );
+                missing += published - in_file;
+            }
+            None => missing += 1,
+        }
     }
-    let missing: u64 = s["recording"]["channels"]
-        .as_object()
-        .unwrap()
-        .values()
-        .map(|c| c["published"].as_u64().unwrap() - c["recorded"].as_u64().unwrap())
-        .sum();
     assert_eq!(s["recording"]["complete"], missing == 0);
     assert!(back["counts"]["/imu"].as_u64().unwrap() > 1000);
 }
@@ -147,7 +149,7 @@ fn a_real_time_recording_counts_what_it_lost() {
 #[test]
 fn record_attaches_to_a_running_ensemble_as_an_observer_not_an_intruder() {
     let mut e = Ensemble::new("record-attach");
-    let args = e.up_args(None, "8", &[]);
+    let args = e.up_args(None, "12", &[]);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let (_log, _rx) = spawn_until_ready(&mut e, &args, std::time::Duration::from_secs(60));
     let mcap = e.run_dir.join("attached.mcap");
@@ -162,6 +164,11 @@ fn record_attaches_to_a_running_ensemble_as_an_observer_not_an_intruder() {
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
+    );
+    // It stopped at its --duration, while the ensemble flies on.
+    assert!(
+        e.child.as_mut().unwrap().try_wait().expect("up").is_none(),
+        "record ran until the end of the run, not for its 2 s"
     );
     let status = e.child.as_mut().unwrap().wait().expect("up ends");
     assert!(status.success());

@@ -69,6 +69,40 @@ enum Command {
     /// List what iceoryx2 still holds for an ensemble prefix (nodes, services); --clean removes
     /// what dead processes left.
     Resources(cli::resources::ResourcesArgs),
+    /// Print a shell completion script (bash, zsh, fish, elvish, powershell), e.g.
+    /// `aerograsp completions bash > ~/.local/share/bash-completion/completions/aerograsp`.
+    Completions {
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+    /// Write the man pages (aerograsp.1 and one per command, aerograsp-up.1, ...) into DIR;
+    /// read one with `man -l DIR/aerograsp-up.1`.
+    Man {
+        /// Directory to write the pages into (created if missing).
+        #[arg(long, default_value = "man")]
+        out: std::path::PathBuf,
+    },
+}
+
+/// `aerograsp man`: the page of the binary and one per visible command, from the same
+/// definitions as `--help`, so they cannot disagree.
+fn write_man_pages(dir: &std::path::Path) -> std::io::Result<usize> {
+    use clap::CommandFactory;
+    std::fs::create_dir_all(dir)?;
+    let root = Cli::command();
+    let mut n = 0;
+    let mut write = |name: String, cmd: clap::Command| -> std::io::Result<()> {
+        let mut page = Vec::new();
+        clap_mangen::Man::new(cmd.name(name.clone())).render(&mut page)?;
+        std::fs::write(dir.join(format!("{name}.1")), page)?;
+        n += 1;
+        Ok(())
+    };
+    for sub in root.get_subcommands().filter(|c| !c.is_hide_set()) {
+        write(format!("aerograsp-{}", sub.get_name()), sub.clone())?;
+    }
+    write("aerograsp".into(), root.clone())?;
+    Ok(n)
 }
 
 fn main() {
@@ -97,6 +131,26 @@ fn main() {
         Command::Stop(s) => cli::stop::stop(s),
         Command::Rogue(r) => aerograsp_supervisor::rogue::main_with(r),
         Command::Chaos(c) => cli::chaos::run(c),
+        Command::Completions { shell } => {
+            use clap::CommandFactory;
+            clap_complete::generate(
+                shell,
+                &mut Cli::command(),
+                "aerograsp",
+                &mut std::io::stdout(),
+            );
+            0
+        }
+        Command::Man { out } => match write_man_pages(&out) {
+            Ok(n) => {
+                eprintln!("aerograsp: {n} man pages in {}", out.display());
+                0
+            }
+            Err(e) => {
+                eprintln!("error: writing man pages into {}: {e}", out.display());
+                1
+            }
+        },
     };
     std::process::exit(code);
 }

@@ -25,10 +25,12 @@ pub trait Topic: ZeroCopySend + HasHeader + Copy + Default + core::fmt::Debug + 
     };
 }
 
-/// The recorder's queue on every topic. In lockstep the clock master lets the recorder fall at
-/// most `aerograsp_runtime::record_gate::SLACK_TICKS` behind, and no topic gets more than 3
-/// samples a tick (an active, a standby and an incoming generation), so none is lost.
-pub const RECORD_DEPTH: usize = 64;
+/// The recorder's queue on every topic (iceoryx2 keeps one per publisher). In lockstep the
+/// clock master lets the recorder fall at most `aerograsp_runtime::record_gate::SLACK_TICKS`
+/// (16) ticks behind, and a process publishes a topic at most once a tick, so none is lost.
+/// Every publisher's segment grows with it (12 subscribers × (depth + 2) samples): 32 keeps
+/// that at about 100 kB for the largest sample.
+pub const RECORD_DEPTH: usize = 32;
 
 macro_rules! topic {
     ($t:ty, $name:expr) => {

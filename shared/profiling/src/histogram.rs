@@ -160,6 +160,11 @@ impl LatencyHistogram {
         self.saturated = self.saturated.saturating_add(other.saturated);
     }
 
+    /// The underlying HDR histogram (ns), for the standard log format.
+    pub fn hdr(&self) -> &Histogram<u64> {
+        &self.hist
+    }
+
     /// Non-empty buckets as (highest equivalent value ns, count), in ascending value order.
     pub fn buckets(&self) -> impl Iterator<Item = (u64, u64)> + '_ {
         self.hist

@@ -3,6 +3,7 @@
 //! JSON, PNG plots) that sets them beside an empty probe loop at the same rate.
 
 mod histogram;
+mod hlog;
 mod plots;
 mod profile;
 mod report;
@@ -10,6 +11,7 @@ mod report;
 use std::path::{Path, PathBuf};
 
 pub use histogram::{Distribution, LatencyHistogram, HIGHEST_NS, LOWEST_NS, SIGNIFICANT_DIGITS};
+pub use hlog::write_hdr_log;
 pub use plots::{ensure_font, write_plots};
 pub use profile::{Hop, ProcessProfile, PROFILE_FORMAT};
 pub use report::{build_report, probe_key, table, HopReport, ProbeReport, ProcessReport, Report};

@@ -159,6 +159,24 @@ impl ProcessProfile {
         &self.end_to_end
     }
 
+    /// Every histogram with its kind: `wake_latency`, `exec`, `period`, `input_age`,
+    /// `end_to_end`, and `hop/TOPIC` per hop.
+    pub fn histograms(&self) -> Vec<(String, &LatencyHistogram)> {
+        let mut v: Vec<(String, &LatencyHistogram)> = vec![
+            ("wake_latency".into(), &self.wake_latency),
+            ("exec".into(), &self.exec),
+            ("period".into(), &self.period),
+            ("input_age".into(), &self.input_age),
+            ("end_to_end".into(), &self.end_to_end),
+        ];
+        v.extend(
+            self.hops
+                .iter()
+                .map(|h| (format!("hop/{}", h.topic), &h.latency)),
+        );
+        v
+    }
+
     /// Exact mean period, µs; `None` before the second cycle.
     pub fn mean_period_us(&self) -> Option<f64> {
         let n = self.period.count();

@@ -229,7 +229,8 @@ pub struct Attachment {
 }
 
 impl Recorder {
-    /// Start recording every topic of `bus`'s ensemble into `path` (zstd-compressed chunks).
+    /// Start recording every topic of `bus`'s ensemble into `path` (LZ4-compressed chunks:
+    /// zstd made the recorder too slow to keep up with lockstep, README "Recordings").
     pub fn create(bus: &Bus, path: &Path) -> Result<Self> {
         let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
         let mut writer = mcap::WriteOptions::new()

@@ -61,7 +61,7 @@ fn apply_with(
     warnings
 }
 
-/// Put the calling thread under SCHED_OTHER at nice 0 whatever it inherited: what a helper
+/// Put the calling thread under SCHED_OTHER whatever policy it inherited: what a helper
 /// off the real-time path (the recorder) runs at, so it can never delay a control loop.
 pub fn set_sched_other() {
     let param = libc::sched_param { sched_priority: 0 };

@@ -13,9 +13,16 @@
 //! pace, and the flight stays the same flight (sim time is untouched).
 //!
 //! A recorder that dies would hold the clock for ever: the master checks every
-//! [`LIVENESS_CHECK`] of waiting that the recorder's process is still there, and when it is
-//! not it stops waiting for it for the rest of the run (`detached`); the recording then lacks
-//! samples, and the summary's counts say so.
+//! [`LIVENESS_CHECK`] of waiting that the recorder's process is still there (a zombie its
+//! parent has not reaped yet counts as gone), and when it is not it stops waiting for it for
+//! the rest of the run (`detached`); the recording then lacks samples, and the summary's counts
+//! say so. A recorder that lives but is stopped (SIGSTOP) holds the clock until it goes on.
+//!
+//! The bound is per publisher: iceoryx2 keeps one queue per publisher and subscriber, and a
+//! process runs at most once a tick, so no queue holds more than `SLACK_TICKS + 1` samples of
+//! the chain. Samples published outside ticks (heartbeats, the supervisor's beat and table, at
+//! about 10 Hz a publisher) are not gated; they would overflow only behind a recorder stalled
+//! for seconds, and then show as `lost`.
 //!
 //! The file `RUN_DIR/recorder.gate` exists only when the run is recorded: the supervisor
 //! creates it, empty, before it starts any process.
@@ -31,7 +38,7 @@ use crate::baton::{futex_wait, futex_wake, map_words};
 /// How many ticks the recorder may be behind the tick the master starts.
 pub const SLACK_TICKS: u64 = 16;
 const _: () = assert!(
-    (SLACK_TICKS as usize + 1) * 3 <= aerograsp_bus::RECORD_DEPTH,
+    (SLACK_TICKS as usize + 1) < aerograsp_bus::RECORD_DEPTH,
     "the recorder's queues must hold every sample of the slack"
 );
 /// How long the master waits for the recorder before it checks the recorder is alive.
@@ -137,7 +144,7 @@ impl RecordGate {
             futex_wait(self.word(PASSES), passes, LIVENESS_CHECK);
             if self.word(PASSES).load(Ordering::Acquire) == passes
                 && crate::monotonic_ns() - start >= LIVENESS_CHECK.as_nanos() as u64
-                && !process_alive(pid)
+                && !crate::trust::process_alive(pid)
             {
                 self.word(DETACHED).store(1, Ordering::Release);
                 break;
@@ -147,10 +154,13 @@ impl RecordGate {
     }
 }
 
-fn process_alive(pid: u32) -> bool {
-    // SAFETY: kill with signal 0 only checks that the process exists.
-    let r = unsafe { libc::kill(pid as libc::pid_t, 0) };
-    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+impl Drop for RecordGate {
+    fn drop(&mut self) {
+        // SAFETY: the mapping made in `map`, of BYTES, unmapped once.
+        unsafe {
+            libc::munmap(self.base.cast(), BYTES);
+        }
+    }
 }
 
 #[cfg(test)]
@@ -213,15 +223,18 @@ mod tests {
     fn a_dead_recorder_is_detached_and_never_waited_for_again() {
         let dir = scratch("dead");
         let master = RecordGate::create(&dir).unwrap();
-        // A pid that is not running: a child that has exited and been reaped.
+        // A recorder that exited but was not reaped yet (a zombie): gone all the same.
         let mut child = std::process::Command::new("true").spawn().unwrap();
         let pid = child.id();
-        child.wait().unwrap();
+        while crate::trust::process_alive(pid) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
         master.attach(pid);
         let stop = AtomicBool::new(false);
         assert!(master.before_tick(SLACK_TICKS + 5, &stop) >= LIVENESS_CHECK.as_nanos() as u64);
         assert!(master.detached());
         assert_eq!(master.before_tick(SLACK_TICKS + 500, &stop), 0);
+        child.wait().unwrap();
     }
 
     #[test]

@@ -170,6 +170,23 @@ fn profile(a: ProfileArgs) -> Result<i32> {
         "criteria (this run): {}",
         serde_json::to_string_pretty(&crit)?
     );
+    // The same histograms for the standard HdrHistogram tools.
+    let hlog_path = a.out.join("histograms.hlog");
+    let everything: Vec<ProcessProfile> = processes.iter().chain(&probes).cloned().collect();
+    let started = std::time::SystemTime::now()
+        - std::time::Duration::from_secs_f64(summary["wall_seconds"].as_f64().unwrap_or(0.0));
+    match aerograsp_profiling::write_hdr_log(
+        &hlog_path,
+        &everything,
+        started,
+        std::time::Duration::from_secs_f64(a.duration),
+    ) {
+        Ok(n) => eprintln!(
+            "aerograsp profile: {n} histograms in HdrHistogram log format: {}",
+            hlog_path.display()
+        ),
+        Err(e) => eprintln!("aerograsp profile: warning: {e}"),
+    }
     let plots = write_plots(&a.out, &processes, &probes, &producers)
         .map_err(|e| anyhow::anyhow!("writing plots: {e}"))?;
     eprintln!(

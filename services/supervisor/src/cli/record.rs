@@ -104,10 +104,14 @@ fn say(line: &str) -> Result<()> {
     Ok(())
 }
 
-/// Drain until two passes in a row find nothing (samples still in flight come in between).
+/// Drain until two passes in a row find nothing (samples still in flight come in between):
+/// for the end of a run, when nothing publishes any more. A recording of an ensemble that goes
+/// on flying ends with [`last_pass`] instead.
+/// Bounded (2 s) in case something still publishes after all.
 fn drain_all(rec: &mut Recorder, gate: Option<&RecordGate>) -> Result<()> {
     let mut quiet = 0;
-    while quiet < 2 {
+    let until = Instant::now() + Duration::from_secs(2);
+    while quiet < 2 && Instant::now() < until {
         let started = gate.map(RecordGate::started);
         if rec.pass()? == 0 {
             quiet += 1;
@@ -120,6 +124,12 @@ fn drain_all(rec: &mut Recorder, gate: Option<&RecordGate>) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// One pass over every queue: what the recorder takes with it when it stops while the
+/// ensemble flies on (Ctrl-C, --duration, its supervisor gone).
+fn last_pass(rec: &mut Recorder) -> Result<()> {
+    rec.pass().map(|_| ())
 }
 
 fn record(a: RecordArgs) -> Result<()> {
@@ -158,11 +168,16 @@ fn record(a: RecordArgs) -> Result<()> {
         a.idle_us
             .unwrap_or(if gate.is_some() { 200 } else { 2_000 }),
     );
+    // Ctrl-C or SIGTERM: close the file with what was recorded (the supervisor starts its
+    // recorder in a process group of its own, so a Ctrl-C in the terminal reaches only the
+    // supervisor, which then ends the recording itself, attachments and all).
     let stop = Arc::new(AtomicBool::new(false));
-    if !a.supervised {
+    {
         let s = stop.clone();
         ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))
             .context("installing the Ctrl-C handler")?;
+    }
+    if !a.supervised {
         eprintln!(
             "aerograsp record: recording {prefix:?} into {} (Ctrl-C ends it)",
             a.out.display()
@@ -204,16 +219,21 @@ fn record(a: RecordArgs) -> Result<()> {
                 }
                 Ok(None) | Err(TryRecvError::Disconnected) => {
                     eprintln!("aerograsp record: the supervisor is gone; closing the recording");
-                    drain_all(&mut rec, gate.as_ref())?;
+                    last_pass(&mut rec)?;
                     break;
                 }
                 Err(TryRecvError::Empty) => {}
+            }
+            if stop.load(Ordering::SeqCst) {
+                eprintln!("aerograsp record: stopped by a signal; closing the recording");
+                last_pass(&mut rec)?;
+                break;
             }
         } else {
             if stop.load(Ordering::SeqCst)
                 || a.duration.is_some_and(|d| t0.elapsed().as_secs_f64() >= d)
             {
-                drain_all(&mut rec, None)?;
+                last_pass(&mut rec)?;
                 break;
             }
             if Instant::now() >= next_liveness {

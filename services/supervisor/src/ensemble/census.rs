@@ -11,7 +11,8 @@
 //! the flights of a sweep. Listing the root's nodes costs a tenth of that, and a newcomer must
 //! make a node before it can take a port, so the full look runs when the nodes changed, for
 //! [`SETTLE`] after (the newcomer may still be taking ports), and at least every
-//! [`FULL_REFRESH`] (a process already judged, e.g. a control client, taking another port).
+//! [`FULL_REFRESH`] (a process already judged, e.g. a control client, taking another port: found
+//! within about 1.2 s, the refresh plus a period and the listing).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, Ordering};

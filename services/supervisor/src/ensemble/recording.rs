@@ -25,9 +25,12 @@ const ANSWER_TIMEOUT: Duration = Duration::from_secs(30);
 /// The running recorder.
 pub struct RecorderChild {
     child: Child,
-    stdin: ChildStdin,
+    /// None once closed: the recorder then finishes the file with what it has and exits.
+    stdin: Option<ChildStdin>,
     lines: Receiver<String>,
     pub path: PathBuf,
+    /// Reaped (its exit status read).
+    reaped: bool,
 }
 
 /// The CPUs the recorder runs on: every CPU the control chain does not use (lockstep: all but
@@ -76,14 +79,18 @@ impl RecorderChild {
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit());
-        if let Some(mask) = CpuMask::of(&recorder_cpus(plan)) {
-            // SAFETY: the closure makes one system call (sched_setaffinity), async-signal-safe.
-            unsafe {
-                cmd.pre_exec(move || {
-                    let _ = mask.apply();
-                    Ok(())
-                });
-            }
+        let mask = CpuMask::of(&recorder_cpus(plan));
+        // SAFETY: the closure makes two system calls (setpgid, sched_setaffinity), both
+        // async-signal-safe. A process group of its own: a Ctrl-C in the terminal reaches the
+        // supervisor, which ends the recording properly, not the recorder mid-write.
+        unsafe {
+            cmd.pre_exec(move || {
+                libc::setpgid(0, 0);
+                if let Some(m) = &mask {
+                    let _ = m.apply();
+                }
+                Ok(())
+            });
         }
         let mut child = cmd
             .spawn()
@@ -101,9 +108,10 @@ impl RecorderChild {
         });
         let mut me = Self {
             child,
-            stdin,
+            stdin: Some(stdin),
             lines,
             path: out.to_path_buf(),
+            reaped: false,
         };
         let first = me.answer("ready")?;
         if first != "ready" {
@@ -126,15 +134,25 @@ impl RecorderChild {
             ),
             Err(RecvTimeoutError::Disconnected) => {
                 let status = self.child.wait().ok();
+                self.reaped = true;
                 bail!("the recorder ended before it answered ({what}): {status:?}")
             }
         }
     }
 
+    fn send(&mut self, line: &str) -> Result<()> {
+        let stdin = self
+            .stdin
+            .as_mut()
+            .context("the recorder's stdin is closed")?;
+        writeln!(stdin, "{line}")?;
+        stdin.flush()?;
+        Ok(())
+    }
+
     /// Record what is still queued and return the counts per channel.
     pub fn drain(&mut self) -> Result<BTreeMap<String, ChannelCounts>> {
-        writeln!(self.stdin, "drain")?;
-        self.stdin.flush()?;
+        self.send("drain")?;
         let line = self.answer("drain")?;
         let json = line
             .strip_prefix("counts ")
@@ -146,14 +164,14 @@ impl RecorderChild {
     pub fn finish(mut self, spec: &FinishSpec, run_dir: &Path) -> Result<u64> {
         let spec_path = run_dir.join("recording-finish.json");
         std::fs::write(&spec_path, serde_json::to_vec(spec)?)?;
-        writeln!(self.stdin, "finish {}", spec_path.display())?;
-        self.stdin.flush()?;
+        self.send(&format!("finish {}", spec_path.display()))?;
         let line = self.answer("finish")?;
         let bytes = line
             .strip_prefix("done ")
             .and_then(|b| b.parse().ok())
             .with_context(|| format!("the recorder said {line:?} instead of done"))?;
         let status = self.child.wait()?;
+        self.reaped = true;
         if !status.success() {
             bail!("the recorder exited with {status}");
         }
@@ -161,46 +179,66 @@ impl RecorderChild {
         Ok(bytes)
     }
 
-    /// End it without waiting for anything more (a run that did not start).
-    pub fn abandon(mut self) {
-        drop(self.stdin);
-        let _ = self.child.wait();
+    /// End it without attachments (a run that did not start, a failed drain): it closes the
+    /// file with what it recorded and exits.
+    pub fn abandon(self) {
+        drop(self);
+    }
+}
+
+impl Drop for RecorderChild {
+    fn drop(&mut self) {
+        if self.reaped {
+            return;
+        }
+        // EOF on its stdin: one last pass, the file closed, exit. Killed only if it hangs.
+        self.stdin = None;
+        let deadline = std::time::Instant::now() + ANSWER_TIMEOUT;
+        loop {
+            match self.child.try_wait() {
+                Ok(Some(_)) | Err(_) => return,
+                Ok(None) if std::time::Instant::now() >= deadline => {
+                    let _ = self.child.kill();
+                    let _ = self.child.wait();
+                    return;
+                }
+                Ok(None) => std::thread::sleep(Duration::from_millis(10)),
+            }
+        }
     }
 }
 
 /// The samples each process of the run published per topic, from the counters every process
-/// writes when it exits (`RUN_DIR/*.stats.json`'s `published`), plus the supervisor's own.
-/// `complete` is false when a process left no counters (killed).
+/// writes when it exits (`RUN_DIR/NAME.gGEN.stats.json`'s `published`), plus the supervisor's
+/// own. The second value is false when one of `generations` (name, generation) left no
+/// readable counters (killed).
 pub fn published_by_topic(
     run_dir: &Path,
     supervisor: &BTreeMap<String, u64>,
-    expected_stats: usize,
+    generations: &[(String, u64)],
 ) -> (BTreeMap<String, u64>, bool) {
     let mut counts = supervisor.clone();
-    let mut found = 0;
-    if let Ok(dir) = std::fs::read_dir(run_dir) {
-        for entry in dir.flatten() {
-            let name = entry.file_name().to_string_lossy().into_owned();
-            if !name.ends_with(".stats.json") {
-                continue;
-            }
-            let Some(stats) = std::fs::read_to_string(entry.path())
-                .ok()
-                .and_then(|t| serde_json::from_str::<aerograsp_runtime::FinalStats>(&t).ok())
-            else {
-                continue;
-            };
-            found += 1;
-            for (topic, n) in stats.published {
-                *counts.entry(topic).or_insert(0) += n;
-            }
+    let mut all = true;
+    for (name, generation) in generations {
+        let path = run_dir.join(format!("{name}.g{generation}.stats.json"));
+        let Some(stats) = std::fs::read_to_string(&path)
+            .ok()
+            .and_then(|t| serde_json::from_str::<aerograsp_runtime::FinalStats>(&t).ok())
+        else {
+            all = false;
+            continue;
+        };
+        for (topic, n) in stats.published {
+            *counts.entry(topic).or_insert(0) += n;
         }
     }
-    (counts, found >= expected_stats)
+    (counts, all)
 }
 
-/// The summary's `recording` section. `complete`: every sample every process says it published
-/// is in the file (what lockstep guarantees), judged channel by channel.
+/// The summary's `recording` section. `complete`: on every channel the file holds exactly the
+/// samples the processes say they published, once each, and no gap (what lockstep guarantees).
+/// Samples no process of the run accounts for (a foreign publisher's, replays) make a channel
+/// not match: the recording is then not called complete, whatever else it holds.
 pub fn summary_section(
     file: &Path,
     counts: &BTreeMap<String, ChannelCounts>,
@@ -218,8 +256,9 @@ pub fn summary_section(
     }
     for (topic, c) in &all {
         let sent = published.get(topic).copied().unwrap_or(0);
-        let missing = sent.saturating_sub(c.recorded);
-        complete &= missing == 0 && c.lost == 0;
+        let distinct = c.recorded.saturating_sub(c.out_of_order);
+        let missing = sent.saturating_sub(distinct);
+        complete &= distinct == sent && c.lost == 0;
         lost_total += missing.max(c.lost);
         channels.insert(
             topic.clone(),
@@ -278,15 +317,22 @@ pub(crate) fn finish_recording(
         }
     }
     // One stats file per generation the run started.
-    let generations: usize = s["processes"]
+    let generations: Vec<(String, u64)> = s["processes"]
         .as_object()
         .map(|ps| {
-            ps.values()
-                .map(|p| p["generations"].as_array().map_or(1, |g| g.len()))
-                .sum()
+            ps.iter()
+                .flat_map(|(name, p)| {
+                    p["generations"]
+                        .as_array()
+                        .into_iter()
+                        .flatten()
+                        .filter_map(|g| g["generation"].as_u64())
+                        .map(move |g| (name.clone(), g))
+                })
+                .collect()
         })
-        .unwrap_or(0);
-    let (published, counters_complete) = published_by_topic(run_dir, &supervisor, generations);
+        .unwrap_or_default();
+    let (published, counters_complete) = published_by_topic(run_dir, &supervisor, &generations);
     let detached = aerograsp_runtime::record_gate::RecordGate::open_if_recorded(run_dir)
         .ok()
         .flatten()
@@ -397,6 +443,12 @@ mod tests {
         let s = summary_section(file, &c, &other, true, false);
         assert_eq!(s["complete"], false);
         assert_eq!(s["channels"]["new_topic"]["recorded"], 0);
+        // More in the file than the processes sent (a foreign publisher): not complete.
+        let extra = BTreeMap::from([("imu".to_string(), counts(11, 0))]);
+        assert_eq!(
+            summary_section(file, &extra, &all, true, false)["complete"],
+            false
+        );
         // A gap, a process without counters, a detached recorder: never complete.
         let gap = BTreeMap::from([("imu".to_string(), counts(10, 2))]);
         assert_eq!(

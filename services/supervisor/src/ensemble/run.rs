@@ -547,10 +547,11 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         sup.record_stop(&exits);
         stop_probes(&mut probes);
         drop(sup);
-        finish_cleanup(ports, &prefix);
+        // The recorder first: it holds every service until it has closed its file.
         if let Some(r) = record {
             r.abandon();
         }
+        finish_cleanup(ports, &prefix);
         return Ok(Outcome::early(1));
     }
     if a.probes {
@@ -751,7 +752,13 @@ pub(crate) fn fly_and_land(
         None => None,
     };
     let journal_path = ports.journal.path().to_path_buf();
-    finish_cleanup(ports, &prefix);
+    // A recorder holds every service until it has closed its file: the cleanup waits for it.
+    let mut ports = Some(ports);
+    if record.is_none() {
+        if let Some(p) = ports.take() {
+            finish_cleanup(p, &prefix);
+        }
+    }
 
     // Summary.
     let s = summary::build(
@@ -808,6 +815,9 @@ pub(crate) fn fly_and_land(
         ) {
             exit_code = exit_code.max(1);
         }
+    }
+    if let Some(p) = ports.take() {
+        finish_cleanup(p, &prefix);
     }
     if let Some(path) = &summary_path {
         std::fs::write(path, serde_json::to_string_pretty(&s)? + "\n")
