@@ -61,13 +61,27 @@ fn a_killed_supervisor_leaves_the_vehicle_flying_and_a_new_one_adopts_it() {
     kill(supervisor, libc::SIGKILL);
     let _ = e.child.as_mut().expect("started").wait();
 
-    // Every child outlives its supervisor and notices, within its 1 s bound, that it is gone.
+    // Every child outlives its supervisor and notices, within its 1 s bound, that it is gone:
+    // it says so in its own log file (RUN_DIR/logs), which no dead supervisor has to relay.
+    let _ = &rx;
+    let logs = e.run_dir.join("logs");
     let mut lost = Vec::new();
     let noticed = wait_for(Duration::from_secs(10), || {
-        lost.extend(rx.try_iter().filter(|l| l.contains("supervisor lost")));
+        lost = std::fs::read_dir(&logs)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter(|f| {
+                std::fs::read_to_string(f.path()).is_ok_and(|t| t.contains("supervisor lost"))
+            })
+            .map(|f| f.file_name().to_string_lossy().into_owned())
+            .collect();
         lost.len() >= children.len()
     });
-    assert!(noticed, "children reported the loss: {lost:#?}");
+    assert!(
+        noticed,
+        "children reported the loss in their logs: {lost:#?}"
+    );
     let mut after = e.live_children();
     after.sort();
     let mut before = children.clone();

@@ -268,6 +268,8 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
         None => 0.0,
     };
     let shutdown_s = ens.ensemble.shutdown_timeout_s;
+    // What the dead supervisor already showed is not shown again.
+    let logs = super::logs::LogTail::start(&run_dir, true);
     fly_and_land(
         sup,
         ports,
@@ -289,6 +291,7 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
             placement,
             // An adopted run keeps the recorder it had, if any, as it was (its own child).
             record: None,
+            logs: Some(logs),
         },
     )
 }

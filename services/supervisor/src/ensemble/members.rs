@@ -423,6 +423,19 @@ impl Children for Processes {
             c
         };
         cmd.args(args.to_args()).stdin(Stdio::null());
+        // Its output into RUN_DIR/logs/NAME.gGEN.log, which the supervisor tails (logs.rs);
+        // where the file cannot be made, the supervisor's own stderr as before.
+        match super::logs::open_log(&self.base_args.run_dir, &p.name, generation)
+            .and_then(|f| Ok((f.try_clone()?, f)))
+        {
+            Ok((out, err)) => {
+                cmd.stdout(out).stderr(err);
+            }
+            Err(e) => eprintln!(
+                "aerograsp: warning: {} g{generation}: no log file ({e}); its output goes to this terminal",
+                p.name
+            ),
+        }
         let mask = planned.and_then(|pp| CpuMask::of(&pp.cpus));
         // SCHED_BATCH (a lockstep chain) is set here too; FIFO the process sets itself, with a
         // warning where it is refused.

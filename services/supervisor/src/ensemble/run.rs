@@ -23,6 +23,7 @@ use super::census::{Census, CENSUS_PERIOD};
 use super::control_server::{self, ControlPort};
 use super::events::Event;
 use super::journal::{self, Entry, Journal};
+use super::logs::LogTail;
 use super::members::{Part, Processes};
 use super::probes::{spawn_probes, stop_probes};
 use super::recording::{finish_recording, RecorderChild, Recording};
@@ -477,6 +478,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     let token = control_server::create_token(&run_dir)?;
     control_server::point_to(&prefix, &run_dir);
     let exe = std::env::current_exe().context("locating the aerograsp executable")?;
+    let log_tail = LogTail::start(&run_dir, false);
     // The recorder first: it listens on every topic before anything is published.
     let record = match &a.record {
         Some(out) => match RecorderChild::start(&exe, &prefix, &run_dir, out, &placement) {
@@ -592,6 +594,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
             summary: a.summary.clone(),
             t_wall,
             placement,
+            logs: Some(log_tail),
             record: record.map(|child| Recording {
                 child,
                 config: config_path.clone(),
@@ -625,6 +628,8 @@ pub(crate) struct Flight<'a> {
     pub placement: PlacementPlan,
     /// `--record`: the recorder started before the run.
     pub record: Option<Recording>,
+    /// The children's log files copied to the terminal (ended once they have exited).
+    pub logs: Option<LogTail>,
 }
 
 /// Monitor until the run ends, stop everything, and write the summary.
@@ -650,6 +655,7 @@ pub(crate) fn fly_and_land(
         t_wall,
         placement,
         record,
+        logs,
     } = f;
     // Beside the summary, not in it: which CPU a lockstep run took depends on what else ran,
     // and a lockstep summary is the same byte for byte for one file and seed.
@@ -701,6 +707,8 @@ pub(crate) fn fly_and_land(
     }
     let wall_run = t_go.elapsed().as_secs_f64();
     let exits = sup.children.stop_all(&mut ports.command, shutdown_s);
+    // Every child has exited: the last of their lines before the supervisor's own report.
+    drop(logs);
     let deaths = sup.record_stop(&exits);
     let wall = monotonic_ns();
     let t_s = sup.mission_now_s(wall);
@@ -1053,6 +1061,11 @@ pub fn load_config(config: Option<&Path>) -> Result<(Ensemble, PathBuf, bool), S
 fn prepare_run_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     // Stale files of an earlier run must not leak into this run's summary.
+    // Its children's logs start empty (an earlier run's would be shown again).
+    let logs = super::logs::logs_dir(dir);
+    if logs.is_dir() {
+        std::fs::remove_dir_all(&logs).with_context(|| format!("emptying {}", logs.display()))?;
+    }
     for entry in std::fs::read_dir(dir)? {
         let entry = entry?;
         let name = entry.file_name();
