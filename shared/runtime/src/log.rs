@@ -1,7 +1,10 @@
-//! One log line, one write. Every child writes to the supervisor's stderr; `eprintln!` may
-//! split a line into several writes, and lines of two processes then interleave mid-line
-//! (seen in CI: two children's "supervisor lost" lines merged into one). A line formatted first
-//! and written with one `write` of at most `PIPE_BUF` bytes reaches a pipe whole.
+//! One log line, one write. A child's stderr is its own log file (`RUN_DIR/logs/NAME.gGEN.log`,
+//! which the supervisor copies to its terminal) or, where that file could not be made, the
+//! supervisor's stderr; `eprintln!` may split a line into several writes, and on a shared
+//! stderr lines of two processes then interleave mid-line (seen in CI: two children's
+//! "supervisor lost" lines merged into one). A line formatted first and written with one
+//! `write` reaches a file or a pipe (up to `PIPE_BUF` bytes) whole, so the supervisor's tail
+//! never sees half of one.
 
 use std::io::Write;
 

@@ -243,6 +243,11 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
             super::control_server::create_token(&run_dir)?
         }
     };
+    // The children's logs from here on, before anything is published: a child answers this
+    // supervisor's first sample within milliseconds ("following pid ..."), and a tail started
+    // later would count that line as already shown. What they wrote while no supervisor ran
+    // ("supervisor lost") is in RUN_DIR/logs, not shown again.
+    let logs = super::logs::LogTail::start(&run_dir, true);
     let mut ports = Ports::open(&a.prefix, journal, token)?;
     // Before anything is published: children follow this process only once the file names it.
     ports.announce(&run_dir)?;
@@ -268,8 +273,6 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
         None => 0.0,
     };
     let shutdown_s = ens.ensemble.shutdown_timeout_s;
-    // What the dead supervisor already showed is not shown again.
-    let logs = super::logs::LogTail::start(&run_dir, true);
     fly_and_land(
         sup,
         ports,

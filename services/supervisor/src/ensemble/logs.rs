@@ -9,7 +9,7 @@
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{Read, Seek, SeekFrom, Write};
+use std::io::{IsTerminal, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -34,6 +34,9 @@ pub fn open_log(run_dir: &Path, name: &str, generation: u32) -> std::io::Result<
 
 /// How often the tail looks for new lines.
 const TAIL_PERIOD: Duration = Duration::from_millis(50);
+/// Longest text without a newline held back as a partial line (a `\r` progress bar); more is
+/// shown as it is.
+const MAX_PARTIAL: usize = 64 * 1024;
 
 /// The thread that copies new lines of every log file to stderr, prefixed.
 pub struct LogTail {
@@ -51,7 +54,9 @@ impl Tail {
     /// Every complete new line of every `*.log` in `dir`, as (prefix, line), files in name
     /// order. With `from_end` a file seen for the first time is taken from its end (what an
     /// adopting supervisor's predecessor already showed).
-    fn poll(&mut self, dir: &Path, from_end: bool) -> Vec<(String, String)> {
+    /// With `last`, a partial line left at a file's end is shown too (a child killed
+    /// mid-line, a wrapper that printed no final newline).
+    fn poll(&mut self, dir: &Path, from_end: bool, last: bool) -> Vec<(String, String)> {
         let mut out = Vec::new();
         let Ok(entries) = std::fs::read_dir(dir) else {
             return out;
@@ -71,36 +76,43 @@ impl Tail {
                 .files
                 .entry(path.clone())
                 .or_insert_with(|| (if from_end { len } else { 0 }, Vec::new()));
-            if len <= *offset || f.seek(SeekFrom::Start(*offset)).is_err() {
-                continue;
+            let (prefix, own) = prefix_of(&path);
+            if len > *offset && f.seek(SeekFrom::Start(*offset)).is_ok() {
+                let mut buf = Vec::new();
+                if f.take(len - *offset).read_to_end(&mut buf).is_ok() {
+                    *offset += buf.len() as u64;
+                    partial.extend_from_slice(&buf);
+                }
             }
-            let mut buf = Vec::new();
-            if f.take(len - *offset).read_to_end(&mut buf).is_err() {
-                continue;
-            }
-            *offset += buf.len() as u64;
-            partial.extend_from_slice(&buf);
-            let prefix = prefix_of(&path);
             while let Some(end) = partial.iter().position(|&b| b == b'\n') {
                 let line: Vec<u8> = partial.drain(..=end).collect();
-                let text = String::from_utf8_lossy(&line[..line.len() - 1]).into_owned();
-                out.push((prefix.clone(), text));
+                out.push((prefix.clone(), text_of(&line[..line.len() - 1], &own)));
+            }
+            if !partial.is_empty() && (last || partial.len() > MAX_PARTIAL) {
+                out.push((prefix.clone(), text_of(partial, &own)));
+                partial.clear();
             }
         }
         out
     }
 }
 
-/// `[plant-sim g1]` for `plant-sim.g1.log`.
-fn prefix_of(path: &Path) -> String {
+/// `[plant-sim g1]` for `plant-sim.g1.log`, and the `[plant-sim] ` a child's own lines start
+/// with (dropped: the prefix says it, with the generation).
+fn prefix_of(path: &Path) -> (String, String) {
     let stem = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
     match stem.rsplit_once(".g") {
-        Some((name, generation)) => format!("[{name} g{generation}]"),
-        None => format!("[{stem}]"),
+        Some((name, generation)) => (format!("[{name} g{generation}]"), format!("[{name}] ")),
+        None => (format!("[{stem}]"), format!("[{stem}] ")),
     }
+}
+
+fn text_of(line: &[u8], own: &str) -> String {
+    let text = String::from_utf8_lossy(line);
+    text.strip_prefix(own).unwrap_or(&text).to_string()
 }
 
 impl LogTail {
@@ -114,14 +126,22 @@ impl LogTail {
                 .name("log-tail".into())
                 .spawn(move || {
                     aerograsp_runtime::realtime::set_sched_other();
+                    // On a terminal the live status line is redrawn in place: clear it first,
+                    // the next pass draws it again under the children's lines.
+                    let clear = if std::io::stderr().is_terminal() {
+                        "\r\x1b[K"
+                    } else {
+                        ""
+                    };
                     let mut tail = Tail::default();
                     let mut first = true;
                     loop {
                         let last = stop.load(Ordering::SeqCst);
-                        let lines = tail.poll(&dir, from_end && first);
+                        let lines = tail.poll(&dir, from_end && first, last);
                         first = false;
                         if !lines.is_empty() {
                             let mut err = std::io::stderr().lock();
+                            let _ = write!(err, "{clear}");
                             for (prefix, line) in lines {
                                 let _ = writeln!(err, "{prefix} {line}");
                             }
@@ -158,11 +178,11 @@ mod tests {
         let mut a = open_log(&run, "plant-sim", 1).unwrap();
         let mut b = open_log(&run, "attitude-ctl", 2).unwrap();
         write!(a, "one\ntw").unwrap();
-        writeln!(b, "swap").unwrap();
+        writeln!(b, "[attitude-ctl] swap").unwrap();
         let mut tail = Tail::default();
         let dir = logs_dir(&run);
         assert_eq!(
-            tail.poll(&dir, false),
+            tail.poll(&dir, false, false),
             vec![
                 ("[attitude-ctl g2]".to_string(), "swap".to_string()),
                 ("[plant-sim g1]".to_string(), "one".to_string()),
@@ -171,15 +191,22 @@ mod tests {
         // The half line waits for its end; nothing is repeated.
         writeln!(a, "o").unwrap();
         assert_eq!(
-            tail.poll(&dir, false),
+            tail.poll(&dir, false, false),
             vec![("[plant-sim g1]".to_string(), "two".to_string())]
         );
-        assert!(tail.poll(&dir, false).is_empty());
+        assert!(tail.poll(&dir, false, false).is_empty());
+        // The last look shows a line the child never ended.
+        write!(a, "killed mid-li").unwrap();
+        assert!(tail.poll(&dir, false, false).is_empty());
+        assert_eq!(
+            tail.poll(&dir, false, true),
+            vec![("[plant-sim g1]".to_string(), "killed mid-li".to_string())]
+        );
         // From the end: what was there before is not shown again.
         let mut late = Tail::default();
-        assert!(late.poll(&dir, true).is_empty());
+        assert!(late.poll(&dir, true, false).is_empty());
         writeln!(b, "after").unwrap();
-        assert_eq!(late.poll(&dir, false).len(), 1);
+        assert_eq!(late.poll(&dir, false, false).len(), 1);
         let _ = std::fs::remove_dir_all(&run);
     }
 }
