@@ -28,14 +28,7 @@ fn a_lockstep_recording_holds_every_published_sample_and_leaves_the_flight_uncha
     let e = Ensemble::new("record-ls");
     let mcap = e.run_dir.join("flight.mcap");
     let mcap_arg = mcap.display().to_string();
-    let args = e.up_args(None, "30", &["--mode", "lockstep", "--record", &mcap_arg]);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = e.run(&args);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e.fly("30", &["--mode", "lockstep", "--record", &mcap_arg]);
     let recorded = e.summary();
     let rec = &recorded["recording"];
     assert_eq!(rec["complete"], true, "{rec:#}");
@@ -95,14 +88,7 @@ fn a_lockstep_recording_holds_every_published_sample_and_leaves_the_flight_uncha
 
     // The same flight without the recorder: the recorder only ever delays the clock.
     let plain = Ensemble::new("record-plain");
-    let args = plain.up_args(None, "30", &["--mode", "lockstep"]);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = plain.run(&args);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    plain.fly("30", &["--mode", "lockstep"]);
     let mut recorded = without_wall_time(recorded);
     recorded.as_object_mut().unwrap().remove("recording");
     assert_eq!(recorded, without_wall_time(plain.summary()));
@@ -113,14 +99,7 @@ fn a_real_time_recording_counts_what_it_lost() {
     let e = Ensemble::new("record-rt");
     let mcap = e.run_dir.join("rt.mcap");
     let mcap_arg = mcap.display().to_string();
-    let args = e.up_args(None, "4", &["--record", &mcap_arg]);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = e.run(&args);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e.fly("4", &["--record", &mcap_arg]);
     let s = e.summary();
     let back = read_back(&mcap, &e.summary_path());
     // A loaded 2-core machine may drop samples; whatever is missing is counted, never silent.

@@ -140,6 +140,20 @@ impl Ensemble {
         v
     }
 
+    /// Fly the default ensemble for `duration` with `extra`, to the
+    /// end, and insist the run succeeded: the summary is then there to read.
+    pub fn fly(&self, duration: &str, extra: &[&str]) -> Output {
+        let args = self.up_args(None, duration, extra);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let out = self.run(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out
+    }
+
     /// `aerograsp up` with this ensemble's prefix and run dir, plus `args`.
     pub fn command(&self, args: &[&str]) -> Command {
         let mut c = Command::new(exe());

@@ -106,7 +106,7 @@ fn say(line: &str) -> Result<()> {
 
 /// Drain until two passes in a row find nothing (samples still in flight come in between):
 /// for the end of a run, when nothing publishes any more. A recording of an ensemble that goes
-/// on flying ends with [`last_pass`] instead.
+/// on flying ends with one last pass instead.
 /// Bounded (2 s) in case something still publishes after all.
 fn drain_all(rec: &mut Recorder, gate: Option<&RecordGate>) -> Result<()> {
     let mut quiet = 0;
@@ -124,12 +124,6 @@ fn drain_all(rec: &mut Recorder, gate: Option<&RecordGate>) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// One pass over every queue: what the recorder takes with it when it stops while the
-/// ensemble flies on (Ctrl-C, --duration, its supervisor gone).
-fn last_pass(rec: &mut Recorder) -> Result<()> {
-    rec.pass().map(|_| ())
 }
 
 fn record(a: RecordArgs) -> Result<()> {
@@ -219,21 +213,21 @@ fn record(a: RecordArgs) -> Result<()> {
                 }
                 Ok(None) | Err(TryRecvError::Disconnected) => {
                     eprintln!("aerograsp record: the supervisor is gone; closing the recording");
-                    last_pass(&mut rec)?;
+                    rec.pass()?;
                     break;
                 }
                 Err(TryRecvError::Empty) => {}
             }
             if stop.load(Ordering::SeqCst) {
                 eprintln!("aerograsp record: stopped by a signal; closing the recording");
-                last_pass(&mut rec)?;
+                rec.pass()?;
                 break;
             }
         } else {
             if stop.load(Ordering::SeqCst)
                 || a.duration.is_some_and(|d| t0.elapsed().as_secs_f64() >= d)
             {
-                last_pass(&mut rec)?;
+                rec.pass()?;
                 break;
             }
             if Instant::now() >= next_liveness {

@@ -17,6 +17,7 @@ use aerograsp_runtime::record_gate::RecordGate;
 use anyhow::{bail, Context, Result};
 use serde_json::json;
 
+use super::summary::{final_stats, ProcessRecord};
 use crate::cli::record::FinishSpec;
 
 /// How long the recorder may take to open every topic, and to drain at the end.
@@ -209,22 +210,18 @@ impl Drop for RecorderChild {
 }
 
 /// The samples each process of the run published per topic, from the counters every process
-/// writes when it exits (`RUN_DIR/NAME.gGEN.stats.json`'s `published`), plus the supervisor's
-/// own. The second value is false when one of `generations` (name, generation) left no
-/// readable counters (killed).
+/// writes when it exits (`published` of its stats, read as the summary reads them), plus the
+/// supervisor's own. The second value is false when one of `procs` left no readable counters
+/// (killed).
 pub fn published_by_topic(
     run_dir: &Path,
     supervisor: &BTreeMap<String, u64>,
-    generations: &[(String, u64)],
+    procs: &[ProcessRecord],
 ) -> (BTreeMap<String, u64>, bool) {
     let mut counts = supervisor.clone();
     let mut all = true;
-    for (name, generation) in generations {
-        let path = run_dir.join(format!("{name}.g{generation}.stats.json"));
-        let Some(stats) = std::fs::read_to_string(&path)
-            .ok()
-            .and_then(|t| serde_json::from_str::<aerograsp_runtime::FinalStats>(&t).ok())
-        else {
+    for p in procs {
+        let Some(stats) = final_stats(run_dir, p) else {
             all = false;
             continue;
         };
@@ -298,6 +295,7 @@ pub(crate) fn finish_recording(
     rec: Recording,
     counts: Option<&BTreeMap<String, aerograsp_recording::ChannelCounts>>,
     s: &mut serde_json::Value,
+    procs: &[ProcessRecord],
     run_dir: &Path,
     journal: &Path,
     prefix: &str,
@@ -316,23 +314,7 @@ pub(crate) fn finish_recording(
             *n = n.saturating_sub(*before);
         }
     }
-    // One stats file per generation the run started.
-    let generations: Vec<(String, u64)> = s["processes"]
-        .as_object()
-        .map(|ps| {
-            ps.iter()
-                .flat_map(|(name, p)| {
-                    p["generations"]
-                        .as_array()
-                        .into_iter()
-                        .flatten()
-                        .filter_map(|g| g["generation"].as_u64())
-                        .map(move |g| (name.clone(), g))
-                })
-                .collect()
-        })
-        .unwrap_or_default();
-    let (published, counters_complete) = published_by_topic(run_dir, &supervisor, &generations);
+    let (published, counters_complete) = published_by_topic(run_dir, &supervisor, procs);
     let detached = aerograsp_runtime::record_gate::RecordGate::open_if_recorded(run_dir)
         .ok()
         .flatten()

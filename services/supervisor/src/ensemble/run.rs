@@ -814,6 +814,7 @@ pub(crate) fn fly_and_land(
             rec,
             record_counts.as_ref(),
             &mut s,
+            &records,
             &run_dir,
             &journal_path,
             &prefix,

@@ -31,7 +31,7 @@ pub struct Changes<'a> {
 }
 
 /// The counters a generation wrote on exit (deterministic in lockstep), if it exited cleanly.
-fn final_stats(run_dir: &Path, p: &ProcessRecord) -> Option<FinalStats> {
+pub(crate) fn final_stats(run_dir: &Path, p: &ProcessRecord) -> Option<FinalStats> {
     let path = aerograsp_runtime::service::stats_path(run_dir, &p.name, p.generation);
     std::fs::read_to_string(&path)
         .ok()
