@@ -81,10 +81,19 @@ fn a_lockstep_recording_holds_every_published_sample_and_leaves_the_flight_uncha
     assert!(back["hover_points"].as_u64().unwrap() > 1000);
     assert_eq!(
         back["attachments"],
-        serde_json::json!(["ensemble.toml", "journal.jsonl", "summary.json"])
+        // The ensemble file with the gains files it names (as it names them): a recording
+        // is a flight `aerograsp replay` can fly again by itself.
+        serde_json::json!([
+            "ensemble.toml",
+            "gains/hinf-s60-wp4.toml",
+            "gains/hinf-s99-wp4.toml",
+            "journal.jsonl",
+            "summary.json"
+        ])
     );
     assert_eq!(back["attached_summary_equal"], true);
     assert_eq!(back["metadata"]["aerograsp.run"]["mode"], "lockstep");
+    assert_eq!(back["metadata"]["aerograsp.run"]["planned_faults"], "0");
 
     // The same flight without the recorder: the recorder only ever delays the clock.
     let plain = Ensemble::new("record-plain");

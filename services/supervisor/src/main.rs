@@ -43,6 +43,10 @@ enum Command {
     /// one channel per topic, JSON with its schema, losses counted. `up --record FILE` records
     /// a run from its first sample.
     Record(cli::record::RecordArgs),
+    /// Fly a recorded lockstep flight again through the processes under test, fed the
+    /// recorded sensors, and compare their outputs with the recorded ones message by message
+    /// (bit for bit): a recorded flight as a regression test.
+    Replay(cli::replay::ReplayArgs),
     /// Profile latency and jitter of every loop and hop in real time, beside a reference probe.
     Profile(cli::profile::ProfileArgs),
     /// Run the reference probe (used by `aerograsp profile`).
@@ -116,6 +120,7 @@ fn main() {
         Command::Resources(r) => cli::resources::run(r),
         Command::Profile(p) => cli::profile::run(p),
         Command::Record(r) => cli::record::run(r),
+        Command::Replay(r) => cli::replay::run(r),
         Command::Experiment(e) => cli::experiment::run(e),
         Command::Sweep(s) => cli::sweep::run(s),
         Command::Probe(p) => cli::service::run_probe(p),

@@ -31,7 +31,15 @@ impl ProcessState {
 /// Per-process deadline and health counters, published ~10 Hz and once more on exit.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::Heartbeat")]
 pub struct Heartbeat {

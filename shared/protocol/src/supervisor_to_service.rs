@@ -7,7 +7,15 @@ use iceoryx2::prelude::ZeroCopySend;
 /// Supervisor → ensemble: run state. `history_size(1)` so late joiners see it at once.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::SupervisorCommand")]
 pub struct SupervisorCommand {
@@ -40,7 +48,15 @@ pub const MAX_IDENTITIES: usize = 6;
 /// `effective_ns[s]` and `active[s]` from then on, whenever it happened to read this sample.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::ActiveGenerations")]
 pub struct ActiveGenerations {
@@ -74,7 +90,16 @@ pub struct ActiveGenerations {
 /// Generation `generation` of a slot runs as process `pid` (as iceoryx2 records it).
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::Identity")]
 pub struct Identity {
@@ -88,7 +113,16 @@ pub struct Identity {
 /// generation 0.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::LockstepJoin")]
 pub struct LockstepJoin {

@@ -25,6 +25,10 @@ use aerograsp_samples::*;
 use anyhow::{Context, Result};
 use serde::Serialize;
 
+pub mod compare;
+pub mod read;
+pub use read::RecordingFile;
+
 /// What was recorded on one channel.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct ChannelCounts {
@@ -192,7 +196,19 @@ macro_rules! recorded_topics {
 
         /// The topic names a recording has a channel for (each as `/NAME`).
         pub const RECORDED_TOPICS: &[&str] = &[$(<$t as Topic>::NAME),+];
+
+        /// Call `v` once with each recorded sample type (a reader that decodes the JSON back
+        /// into samples, as playback does, needs the type behind each channel).
+        pub fn visit_recorded_types(v: &mut impl TopicVisitor) -> Result<()> {
+            $(v.visit::<$t>()?;)+
+            Ok(())
+        }
     };
+}
+
+/// Something done once per recorded sample type ([`visit_recorded_types`]).
+pub trait TopicVisitor {
+    fn visit<T: Topic + Serialize + serde::de::DeserializeOwned>(&mut self) -> Result<()>;
 }
 
 recorded_topics!(

@@ -130,6 +130,10 @@ pub struct ServiceArgs {
     /// file's.
     pub planned_priority: Option<i32>,
     pub planned_cpus: Option<Vec<usize>>,
+    /// `aerograsp replay`: play this process's recorded outputs back from this folder of
+    /// tracks (a recording split per publisher) instead of running its service (every
+    /// process the replay does not test).
+    pub play_back: Option<PathBuf>,
 }
 
 impl ServiceArgs {
@@ -180,6 +184,10 @@ impl ServiceArgs {
                     .collect::<Vec<_>>()
                     .join(","),
             );
+        }
+        if let Some(file) = &self.play_back {
+            v.push("--play-back".into());
+            v.push(file.display().to_string());
         }
         v
     }

@@ -12,7 +12,15 @@ pub use validate::{from_the_future, Reject, RejectCounters, Validate, FUTURE_TOL
 /// Header every sample starts with (PX4's `timestamp` / `timestamp_sample`).
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::SampleHeader")]
 pub struct SampleHeader {
@@ -49,7 +57,15 @@ macro_rules! has_header {
 /// Lockstep simulation clock, published by plant-sim before it wakes the services due at a tick.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::SimClock")]
 pub struct SimClock {
@@ -62,7 +78,15 @@ pub struct SimClock {
 /// IMU sample at the body reference point O (FRD body frame).
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::ImuSample")]
 pub struct ImuSample {
@@ -75,7 +99,15 @@ pub struct ImuSample {
 /// Motion-capture pose of the body reference point, stamped with the time it was taken.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::MocapPose")]
 pub struct MocapPose {
@@ -94,7 +126,15 @@ pub const ROTORS: usize = 6;
 /// Measured arm joint angles and gripper opening.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::JointState")]
 pub struct JointState {
@@ -107,7 +147,15 @@ pub struct JointState {
 /// Simulator ground truth. For evaluation only: controllers and estimators never read it.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::GroundTruth")]
 pub struct GroundTruth {
@@ -124,7 +172,15 @@ pub struct GroundTruth {
 /// Estimated vehicle state, published by state-estimator; what the controllers fly on.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::VehicleState")]
 pub struct VehicleState {
@@ -145,7 +201,15 @@ pub struct VehicleState {
 /// Output of position-ctl: collective thrust and attitude setpoint, and the ν1 it applied.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::AttitudeSetpoint")]
 pub struct AttitudeSetpoint {
@@ -163,7 +227,15 @@ pub struct AttitudeSetpoint {
 /// Output of attitude-ctl: rotor speed commands, and the ν2 and torque it applied.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::RotorCommand")]
 pub struct RotorCommand {
@@ -181,7 +253,15 @@ pub struct RotorCommand {
 /// Output of arm-ctl: joint velocity and gripper commands.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::JointCommand")]
 pub struct JointCommand {
@@ -196,7 +276,15 @@ pub struct JointCommand {
 /// contact model says the gripper holds it.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::TargetPose")]
 pub struct TargetPose {
@@ -210,7 +298,15 @@ pub struct TargetPose {
 /// the grasp phase and the operational-space check.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::ArmStatus")]
 pub struct ArmStatus {
@@ -253,7 +349,15 @@ pub mod arm_phase {
 /// Output of wind-observer: the acceleration-feedback terms (Q(s)·Δ̂) for both loops.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::DisturbanceEstimate")]
 pub struct DisturbanceEstimate {
@@ -268,7 +372,15 @@ pub struct DisturbanceEstimate {
 /// active generation of a role every cycle and tracked by its standby or successor.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::ControllerHandover")]
 pub struct ControllerHandover {

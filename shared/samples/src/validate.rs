@@ -26,7 +26,16 @@ pub const FUTURE_TOLERANCE_NS: u64 = 1_000_000;
 /// Counts of refused samples by reason. Fixed layout: heartbeats carry it to the supervisor.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("aerograsp::RejectCounters")]
 pub struct RejectCounters {

@@ -273,6 +273,7 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
             run_dir: Some(run_dir.clone()),
             quiet: a.quiet,
             record: a.record.as_deref().map(|f| arm_recording(f, tag)),
+            play_back: None,
             ..Default::default()
         })?;
         let flight = outcome

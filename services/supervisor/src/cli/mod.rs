@@ -6,6 +6,7 @@ pub mod control_client;
 pub mod experiment;
 pub mod profile;
 pub mod record;
+pub mod replay;
 pub mod resources;
 pub mod service;
 pub mod status;
@@ -90,7 +91,7 @@ pub(crate) fn write_ensemble_copy(
 }
 
 /// The gains files an ensemble file names: `ensemble.gains_file` and each variant's.
-fn gains_files_of(text: &str) -> Result<Vec<String>> {
+pub(crate) fn gains_files_of(text: &str) -> Result<Vec<String>> {
     let doc = text.parse::<toml_edit::DocumentMut>()?;
     let mut files: Vec<String> = doc
         .get("ensemble")

@@ -97,6 +97,7 @@ fn profile(a: ProfileArgs) -> Result<i32> {
         sched: rt,
         probes: true,
         record: a.record.clone(),
+        play_back: None,
         ..Default::default()
     })?;
     let (Some(ens), Some(run_dir), Some(summary)) =

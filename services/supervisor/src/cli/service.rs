@@ -46,6 +46,11 @@ pub struct ServiceCmd {
     /// Real time: the CPUs of the supervisor's placement plan (instead of the file's).
     #[arg(long, value_delimiter = ',')]
     pub cpus: Option<Vec<usize>>,
+    /// Play this process's recorded outputs back from this folder of tracks (a recording
+    /// split per publisher) instead of running the service (`aerograsp replay` starts the
+    /// processes it does not test this way).
+    #[arg(long, value_name = "DIR")]
+    pub play_back: Option<PathBuf>,
 }
 
 /// `aerograsp probe ...`: the reference probe (spawned by `aerograsp profile`).
@@ -114,14 +119,11 @@ pub fn run(c: ServiceCmd) -> i32 {
         supervisor_pid: c.supervisor_pid,
         planned_priority: c.priority,
         planned_cpus: c.cpus,
+        play_back: c.play_back,
     };
-    let result = match kind {
-        ServiceKind::PlantSim => plant_sim::run(args),
-        ServiceKind::StateEstimator => state_estimator::run(args),
-        ServiceKind::AttitudeCtl => attitude_ctl::run(args),
-        ServiceKind::PositionCtl => position_ctl::run(args),
-        ServiceKind::WindObserver => wind_observer::run(args),
-        ServiceKind::ArmCtl => arm_ctl::run(args),
+    let result = match (kind, args.play_back.clone()) {
+        (kind, Some(file)) => aerograsp_playback::run(args, kind, &file),
+        (kind, None) => run_kind(kind, args),
     };
     match result {
         Ok(()) => 0,
@@ -129,5 +131,16 @@ pub fn run(c: ServiceCmd) -> i32 {
             aerograsp_runtime::log_line!("[{name}] error: {e:#}");
             1
         }
+    }
+}
+
+fn run_kind(kind: ServiceKind, args: ServiceArgs) -> anyhow::Result<()> {
+    match kind {
+        ServiceKind::PlantSim => plant_sim::run(args),
+        ServiceKind::StateEstimator => state_estimator::run(args),
+        ServiceKind::AttitudeCtl => attitude_ctl::run(args),
+        ServiceKind::PositionCtl => position_ctl::run(args),
+        ServiceKind::WindObserver => wind_observer::run(args),
+        ServiceKind::ArmCtl => arm_ctl::run(args),
     }
 }

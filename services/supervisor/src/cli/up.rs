@@ -114,6 +114,7 @@ pub fn run(a: UpArgs) -> i32 {
         stop_on_hup: a.stop_on_hup,
         print_placement: a.print_placement,
         record: a.record,
+        play_back: None,
         ..Default::default()
     };
     match run_ensemble(opts) {

@@ -212,6 +212,7 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
         supervisor_pid: Some(aerograsp_bus::iceoryx_pid(std::process::id())),
         planned_priority: None,
         planned_cpus: None,
+        play_back: None,
     };
     // Restarts go where the original plan put them; a plan the machine no longer allows (a CPU
     // gone) must not keep this supervisor from adopting a flying ensemble: then the OS decides.

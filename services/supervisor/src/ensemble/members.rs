@@ -3,6 +3,7 @@
 //! ([`Processes`]): `fork`/`exec` of `aerograsp service KIND` or a variant's own command, pidfds
 //! so that a death wakes the supervisor at once, reaping, and the stop sequence.
 
+use std::collections::BTreeSet;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
@@ -263,6 +264,8 @@ pub struct Processes {
     /// Where each process runs: its CPU mask is set between fork and exec.
     placement: PlacementPlan,
     running: Vec<Running>,
+    /// `aerograsp replay`: the recording's tracks, and the processes started as playbacks.
+    play_back: Option<(PathBuf, BTreeSet<String>)>,
 }
 
 impl Processes {
@@ -278,7 +281,14 @@ impl Processes {
             base_args,
             placement,
             running: Vec::new(),
+            play_back: None,
         }
+    }
+
+    /// Start the processes named in `processes` as playbacks of the tracks in `file` (the built-in
+    /// service's playback, whatever command their variant names).
+    pub fn play_back(&mut self, file: PathBuf, processes: BTreeSet<String>) {
+        self.play_back = Some((file, processes));
     }
 
     /// Sleep up to `timeout`, waking as soon as any child exits.
@@ -388,7 +398,13 @@ impl Children for Processes {
         variant: Option<&str>,
     ) -> Result<u32, SpawnError> {
         let p = &self.ens.processes[slot];
+        let play_back = self
+            .play_back
+            .as_ref()
+            .filter(|(_, names)| names.contains(&p.name))
+            .map(|(file, _)| file.clone());
         let command: Vec<String> = match (variant, &p.role) {
+            _ if play_back.is_some() => Vec::new(),
             (Some(v), Some(role)) => self
                 .ens
                 .variant(role, v)
@@ -401,6 +417,7 @@ impl Children for Processes {
         args.process = p.name.clone();
         args.generation = generation;
         args.variant = variant.map(str::to_string);
+        args.play_back = play_back;
         // The plan's priority and CPUs, which the process applies itself (real time).
         let planned = self.placement.process(&p.name);
         args.planned_priority = planned.and_then(|pp| pp.priority);

@@ -285,6 +285,27 @@ pub(crate) struct Recording {
     /// What this process had published on the prefix before the run (an experiment runs
     /// several ensembles from one process).
     pub supervisor_published_before: BTreeMap<String, u64>,
+    /// The gains files the ensemble file names (as it names them, and where they are), attached
+    /// too: a recording is a flight `aerograsp replay` can run again by itself.
+    pub gains: Vec<(String, PathBuf)>,
+    /// Faults planned on the command line (`--kill-at`, `--fault-at`): a replay cannot plan
+    /// them again (they are not in the ensemble file).
+    pub planned_faults: usize,
+}
+
+/// The gains files the ensemble file `config` names: each as the file names it, and its path.
+pub(crate) fn gains_files(config: &Path) -> Vec<(String, PathBuf)> {
+    let base = config.parent().unwrap_or(Path::new("."));
+    std::fs::read_to_string(config)
+        .ok()
+        .and_then(|text| crate::cli::gains_files_of(&text).ok())
+        .unwrap_or_default()
+        .into_iter()
+        .map(|n| {
+            let path = base.join(&n);
+            (n, path)
+        })
+        .collect()
 }
 
 /// Put the recording's counts into the summary `s` (`recording`), attach the run's file,
@@ -346,7 +367,14 @@ pub(crate) fn finish_recording(
                 "application/x-ndjson".into(),
                 journal.to_path_buf(),
             ),
-        ],
+        ]
+        .into_iter()
+        .chain(
+            rec.gains
+                .iter()
+                .map(|(name, path)| (name.clone(), "application/toml".into(), path.clone())),
+        )
+        .collect(),
         metadata: BTreeMap::from([
             (
                 "aerograsp.run".to_string(),
@@ -355,6 +383,7 @@ pub(crate) fn finish_recording(
                     ("mode".to_string(), mode.as_str().to_string()),
                     ("seed".to_string(), seed.to_string()),
                     ("duration_s".to_string(), duration_s.to_string()),
+                    ("planned_faults".to_string(), rec.planned_faults.to_string()),
                     ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
                 ]),
             ),

@@ -61,6 +61,8 @@ pub struct RunOptions {
     pub print_placement: bool,
     /// Record every topic into this MCAP file (`--record`), from the first sample.
     pub record: Option<PathBuf>,
+    /// `aerograsp replay`: these processes play this recording back instead of running.
+    pub play_back: Option<(PathBuf, std::collections::BTreeSet<String>)>,
 }
 
 /// How a run ended.
@@ -519,8 +521,12 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         supervisor_pid: Some(ports.pid()),
         planned_priority: None,
         planned_cpus: None,
+        play_back: None,
     };
-    let processes = Processes::new(ens.clone(), exe.clone(), base_args, placement.clone());
+    let mut processes = Processes::new(ens.clone(), exe.clone(), base_args, placement.clone());
+    if let Some((file, names)) = &a.play_back {
+        processes.play_back(file.clone(), names.clone());
+    }
     let mut sup = Supervisor::new(ens.clone(), mode, &prefix, processes, &a.kill_at);
     ports.publish_table(&mut sup)?;
     let shutdown_s = ens.ensemble.shutdown_timeout_s;
@@ -599,6 +605,8 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
                 child,
                 config: config_path.clone(),
                 supervisor_published_before,
+                gains: super::recording::gains_files(&config_path),
+                planned_faults: a.kill_at.len(),
             }),
         },
     )

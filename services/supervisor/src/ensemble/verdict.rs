@@ -13,10 +13,23 @@ pub const EXIT_FLIGHT_LOST: i32 = 3;
 /// Judge the flight of the summary `s` (its processes, swaps, fail-overs and fail-safe) with the
 /// envelope plant-sim wrote in `run_dir`; add `flight: {outcome, reasons}` to `s`.
 pub fn attach(s: &mut Value, run_dir: &Path, process_failed: bool) -> FlightOutcome {
-    let envelope: Option<EnvelopeReport> = std::fs::read_to_string(run_dir.join("evaluation.json"))
+    let evaluation: Value = std::fs::read_to_string(run_dir.join("evaluation.json"))
         .ok()
         .and_then(|t| serde_json::from_str::<Value>(&t).ok())
-        .and_then(|v| serde_json::from_value(v["envelope"].clone()).ok());
+        .unwrap_or_default();
+    // `aerograsp replay`: no vehicle flew, plant-sim played a recording back; the recorded
+    // flight's verdict is in that recording's summary. Not judged, and not counted as lost.
+    if let Some(file) = evaluation["played_back"].as_str() {
+        if let Some(o) = s.as_object_mut() {
+            o.insert(
+                "flight".into(),
+                json!({"outcome": "not_judged", "reasons": [format!("plant-sim played back {file}")]}),
+            );
+        }
+        return FlightOutcome::Nominal;
+    }
+    let envelope: Option<EnvelopeReport> =
+        serde_json::from_value(evaluation["envelope"].clone()).ok();
     let count = |v: &Value| v.as_array().map_or(0, Vec::len);
     let processes = s["processes"].as_object().cloned().unwrap_or_default();
     let ev = FlightEvidence {
