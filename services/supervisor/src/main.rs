@@ -58,6 +58,10 @@ enum Command {
     /// Show a running ensemble: processes, generations, roles and their variants, deadline
     /// figures, restarts, swaps and fail-overs.
     Status(cli::status::StatusArgs),
+    /// A live terminal view of a running ensemble: per process rate, wake-up and execution
+    /// p99 over the last second, misses, overruns, refused samples, generation, role, part and
+    /// restarts; per topic rate; recent swaps and fail-overs. `s` sorts, `q` quits.
+    Top(cli::top::TopArgs),
     /// Hot-swap a role's controller in a running ensemble to another variant, without a bump:
     /// the new process starts beside the old one and takes over at one cycle boundary, or the
     /// swap is aborted and the old one keeps control (exit 1).
@@ -132,6 +136,7 @@ fn main() {
             }
         },
         Command::Status(s) => cli::status::status(s),
+        Command::Top(t) => cli::top::run(t),
         Command::Swap(s) => cli::swap::swap(s),
         Command::Stop(s) => cli::stop::stop(s),
         Command::Rogue(r) => aerograsp_supervisor::rogue::main_with(r),

@@ -22,7 +22,8 @@ pub use supervisor_to_service::*;
 // Layouts are part of the inter-process contract: pin them.
 const _: () = {
     use core::mem::{align_of, size_of};
-    assert!(size_of::<Heartbeat>() == 32 + 8 + 8 * 9 + 8 * 7);
+    // header, state + pad, 9 counters and stamps, 7 reject reasons, 4 window figures.
+    assert!(size_of::<Heartbeat>() == 32 + 8 + 8 * 9 + 8 * 7 + 8 * 4);
     assert!(size_of::<SupervisorCommand>() == 32 + 8);
     assert!(size_of::<LockstepJoin>() == 16);
     assert!(size_of::<Identity>() == 8);

@@ -154,6 +154,15 @@ pub struct ProcessStatus {
     pub max_exec_us: f64,
     pub restarts: usize,
     pub uptime_s: f64,
+    /// The last whole second of cycles (from the newest heartbeat): cycles per second
+    /// measured, p99 wake-up latency and execution time (at most 12.5 % high; wake-up 0 in
+    /// lockstep). 0 before the process's first second.
+    #[serde(default)]
+    pub measured_rate_hz: f64,
+    #[serde(default)]
+    pub wake_p99_us: f64,
+    #[serde(default)]
+    pub exec_p99_us: f64,
 }
 
 /// One role in `status --json`.

@@ -63,6 +63,14 @@ pub struct Heartbeat {
     pub clock_ns: u64,
     /// The input refusals in `rejected_samples`, by reason (a law's own refusals are not here).
     pub rejects: RejectCounters,
+    /// p99 wake-up latency and execution time over the last whole second of cycles (0 before
+    /// the first second; wake-up 0 in lockstep, where every cycle starts on time), ns, at most
+    /// 12.5 % above the true figure.
+    pub window_wake_p99_ns: u64,
+    pub window_exec_p99_ns: u64,
+    /// Cycles in that second, and its length (≥ 1 s), ns: the measured rate.
+    pub window_cycles: u64,
+    pub window_ns: u64,
 }
 
 has_header!(Heartbeat);

@@ -26,6 +26,7 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 
 pub mod compare;
+pub mod rates;
 pub mod read;
 pub use read::RecordingFile;
 

@@ -475,6 +475,8 @@ impl ServiceContext {
 
     /// Publish a heartbeat now.
     pub fn send_heartbeat(&mut self, state: ProcessState, clock_ns: u64) -> Result<()> {
+        // Wall clock for the window: in lockstep the sim clock runs ~25× faster.
+        self.stats.window.roll(monotonic_ns());
         let s = &self.stats;
         let hb = Heartbeat {
             state: state as u32,
@@ -488,6 +490,10 @@ impl ServiceContext {
             max_wake_latency_ns: s.max_wake_latency_ns,
             clock_ns,
             rejects: self.rejects,
+            window_wake_p99_ns: s.window.wake_p99_ns,
+            window_exec_p99_ns: s.window.exec_p99_ns,
+            window_cycles: s.window.cycles,
+            window_ns: s.window.length_ns,
             ..Default::default()
         };
         self.heartbeat.publish(hb, clock_ns, clock_ns)?;

@@ -22,6 +22,120 @@ pub struct CycleStats {
     pub max_wake_latency_ns: u64,
     pub sum_exec_ns: u64,
     last_start_ns: Option<u64>,
+    /// Wake-up latency and execution time of the cycles of the current window, and the p99s
+    /// of the last whole one (what heartbeats carry, for `aerograsp top`).
+    pub window: Window,
+}
+
+/// Octaves of 8 buckets each above the first 16 ns: every value of a u64 has a bucket.
+const BUCKETS: usize = 16 + 60 * 8;
+
+/// A histogram with buckets ≤ 12.5 % wide, fixed size, allocation-free to fill and reset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LogHistogram {
+    counts: [u32; BUCKETS],
+    total: u32,
+}
+
+impl Default for LogHistogram {
+    fn default() -> Self {
+        Self {
+            counts: [0; BUCKETS],
+            total: 0,
+        }
+    }
+}
+
+impl LogHistogram {
+    fn bucket(v: u64) -> usize {
+        if v < 16 {
+            return v as usize;
+        }
+        let e = 63 - v.leading_zeros() as usize; // 4..=63
+        16 + (e - 4) * 8 + ((v >> (e - 3)) & 7) as usize
+    }
+
+    /// The largest value bucket `i` holds.
+    fn upper(i: usize) -> u64 {
+        if i < 16 {
+            return i as u64;
+        }
+        let (e, m) = ((i - 16) / 8 + 4, ((i - 16) % 8) as u64);
+        let lower = (8 + m) << (e - 3);
+        lower.saturating_add((1u64 << (e - 3)) - 1)
+    }
+
+    pub fn record(&mut self, v: u64) {
+        let i = Self::bucket(v).min(BUCKETS - 1);
+        self.counts[i] = self.counts[i].saturating_add(1);
+        self.total = self.total.saturating_add(1);
+    }
+
+    pub fn count(&self) -> u32 {
+        self.total
+    }
+
+    /// The smallest bucket bound at or below which `q` of the values lie (0 when empty): at
+    /// most 12.5 % above the true quantile, never below it.
+    pub fn quantile(&self, q: f64) -> u64 {
+        if self.total == 0 {
+            return 0;
+        }
+        let want = ((self.total as f64) * q).ceil().max(1.0) as u64;
+        let mut seen = 0u64;
+        for (i, c) in self.counts.iter().enumerate() {
+            seen += *c as u64;
+            if seen >= want {
+                return Self::upper(i);
+            }
+        }
+        Self::upper(BUCKETS - 1)
+    }
+
+    pub fn clear(&mut self) {
+        *self = Self::default();
+    }
+}
+
+/// One-second windows of a loop's wake-up latency and execution time.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Window {
+    wake: LogHistogram,
+    exec: LogHistogram,
+    started_ns: Option<u64>,
+    /// p99 of the last whole window (0 before the first), ns.
+    pub wake_p99_ns: u64,
+    pub exec_p99_ns: u64,
+    /// Cycles in the last whole window, and its length (≥ a second: it closes at the first
+    /// heartbeat after a second), ns.
+    pub cycles: u64,
+    pub length_ns: u64,
+}
+
+/// How long a window lasts: "the last second" of `aerograsp top`.
+pub const WINDOW_NS: u64 = 1_000_000_000;
+
+impl Window {
+    fn record(&mut self, wake_ns: Option<u64>, exec_ns: u64) {
+        if let Some(w) = wake_ns {
+            self.wake.record(w);
+        }
+        self.exec.record(exec_ns);
+    }
+
+    /// At a heartbeat at `clock_ns`: close the window if it is a second old.
+    pub fn roll(&mut self, clock_ns: u64) {
+        let started = *self.started_ns.get_or_insert(clock_ns);
+        if clock_ns >= started + WINDOW_NS {
+            self.wake_p99_ns = self.wake.quantile(0.99);
+            self.exec_p99_ns = self.exec.quantile(0.99);
+            self.cycles = self.exec.count() as u64;
+            self.length_ns = clock_ns - started;
+            self.wake.clear();
+            self.exec.clear();
+            self.started_ns = Some(clock_ns);
+        }
+    }
 }
 
 impl CycleStats {
@@ -38,6 +152,7 @@ impl CycleStats {
         let exec = end_ns.saturating_sub(start_ns);
         let wake = start_ns.saturating_sub(scheduled_ns);
         self.sum_exec_ns += exec;
+        self.window.record(Some(wake), exec);
         self.max_exec_ns = self.max_exec_ns.max(exec);
         self.max_wake_latency_ns = self.max_wake_latency_ns.max(wake);
         if end_ns > scheduled_ns + period_ns {
@@ -63,6 +178,7 @@ impl CycleStats {
     pub fn record_lockstep(&mut self, exec_ns: u64) {
         self.cycles += 1;
         self.sum_exec_ns += exec_ns;
+        self.window.record(None, exec_ns);
     }
 }
 
@@ -143,5 +259,63 @@ mod tests {
         assert_eq!(s.cycles, 10);
         assert_eq!(s.sum_exec_ns, 10_000);
         assert_eq!(s.deadline_misses + s.overruns + s.slips + s.long_cycles, 0);
+    }
+}
+
+#[cfg(test)]
+mod window_tests {
+    use super::*;
+
+    #[test]
+    fn a_quantile_is_never_below_the_true_one_and_at_most_an_eighth_above() {
+        let mut h = LogHistogram::default();
+        for v in 1..=10_000u64 {
+            h.record(v * 1_000);
+        }
+        for q in [0.5, 0.9, 0.99] {
+            let truth = (10_000.0 * q) * 1_000.0;
+            let got = h.quantile(q) as f64;
+            assert!(
+                got >= truth && got <= truth * 1.125,
+                "q {q}: {got} vs {truth}"
+            );
+        }
+        assert_eq!(LogHistogram::default().quantile(0.99), 0);
+        // Every bucket's bound is in its own bucket and the next value starts the next one.
+        for i in 0..BUCKETS - 1 {
+            assert_eq!(LogHistogram::bucket(LogHistogram::upper(i)), i);
+            assert_eq!(LogHistogram::bucket(LogHistogram::upper(i) + 1), i + 1);
+        }
+        h.record(u64::MAX);
+    }
+
+    #[test]
+    fn a_window_reports_the_last_whole_second() {
+        let mut s = CycleStats::default();
+        s.window.roll(0);
+        for i in 0..500u64 {
+            // One late wake-up in 500: below the p99.
+            let wake = if i == 7 { 900_000 } else { 20_000 };
+            s.record(
+                i * 2_000_000,
+                i * 2_000_000 + wake,
+                i * 2_000_000 + wake + 50_000,
+                2_000_000,
+                400_000,
+            );
+        }
+        s.window.roll(500_000_000);
+        assert_eq!(s.window.cycles, 0, "half a second is not a window yet");
+        s.window.roll(1_000_000_000);
+        assert_eq!(s.window.cycles, 500);
+        assert!(
+            (20_000..=22_500).contains(&s.window.wake_p99_ns),
+            "{}",
+            s.window.wake_p99_ns
+        );
+        assert!((50_000..=56_250).contains(&s.window.exec_p99_ns));
+        // The next window starts empty.
+        s.window.roll(2_000_000_000);
+        assert_eq!((s.window.cycles, s.window.wake_p99_ns), (0, 0));
     }
 }

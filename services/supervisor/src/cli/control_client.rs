@@ -61,3 +61,56 @@ pub fn call(
         })?;
     ControlReply::from_json(&reply).map_err(|e| format!("unreadable reply: {e}"))
 }
+
+/// Ask the supervisor of `prefix` to count this process as an observer of the run (a process
+/// that holds the ensemble's ports without being one of its members: the recorder, `top`);
+/// otherwise its census would evict it as an intruder.
+pub fn observe(prefix: &str, run_dir: Option<&Path>) -> anyhow::Result<()> {
+    use aerograsp_protocol::CONTROL_OBSERVE;
+    let pid = aerograsp_bus::iceoryx_pid(std::process::id()).to_string();
+    let req = ControlRequest::new(CONTROL_OBSERVE, &pid, "").expect("a pid fits");
+    match call(Some(prefix), run_dir, req, Duration::from_secs(5)) {
+        Ok(reply) if reply.ack() == Some("observing") => Ok(()),
+        Ok(ControlReply::Refused(r)) => anyhow::bail!("the supervisor refused: {}", r.reason),
+        Ok(other) => anyhow::bail!("unexpected reply {}", other.to_json()),
+        Err(e) => anyhow::bail!("{e}"),
+    }
+}
+
+/// A standing connection to one ensemble's control channel (`top` asks twice a second: one
+/// node for the whole session, not one per request).
+pub struct Session {
+    pub prefix: String,
+    _bus: Bus,
+    client: ControlClient,
+    token: [u8; aerograsp_protocol::CONTROL_TOKEN_LEN],
+}
+
+impl Session {
+    pub fn open(ensemble: Option<&str>, run_dir: Option<&Path>) -> Result<Self, String> {
+        let prefix = pick_ensemble(ensemble)?;
+        let dir = run_dir
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| locate_run_dir(&prefix));
+        let token = read_token(&dir)?;
+        let bus = Bus::new(&prefix, &format!("cli-{}", std::process::id()), u32::MAX, 0)
+            .map_err(|e| e.to_string())?;
+        let client = ControlClient::new(&bus).map_err(|e| e.to_string())?;
+        Ok(Self {
+            prefix,
+            _bus: bus,
+            client,
+            token,
+        })
+    }
+
+    pub fn call(&self, req: ControlRequest, timeout: Duration) -> Result<ControlReply, String> {
+        let req = req.with_token(self.token);
+        let reply = self
+            .client
+            .call(req, timeout)
+            .map_err(|e| e.to_string())?
+            .ok_or_else(|| format!("no answer from the supervisor of {:?}", self.prefix))?;
+        ControlReply::from_json(&reply).map_err(|e| format!("unreadable reply: {e}"))
+    }
+}

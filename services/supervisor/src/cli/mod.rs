@@ -13,6 +13,7 @@ pub mod status;
 pub mod stop;
 pub mod swap;
 pub mod sweep;
+pub mod top;
 pub mod up;
 
 use std::path::{Path, PathBuf};

@@ -24,7 +24,6 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use aerograsp_bus::Bus;
-use aerograsp_protocol::{ControlReply, ControlRequest, CONTROL_OBSERVE};
 use aerograsp_recording::{Attachment, ChannelCounts, Recorder};
 use aerograsp_runtime::record_gate::RecordGate;
 use anyhow::{bail, Context, Result};
@@ -140,7 +139,7 @@ fn record(a: RecordArgs) -> Result<()> {
             .run_dir
             .clone()
             .unwrap_or_else(|| crate::ensemble::control_server::locate_run_dir(&prefix));
-        observe(&prefix, &dir)?;
+        super::control_client::observe(&prefix, Some(&dir))?;
         (prefix, dir)
     };
     let bus = Bus::new(
@@ -278,18 +277,6 @@ fn record(a: RecordArgs) -> Result<()> {
         print_counts(&a.out, bytes, &counts);
     }
     Ok(())
-}
-
-/// Ask the supervisor of `prefix` to count this process as an observer of the run.
-fn observe(prefix: &str, run_dir: &Path) -> Result<()> {
-    let pid = aerograsp_bus::iceoryx_pid(std::process::id()).to_string();
-    let req = ControlRequest::new(CONTROL_OBSERVE, &pid, "").expect("a pid fits");
-    match super::control_client::call(Some(prefix), Some(run_dir), req, Duration::from_secs(5)) {
-        Ok(reply) if reply.ack() == Some("observing") => Ok(()),
-        Ok(ControlReply::Refused(r)) => bail!("the supervisor refused: {}", r.reason),
-        Ok(other) => bail!("unexpected reply {}", other.to_json()),
-        Err(e) => bail!("{e}"),
-    }
 }
 
 /// The end-of-recording table (standalone runs; the supervisor prints its own).

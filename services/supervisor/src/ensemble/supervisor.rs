@@ -521,6 +521,13 @@ impl<C: Children> Supervisor<C> {
                     max_exec_us: h.max_exec_ns as f64 * 1e-3,
                     restarts: self.slots[m.slot].backoff.restarts(),
                     uptime_s: wall_ns.saturating_sub(m.spawned_ns) as f64 * 1e-9,
+                    measured_rate_hz: if h.window_ns > 0 {
+                        h.window_cycles as f64 * 1e9 / h.window_ns as f64
+                    } else {
+                        0.0
+                    },
+                    wake_p99_us: h.window_wake_p99_ns as f64 * 1e-3,
+                    exec_p99_us: h.window_exec_p99_ns as f64 * 1e-3,
                 }
             })
             .collect();
