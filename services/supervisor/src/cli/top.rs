@@ -228,7 +228,7 @@ fn draw(f: &mut ratatui::Frame, v: &View) {
         SortBy::Rate => rows.sort_by(|a, b| b.measured_rate_hz.total_cmp(&a.measured_rate_hz)),
         SortBy::WakeP99 => rows.sort_by(|a, b| b.wake_p99_us.total_cmp(&a.wake_p99_us)),
         SortBy::ExecP99 => rows.sort_by(|a, b| b.exec_p99_us.total_cmp(&a.exec_p99_us)),
-        SortBy::Misses => rows.sort_by(|a, b| b.deadline_misses.cmp(&a.deadline_misses)),
+        SortBy::Misses => rows.sort_by_key(|p| std::cmp::Reverse(p.deadline_misses)),
     }
     let columns = [
         "process", "role", "part", "gen", "pid", "rate", "wake p99", "exec p99", "misses",
