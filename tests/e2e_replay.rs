@@ -95,7 +95,11 @@ fn a_changed_gain_is_found_where_it_first_acts() {
     let e = Ensemble::new("replay-gain");
     let mcap = record(&e, None, "3");
     // The attitude loop from the sigma = 60 gains instead of sigma = 99, on the same inputs.
-    let softer = deploy("default.toml").replace("variant = \"hinf\"\n", "variant = \"hinf-s60\"\n");
+    let softer = deploy("default.toml").replace(
+        "role = \"attitude\"\nvariant = \"hinf\"\n",
+        "role = \"attitude\"\nvariant = \"hinf-s60\"\n",
+    );
+    assert_ne!(softer, deploy("default.toml"));
     let cfg = ensemble_file(&e.run_dir, "softer.toml", &softer);
     let r = Ensemble::new("replay-soft");
     let cfg_arg = cfg.display().to_string();
@@ -160,6 +164,46 @@ fn replay_refuses_what_it_cannot_replay_bit_for_bit() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("not the recorded flight's"), "{err}");
+    // Anything but the processes under test changed: the recorded samples would not fit.
+    let other_rate = deploy("default.toml").replace("\nrate_hz = 100.0", "\nrate_hz = 50.0");
+    let cfg = ensemble_file(&ls.run_dir, "rate.toml", &other_rate);
+    let cfg_arg = cfg.display().to_string();
+    let (out, _) = replay(
+        &r,
+        &mcap,
+        &["--config", &cfg_arg, "--processes", "attitude-ctl"],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("a [[process]] not under test differs"),
+        "{err}"
+    );
+    // The replay's own recording may not be the one replayed (it would be truncated).
+    let mcap_arg = mcap.display().to_string();
+    let (out, _) = replay(&r, &mcap, &["--out", &mcap_arg]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        std::fs::metadata(&mcap).unwrap().len() > 10_000,
+        "the recording survived"
+    );
+    // A folder the replay did not make, with files in it, is not written into.
+    let foreign = ls.run_dir.join("foreign");
+    std::fs::create_dir_all(&foreign).unwrap();
+    std::fs::write(foreign.join("notes.txt"), "mine").unwrap();
+    let out = Command::new(exe())
+        .arg("replay")
+        .arg(&mcap)
+        .args(["--quiet", "--prefix", &r.prefix, "--dir"])
+        .arg(&foreign)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("other files"));
+    assert_eq!(
+        std::fs::read_to_string(foreign.join("notes.txt")).unwrap(),
+        "mine"
+    );
     // A file cut short (its recorder killed) is named as such.
     let cut = ls.run_dir.join("cut.mcap");
     let bytes = std::fs::read(&mcap).unwrap();

@@ -105,9 +105,18 @@ pub fn run(args: ServiceArgs, kind: ServiceKind, tracks: &Path) -> Result<()> {
     }
     let file = tracks;
     let mut ctx = ServiceContext::start(args)?;
+    let dir = track_dir(tracks, ctx.index as u32, ctx.args.generation);
+    if !dir.is_dir() {
+        bail!(
+            "the recorded flight has no generation {} of {} (a restart or fail-over it did not \
+             have): nothing to play back in its place",
+            ctx.args.generation,
+            ctx.process.name
+        );
+    }
     let mut loader = Loader {
         ctx: &ctx,
-        dir: track_dir(tracks, ctx.index as u32, ctx.args.generation),
+        dir,
         tracks: Vec::new(),
         samples: 0,
     };
@@ -132,7 +141,10 @@ pub fn run(args: ServiceArgs, kind: ServiceKind, tracks: &Path) -> Result<()> {
         let exit = ctx.run_lockstep_master(&mut step)?;
         // What the summary reads of plant-sim: the sim time; no evaluation (the vehicle was a
         // recording, its figures are the recording's own summary's).
-        let eval = serde_json::json!({"sim_seconds": last_ns as f64 / 1e9, "played_back": file});
+        let eval = serde_json::json!({
+            "sim_seconds": last_ns as f64 / 1e9,
+            "played_back": file.display().to_string(),
+        });
         let path = ctx.args.run_dir.join("evaluation.json");
         std::fs::write(&path, serde_json::to_string_pretty(&eval)?)
             .with_context(|| format!("writing {}", path.display()))?;

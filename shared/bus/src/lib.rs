@@ -44,9 +44,11 @@ fn existing_config(prefix: &str) -> Option<Config> {
 
 /// The one name rule: whether `name` (an ensemble prefix, or a process, role or variant name of an
 /// ensemble file) can be part of iceoryx2 service and node names: 1–48 characters of
-/// `[A-Za-z0-9._-]`.
+/// `[A-Za-z0-9._-]`, not dots alone (names become file and folder names: `.` and `..` would
+/// name the folder itself or its parent).
 pub fn name_ok(name: &str) -> bool {
     !name.is_empty()
+        && !name.chars().all(|c| c == '.')
         && name.len() <= 48
         && name
             .chars()
@@ -61,7 +63,7 @@ pub fn validate_prefix(prefix: &str) -> Result<()> {
         Err(BusError::invalid_name(
             Op::CheckPrefix,
             prefix,
-            "use 1–48 characters of [A-Za-z0-9._-]",
+            "use 1–48 characters of [A-Za-z0-9._-], not dots alone",
         ))
     }
 }

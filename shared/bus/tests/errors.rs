@@ -62,6 +62,13 @@ fn a_bad_prefix_is_an_invalid_name_that_says_the_rule() {
     assert_eq!(
         e.to_string(),
         "checking ensemble prefix \"two words\" failed: invalid name \
-         (use 1–48 characters of [A-Za-z0-9._-])"
+         (use 1–48 characters of [A-Za-z0-9._-], not dots alone)"
     );
+    // Names become folder names: `..` would be the parent.
+    for dots in [".", ".."] {
+        let e = Bus::new(dots, "x", 1, 1)
+            .err()
+            .expect("dots alone are refused");
+        assert_eq!(e.kind(), BusErrorKind::InvalidName);
+    }
 }

@@ -6,7 +6,7 @@ use aerograsp_models::bounds;
 use crate::FieldError;
 
 /// The hint of a process, role or variant name.
-pub(crate) const NAME_HINT: &str = "use [A-Za-z0-9._-]";
+pub(crate) const NAME_HINT: &str = "use [A-Za-z0-9._-], not dots alone";
 
 /// `Ok` if `ok`, else `field` with the `message`.
 pub(crate) fn require(

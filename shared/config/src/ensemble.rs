@@ -116,7 +116,7 @@ impl EnsembleSection {
         check::name(
             "ensemble.name",
             &self.name,
-            "use 1–48 characters of [A-Za-z0-9._-]",
+            "use 1–48 characters of [A-Za-z0-9._-], not dots alone",
         )?;
         check::non_negative_at_most("ensemble.duration_s", self.duration_s, MAX_DURATION_S, " s")?;
         for (k, v) in [

@@ -2,7 +2,7 @@
 //! and generation) and topic, message by message in sequence order, every field but the
 //! publisher's process id. This is what makes a recorded flight a regression test.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 
 use anyhow::{Context, Result};
 use serde::Serialize;
@@ -33,11 +33,15 @@ pub struct Difference {
     /// `value`: both have the message, a field differs; `missing`: the replay never published
     /// it; `extra`: only the replay did.
     pub kind: &'static str,
-    /// The differing field's path (`rotor_speed_rad_s[3]`); empty when a whole message is
+    /// The differing field's path (`rotor_speed_radps[3]`); empty when a whole message is
     /// missing or extra.
     pub field: String,
     pub recorded: Value,
     pub replayed: Value,
+    /// The publisher's place in the ensemble file: at equal times the earlier process (the
+    /// one woken first in the tick) is the likelier cause.
+    #[serde(skip)]
+    pub slot: u32,
 }
 
 /// One topic's count of compared messages.
@@ -98,7 +102,14 @@ fn reduce(
             m.topic
         );
     };
-    let (producer, generation) = (producer as u32, generation as u32);
+    let (Ok(producer), Ok(generation)) = (u32::try_from(producer), u32::try_from(generation))
+    else {
+        anyhow::bail!(
+            "{}: a message on /{} has a header out of range",
+            file.path.display(),
+            m.topic
+        );
+    };
     if !producers.contains_key(&producer) {
         return Ok(None);
     }
@@ -154,25 +165,29 @@ pub fn first_field_difference(a: &Value, b: &Value) -> Option<(String, Value, Va
     walk("", a, b)
 }
 
+/// How far behind the merge a message may still find its counterpart, sim ns: the recorder
+/// writes within 16 ticks of publication, so a counterpart a whole second late is none.
+const HORIZON_NS: u64 = 1_000_000_000;
+
 /// Compare what the processes in `producers` (slot → name) published in `recorded` and in
-/// `replayed`. Both files are streamed side by side (in step), so only the
-/// messages one side has and the other has not yet reached are held: a long flight is
-/// compared in little memory.
+/// `replayed`. Both files are streamed side by side in sim time, and a message whose
+/// counterpart has not come within [`HORIZON_NS`] is reported and dropped, so memory stays
+/// small even when the two flights part early in a long recording.
 pub fn compare(
     recorded: &RecordingFile,
     replayed: &RecordingFile,
     producers: &BTreeMap<u32, String>,
 ) -> Result<Comparison> {
     let files = [recorded, replayed];
-    let mut streams = [
-        recorded.messages()?.peekable(),
-        replayed.messages()?.peekable(),
-    ];
+    let mut streams = [recorded.messages()?, replayed.messages()?];
+    // The next compared message of each side, and whether that side is at its end.
+    let mut heads: [Option<(Key, Message)>; 2] = [None, None];
+    let mut ended = [false; 2];
     // Messages of one side its counterpart has not reached yet, per publisher and topic.
-    let mut pending: [BTreeMap<Key, std::collections::VecDeque<Message>>; 2] =
-        [BTreeMap::new(), BTreeMap::new()];
+    let mut pending: [BTreeMap<Key, VecDeque<Message>>; 2] = [BTreeMap::new(), BTreeMap::new()];
     let mut topics: BTreeMap<String, TopicComparison> = BTreeMap::new();
     let mut compared = 0;
+    let mut taken = 0u64;
     let mut first: Option<Difference> = None;
     let mut note = |d: Difference, topics: &mut BTreeMap<String, TopicComparison>| {
         if let Some(t) = topics.get_mut(&d.topic) {
@@ -181,7 +196,7 @@ pub fn compare(
         // The earliest difference in time is the one the others follow from.
         if first
             .as_ref()
-            .is_none_or(|f| d.t_publish_ns < f.t_publish_ns)
+            .is_none_or(|f| (d.t_publish_ns, d.slot) < (f.t_publish_ns, f.slot))
         {
             first = Some(d);
         }
@@ -204,24 +219,25 @@ pub fn compare(
         } else {
             Value::Null
         },
+        slot: key.1,
     };
-    // Messages of compared topics taken from each side: the side behind goes next, which
-    // keeps the two in step however their clocks interleave (the supervisor's samples carry
-    // wall-clock stamps, so log times alone would let one side run to its end).
-    let mut taken = [0u64; 2];
     loop {
-        let more = [streams[0].peek().is_some(), streams[1].peek().is_some()];
-        let side = match more {
-            [false, false] => break,
-            [true, false] => 0,
-            [false, true] => 1,
-            [true, true] => usize::from(taken[1] < taken[0]),
+        for side in 0..2 {
+            while heads[side].is_none() && !ended[side] {
+                match streams[side].next() {
+                    None => ended[side] = true,
+                    Some(m) => heads[side] = reduce(files[side], m?, producers)?,
+                }
+            }
+        }
+        let side = match (&heads[0], &heads[1]) {
+            (None, None) => break,
+            (Some(_), None) => 0,
+            (None, Some(_)) => 1,
+            (Some(a), Some(b)) => usize::from(b.1.t_publish_ns < a.1.t_publish_ns),
         };
-        let m = streams[side].next().expect("peeked")?;
-        let Some((key, m)) = reduce(files[side], m, producers)? else {
-            continue;
-        };
-        taken[side] += 1;
+        let (key, m) = heads[side].take().expect("chosen side has a head");
+        let now = m.t_publish_ns;
         let t = topics
             .entry(format!("/{}", key.0))
             .or_insert(TopicComparison {
@@ -272,6 +288,20 @@ pub fn compare(
                 }
             }
             None => pending[side].entry(key).or_default().push_back(m),
+        }
+        taken += 1;
+        if taken & 1023 == 0 {
+            for (s, queues) in pending.iter_mut().enumerate() {
+                for (key, queue) in queues.iter_mut() {
+                    while queue
+                        .front()
+                        .is_some_and(|f| f.t_publish_ns + HORIZON_NS < now)
+                    {
+                        let f = queue.pop_front().expect("front");
+                        note(unmatched(s, key, &f), &mut topics);
+                    }
+                }
+            }
         }
     }
     for (side, left) in pending.iter().enumerate() {

@@ -65,6 +65,13 @@ impl RecordingFile {
     fn record_bytes(&self, offset: u64, length: u64) -> Result<Vec<u8>> {
         use std::io::{Read, Seek, SeekFrom};
         let mut file = File::open(&self.path)?;
+        let size = file.metadata()?.len();
+        if offset.checked_add(length).is_none_or(|end| end > size) {
+            bail!(
+                "{}: damaged: an index points past the end of the file",
+                self.path.display()
+            );
+        }
         file.seek(SeekFrom::Start(offset))?;
         let mut buf = vec![0; usize::try_from(length)?];
         file.read_exact(&mut buf)
@@ -209,8 +216,14 @@ pub fn write_tracks(file: &RecordingFile, dir: &Path) -> Result<usize> {
         header: Publisher,
     }
     let mut open: BTreeMap<(u32, u32, String), std::io::BufWriter<std::fs::File>> = BTreeMap::new();
+    let mut seen = std::collections::BTreeSet::new();
     for m in file.messages()? {
         let m = m?;
+        // Only the topics a playback publishes: a channel's name comes from the file, and
+        // becomes a file name here.
+        if !crate::RECORDED_TOPICS.contains(&m.topic.as_str()) {
+            continue;
+        }
         let Ok(h) = serde_json::from_slice::<Headed>(&m.data) else {
             bail!(
                 "{}: a message on /{} has no sample header",
@@ -218,10 +231,17 @@ pub fn write_tracks(file: &RecordingFile, dir: &Path) -> Result<usize> {
                 m.topic
             );
         };
+        // Every publisher's folder, even one with nothing to play back but heartbeats: a
+        // playback whose folder is missing is a generation the recorded flight never had.
+        let d = track_dir(dir, h.header.producer, h.header.generation);
+        if seen.insert((h.header.producer, h.header.generation)) {
+            std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
+        }
+        if crate::compare::NOT_COMPARED.contains(&m.topic.as_str()) {
+            continue;
+        }
         let key = (h.header.producer, h.header.generation, m.topic.clone());
         if !open.contains_key(&key) {
-            let d = track_dir(dir, key.0, key.1);
-            std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
             let p = d.join(format!("{}.jsonl", m.topic));
             let f =
                 std::fs::File::create(&p).with_context(|| format!("creating {}", p.display()))?;

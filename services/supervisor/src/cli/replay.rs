@@ -46,6 +46,11 @@ pub struct ReplayArgs {
     /// No status line while the replay flies.
     #[arg(long)]
     pub quiet: bool,
+    /// Run the `command`s the recording's ensemble file names for the processes under test
+    /// (another executable than the built-in service). Without it such a recording is refused:
+    /// a recording from elsewhere would otherwise run whatever it names.
+    #[arg(long)]
+    pub trust_commands: bool,
 }
 
 /// A refusal (exit 2) rather than a failure (exit 1).
@@ -66,12 +71,15 @@ fn refuse<T>(msg: impl Into<String>) -> Result<T> {
 
 pub fn run(a: ReplayArgs) -> i32 {
     match replay(&a) {
-        Ok(c) => {
+        Ok((c, run_failed)) => {
             if a.json {
                 println!("{}", serde_json::to_string_pretty(&c).unwrap_or_default());
             }
             print_verdict(&c);
-            if c.identical {
+            if run_failed {
+                eprintln!("aerograsp: the replay's run itself failed (above): exit 1");
+            }
+            if c.identical && !run_failed {
                 0
             } else {
                 1
@@ -143,12 +151,22 @@ fn recorded_run(rec: &RecordingFile) -> Result<RecordedRun> {
             }
         ));
     }
-    if get("planned_faults").parse::<usize>().unwrap_or(0) > 0 {
-        return refuse(format!(
-            "{}: the flight had faults planned on the command line (--kill-at/--fault-at), \
-             which a replay does not plan again",
-            rec.path.display()
-        ));
+    match get("planned_faults").parse::<usize>() {
+        Ok(0) => {}
+        Ok(_) => {
+            return refuse(format!(
+                "{}: the flight had faults planned on the command line (--kill-at/--fault-at), \
+                 which a replay does not plan again",
+                rec.path.display()
+            ))
+        }
+        Err(_) => {
+            return refuse(format!(
+                "{}: made by an aerograsp without replay (no planned_faults in aerograsp.run, \
+                 no gains files attached)",
+                rec.path.display()
+            ))
+        }
     }
     let seed = get("seed").parse().ok();
     let duration_s = get("duration_s").parse::<f64>().ok();
@@ -158,16 +176,52 @@ fn recorded_run(rec: &RecordingFile) -> Result<RecordedRun> {
             rec.path.display()
         ));
     };
-    if let Some(summary) = rec.attachment("summary.json")? {
-        let s: serde_json::Value = serde_json::from_slice(&summary).unwrap_or_default();
-        if s["recording"]["complete"] == false {
-            return refuse(format!(
-                "{}: the recording is incomplete ({} samples missing): a replay of it cannot \
-                 be identical",
-                rec.path.display(),
-                s["recording"]["lost"]
-            ));
-        }
+    // Swaps asked for over the control channel (`aerograsp swap`) are not in the ensemble
+    // file: a replay would not make them.
+    let transitions = rec.metadata("aerograsp.transitions")?.unwrap_or_default();
+    let swaps: serde_json::Value = transitions
+        .get("swaps")
+        .and_then(|t| serde_json::from_str(t).ok())
+        .unwrap_or_default();
+    if swaps
+        .as_array()
+        .into_iter()
+        .flatten()
+        .any(|w| w["scheduled"] == false)
+    {
+        return refuse(format!(
+            "{}: the flight had a swap asked for while it flew (`aerograsp swap`), which the \
+             ensemble file does not hold and a replay would not make",
+            rec.path.display()
+        ));
+    }
+    let Some(summary) = rec.attachment("summary.json")? else {
+        return refuse(format!(
+            "{}: no summary.json attachment: whether the recording is complete is unknown",
+            rec.path.display()
+        ));
+    };
+    let s: serde_json::Value = serde_json::from_slice(&summary).unwrap_or_default();
+    if s["recording"]["complete"] != true {
+        return refuse(format!(
+            "{}: the recording is not complete ({} samples missing, or a process left no \
+             counters): a replay of it cannot be identical",
+            rec.path.display(),
+            s["recording"]["lost"]
+        ));
+    }
+    let out_of_order: u64 = s["recording"]["channels"]
+        .as_object()
+        .into_iter()
+        .flatten()
+        .map(|(_, c)| c["out_of_order"].as_u64().unwrap_or(0))
+        .sum();
+    if out_of_order > 0 {
+        return refuse(format!(
+            "{}: {out_of_order} recorded samples came out of their publisher's order (a \
+             forgery on the bus): a playback would republish them as the genuine process's",
+            rec.path.display()
+        ));
     }
     Ok(RecordedRun { seed, duration_s })
 }
@@ -178,8 +232,13 @@ fn stays_inside(name: &str) -> bool {
     !name.is_empty() && p.components().all(|c| matches!(c, Component::Normal(_)))
 }
 
-/// Write the recorded ensemble file and the gains files it names into `dir`; its path.
+/// Write the recorded ensemble file and the gains files it names into `dir` (made afresh);
+/// its path.
 fn extract_ensemble(rec: &RecordingFile, dir: &Path) -> Result<PathBuf> {
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).with_context(|| format!("emptying {}", dir.display()))?;
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut config = None;
     for (name, data) in rec.attachments()? {
         if name == "ensemble.toml" {
@@ -194,12 +253,109 @@ fn extract_ensemble(rec: &RecordingFile, dir: &Path) -> Result<PathBuf> {
             std::fs::write(&p, &data).with_context(|| format!("writing {}", p.display()))?;
         }
     }
-    match config {
-        Some(p) => Ok(p),
-        None => refuse(format!(
+    let Some(config) = config else {
+        return refuse(format!(
             "{}: no ensemble.toml attachment",
             rec.path.display()
-        )),
+        ));
+    };
+    let text = std::fs::read_to_string(&config)?;
+    for name in super::gains_files_of(&text).unwrap_or_default() {
+        if !stays_inside(&name) {
+            return refuse(format!(
+                "{}: its ensemble file names the gains file {name:?}, outside its own folder: \
+                 the recorded copy cannot be put in its place (replay with --config)",
+                rec.path.display()
+            ));
+        }
+    }
+    Ok(config)
+}
+
+/// The first thing outside the processes under test in which ensemble text `other` differs
+/// from `recorded` (the played-back processes, the plant's clock, the scenario's swaps must be
+/// the recorded flight's, or the recorded samples would go out at other ticks).
+fn differs_outside(recorded: &str, other: &str, tested: &[String]) -> Result<Option<String>> {
+    let strip = |text: &str| -> Result<toml::Table> {
+        let mut t: toml::Table = text.parse()?;
+        t.remove("variant");
+        if let Some(toml::Value::Table(e)) = t.get_mut("ensemble") {
+            e.remove("gains_file");
+        }
+        if let Some(toml::Value::Array(ps)) = t.get_mut("process") {
+            ps.retain(|p| {
+                !p.get("name")
+                    .and_then(|n| n.as_str())
+                    .is_some_and(|n| tested.iter().any(|t| t == n))
+            });
+        }
+        Ok(t)
+    };
+    let (a, b) = (strip(recorded)?, strip(other)?);
+    let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    let found = keys
+        .into_iter()
+        .find(|k| a.get(*k) != b.get(*k))
+        .map(|k| match k.as_str() {
+            "process" => "a [[process]] not under test".to_string(),
+            other => format!("[{other}]"),
+        });
+    Ok(found)
+}
+
+/// The `command`s (other executables) the processes `tested` would run, as `NAME: CMD`.
+fn commands_of(ens: &Ensemble, tested: &[String]) -> Vec<String> {
+    let mut out = Vec::new();
+    for p in ens.processes.iter().filter(|p| tested.contains(&p.name)) {
+        if !p.command.is_empty() {
+            out.push(format!("{}: {}", p.name, p.command.join(" ")));
+        }
+        for v in ens
+            .variants
+            .iter()
+            .filter(|v| Some(&v.role) == p.role.as_ref() && !v.command.is_empty())
+        {
+            out.push(format!("{} ({}): {}", p.name, v.name, v.command.join(" ")));
+        }
+    }
+    out
+}
+
+/// The replay's folder: made with mode 0700, or one an earlier replay made (its marker file);
+/// never any other folder, whose files the replay would overwrite.
+fn working_dir(dir: &Path) -> Result<()> {
+    use std::os::unix::fs::DirBuilderExt;
+    let marker = dir.join(".aerograsp-replay");
+    if dir.exists() {
+        let empty = std::fs::read_dir(dir)
+            .with_context(|| format!("reading {}", dir.display()))?
+            .next()
+            .is_none();
+        if !empty && !marker.exists() {
+            return refuse(format!(
+                "--dir {}: a folder with other files in it (a replay writes recorded/, run/, \
+                 tracks/ and replay.mcap there): give an empty or new one",
+                dir.display()
+            ));
+        }
+    } else {
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(dir)
+            .with_context(|| format!("creating {}", dir.display()))?;
+    }
+    std::fs::write(&marker, "made by aerograsp replay\n")
+        .with_context(|| format!("writing {}", marker.display()))?;
+    Ok(())
+}
+
+/// Whether `a` and `b` are the same file (either may not exist yet).
+fn same_file(a: &Path, b: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (std::fs::metadata(a), std::fs::metadata(b)) {
+        (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
+        _ => false,
     }
 }
 
@@ -210,7 +366,7 @@ fn load(path: &Path) -> Result<Ensemble> {
     }
 }
 
-fn replay(a: &ReplayArgs) -> Result<Comparison> {
+fn replay(a: &ReplayArgs) -> Result<(Comparison, bool)> {
     let file = std::fs::canonicalize(&a.file)
         .map_err(|e| Refused(format!("{}: {e}", a.file.display())))?;
     let rec = match RecordingFile::open(&file) {
@@ -229,14 +385,31 @@ fn replay(a: &ReplayArgs) -> Result<Comparison> {
         .dir
         .clone()
         .unwrap_or_else(|| std::env::temp_dir().join("aerograsp-replay").join(&prefix));
+    let out = a.out.clone().unwrap_or_else(|| dir.join("replay.mcap"));
+    // The recorder truncates its file: never the recording being replayed.
+    if same_file(&out, &file) {
+        return refuse(format!(
+            "--out {}: that is the recording being replayed",
+            out.display()
+        ));
+    }
+    working_dir(&dir)?;
     let recorded_dir = dir.join("recorded");
-    std::fs::create_dir_all(&recorded_dir)
-        .with_context(|| format!("creating {}", recorded_dir.display()))?;
+    if let Some(c) = &a.config {
+        if std::fs::canonicalize(c).is_ok_and(|c| c.starts_with(&recorded_dir)) {
+            return refuse(format!(
+                "--config {}: inside {}, which the replay writes afresh from the recording: \
+                 copy it elsewhere first",
+                c.display(),
+                recorded_dir.display()
+            ));
+        }
+    }
     let recorded_config = extract_ensemble(&rec, &recorded_dir)?;
     let recorded = load(&recorded_config)?;
     let (config, ens) = match &a.config {
         Some(c) => (c.clone(), load(c)?),
-        None => (recorded_config, recorded.clone()),
+        None => (recorded_config.clone(), recorded.clone()),
     };
     let names = |e: &Ensemble| {
         e.processes
@@ -278,16 +451,45 @@ fn replay(a: &ReplayArgs) -> Result<Comparison> {
         }
         producers.insert(slot as u32, name.clone());
     }
+    if a.config.is_some() {
+        let text = |p: &Path| {
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))
+        };
+        if let Some(what) = differs_outside(&text(&recorded_config)?, &text(&config)?, &under_test)?
+        {
+            return refuse(format!(
+                "--config {}: {what} differs from the recorded flight's; only the processes \
+                 under test (their [[process]] entries, the variants and gains) may change",
+                config.display()
+            ));
+        }
+    } else if !a.trust_commands {
+        let commands = commands_of(&ens, &under_test);
+        if !commands.is_empty() {
+            return refuse(format!(
+                "the recording's ensemble file runs other executables for the processes under \
+                 test ({}); pass --trust-commands to run them, or --config with a file of \
+                 your own",
+                commands.join("; ")
+            ));
+        }
+    }
     let played_back: BTreeSet<String> = names(&ens)
         .into_iter()
         .filter(|n| !under_test.contains(n))
         .collect();
-    let out = a.out.clone().unwrap_or_else(|| dir.join("replay.mcap"));
     // Split once here, so that each playback (a swap's new generation too, which the clock
     // waits for) reads only its own samples and is ready at once.
     let tracks = dir.join("tracks");
-    let _ = std::fs::remove_dir_all(&tracks);
+    if tracks.exists() {
+        std::fs::remove_dir_all(&tracks)
+            .with_context(|| format!("emptying {}", tracks.display()))?;
+    }
     aerograsp_recording::read::write_tracks(&rec, &tracks)?;
+    if out.exists() {
+        std::fs::remove_file(&out)
+            .with_context(|| format!("removing the old {}", out.display()))?;
+    }
     eprintln!(
         "aerograsp: replaying {} ({:.1} s, seed {}): testing {}; played back: {}",
         file.display(),
@@ -308,21 +510,65 @@ fn replay(a: &ReplayArgs) -> Result<Comparison> {
         play_back: Some((tracks, played_back)),
         ..Default::default()
     })?;
-    match outcome.code {
-        2 => return refuse("the replay's ensemble was refused (above)"),
-        0 | crate::ensemble::verdict::EXIT_FLIGHT_LOST => {}
-        code => eprintln!(
-            "aerograsp: warning: the replay run ended with code {code}; comparing what it recorded"
-        ),
+    if outcome.code == 2 {
+        return refuse("the replay's ensemble was refused (above)");
     }
+    if outcome.summary.is_none() || !out.exists() {
+        bail!("the replay could not run (above): nothing to compare");
+    }
+    let run_failed = !matches!(outcome.code, 0 | crate::ensemble::verdict::EXIT_FLIGHT_LOST);
     let replayed = RecordingFile::open(&out)
         .with_context(|| format!("the replay's recording {}", out.display()))?;
     let c = compare(&rec, &replayed, &producers)?;
-    if c.compared == 0 {
+    let recorded_total: u64 = c.topics.values().map(|t| t.recorded).sum();
+    if recorded_total == 0 {
         bail!(
             "nothing to compare: the recording has no messages of {}",
             under_test.join(", ")
         );
     }
-    Ok(c)
+    Ok((c, run_failed))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_processes_under_test_may_differ_from_the_recorded_file() {
+        let base = "[ensemble]\nname = \"a\"\ngains_file = \"g.toml\"\n\
+                    [[process]]\nname = \"plant-sim\"\nrate_hz = 1000.0\n\
+                    [[process]]\nname = \"attitude-ctl\"\nvariant = \"hinf\"\n\
+                    [[variant]]\nrole = \"attitude\"\nname = \"hinf\"\n";
+        let tested = ["attitude-ctl".to_string()];
+        assert_eq!(differs_outside(base, base, &tested).unwrap(), None);
+        let variant = base.replace("variant = \"hinf\"", "variant = \"s60\"");
+        assert_eq!(differs_outside(base, &variant, &tested).unwrap(), None);
+        let gains = base.replace("g.toml", "h.toml");
+        assert_eq!(differs_outside(base, &gains, &tested).unwrap(), None);
+        let plant = base.replace("1000.0", "500.0");
+        assert_eq!(
+            differs_outside(base, &plant, &tested).unwrap().as_deref(),
+            Some("a [[process]] not under test")
+        );
+        let name = base.replace("name = \"a\"", "name = \"b\"");
+        assert_eq!(
+            differs_outside(base, &name, &tested).unwrap().as_deref(),
+            Some("[ensemble]")
+        );
+    }
+
+    #[test]
+    fn names_from_a_recording_stay_inside_their_folder() {
+        assert!(stays_inside("gains/hinf.toml"));
+        for bad in [
+            "",
+            "/etc/passwd",
+            "../x.toml",
+            "gains/../../x.toml",
+            "./x.toml",
+        ] {
+            assert!(!stays_inside(bad), "{bad}");
+        }
+    }
 }
