@@ -1,0 +1,164 @@
+//! `aerograsp top`, tested as a person uses it: in a terminal (tmux, installed by
+//! tools/install-deps), against a running ensemble, reading the screen with `capture-pane` and
+//! pressing its keys with `send-keys`.
+
+mod common;
+
+use common::*;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// A tmux session that is killed when the test ends, however it ends.
+struct Tmux(String);
+
+impl Tmux {
+    fn start(name: &str, command: &str) -> Self {
+        let out = Command::new("tmux")
+            // -u: UTF-8 whatever the locale (CI has none); a fixed size, as a person's window.
+            .args([
+                "-u",
+                "new-session",
+                "-d",
+                "-s",
+                name,
+                "-x",
+                "160",
+                "-y",
+                "48",
+                command,
+            ])
+            .output()
+            .expect("tmux (tools/install-deps installs it)");
+        assert!(out.status.success(), "tmux: {out:?}");
+        Self(name.to_string())
+    }
+
+    fn screen(&self) -> String {
+        let out = Command::new("tmux")
+            .args(["capture-pane", "-p", "-t", &self.0])
+            .output()
+            .expect("capture-pane");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    }
+
+    fn keys(&self, keys: &str) {
+        let out = Command::new("tmux")
+            .args(["send-keys", "-t", &self.0, keys])
+            .output()
+            .expect("send-keys");
+        assert!(out.status.success());
+    }
+
+    /// Wait up to `timeout` for a screen `ok` accepts; the last screen either way.
+    fn wait_for(&self, timeout: Duration, ok: impl Fn(&str) -> bool) -> (bool, String) {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let s = self.screen();
+            if ok(&s) {
+                return (true, s);
+            }
+            if Instant::now() > deadline {
+                return (false, s);
+            }
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    }
+}
+
+impl Drop for Tmux {
+    fn drop(&mut self) {
+        let _ = Command::new("tmux")
+            .args(["kill-session", "-t", &self.0])
+            .output();
+    }
+}
+
+/// The number before " Hz" in the row whose first cell is `first` (a process or a topic).
+fn rate_in_row(screen: &str, first: &str) -> Option<f64> {
+    let row = screen.lines().find(|l| {
+        l.trim_start_matches(['│', ' '])
+            .split_whitespace()
+            .next()
+            .is_some_and(|w| w == first)
+    })?;
+    let cells: Vec<&str> = row.split_whitespace().collect();
+    let hz = cells.iter().position(|c| *c == "Hz")?;
+    cells.get(hz.checked_sub(1)?)?.parse().ok()
+}
+
+#[test]
+fn top_shows_a_flying_ensemble_sorts_on_s_and_quits_on_q() {
+    install_deps();
+    let mut e = Ensemble::new("top");
+    let args = e.up_args(None, "14", &[]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (_log, _rx) = spawn_until_ready(&mut e, &args, Duration::from_secs(60));
+    let command = format!(
+        "{} top --prefix {} --run-dir {} --interval-ms 250; echo top-exited:$?; sleep 30",
+        exe(),
+        e.prefix,
+        e.run_dir.display()
+    );
+    let tmux = Tmux::start(&e.prefix, &command);
+
+    // The screen fills once every loop has a whole second of cycles behind it.
+    let processes = [
+        "plant-sim",
+        "state-estimator",
+        "wind-observer",
+        "position-ctl",
+        "attitude-ctl",
+    ];
+    let (ok, screen) = tmux.wait_for(Duration::from_secs(20), |s| {
+        rate_in_row(s, "/imu").is_some_and(|r| r > 0.0)
+            && processes
+                .iter()
+                .all(|p| rate_in_row(s, p).is_some_and(|r| r > 0.0))
+    });
+    assert!(ok, "top never showed every rate:\n{screen}");
+    assert!(screen.contains(&format!("prefix {}", e.prefix)), "{screen}");
+    // The hot standby is there as such, beside the active attitude loop.
+    assert!(
+        screen.contains("standby") && screen.contains("active"),
+        "{screen}"
+    );
+    // Rates a loaded 2-core machine still holds to within a factor of two.
+    let imu = rate_in_row(&screen, "/imu").unwrap();
+    assert!(
+        (250.0..=750.0).contains(&imu),
+        "/imu at {imu} Hz:\n{screen}"
+    );
+    let estimator = rate_in_row(&screen, "state-estimator").unwrap();
+    assert!((250.0..=750.0).contains(&estimator), "{screen}");
+    let position = rate_in_row(&screen, "position-ctl").unwrap();
+    assert!((50.0..=150.0).contains(&position), "{screen}");
+    assert!(screen.contains("µs"), "p99 figures:\n{screen}");
+    assert!(screen.contains("swaps and fail-overs"), "{screen}");
+    assert!(
+        screen.contains("process▼"),
+        "sorted by process at first:\n{screen}"
+    );
+
+    tmux.keys("s");
+    let (ok, screen) = tmux.wait_for(Duration::from_secs(5), |s| s.contains("rate▼"));
+    assert!(ok, "s did not sort by rate:\n{screen}");
+    // Sorted by rate: plant-sim's 1 kHz first.
+    let first_row = screen
+        .lines()
+        .skip_while(|l| !l.contains("rate▼"))
+        .nth(1)
+        .unwrap_or_default()
+        .to_string();
+    assert!(first_row.contains("plant-sim"), "{screen}");
+
+    tmux.keys("q");
+    let (ok, screen) = tmux.wait_for(Duration::from_secs(5), |s| s.contains("top-exited:"));
+    assert!(ok, "q did not quit:\n{screen}");
+    assert!(screen.contains("top-exited:0"), "{screen}");
+
+    // top was an observer: the ensemble flew on and counted nobody as an intruder.
+    let status = e.child.as_mut().unwrap().wait().expect("up ends");
+    assert!(status.success());
+    let s = e.summary();
+    assert_eq!(s["supervisor"]["intruders"], serde_json::json!([]), "{s:#}");
+}
