@@ -243,3 +243,40 @@ fn the_placement_plans_are_printed_and_nothing_starts() {
     assert!(chain.contains("chain plan"), "{chain}");
     assert!(common::live_processes_with_arg(&prefix).is_empty());
 }
+
+/// RUST_LOG sets every process's level, iceoryx2's messages included; a bad one is said.
+#[test]
+fn rust_log_sets_the_level_of_every_process_and_of_iceoryx2() {
+    let lines_of = |e: &Ensemble, level: &str| -> usize {
+        std::fs::read_dir(e.run_dir.join("logs"))
+            .expect("logs/")
+            .map(|f| std::fs::read_to_string(f.unwrap().path()).unwrap())
+            .map(|t| t.lines().filter(|l| l.contains(level)).count())
+            .sum()
+    };
+    let fly = |e: &Ensemble, rust_log: &str| {
+        let args = e.up_args(None, "1", &["--mode", "lockstep"]);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let out = e.command(&args).env("RUST_LOG", rust_log).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out
+    };
+    let debug = Ensemble::new("log-debug");
+    fly(&debug, "debug");
+    // iceoryx2 says at debug level what it opens and creates, in each process's own file.
+    let state = std::fs::read_to_string(debug.run_dir.join("logs/state-estimator.g1.log")).unwrap();
+    assert!(state.lines().any(|l| l.contains(" DEBUG ")), "{state}");
+    assert!(lines_of(&debug, " DEBUG ") > 20);
+
+    let quiet = Ensemble::new("log-error");
+    fly(&quiet, "error");
+    assert_eq!(lines_of(&quiet, " DEBUG ") + lines_of(&quiet, " INFO "), 0);
+
+    let bad = Ensemble::new("log-bad");
+    let out = fly(&bad, "x===");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("RUST_LOG=\"x===\""));
+}

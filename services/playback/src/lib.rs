@@ -122,9 +122,8 @@ pub fn run(args: ServiceArgs, kind: ServiceKind, tracks: &Path) -> Result<()> {
     };
     aerograsp_recording::visit_recorded_types(&mut loader)?;
     let (mut tracks, samples) = (loader.tracks, loader.samples);
-    aerograsp_runtime::log_line!(
-        "[{}] g{}: playing back {samples} recorded samples on {} topics from {}",
-        ctx.process.name,
+    tracing::info!(
+        "playing back {samples} recorded samples of generation {} on {} topics from {}",
         ctx.args.generation,
         tracks.len(),
         file.display()

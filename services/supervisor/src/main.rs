@@ -114,6 +114,9 @@ fn write_man_pages(dir: &std::path::Path) -> std::io::Result<usize> {
 }
 
 fn main() {
+    // Levels from RUST_LOG for this process and every service it runs as a child (each is this
+    // binary: `aerograsp service KIND`), iceoryx2's messages included.
+    aerograsp_runtime::log::init();
     let cli = Cli::parse();
     let code = match cli
         .command

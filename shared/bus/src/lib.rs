@@ -55,6 +55,19 @@ pub fn name_ok(name: &str) -> bool {
             .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
 }
 
+/// iceoryx2's own log level: 0 trace, 1 debug, 2 info, 3 warn, 4 error, 5 nothing but fatal
+/// (its messages then go through `tracing`, see `aerograsp_runtime::log::init`).
+pub fn set_iceoryx_log_level(verbosity: u8) {
+    set_log_level(match verbosity {
+        0 => LogLevel::Trace,
+        1 => LogLevel::Debug,
+        2 => LogLevel::Info,
+        3 => LogLevel::Warn,
+        4 => LogLevel::Error,
+        _ => LogLevel::Fatal,
+    });
+}
+
 /// Check that an ensemble prefix can be part of iceoryx2 service and node names.
 pub fn validate_prefix(prefix: &str) -> Result<()> {
     if name_ok(prefix) {

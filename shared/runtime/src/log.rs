@@ -23,3 +23,45 @@ macro_rules! log_line {
         $crate::log::write_line(format_args!($($arg)*))
     };
 }
+
+/// Send this process's log (its `tracing` events and iceoryx2's) to stderr, one line per event
+/// written at once, filtered by `RUST_LOG` (default `info`; e.g. `RUST_LOG=debug`,
+/// `RUST_LOG=warn,iceoryx2=debug`). Each line: seconds since the process started, the level,
+/// the message (a child's file is prefixed with its name and generation by the supervisor's
+/// copy to the terminal). A `RUST_LOG` that does not parse is said once, and `info` used.
+pub fn init() {
+    use tracing_subscriber::EnvFilter;
+    let (filter, bad) = match std::env::var("RUST_LOG") {
+        Ok(v) if !v.trim().is_empty() => match EnvFilter::try_new(&v) {
+            Ok(f) => (f, None),
+            Err(e) => (EnvFilter::new("info"), Some(format!("RUST_LOG={v:?}: {e}"))),
+        },
+        _ => (EnvFilter::new("info"), None),
+    };
+    let installed = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(false)
+        .with_target(false)
+        .with_timer(tracing_subscriber::fmt::time::uptime())
+        .try_init()
+        .is_ok();
+    if !installed {
+        return;
+    }
+    if let Some(b) = bad {
+        tracing::warn!("{b}; logging at info");
+    }
+    // iceoryx2 drops what is below its own level before handing it to `tracing`: let through
+    // what the filter may want.
+    use tracing::level_filters::LevelFilter;
+    let verbosity = match LevelFilter::current() {
+        LevelFilter::TRACE => 0,
+        LevelFilter::DEBUG => 1,
+        LevelFilter::INFO => 2,
+        LevelFilter::WARN => 3,
+        LevelFilter::ERROR => 4,
+        _ => 5,
+    };
+    aerograsp_bus::set_iceoryx_log_level(verbosity);
+}

@@ -59,7 +59,7 @@ pub fn run(a: ProbeArgs) -> Result<()> {
     }
     let name = a.name();
     for w in crate::realtime::apply(a.sched, a.priority, &a.cpus, a.lock_memory) {
-        crate::log_line!("[{name}] warning: {w}");
+        tracing::warn!("{name}: {w}");
     }
     let period_ns = (1e9 / a.rate_hz).round() as u64;
     let mut profile = ProcessProfile::new(&name, a.rate_hz, (a.rate_hz * 600.0) as usize);

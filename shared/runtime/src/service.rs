@@ -44,15 +44,14 @@ const ORPHAN_MARGIN_S: f64 = 5.0;
 fn from_supervisor(
     trust: &mut SupervisorTrust,
     rejects: &mut RejectCounters,
-    name: &str,
     origin: Origin,
     now_ns: u64,
 ) -> bool {
     match trust.admit(origin.pid, now_ns) {
         Admission::Trusted => true,
         Admission::Succeeded { previous } => {
-            crate::log_line!(
-                "[{name}] supervisor pid {previous} is gone; following pid {} (it adopted the ensemble)",
+            tracing::warn!(
+                "supervisor pid {previous} is gone; following pid {} (it adopted the ensemble)",
                 origin.pid
             );
             true
@@ -301,7 +300,7 @@ impl ServiceContext {
                     .unwrap_or(&process.scheduling.cpus),
                 ensemble.lock_memory_of(&process),
             ) {
-                crate::log_line!("[{}] warning: {w}", process.name);
+                tracing::warn!("{w}");
             }
         }
         let bus = Bus::new(&args.prefix, &process.name, index as u32, args.generation)?;
@@ -366,11 +365,11 @@ impl ServiceContext {
     /// Read the supervisor's newest active-generation table. Returns false when this
     /// generation has been retired (it was a member of its slot and no longer is).
     pub fn refresh_roster(&mut self) -> Result<bool> {
-        let (trust, rejects, name) = (&mut self.trust, &mut self.rejects, &self.process.name);
+        let (trust, rejects) = (&mut self.trust, &mut self.rejects);
         let now = monotonic_ns();
         let newest = self
             .roster_sub
-            .latest_accepted(|_, o| from_supervisor(trust, rejects, name, o, now))?;
+            .latest_accepted(|_, o| from_supervisor(trust, rejects, o, now))?;
         if let Some(r) = newest.copied() {
             self.roster = Some(r);
             let member = r.is_member(self.index, self.args.generation);
@@ -464,10 +463,10 @@ impl ServiceContext {
     /// The supervisor's newest run-state command, from its process only (a forged one is
     /// refused and counted).
     fn supervisor_command(&mut self) -> Option<SupervisorCommand> {
-        let (trust, rejects, name) = (&mut self.trust, &mut self.rejects, &self.process.name);
+        let (trust, rejects) = (&mut self.trust, &mut self.rejects);
         let now = monotonic_ns();
         self.command
-            .latest_accepted(|_, o| from_supervisor(trust, rejects, name, o, now))
+            .latest_accepted(|_, o| from_supervisor(trust, rejects, o, now))
             .ok()
             .flatten()
             .copied()
@@ -519,15 +518,14 @@ impl ServiceContext {
     fn watch_supervisor(&mut self) {
         let beat = self.supervisor_command().map(|c| c.header.t_publish_ns);
         match self.supervisor.observe(beat, monotonic_ns()) {
-            Some(SupervisorChange::Lost { silent_s }) => crate::log_line!(
-                "[{}] supervisor lost: no word for {silent_s:.1} s; flying on the last table \
+            Some(SupervisorChange::Lost { silent_s }) => tracing::warn!(
+                "supervisor lost: no word for {silent_s:.1} s; flying on the last table \
                  (revision {}); `aerograsp up --adopt {}` attaches a new one",
-                self.process.name,
                 self.roster.map(|r| r.revision).unwrap_or(0),
                 self.args.prefix
             ),
             Some(SupervisorChange::Back) => {
-                crate::log_line!("[{}] supervisor back; following it", self.process.name)
+                tracing::info!("supervisor back; following it")
             }
             None => {}
         }
@@ -537,10 +535,7 @@ impl ServiceContext {
         if self.supervisor.lost() && duration_s > 0.0 {
             let now = self.now_ns();
             if self.mission_s(now) > duration_s + ORPHAN_MARGIN_S {
-                crate::log_line!(
-                    "[{}] supervisor lost and the run's {duration_s} s are over; stopping",
-                    self.process.name
-                );
+                tracing::warn!("supervisor lost and the run's {duration_s} s are over; stopping");
                 self.stop.store(true, Ordering::SeqCst);
             }
         }
@@ -974,9 +969,8 @@ impl ServiceContext {
             }
             if t >= last_log.unwrap_or(since) + 10_000_000_000 {
                 last_log = Some(t);
-                crate::log_line!(
-                    "[{}] lockstep: still waiting for {} (generation {generation}) at t = {:.3} s",
-                    self.process.name,
+                tracing::warn!(
+                    "lockstep: still waiting for {} (generation {generation}) at t = {:.3} s",
                     followers[k].1,
                     now as f64 * 1e-9
                 );

@@ -77,7 +77,7 @@ pub struct ProbeCmd {
 
 pub fn run_probe(c: ProbeCmd) -> i32 {
     if !(c.rate_hz.is_finite() && c.rate_hz > 0.0) {
-        aerograsp_runtime::log_line!("error: --rate-hz must be positive");
+        tracing::error!("--rate-hz must be positive");
         return 2;
     }
     let args = aerograsp_runtime::probe::ProbeArgs {
@@ -92,7 +92,7 @@ pub fn run_probe(c: ProbeCmd) -> i32 {
     match aerograsp_runtime::probe::run(args) {
         Ok(()) => 0,
         Err(e) => {
-            aerograsp_runtime::log_line!("[probe] error: {e:#}");
+            tracing::error!("probe: {e:#}");
             1
         }
     }
@@ -100,7 +100,7 @@ pub fn run_probe(c: ProbeCmd) -> i32 {
 
 pub fn run(c: ServiceCmd) -> i32 {
     let Some(kind) = ServiceKind::parse(&c.kind) else {
-        aerograsp_runtime::log_line!("error: unknown service {:?}", c.kind);
+        tracing::error!("unknown service {:?}", c.kind);
         return 2;
     };
     let name = c.process.clone();
@@ -128,7 +128,7 @@ pub fn run(c: ServiceCmd) -> i32 {
     match result {
         Ok(()) => 0,
         Err(e) => {
-            aerograsp_runtime::log_line!("[{name}] error: {e:#}");
+            tracing::error!("{name}: {e:#}");
             1
         }
     }
