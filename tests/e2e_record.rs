@@ -37,14 +37,24 @@ fn a_lockstep_recording_holds_every_published_sample_and_leaves_the_flight_uncha
     let back = read_back(&mcap, &e.summary_path());
     // Every channel: JSON messages with a JSON Schema, named after its sample type.
     let channels = back["channels"].as_object().expect("channels");
-    assert_eq!(channels.len(), rec["channels"].as_object().unwrap().len());
+    // The topics, plus the recorder's view channels for viewers (Foxglove's pose and frames,
+    // the evaluation figures), which are no topic and no process's.
+    let (views, topics): (Vec<_>, Vec<_>) =
+        channels.iter().partition(|(t, _)| t.starts_with("/view/"));
+    assert_eq!(topics.len(), rec["channels"].as_object().unwrap().len());
+    assert_eq!(views.len(), 5, "{views:?}");
     for (topic, ch) in channels {
         assert_eq!(ch["schema_encoding"], "jsonschema", "{topic}");
         assert_eq!(ch["message_encoding"], "json", "{topic}");
-        assert!(ch["schema_name"]
-            .as_str()
-            .unwrap()
-            .starts_with("aerograsp."));
+        let name = ch["schema_name"].as_str().unwrap();
+        if topic.starts_with("/view/") {
+            assert!(
+                name.starts_with("foxglove.") || name.starts_with("aerograsp.view."),
+                "{topic}: {name}"
+            );
+        } else {
+            assert!(name.starts_with("aerograsp."), "{topic}: {name}");
+        }
     }
     // Per channel, what the reader counts is what the processes say they published.
     for (topic, c) in rec["channels"].as_object().unwrap() {
@@ -170,4 +180,43 @@ fn record_attaches_to_a_running_ensemble_as_an_observer_not_an_intruder() {
         .unwrap()
         .iter()
         .any(|a| a == "ensemble.toml"));
+}
+
+/// deploy/foxglove-layout.json opens a recording of the paper's experiment: every path its plots
+/// draw (Figures 8 and 10, the wind, the AF term) is a numeric field of a recorded channel, its
+/// 3-D panel shows channels in Foxglove's own schemas and follows a recorded frame. Checked by
+/// tests/python/check_layout.py with the Python `mcap` reader.
+#[test]
+fn the_foxglove_layout_plots_fields_a_wind_grasp_recording_has() {
+    let e = Ensemble::new("record-layout");
+    let mcap = e.run_dir.join("wg.mcap");
+    let out = Command::new(exe())
+        .args(["experiment", "wind-grasp", "--duration", "8", "--out"])
+        .arg(e.run_dir.join("experiment"))
+        .arg("--record")
+        .arg(&mcap)
+        .output()
+        .expect("run the experiment");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for arm in ["wg-af-off.mcap", "wg-af-on.mcap"] {
+        let out = Command::new(python())
+            .arg(repo_root().join("tests/python/check_layout.py"))
+            .arg(repo_root().join("deploy/foxglove-layout.json"))
+            .arg(e.run_dir.join(arm))
+            .output()
+            .expect("run the layout checker");
+        assert!(
+            out.status.success(),
+            "{arm}: {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["plots"], 6);
+        assert!(v["paths"].as_u64().unwrap() >= 15);
+    }
 }

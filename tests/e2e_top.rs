@@ -8,13 +8,23 @@ use common::*;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-/// A tmux session that is killed when the test ends, however it ends.
+/// A tmux server of the test's own (`-L NAME`, no config file: never the developer's server,
+/// its environment or shell), killed when the test ends, however it ends.
 struct Tmux(String);
 
 impl Tmux {
+    fn tmux(&self) -> Command {
+        let mut c = Command::new("tmux");
+        c.args(["-L", &self.0, "-f", "/dev/null"]);
+        c
+    }
+
     fn start(name: &str, command: &str) -> Self {
-        let out = Command::new("tmux")
-            // -u: UTF-8 whatever the locale (CI has none); a fixed size, as a person's window.
+        let t = Self(name.to_string());
+        let out = t
+            .tmux()
+            // -u: UTF-8 whatever the locale (CI has none); a fixed size, as a person's window;
+            // the command through sh, whatever the login shell.
             .args([
                 "-u",
                 "new-session",
@@ -25,16 +35,17 @@ impl Tmux {
                 "160",
                 "-y",
                 "48",
-                command,
             ])
+            .args(["sh", "-c", command])
             .output()
             .expect("tmux (tools/install-deps installs it)");
         assert!(out.status.success(), "tmux: {out:?}");
-        Self(name.to_string())
+        t
     }
 
     fn screen(&self) -> String {
-        let out = Command::new("tmux")
+        let out = self
+            .tmux()
             .args(["capture-pane", "-p", "-t", &self.0])
             .output()
             .expect("capture-pane");
@@ -42,7 +53,8 @@ impl Tmux {
     }
 
     fn keys(&self, keys: &str) {
-        let out = Command::new("tmux")
+        let out = self
+            .tmux()
             .args(["send-keys", "-t", &self.0, keys])
             .output()
             .expect("send-keys");
@@ -67,9 +79,7 @@ impl Tmux {
 
 impl Drop for Tmux {
     fn drop(&mut self) {
-        let _ = Command::new("tmux")
-            .args(["kill-session", "-t", &self.0])
-            .output();
+        let _ = self.tmux().arg("kill-server").output();
     }
 }
 
@@ -101,37 +111,28 @@ fn top_shows_a_flying_ensemble_sorts_on_s_and_quits_on_q() {
     );
     let tmux = Tmux::start(&e.prefix, &command);
 
-    // The screen fills once every loop has a whole second of cycles behind it.
+    // Rates a loaded 2-core machine still holds to within a factor of two, once every loop
+    // has had a whole second of cycles (the first seconds after the go may read low).
     let processes = [
-        "plant-sim",
-        "state-estimator",
-        "wind-observer",
-        "position-ctl",
-        "attitude-ctl",
+        ("plant-sim", 500.0..=1500.0),
+        ("state-estimator", 250.0..=750.0),
+        ("wind-observer", 250.0..=750.0),
+        ("position-ctl", 50.0..=150.0),
+        ("attitude-ctl", 250.0..=750.0),
     ];
-    let (ok, screen) = tmux.wait_for(Duration::from_secs(20), |s| {
-        rate_in_row(s, "/imu").is_some_and(|r| r > 0.0)
+    let (ok, screen) = tmux.wait_for(Duration::from_secs(30), |s| {
+        rate_in_row(s, "/imu").is_some_and(|r| (250.0..=750.0).contains(&r))
             && processes
                 .iter()
-                .all(|p| rate_in_row(s, p).is_some_and(|r| r > 0.0))
+                .all(|(p, ok)| rate_in_row(s, p).is_some_and(|r| ok.contains(&r)))
     });
-    assert!(ok, "top never showed every rate:\n{screen}");
+    assert!(ok, "top never showed every rate in bounds:\n{screen}");
     assert!(screen.contains(&format!("prefix {}", e.prefix)), "{screen}");
     // The hot standby is there as such, beside the active attitude loop.
     assert!(
         screen.contains("standby") && screen.contains("active"),
         "{screen}"
     );
-    // Rates a loaded 2-core machine still holds to within a factor of two.
-    let imu = rate_in_row(&screen, "/imu").unwrap();
-    assert!(
-        (250.0..=750.0).contains(&imu),
-        "/imu at {imu} Hz:\n{screen}"
-    );
-    let estimator = rate_in_row(&screen, "state-estimator").unwrap();
-    assert!((250.0..=750.0).contains(&estimator), "{screen}");
-    let position = rate_in_row(&screen, "position-ctl").unwrap();
-    assert!((50.0..=150.0).contains(&position), "{screen}");
     assert!(screen.contains("µs"), "p99 figures:\n{screen}");
     assert!(screen.contains("swaps and fail-overs"), "{screen}");
     assert!(
@@ -140,16 +141,14 @@ fn top_shows_a_flying_ensemble_sorts_on_s_and_quits_on_q() {
     );
 
     tmux.keys("s");
-    let (ok, screen) = tmux.wait_for(Duration::from_secs(5), |s| s.contains("rate▼"));
-    assert!(ok, "s did not sort by rate:\n{screen}");
-    // Sorted by rate: plant-sim's 1 kHz first.
-    let first_row = screen
-        .lines()
-        .skip_while(|l| !l.contains("rate▼"))
-        .nth(1)
-        .unwrap_or_default()
-        .to_string();
-    assert!(first_row.contains("plant-sim"), "{screen}");
+    // Sorted by rate: plant-sim's 1 kHz first (read from one whole frame).
+    let (ok, screen) = tmux.wait_for(Duration::from_secs(5), |s| {
+        s.lines()
+            .skip_while(|l| !l.contains("rate▼"))
+            .nth(1)
+            .is_some_and(|row| row.contains("plant-sim"))
+    });
+    assert!(ok, "s did not sort by rate, plant-sim first:\n{screen}");
 
     tmux.keys("q");
     let (ok, screen) = tmux.wait_for(Duration::from_secs(5), |s| s.contains("top-exited:"));

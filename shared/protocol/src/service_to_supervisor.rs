@@ -41,7 +41,8 @@ impl ProcessState {
     serde::Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("aerograsp::Heartbeat")]
+// v2: the window figures were added; a binary of another layout is refused by name.
+#[type_name("aerograsp::Heartbeat.v2")]
 pub struct Heartbeat {
     pub header: SampleHeader,
     pub state: u32,

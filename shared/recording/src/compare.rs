@@ -80,7 +80,10 @@ fn reduce(
     m: crate::read::RecordedMessage,
     producers: &BTreeMap<u32, String>,
 ) -> Result<Option<(Key, Message)>> {
-    if NOT_COMPARED.contains(&m.topic.as_str()) {
+    // The view channels (views.rs) are no process's output: derived by the recorder.
+    if NOT_COMPARED.contains(&m.topic.as_str())
+        || !crate::RECORDED_TOPICS.contains(&m.topic.as_str())
+    {
         return Ok(None);
     }
     let mut value: Value = serde_json::from_slice(&m.data).with_context(|| {

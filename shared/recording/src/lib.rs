@@ -28,6 +28,7 @@ use serde::Serialize;
 pub mod compare;
 pub mod rates;
 pub mod read;
+pub mod views;
 pub use read::RecordingFile;
 
 /// What was recorded on one channel.
@@ -71,13 +72,35 @@ impl Sequences {
     }
 }
 
-/// The writer and a reusable encoding buffer.
+/// The writer, a reusable encoding buffer, and the derived view channels.
 struct Sink {
     writer: mcap::Writer<BufWriter<File>>,
     buf: Vec<u8>,
+    views: views::Views,
+    view_out: Vec<(usize, u64, views::ViewMessage)>,
 }
 
 impl Sink {
+    /// The view messages `sample` yields (views.rs), written at its log time.
+    fn view<T: 'static>(&mut self, sample: &T) -> Result<()> {
+        self.view_out.clear();
+        self.views.on(sample, &mut self.view_out)?;
+        for (i, log_time, msg) in self.view_out.drain(..) {
+            self.buf.clear();
+            serde_json::to_writer(&mut self.buf, &msg)?;
+            self.writer.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: self.views.channels[i],
+                    sequence: 0,
+                    log_time,
+                    publish_time: log_time,
+                },
+                &self.buf,
+            )?;
+        }
+        Ok(())
+    }
+
     fn write<T: Topic + Serialize>(
         &mut self,
         channel: u16,
@@ -131,7 +154,10 @@ impl<T: Topic + Serialize> Tap for TopicTap<T> {
         let n = self.subscriber.drain_from(|sample, origin| {
             sequences.seen(sample.header(), origin);
             if failed.is_none() {
-                failed = sink.write(channel, sample, origin).err();
+                failed = sink
+                    .write(channel, sample, origin)
+                    .and_then(|_| sink.view(sample))
+                    .err();
             }
         })?;
         match failed {
@@ -257,10 +283,18 @@ impl Recorder {
             .create(BufWriter::new(file))
             .with_context(|| format!("writing {}", path.display()))?;
         let taps = all_taps(bus, &mut writer)?;
+        let mut views = views::Views::default();
+        for (topic, (name, schema)) in views::VIEW_TOPICS.iter().zip(views::schemas()) {
+            let id = writer.add_schema(name, "jsonschema", &serde_json::to_vec(&schema)?)?;
+            let channel = writer.add_channel(id, topic, "json", &BTreeMap::new())?;
+            views.channels.push(channel);
+        }
         Ok(Self {
             sink: Sink {
                 writer,
                 buf: Vec::with_capacity(4096),
+                views,
+                view_out: Vec::with_capacity(8),
             },
             taps,
             path: path.to_path_buf(),

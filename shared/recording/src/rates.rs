@@ -68,6 +68,12 @@ struct Builder<'a> {
 
 impl TopicVisitor for Builder<'_> {
     fn visit<T: Topic + Serialize + serde::de::DeserializeOwned>(&mut self) -> Result<()> {
+        // Not the supervisor's own topics: every generation must subscribe to them, within
+        // a service's subscriber limit, and a viewer must never take the place a restart or a
+        // swap's new process needs.
+        if ["supervisor_command", "active_generations"].contains(&T::NAME) {
+            return Ok(());
+        }
         self.taps.push(Box::new(Tap::<T> {
             subscriber: self.bus.subscriber::<T>()?,
             last: BTreeMap::new(),

@@ -125,6 +125,12 @@ impl Window {
 
     /// At a heartbeat at `clock_ns`: close the window if it is a second old.
     pub fn roll(&mut self, clock_ns: u64) {
+        // A window opens with its first cycle, not with the heartbeats before the go (or
+        // before a restart's first cycle): else it would close ≥ 1 s after it opened holding
+        // only part of a second's cycles, and the rate would read low.
+        if self.exec.count() == 0 {
+            self.started_ns = Some(clock_ns);
+        }
         let started = *self.started_ns.get_or_insert(clock_ns);
         if clock_ns >= started + WINDOW_NS {
             self.wake_p99_ns = self.wake.quantile(0.99);
@@ -292,6 +298,10 @@ mod window_tests {
     #[test]
     fn a_window_reports_the_last_whole_second() {
         let mut s = CycleStats::default();
+        // Heartbeats before the first cycle (waiting for the go) do not open the window.
+        s.window.roll(0);
+        s.window.roll(5_000_000_000);
+        assert_eq!(s.window.cycles, 0);
         s.window.roll(0);
         for i in 0..500u64 {
             // One late wake-up in 500: below the p99.
@@ -314,8 +324,8 @@ mod window_tests {
             s.window.wake_p99_ns
         );
         assert!((50_000..=56_250).contains(&s.window.exec_p99_ns));
-        // The next window starts empty.
+        // An empty window stays open (nothing ran): the last figures stand until cycles come.
         s.window.roll(2_000_000_000);
-        assert_eq!((s.window.cycles, s.window.wake_p99_ns), (0, 0));
+        assert_eq!(s.window.cycles, 500);
     }
 }

@@ -321,6 +321,8 @@ fn dedup_in_order<T: PartialEq + Copy>(items: &[T]) -> Vec<T> {
 }
 
 fn main() -> Result<()> {
+    // Levels from RUST_LOG, iceoryx2's messages included (its console logger is off).
+    aerograsp_runtime::log::init();
     let cli = Cli::parse();
     match cli.command {
         Some(Command::Echo(args)) => echo(&args),

@@ -5,6 +5,8 @@
 use clap::Parser;
 
 fn main() {
+    // Levels from RUST_LOG, iceoryx2's messages included (its console logger is off).
+    aerograsp_runtime::log::init();
     std::process::exit(aerograsp_supervisor::rogue::main_with(
         aerograsp_supervisor::rogue::Args::parse(),
     ));

@@ -124,10 +124,24 @@ fn top(a: &TopArgs) -> Result<()> {
         sort: SortBy::Name,
     };
     let interval = Duration::from_millis(a.interval_ms);
-    let mut terminal = ratatui::init();
+    {
+        use std::io::IsTerminal;
+        if !std::io::stdout().is_terminal() {
+            anyhow::bail!("top draws on a terminal; for a script use `aerograsp status --json`");
+        }
+    }
+    // SIGTERM or SIGHUP must not leave the terminal raw: the loop ends on the flag.
+    let stop = crate::ensemble::run::stop_flag()?;
+    // Nothing may write over the screen: iceoryx2's messages (when the ensemble's clean-up
+    // removes what top still holds, say) are silenced while it is up.
+    aerograsp_bus::set_iceoryx_log_level(5);
+    let mut terminal = ratatui::try_init().context("setting up the terminal")?;
     let result = (|| -> Result<()> {
         let mut next = Instant::now();
         loop {
+            if stop.load(std::sync::atomic::Ordering::SeqCst) {
+                return Ok(());
+            }
             if Instant::now() >= next {
                 next = Instant::now() + interval;
                 if let Some(l) = live.as_mut() {
@@ -143,7 +157,9 @@ fn top(a: &TopArgs) -> Result<()> {
                 }
                 terminal.draw(|f| draw(f, &view))?;
             }
-            let wait = next.saturating_duration_since(Instant::now());
+            let wait = next
+                .saturating_duration_since(Instant::now())
+                .min(Duration::from_millis(100));
             if event::poll(wait)? {
                 if let Event::Key(k) = event::read()? {
                     if k.kind != KeyEventKind::Press {
