@@ -90,6 +90,10 @@ pub struct Counters {
     pub deadline_misses: u64,
     pub overruns: u64,
     pub rejected_samples: u64,
+    /// The input refusals by reason, those not zero (a failure's journal says which input
+    /// was refused and why; absent from journals written before).
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub rejects: std::collections::BTreeMap<String, u64>,
 }
 
 /// The supervisor's state that outlives it: enough for a new one to carry on.
@@ -423,6 +427,13 @@ impl Journal {
                         deadline_misses: h.deadline_misses,
                         overruns: h.overruns,
                         rejected_samples: h.rejected_samples,
+                        rejects: h
+                            .rejects
+                            .by_reason()
+                            .iter()
+                            .filter(|(_, n)| *n > 0)
+                            .map(|(k, n)| (k.to_string(), *n))
+                            .collect(),
                     })
                 })
                 .collect();
