@@ -23,14 +23,7 @@ fn swapping_ensemble(dir: &Path) -> PathBuf {
 fn record(e: &Ensemble, cfg: Option<&Path>, seconds: &str) -> PathBuf {
     let mcap = e.run_dir.join("flight.mcap");
     let mcap_arg = mcap.display().to_string();
-    let args = e.up_args(cfg, seconds, &["--mode", "lockstep", "--record", &mcap_arg]);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = e.run(&args);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    e.fly_with(cfg, seconds, &["--mode", "lockstep", "--record", &mcap_arg]);
     mcap
 }
 

@@ -143,7 +143,12 @@ impl Ensemble {
     /// Fly the default ensemble for `duration` with `extra`, to the
     /// end, and insist the run succeeded: the summary is then there to read.
     pub fn fly(&self, duration: &str, extra: &[&str]) -> Output {
-        let args = self.up_args(None, duration, extra);
+        self.fly_with(None, duration, extra)
+    }
+
+    /// [`Ensemble::fly`] with ensemble file `cfg` (None: the embedded default).
+    pub fn fly_with(&self, cfg: Option<&Path>, duration: &str, extra: &[&str]) -> Output {
+        let args = self.up_args(cfg, duration, extra);
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let out = self.run(&args);
         assert!(

@@ -99,13 +99,12 @@ impl TopicVisitor for Loader<'_> {
 
 /// Run process `args.process` (of service `kind`) as a playback of the tracks in `tracks` (a
 /// recording split by `aerograsp_recording::read::write_tracks`).
-pub fn run(args: ServiceArgs, kind: ServiceKind, tracks: &Path) -> Result<()> {
+pub fn run(args: ServiceArgs, kind: ServiceKind, tracks_dir: &Path) -> Result<()> {
     if args.mode != Mode::Lockstep {
         bail!("playback runs in lockstep only (the recorded times are sim ticks)");
     }
-    let file = tracks;
     let mut ctx = ServiceContext::start(args)?;
-    let dir = track_dir(tracks, ctx.index as u32, ctx.args.generation);
+    let dir = track_dir(tracks_dir, ctx.index as u32, ctx.args.generation);
     if !dir.is_dir() {
         bail!(
             "the recorded flight has no generation {} of {} (a restart or fail-over it did not \
@@ -126,7 +125,7 @@ pub fn run(args: ServiceArgs, kind: ServiceKind, tracks: &Path) -> Result<()> {
         "playing back {samples} recorded samples of generation {} on {} topics from {}",
         ctx.args.generation,
         tracks.len(),
-        file.display()
+        tracks_dir.display()
     );
     let mut last_ns = 0;
     let mut step = |_: &mut ServiceContext, cycle: &Cycle| -> Result<()> {
@@ -142,7 +141,7 @@ pub fn run(args: ServiceArgs, kind: ServiceKind, tracks: &Path) -> Result<()> {
         // recording, its figures are the recording's own summary's).
         let eval = serde_json::json!({
             "sim_seconds": last_ns as f64 / 1e9,
-            "played_back": file.display().to_string(),
+            "played_back": tracks_dir.display().to_string(),
         });
         let path = ctx.args.run_dir.join("evaluation.json");
         std::fs::write(&path, serde_json::to_string_pretty(&eval)?)

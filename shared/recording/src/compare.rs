@@ -8,15 +8,25 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 use serde_json::Value;
 
+use aerograsp_bus::Topic;
+use aerograsp_protocol::{ActiveGenerations, Heartbeat, SupervisorCommand};
+
 use crate::RecordingFile;
 
 /// Topics that are nobody's output under test: the replay's own clock, the supervisor's table
 /// and commands, and heartbeats (whose counters are wall-clock measurements).
 pub const NOT_COMPARED: &[&str] = &[
-    "sim_clock",
-    "heartbeat",
-    "active_generations",
-    "supervisor_command",
+    <aerograsp_samples::SimClock as Topic>::NAME,
+    <Heartbeat as Topic>::NAME,
+    SUPERVISOR_TOPICS[0],
+    SUPERVISOR_TOPICS[1],
+];
+
+/// The supervisor's own topics (its table and its commands), which every generation
+/// subscribes to.
+pub const SUPERVISOR_TOPICS: [&str; 2] = [
+    <ActiveGenerations as Topic>::NAME,
+    <SupervisorCommand as Topic>::NAME,
 ];
 
 /// The first message where the two recordings part.

@@ -46,29 +46,48 @@ pub struct ChannelCounts {
     pub out_of_order: u64,
 }
 
-/// Sequence bookkeeping of one channel.
+/// A publisher as sequence numbers count it: (process id, producer slot, generation).
+pub(crate) type PublisherKey = (u32, u32, u32);
+
+/// What one sample says of its publisher's sequence.
+pub(crate) enum Seen {
+    /// The publisher's first sample seen.
+    First,
+    /// This many samples sent since its previous one seen (1: none missed).
+    After(u64),
+    /// Not above the publisher's last (a replay or a forgery).
+    OutOfOrder,
+}
+
+/// Sequence bookkeeping of one channel (the recorder's counts, `top`'s rates).
 #[derive(Debug, Default)]
-struct Sequences {
+pub(crate) struct Sequences {
     counts: ChannelCounts,
-    /// Last sequence per (publisher pid, producer, generation).
-    last: BTreeMap<(u32, u32, u32), u64>,
+    /// Last sequence per publisher.
+    last: BTreeMap<PublisherKey, u64>,
 }
 
 impl Sequences {
-    fn seen(&mut self, header: &SampleHeader, origin: Origin) {
+    pub(crate) fn seen(&mut self, header: &SampleHeader, origin: Origin) -> (PublisherKey, Seen) {
         self.counts.recorded += 1;
         let key = (origin.pid, header.producer, header.generation);
-        match self.last.get(&key).copied() {
+        let seen = match self.last.get(&key).copied() {
             None => {
                 self.counts.before_start += header.sequence.saturating_sub(1);
                 self.last.insert(key, header.sequence);
+                Seen::First
             }
             Some(last) if header.sequence > last => {
                 self.counts.lost += header.sequence - last - 1;
                 self.last.insert(key, header.sequence);
+                Seen::After(header.sequence - last)
             }
-            Some(_) => self.counts.out_of_order += 1,
-        }
+            Some(_) => {
+                self.counts.out_of_order += 1;
+                Seen::OutOfOrder
+            }
+        };
+        (key, seen)
     }
 }
 

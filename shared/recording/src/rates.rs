@@ -8,7 +8,7 @@ use aerograsp_bus::{Bus, Subscriber, Topic};
 use anyhow::Result;
 use serde::Serialize;
 
-use crate::TopicVisitor;
+use crate::{Seen, Sequences, TopicVisitor};
 
 /// One topic's rate over the last poll.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -27,8 +27,7 @@ trait RateTap {
 
 struct Tap<T: Topic> {
     subscriber: Subscriber<T>,
-    /// Newest sequence per (publisher pid, producer slot, generation).
-    last: BTreeMap<(u32, u32, u32), u64>,
+    sequences: Sequences,
 }
 
 impl<T: Topic> RateTap for Tap<T> {
@@ -38,25 +37,19 @@ impl<T: Topic> RateTap for Tap<T> {
 
     fn poll(&mut self) -> Result<(u64, usize)> {
         let (mut sent, mut moved) = (0u64, BTreeSet::new());
-        let last = &mut self.last;
-        self.subscriber.drain_from(|s, origin| {
-            let h = s.header();
-            let key = (origin.pid, h.producer, h.generation);
-            match last.get(&key) {
-                Some(prev) if h.sequence > *prev => {
-                    sent += h.sequence - prev;
-                    moved.insert(key);
-                }
-                Some(_) => {}
+        let sequences = &mut self.sequences;
+        self.subscriber
+            .drain_from(|s, origin| match sequences.seen(s.header(), origin) {
                 // A publisher first seen: its count so far is not this poll's.
-                None => {
+                (key, Seen::First) => {
                     moved.insert(key);
                 }
-            }
-            if last.get(&key).is_none_or(|p| h.sequence > *p) {
-                last.insert(key, h.sequence);
-            }
-        })?;
+                (key, Seen::After(n)) => {
+                    sent += n;
+                    moved.insert(key);
+                }
+                (_, Seen::OutOfOrder) => {}
+            })?;
         Ok((sent, moved.len()))
     }
 }
@@ -71,12 +64,12 @@ impl TopicVisitor for Builder<'_> {
         // Not the supervisor's own topics: every generation must subscribe to them, within
         // a service's subscriber limit, and a viewer must never take the place a restart or a
         // swap's new process needs.
-        if ["supervisor_command", "active_generations"].contains(&T::NAME) {
+        if crate::compare::SUPERVISOR_TOPICS.contains(&T::NAME) {
             return Ok(());
         }
         self.taps.push(Box::new(Tap::<T> {
             subscriber: self.bus.subscriber::<T>()?,
-            last: BTreeMap::new(),
+            sequences: Sequences::default(),
         }));
         Ok(())
     }

@@ -96,32 +96,35 @@ impl RecordingFile {
         Ok(None)
     }
 
+    /// The attachment its summary indexes at `index`: its name and content.
+    fn read_attachment(&self, index: &mcap::records::AttachmentIndex) -> Result<(String, Vec<u8>)> {
+        let bytes = self.record_bytes(index.offset, index.length)?;
+        let local = mcap::records::AttachmentIndex {
+            offset: 0,
+            ..index.clone()
+        };
+        let a = mcap::read::attachment(&bytes, &local)
+            .with_context(|| format!("{}: attachment {:?}", self.path.display(), index.name))?;
+        Ok((a.name, a.data.into_owned()))
+    }
+
     /// Every attachment: its name and content.
     pub fn attachments(&self) -> Result<Vec<(String, Vec<u8>)>> {
         self.summary
             .attachment_indexes
             .iter()
-            .map(|index| {
-                let bytes = self.record_bytes(index.offset, index.length)?;
-                let local = mcap::records::AttachmentIndex {
-                    offset: 0,
-                    ..index.clone()
-                };
-                let a = mcap::read::attachment(&bytes, &local).with_context(|| {
-                    format!("{}: attachment {:?}", self.path.display(), index.name)
-                })?;
-                Ok((a.name, a.data.into_owned()))
-            })
+            .map(|index| self.read_attachment(index))
             .collect()
     }
 
-    /// The attachment `name`, if the file has one.
+    /// The attachment `name`, if the file has one (only that one is read).
     pub fn attachment(&self, name: &str) -> Result<Option<Vec<u8>>> {
-        Ok(self
-            .attachments()?
-            .into_iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, d)| d))
+        self.summary
+            .attachment_indexes
+            .iter()
+            .find(|index| index.name == name)
+            .map(|index| self.read_attachment(index).map(|(_, d)| d))
+            .transpose()
     }
 
     /// Every message in file order, streamed.

@@ -89,6 +89,18 @@ pub struct Pose {
     orientation: Q,
 }
 
+/// A `foxglove.PoseInFrame` in the `ned` frame at `t_ns`.
+fn pose_in_ned(t_ns: u64, position: &[f64; 3], attitude_wxyz: &[f64; 4]) -> ViewMessage {
+    ViewMessage::Pose {
+        timestamp: stamp(t_ns),
+        frame_id: "ned",
+        pose: Pose {
+            position: vec3(position),
+            orientation: quat(attitude_wxyz),
+        },
+    }
+}
+
 /// One view message, typed (serialized straight into the writer's buffer: the recorder must
 /// keep up with a lockstep run ~25× faster than real time).
 #[derive(Serialize)]
@@ -211,14 +223,7 @@ impl Views {
             out.push((
                 2,
                 t_ns,
-                ViewMessage::Pose {
-                    timestamp: stamp(t_ns),
-                    frame_id: "ned",
-                    pose: Pose {
-                        position: vec3(&t.position_m),
-                        orientation: quat(&[1.0, 0.0, 0.0, 0.0]),
-                    },
-                },
+                pose_in_ned(t_ns, &t.position_m, &[1.0, 0.0, 0.0, 0.0]),
             ));
         } else if let Some(g) = any.downcast_ref::<GroundTruth>() {
             let t_ns = g.header.t_publish_ns;
@@ -246,18 +251,7 @@ impl Views {
                     ],
                 },
             ));
-            out.push((
-                1,
-                t_ns,
-                ViewMessage::Pose {
-                    timestamp: stamp(t_ns),
-                    frame_id: "ned",
-                    pose: Pose {
-                        position: vec3(&g.position_m),
-                        orientation: quat(&g.attitude_wxyz),
-                    },
-                },
-            ));
+            out.push((1, t_ns, pose_in_ned(t_ns, &g.position_m, &g.attitude_wxyz)));
             if let Some(sp) = &self.setpoint {
                 let e = [0, 1, 2].map(|k| (g.position_m[k] - sp.position_setpoint_m[k]) * 100.0);
                 let w = g.wind_mps;

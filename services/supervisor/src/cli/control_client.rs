@@ -35,46 +35,24 @@ pub fn pick_ensemble(named: Option<&str>) -> Result<String, String> {
 }
 
 /// Send `req` to the supervisor of `ensemble` (or the only one running) with the run's token
-/// from `run_dir` (default: where the run of that prefix keeps its files).
+/// from `run_dir` (default: where the run of that prefix keeps its files): a session of one
+/// request.
 pub fn call(
     ensemble: Option<&str>,
     run_dir: Option<&Path>,
     req: ControlRequest,
     timeout: Duration,
 ) -> Result<ControlReply, String> {
-    let prefix = pick_ensemble(ensemble)?;
-    let dir = run_dir
-        .map(Path::to_path_buf)
-        .unwrap_or_else(|| locate_run_dir(&prefix));
-    let req = req.with_token(read_token(&dir)?);
-    let bus = Bus::new(&prefix, &format!("cli-{}", std::process::id()), u32::MAX, 0)
-        .map_err(|e| e.to_string())?;
-    let client = ControlClient::new(&bus).map_err(|e| e.to_string())?;
-    let reply = client
-        .call(req, timeout)
-        .map_err(|e| e.to_string())?
-        .ok_or_else(|| {
-            format!(
-                "no answer from the supervisor of {prefix:?} within {:.0} s",
-                timeout.as_secs_f64()
-            )
-        })?;
-    ControlReply::from_json(&reply).map_err(|e| format!("unreadable reply: {e}"))
+    Session::open(ensemble, run_dir)?.call(req, timeout)
 }
 
 /// Ask the supervisor of `prefix` to count this process as an observer of the run (a process
 /// that holds the ensemble's ports without being one of its members: the recorder, `top`);
 /// otherwise its census would evict it as an intruder.
 pub fn observe(prefix: &str, run_dir: Option<&Path>) -> anyhow::Result<()> {
-    use aerograsp_protocol::CONTROL_OBSERVE;
-    let pid = aerograsp_bus::iceoryx_pid(std::process::id()).to_string();
-    let req = ControlRequest::new(CONTROL_OBSERVE, &pid, "").expect("a pid fits");
-    match call(Some(prefix), run_dir, req, Duration::from_secs(5)) {
-        Ok(reply) if reply.ack() == Some("observing") => Ok(()),
-        Ok(ControlReply::Refused(r)) => anyhow::bail!("the supervisor refused: {}", r.reason),
-        Ok(other) => anyhow::bail!("unexpected reply {}", other.to_json()),
-        Err(e) => anyhow::bail!("{e}"),
-    }
+    Session::open(Some(prefix), run_dir)
+        .map_err(anyhow::Error::msg)?
+        .observe()
 }
 
 /// A standing connection to one ensemble's control channel (`top` asks twice a second: one
@@ -104,13 +82,32 @@ impl Session {
         })
     }
 
+    /// [`observe`] over this session.
+    pub fn observe(&self) -> anyhow::Result<()> {
+        use aerograsp_protocol::CONTROL_OBSERVE;
+        let pid = aerograsp_bus::iceoryx_pid(std::process::id()).to_string();
+        let req = ControlRequest::new(CONTROL_OBSERVE, &pid, "").expect("a pid fits");
+        match self.call(req, Duration::from_secs(5)) {
+            Ok(reply) if reply.ack() == Some("observing") => Ok(()),
+            Ok(ControlReply::Refused(r)) => anyhow::bail!("the supervisor refused: {}", r.reason),
+            Ok(other) => anyhow::bail!("unexpected reply {}", other.to_json()),
+            Err(e) => anyhow::bail!("{e}"),
+        }
+    }
+
     pub fn call(&self, req: ControlRequest, timeout: Duration) -> Result<ControlReply, String> {
         let req = req.with_token(self.token);
         let reply = self
             .client
             .call(req, timeout)
             .map_err(|e| e.to_string())?
-            .ok_or_else(|| format!("no answer from the supervisor of {:?}", self.prefix))?;
+            .ok_or_else(|| {
+                format!(
+                    "no answer from the supervisor of {:?} within {:.0} s",
+                    self.prefix,
+                    timeout.as_secs_f64()
+                )
+            })?;
         ControlReply::from_json(&reply).map_err(|e| format!("unreadable reply: {e}"))
     }
 }

@@ -121,9 +121,9 @@ pub fn run(c: ServiceCmd) -> i32 {
         planned_cpus: c.cpus,
         play_back: c.play_back,
     };
-    let result = match (kind, args.play_back.clone()) {
-        (kind, Some(file)) => aerograsp_playback::run(args, kind, &file),
-        (kind, None) => run_kind(kind, args),
+    let result = match args.play_back.clone() {
+        Some(tracks) => aerograsp_playback::run(args, kind, &tracks),
+        None => run_kind(kind, args),
     };
     match result {
         Ok(()) => 0,

@@ -18,7 +18,7 @@ use ratatui::style::{Modifier, Style};
 use ratatui::text::Line;
 use ratatui::widgets::{Block, Paragraph, Row, Table};
 
-use super::control_client::{observe, Session};
+use super::control_client::Session;
 
 #[derive(Args, Debug)]
 pub struct TopArgs {
@@ -106,7 +106,7 @@ fn top(a: &TopArgs) -> Result<()> {
     let prefix = session.prefix.clone();
     // Before any port is open: a process on the ensemble's topics that the supervisor does not
     // know is evicted as an intruder.
-    observe(&prefix, a.run_dir.as_deref()).context("registering as an observer")?;
+    session.observe().context("registering as an observer")?;
     let bus =
         aerograsp_bus::Bus::new(&prefix, &format!("top-{}", std::process::id()), u32::MAX, 0)?;
     let rates = TopicRates::new(&bus)?;

@@ -403,6 +403,7 @@ impl Children for Processes {
             .as_ref()
             .filter(|(_, names)| names.contains(&p.name))
             .map(|(file, _)| file.clone());
+        // A playback is always the built-in one, whatever command the variant names.
         let command: Vec<String> = match (variant, &p.role) {
             _ if play_back.is_some() => Vec::new(),
             (Some(v), Some(role)) => self
