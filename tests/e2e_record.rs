@@ -33,6 +33,15 @@ fn a_lockstep_recording_holds_every_published_sample_and_leaves_the_flight_uncha
     let rec = &recorded["recording"];
     assert_eq!(rec["complete"], true, "{rec:#}");
     assert_eq!(rec["lost"], 0);
+    // How long the clock waited for the recorder is reported (how long is the machine's
+    // business: record-bench measures it).
+    let waited = recorded["lockstep"]["recorder_wait_us_per_sim_s"]
+        .as_f64()
+        .expect("lockstep.recorder_wait_us_per_sim_s");
+    assert!(
+        (0.0..recorded["lockstep"]["wall_us_per_sim_s"].as_f64().unwrap()).contains(&waited),
+        "{waited}"
+    );
 
     let back = read_back(&mcap, &e.summary_path());
     // Every channel: JSON messages with a JSON Schema, named after its sample type.
@@ -218,5 +227,29 @@ fn the_foxglove_layout_plots_fields_a_wind_grasp_recording_has() {
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(v["plots"], 6);
         assert!(v["paths"].as_u64().unwrap() >= 15);
+        // The 3-D panel's channels are messages Foxglove's own SDK builds, field by field.
+        let out = Command::new(python())
+            .arg(repo_root().join("tests/python/check_foxglove.py"))
+            .arg(e.run_dir.join(arm))
+            .output()
+            .expect("run the Foxglove SDK checker");
+        assert!(
+            out.status.success(),
+            "{arm}: {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        for (topic, schema) in [
+            ("/view/tf", "foxglove.FrameTransforms"),
+            ("/view/pose", "foxglove.PoseInFrame"),
+            ("/view/target", "foxglove.PoseInFrame"),
+        ] {
+            assert_eq!(v["channels"][topic]["schema"], schema, "{arm}: {v}");
+            assert!(
+                v["channels"][topic]["messages"].as_u64().unwrap() > 0,
+                "{arm}: {v}"
+            );
+        }
     }
 }

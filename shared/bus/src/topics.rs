@@ -27,10 +27,15 @@ pub trait Topic: ZeroCopySend + HasHeader + Copy + Default + core::fmt::Debug + 
 
 /// The recorder's queue on every topic (iceoryx2 keeps one per publisher). In lockstep the
 /// clock master lets the recorder fall at most `aerograsp_runtime::record_gate::SLACK_TICKS`
-/// (16) ticks behind, and a process publishes a topic at most once a tick, so none is lost.
-/// Every publisher's segment grows with it (12 subscribers × (depth + 2) samples): 32 keeps
-/// that at about 100 kB for the largest sample.
-pub const RECORD_DEPTH: usize = 32;
+/// (224) ticks behind, and a process publishes a topic at most once a tick, so none is lost.
+/// 224 ticks are about 10 ms of a lockstep flight at ×23: the recorder's CPU is shared with
+/// the supervisor's census, whose listings hold a CPU for 1–5 ms at a time on a kernel that
+/// preempts SCHED_OTHER work only at its ticks (preempt=none, 250 Hz); with 16 ticks the clock
+/// waited for the recorder 10–30 times a 20 s flight (README "Recordings"). Every publisher's
+/// segment grows with it (12 subscribers × (depth + 2) samples, about 800 kB for the largest
+/// sample), but only the pages its queues reach are touched: 1.4 MB of /dev/shm for a whole
+/// recorded default ensemble.
+pub const RECORD_DEPTH: usize = 256;
 
 macro_rules! topic {
     ($t:ty, $name:expr) => {

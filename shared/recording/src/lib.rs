@@ -149,10 +149,18 @@ impl Sink {
     }
 }
 
+/// One sample on its way to the file: encoded and written by the writer thread.
+type Job = Box<dyn FnOnce(&mut Sink) -> Result<()> + Send>;
+
+/// How many samples may wait between the queues' drain and the file (about 0.15 s of a
+/// lockstep flight; at most ~50 MB of the largest sample). When it is full the drain waits,
+/// the gate stops advancing and the lockstep clock waits for the recorder: nothing is lost.
+pub const WRITE_QUEUE: usize = 16_384;
+
 /// One topic's subscriber and channel.
 trait Tap {
     fn topic(&self) -> &'static str;
-    fn drain(&mut self, sink: &mut Sink) -> Result<usize>;
+    fn drain(&mut self, jobs: &crossbeam::channel::Sender<Job>) -> Result<usize>;
     fn counts(&self) -> ChannelCounts;
 }
 
@@ -162,27 +170,27 @@ struct TopicTap<T: Topic> {
     sequences: Sequences,
 }
 
-impl<T: Topic + Serialize> Tap for TopicTap<T> {
+impl<T: Topic + Serialize + Send> Tap for TopicTap<T> {
     fn topic(&self) -> &'static str {
         T::NAME
     }
 
-    fn drain(&mut self, sink: &mut Sink) -> Result<usize> {
-        let mut failed = None;
+    fn drain(&mut self, jobs: &crossbeam::channel::Sender<Job>) -> Result<usize> {
+        let mut writer_gone = false;
         let (channel, sequences) = (self.channel, &mut self.sequences);
         let n = self.subscriber.drain_from(|sample, origin| {
             sequences.seen(sample.header(), origin);
-            if failed.is_none() {
-                failed = sink
-                    .write(channel, sample, origin)
-                    .and_then(|_| sink.view(sample))
-                    .err();
-            }
+            let sample = *sample;
+            let job: Job = Box::new(move |sink: &mut Sink| {
+                sink.write(channel, &sample, origin)?;
+                sink.view(&sample)
+            });
+            writer_gone |= !writer_gone && jobs.send(job).is_err();
         })?;
-        match failed {
-            Some(e) => Err(e),
-            None => Ok(n),
+        if writer_gone {
+            anyhow::bail!("the recording's writer stopped");
         }
+        Ok(n)
     }
 
     fn counts(&self) -> ChannelCounts {
@@ -209,7 +217,7 @@ fn schema_of<T: schemars::JsonSchema>() -> Result<Vec<u8>> {
     Ok(serde_json::to_vec(&schema)?)
 }
 
-fn tap<T: Topic + Serialize + schemars::JsonSchema>(
+fn tap<T: Topic + Serialize + Send + schemars::JsonSchema>(
     bus: &Bus,
     writer: &mut mcap::Writer<BufWriter<File>>,
 ) -> Result<Box<dyn Tap>> {
@@ -276,10 +284,13 @@ recorded_topics!(
     DisturbanceEstimate,
 );
 
-/// A file being recorded.
+/// A file being recorded. Draining the queues only copies samples: JSON encoding, compression
+/// and the file are a writer thread's work behind [`WRITE_QUEUE`], so a chunk being compressed
+/// or written never keeps the drain (and in lockstep the clock) waiting.
 pub struct Recorder {
-    sink: Sink,
     taps: Vec<Box<dyn Tap>>,
+    jobs: Option<crossbeam::channel::Sender<Job>>,
+    writer: Option<std::thread::JoinHandle<Result<Sink>>>,
     path: PathBuf,
 }
 
@@ -308,25 +319,61 @@ impl Recorder {
             let channel = writer.add_channel(id, topic, "json", &BTreeMap::new())?;
             views.channels.push(channel);
         }
+        let mut sink = Sink {
+            writer,
+            buf: Vec::with_capacity(4096),
+            views,
+            view_out: Vec::with_capacity(8),
+        };
+        let (jobs, queue) = crossbeam::channel::bounded::<Job>(WRITE_QUEUE);
+        let writer = std::thread::Builder::new()
+            .name("mcap-writer".into())
+            .spawn(move || {
+                for job in queue {
+                    job(&mut sink)?;
+                }
+                Ok(sink)
+            })
+            .context("starting the recording's writer thread")?;
         Ok(Self {
-            sink: Sink {
-                writer,
-                buf: Vec::with_capacity(4096),
-                views,
-                view_out: Vec::with_capacity(8),
-            },
             taps,
+            jobs: Some(jobs),
+            writer: Some(writer),
             path: path.to_path_buf(),
         })
     }
 
-    /// Drain every queue once; returns how many samples were written.
+    /// The writer thread's end: its sink, or the error that stopped it.
+    fn join_writer(&mut self) -> Result<Sink> {
+        self.jobs = None;
+        let writer = self
+            .writer
+            .take()
+            .context("the recording's writer is gone")?;
+        writer
+            .join()
+            .map_err(|_| anyhow::anyhow!("the recording's writer panicked"))?
+    }
+
+    /// Drain every queue once; returns how many samples were taken (handed to the writer).
     pub fn pass(&mut self) -> Result<usize> {
+        let Some(jobs) = &self.jobs else {
+            anyhow::bail!("the recording is closed");
+        };
         let mut n = 0;
         for tap in &mut self.taps {
-            n += tap
-                .drain(&mut self.sink)
-                .with_context(|| format!("recording /{}", tap.topic()))?;
+            match tap.drain(jobs) {
+                Ok(k) => n += k,
+                Err(e) => {
+                    let topic = tap.topic();
+                    // The writer's own error says more than "it stopped".
+                    return Err(match self.join_writer() {
+                        Err(writer_error) => writer_error,
+                        Ok(_) => e,
+                    })
+                    .with_context(|| format!("recording /{topic}"));
+                }
+            }
         }
         Ok(n)
     }
@@ -346,8 +393,9 @@ impl Recorder {
         attachments: &[Attachment],
         metadata: &[(String, BTreeMap<String, String>)],
     ) -> Result<u64> {
+        let mut sink = self.join_writer()?;
         for a in attachments {
-            self.sink.writer.attach(&mcap::Attachment {
+            sink.writer.attach(&mcap::Attachment {
                 log_time: 0,
                 create_time: 0,
                 name: a.name.clone(),
@@ -356,13 +404,13 @@ impl Recorder {
             })?;
         }
         for (name, map) in metadata {
-            self.sink.writer.write_metadata(&mcap::records::Metadata {
+            sink.writer.write_metadata(&mcap::records::Metadata {
                 name: name.clone(),
                 metadata: map.clone(),
             })?;
         }
-        self.sink.writer.finish()?;
-        drop(self.sink);
+        sink.writer.finish()?;
+        drop(sink);
         Ok(std::fs::metadata(&self.path)?.len())
     }
 }

@@ -71,6 +71,22 @@ pub fn set_sched_other() {
     }
 }
 
+/// Background work beside the real-time path (the supervisor's census, the recorder's
+/// encoder): the calling thread under SCHED_OTHER at a nice above 0, so a SCHED_OTHER thread
+/// with a deadline of its own (the recorder's drain, the supervisor's pass) preempts it when
+/// it wakes, while under contention it still gets its share (nice 10: about a tenth of a CPU
+/// beside a busy nice-0 task) and is never starved.
+pub fn set_background_thread(nice: i32) {
+    set_sched_other();
+    // SAFETY: setpriority on the calling thread's own id (Linux nices threads one by one).
+    unsafe {
+        libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, nice);
+    }
+}
+
+/// The nice of background threads ([`set_background_thread`]).
+pub const BACKGROUND_NICE: i32 = 10;
+
 /// SCHED_BATCH for the calling process: what a lockstep chain runs under (a process it wakes
 /// does not preempt the waker). Async-signal-safe: one system call, usable between fork and
 /// exec.
@@ -171,5 +187,28 @@ mod affinity_tests {
         })
         .join()
         .unwrap();
+    }
+
+    #[test]
+    fn a_background_thread_is_niced_alone_and_under_sched_other() {
+        let nice_of_this_thread = || {
+            // SAFETY: getpriority on the calling thread's id.
+            unsafe { libc::getpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t) }
+        };
+        let before = nice_of_this_thread();
+        let (policy, nice) = std::thread::spawn(move || {
+            set_background_thread(BACKGROUND_NICE);
+            // SAFETY: sched_getscheduler on the calling thread.
+            (
+                unsafe { libc::sched_getscheduler(0) },
+                nice_of_this_thread(),
+            )
+        })
+        .join()
+        .unwrap();
+        assert_eq!(policy, libc::SCHED_OTHER);
+        assert_eq!(nice, BACKGROUND_NICE.max(before));
+        // The nice is the thread's own: the test's thread keeps its own.
+        assert_eq!(nice_of_this_thread(), before);
     }
 }

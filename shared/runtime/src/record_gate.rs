@@ -36,7 +36,7 @@ use anyhow::Result;
 use crate::baton::{futex_wait, futex_wake, map_words};
 
 /// How many ticks the recorder may be behind the tick the master starts.
-pub const SLACK_TICKS: u64 = 16;
+pub const SLACK_TICKS: u64 = 224;
 const _: () = assert!(
     (SLACK_TICKS as usize + 1) < aerograsp_bus::RECORD_DEPTH,
     "the recorder's queues must hold every sample of the slack"

@@ -245,6 +245,7 @@ pub struct ServiceContext {
     pub variant: Option<aerograsp_config::VariantConfig>,
     /// Lockstep clock master: wall ns from the first tick to the newest.
     lockstep_wall_ns: u64,
+    lockstep_recorder_wait_ns: u64,
     /// Lockstep follower: wall ns from each hand-off that woke it to its own hand-on.
     lockstep_held_ns: u64,
     /// Whether this process's allocator counts (`aerograsp_alloc`): else no count is reported.
@@ -338,6 +339,7 @@ impl ServiceContext {
             trust,
             variant,
             lockstep_wall_ns: 0,
+            lockstep_recorder_wait_ns: 0,
             lockstep_held_ns: 0,
             allocations_counted: aerograsp_alloc::counting(),
         })
@@ -827,7 +829,7 @@ impl ServiceContext {
                 return Ok(LoopExit::Stopped);
             }
             if let Some(gate) = &record_gate {
-                gate.before_tick(tick, &self.stop);
+                self.lockstep_recorder_wait_ns += gate.before_tick(tick, &self.stop);
             }
             // Scheduled swaps: wait for the supervisor at their join and flip ticks.
             for (k, (join_ns, flip_ns)) in schedule.iter().enumerate() {
@@ -1039,6 +1041,7 @@ impl ServiceContext {
             max_wake_latency_us: s.max_wake_latency_ns as f64 * 1e-3,
             sum_exec_ns: s.sum_exec_ns,
             lockstep_wall_ns: self.lockstep_wall_ns,
+            lockstep_recorder_wait_ns: self.lockstep_recorder_wait_ns,
             lockstep_held_ns: self.lockstep_held_ns,
             cycle_allocations: self
                 .allocations_counted

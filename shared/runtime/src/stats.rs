@@ -218,6 +218,10 @@ pub struct FinalStats {
     /// hand-on, summed, ns: its step plus the hand-off's and its bookkeeping's cost.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub lockstep_held_ns: u64,
+    /// Lockstep clock master only: wall time it waited for the recorder to catch up
+    /// (`record_gate`), summed, ns: what recording cost the run's speed.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub lockstep_recorder_wait_ns: u64,
     /// Heap allocations this project's code made inside cycles (`aerograsp_alloc`); absent
     /// when the process's allocator does not count them (not the `aerograsp` binary).
     #[serde(default, skip_serializing_if = "Option::is_none")]

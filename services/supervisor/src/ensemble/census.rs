@@ -85,8 +85,13 @@ impl Census {
                 .name("census".into())
                 .spawn(move || {
                     // A thread inherits its creator's policy: the census must never run at the
-                    // supervisor's real-time priority, above the controllers it watches.
-                    aerograsp_runtime::realtime::set_sched_other();
+                    // supervisor's real-time priority, above the controllers it watches; and a
+                    // listing takes up to a few ms, which must not keep a SCHED_OTHER thread
+                    // with a deadline (the recorder's drain, which the lockstep clock waits
+                    // for) off its CPU: nice 10, still about a tenth of a CPU when contended.
+                    aerograsp_runtime::realtime::set_background_thread(
+                        aerograsp_runtime::realtime::BACKGROUND_NICE,
+                    );
                     let mut plan = LookPlan::default();
                     while !stop.load(Ordering::Relaxed) {
                         let nodes = aerograsp_bus::node_fingerprint(&prefix).ok();

@@ -254,6 +254,7 @@ fn lockstep_costs(records: &[(&ProcessRecord, Option<FinalStats>)], sim_s: f64) 
     json!({
         "sim_per_wall": sim_s / (master.lockstep_wall_ns as f64 * 1e-9),
         "wall_us_per_sim_s": us(master.lockstep_wall_ns),
+        "recorder_wait_us_per_sim_s": us(master.lockstep_recorder_wait_ns),
         "per_process_us_per_sim_s": per,
         "transport_allocations": transport,
     })
