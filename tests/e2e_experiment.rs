@@ -197,12 +197,16 @@ fn the_wind_has_the_scenarios_mean_and_deviation() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// Found in a 100-seed sweep (README, "Sweeps"): seed 59's AF-on flight is lost in its take-off
-/// — the yaw error runs to −0.7 rad from about 2.9 s and the tilt passes control.tilt_max_rad at
-/// 4.22 s — while its AF-off flight holds (degraded: the estimator refuses 49 samples). Pinned
-/// so that whoever changes it sees it, and updates the README.
+/// Found in a 100-seed sweep (README, "Sweeps"): seed 59's AF-on flight was lost in its take-off
+/// (the tilt passed control.tilt_max_rad at 4.22 s). The cause was the disturbance observer told
+/// the ν2 the attitude loop asked for while the mixer gave up yaw: it read the shortfall as a
+/// disturbance, and its AF term (yaw 350 rad/s² by 4.2 s, the translational one past 500 m/s²,
+/// which both loops then refused every cycle) wound the vehicle over. The loops now report the ν
+/// the rotors and guards actually give. Pinned: the AF-on flight holds like its AF-off twin
+/// (degraded only by the estimator's 49 refusals, as both arms of every seed), and no loop
+/// refuses an input.
 #[test]
-fn seed_59_is_lost_in_its_af_on_take_off_as_found() {
+fn seed_59_holds_its_af_on_take_off_now_that_saturation_is_not_read_as_a_disturbance() {
     let prefix = unique_prefix("exp-seed59");
     let out = std::env::temp_dir().join("aerograsp-e2e").join(&prefix);
     let _ = std::fs::remove_dir_all(&out);
@@ -224,27 +228,27 @@ fn seed_59_is_lost_in_its_af_on_take_off_as_found() {
         .output()
         .expect("spawn");
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{stderr}");
-    assert!(
-        stderr.contains("the AF-on flight failed (exit 3, flight lost_control)"),
-        "{stderr}"
-    );
+    assert_eq!(o.status.code(), Some(0), "{stderr}");
     let arm = |tag: &str| -> Value {
         serde_json::from_str(
             &std::fs::read_to_string(out.join(tag).join("flight-summary.json")).expect(tag),
         )
         .expect("json")
     };
-    assert_eq!(arm("af-off")["flight"]["outcome"], "degraded");
-    let on = arm("af-on");
-    assert_eq!(on["flight"]["outcome"], "lost_control");
-    let reasons = on["flight"]["reasons"].to_string();
-    assert!(
-        reasons.contains("tilt beyond") && reasons.contains("4.22 s"),
-        "{reasons}"
-    );
-    // The lost flight's trace is kept for whoever investigates it.
-    assert!(out.join("af-on").join("run").join("trace.jsonl").exists());
+    for tag in ["af-off", "af-on"] {
+        let s = arm(tag);
+        assert_eq!(s["flight"]["outcome"], "degraded", "{tag}: {}", s["flight"]);
+        assert_eq!(
+            s["flight"]["reasons"],
+            serde_json::json!(["state-estimator rejected 49 sample(s)"]),
+            "{tag}"
+        );
+        for (name, p) in s["processes"].as_object().unwrap() {
+            if name != "state-estimator" {
+                assert_eq!(p["rejected_samples"], 0, "{tag}: {name}: {p}");
+            }
+        }
+    }
     assert!(live_processes_with_arg(&prefix).is_empty());
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -8,7 +8,7 @@
 
 use aerograsp_bus::Publisher;
 use aerograsp_config::Fault;
-use aerograsp_control::{attitude_law, feedback_linearisation, AttitudeGains};
+use aerograsp_control::{achieved_nu2, attitude_law, feedback_linearisation, AttitudeGains};
 use aerograsp_models::arm::{mass_properties, JointVector, MassProperties};
 use aerograsp_models::mixer::omega_from_omega_sq;
 use aerograsp_models::{Mixer, VehicleParams};
@@ -130,9 +130,23 @@ impl Service for AttitudeCtl {
             let alloc =
                 self.mixer
                     .allocate(&Vector4::new(sp.thrust_n, torque.x, torque.y, torque.z));
+            // The ν2 reported as applied is the one the clamped rotors give: the disturbance
+            // observer must not read the mixer's saturation as a disturbance (it winds up).
+            let applied = if alloc.saturated {
+                let w = self.mixer.wrench(&alloc.omega_sq);
+                achieved_nu2(
+                    &nu2,
+                    &torque,
+                    &Vector3::new(w[1], w[2], w[3]),
+                    &euler,
+                    &self.mp.inertia_about_c_kgm2,
+                )
+            } else {
+                nu2
+            };
             (
                 omega_from_omega_sq(&alloc.omega_sq),
-                nu2,
+                applied,
                 torque,
                 alloc.saturated,
             )

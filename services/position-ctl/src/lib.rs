@@ -116,7 +116,7 @@ impl Service for PositionCtl {
         let v = Vector3::from(st.velocity_mps);
         let yaw_d = self.yaw_d_rad;
         let armed = self.trajectory.armed(t_s);
-        let (thrust, euler_d, nu1) = if armed {
+        let (thrust, euler_d, nu1, nu1_applied) = if armed {
             let raw = position_law(
                 &(p - sp.position_m),
                 &(v - sp.velocity_mps),
@@ -143,16 +143,23 @@ impl Service for PositionCtl {
                 self.gravity_mps2,
                 self.tilt_max_rad,
             );
-            (ta.thrust_n, [ta.roll_d, ta.pitch_d, yaw_d], nu1)
+            // The ν1 reported as applied is the one the guards let through (the observer must
+            // not wind up on a tilt or vertical limit).
+            (
+                ta.thrust_n,
+                [ta.roll_d, ta.pitch_d, yaw_d],
+                nu1,
+                ta.nu1_achieved,
+            )
         } else {
             // Disarmed on the ground: zero thrust, level.
-            (0.0, [0.0, 0.0, yaw_d], Vector3::zeros())
+            (0.0, [0.0, 0.0, yaw_d], Vector3::zeros(), Vector3::zeros())
         };
         let thrust = if fault_nan { f64::NAN } else { thrust };
         let msg = AttitudeSetpoint {
             thrust_n: thrust,
             euler_d_rad: euler_d,
-            nu1_mps2: nu1.into(),
+            nu1_mps2: nu1_applied.into(),
             position_setpoint_m: sp.position_m.into(),
             velocity_setpoint_mps: sp.velocity_mps.into(),
             ..Default::default()

@@ -51,6 +51,28 @@ pub fn feedback_linearisation(
     tau_c + r_oc_body.cross(&Vector3::new(0.0, 0.0, -thrust_n))
 }
 
+/// The ν2 the rotors actually give when the mixer could not produce `torque_commanded` and
+/// gave `torque_achieved` instead (its clamped rotor speeds through M): (13) is affine in ν2,
+/// τ = J·W(Φ)·ν2 + c, so ν2_achieved = ν2 + (J·W)⁻¹ (τ_achieved − τ_commanded).
+///
+/// What the rotational disturbance observer must be told was applied: told the commanded ν2
+/// while the mixer gives up yaw, it reads the shortfall as a disturbance, its AF term asks for
+/// more of what cannot be given, and the loop winds up until the vehicle is lost (seed 59,
+/// README "Sweeps"). At W's singularity (pitch ±90°, the vehicle already lost) the commanded
+/// ν2 is returned.
+pub fn achieved_nu2(
+    nu2_commanded: &Vector3<f64>,
+    torque_commanded: &Vector3<f64>,
+    torque_achieved: &Vector3<f64>,
+    euler: &Vector3<f64>,
+    inertia_about_c: &Matrix3<f64>,
+) -> Vector3<f64> {
+    match (inertia_about_c * w_matrix(euler)).try_inverse() {
+        Some(inv) => nu2_commanded + inv * (torque_achieved - torque_commanded),
+        None => *nu2_commanded,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -183,5 +205,49 @@ mod tests {
         let euler_acc =
             t * (acc.angular_body_radps2 - w_matrix_dot(&euler, &euler_rate) * euler_rate);
         assert!((euler_acc - nu2).norm() < 1e-9, "Φ̈ = {euler_acc:?}");
+    }
+
+    #[test]
+    fn the_achieved_nu2_is_what_the_achieved_torque_linearises_back_to() {
+        let euler = Vector3::new(0.2, -0.15, 1.1);
+        let euler_rate = Vector3::new(0.3, -0.4, 0.8);
+        let body_rate = Vector3::new(0.25, -0.35, 0.7);
+        let inertia = Matrix3::new(0.3, 0.01, 0.0, 0.01, 0.32, 0.02, 0.0, 0.02, 0.5);
+        let r_oc = Vector3::new(0.01, -0.005, 0.03);
+        let thrust = 60.0;
+        let fl = |nu2: &Vector3<f64>| {
+            feedback_linearisation(
+                nu2,
+                &euler,
+                &euler_rate,
+                &body_rate,
+                &inertia,
+                &r_oc,
+                thrust,
+            )
+        };
+        let nu2 = Vector3::new(4.0, -3.0, 25.0);
+        let torque = fl(&nu2);
+        // Unsaturated: what was commanded.
+        assert_eq!(achieved_nu2(&nu2, &torque, &torque, &euler, &inertia), nu2);
+        // The mixer gave up most of the yaw torque: the ν2 that torque stands for, exactly.
+        let given = Vector3::new(torque.x, torque.y, 0.2 * torque.z);
+        let achieved = achieved_nu2(&nu2, &torque, &given, &euler, &inertia);
+        assert!((fl(&achieved) - given).norm() < 1e-12, "{achieved}");
+        assert!(achieved.z.abs() < nu2.z.abs());
+    }
+
+    #[test]
+    fn at_the_euler_singularity_the_commanded_nu2_is_kept() {
+        let euler = Vector3::new(0.0, std::f64::consts::FRAC_PI_2, 0.0);
+        let nu2 = Vector3::new(1.0, 2.0, 3.0);
+        let a = achieved_nu2(
+            &nu2,
+            &Vector3::new(1.0, 1.0, 1.0),
+            &Vector3::zeros(),
+            &euler,
+            &Matrix3::identity(),
+        );
+        assert!(a.iter().all(|x| x.is_finite()), "{a}");
     }
 }

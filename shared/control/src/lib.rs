@@ -15,7 +15,9 @@ pub mod trajectory;
 pub use bumpless::{Bumpless, Tracked};
 pub use trajectory::{Setpoint, TakeoffTrajectory};
 
-pub use attitude::{attitude_error, attitude_law, feedback_linearisation, AttitudeGains};
+pub use attitude::{
+    achieved_nu2, attitude_error, attitude_law, feedback_linearisation, AttitudeGains,
+};
 pub use euler::{
     body_rate_from_euler_rate, euler_from_quaternion, euler_from_rotation,
     euler_rate_from_body_rate, quaternion_from_euler, quaternion_from_wxyz, rotation_from_euler,

@@ -31,6 +31,10 @@ pub struct ThrustAttitude {
     pub pitch_d: f64,
     /// The request was changed: tilt clamped, vertical guard hit, or non-finite input replaced by hover.
     pub limited: bool,
+    /// The ν1 this thrust and attitude stand for: `nu1` itself unless `limited`. What the
+    /// translational disturbance observer must be told was applied, so that a guard's cut is not
+    /// read as a disturbance and wound up (see `achieved_nu2`).
+    pub nu1_achieved: Vector3<f64>,
 }
 
 /// ν1 = p̈_d − k_p∘e_p − k_d∘e_v, with e_p = p − p_d and e_v = v − v_d.
@@ -99,6 +103,11 @@ pub fn thrust_and_attitude(
         roll_d: s_phi.asin(),
         pitch_d: pitch,
         limited,
+        nu1_achieved: if limited {
+            a + Vector3::new(0.0, 0.0, g) + com_term_c
+        } else {
+            *nu1
+        },
     }
 }
 
@@ -278,5 +287,24 @@ mod tests {
         );
         assert!((a_o - (acc.linear_c_world_mps2 + c)).norm() < 1e-12);
         assert!(c.norm() > 0.5, "spinning case is not trivial");
+    }
+
+    #[test]
+    fn the_achieved_nu1_is_the_request_unless_a_guard_cut_it() {
+        let c = Vector3::new(0.01, -0.02, 0.005);
+        let free = Vector3::new(0.5, -0.4, 0.3);
+        let ta = thrust_and_attitude(&free, 0.3, &c, 4.0, 9.81, 0.6);
+        assert!(!ta.limited);
+        assert_eq!(ta.nu1_achieved, free);
+        // Far beyond the tilt limit: the horizontal part shrinks, the vertical one is kept.
+        let hard = Vector3::new(40.0, 0.0, 0.0);
+        let ta = thrust_and_attitude(&hard, 0.0, &c, 4.0, 9.81, 0.6);
+        assert!(ta.limited);
+        assert!((ta.nu1_achieved.z - hard.z).abs() < 1e-12);
+        assert!(ta.nu1_achieved.x < hard.x);
+        // And it is what the limited thrust and attitude give: a = ν1 − g e3 − c at that tilt.
+        let a = ta.nu1_achieved - Vector3::new(0.0, 0.0, 9.81) - c;
+        assert!((a.norm() * 4.0 - ta.thrust_n).abs() < 1e-9);
+        assert!((f64::atan2(a.xy().norm(), -a.z) - 0.6).abs() < 1e-9);
     }
 }

@@ -217,7 +217,8 @@ pub struct AttitudeSetpoint {
     pub thrust_n: f64,
     /// Desired (roll, pitch, yaw), rad.
     pub euler_d_rad: [f64; 3],
-    /// Virtual translational input ν1 actually applied, m/s² (NED).
+    /// Virtual translational input ν1 actually applied, m/s² (NED): after the tilt and vertical
+    /// guards of (12), which the disturbance observer must not read as a disturbance.
     pub nu1_mps2: [f64; 3],
     /// The position setpoint of this cycle (trajectory), m.
     pub position_setpoint_m: [f64; 3],
@@ -241,7 +242,8 @@ pub struct AttitudeSetpoint {
 pub struct RotorCommand {
     pub header: SampleHeader,
     pub rotor_speed_radps: [f64; ROTORS],
-    /// Virtual rotational input ν2 actually applied, rad/s² (Euler accelerations).
+    /// Virtual rotational input ν2 actually applied, rad/s² (Euler accelerations): what the
+    /// mixer's clamped rotor speeds give when it saturated (`achieved_nu2`), not what was asked.
     pub nu2_radps2: [f64; 3],
     pub thrust_n: f64,
     pub torque_nm: [f64; 3],
