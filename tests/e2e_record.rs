@@ -194,7 +194,8 @@ fn record_attaches_to_a_running_ensemble_as_an_observer_not_an_intruder() {
 /// deploy/foxglove-layout.json opens a recording of the paper's experiment: every path its plots
 /// draw (Figures 8 and 10, the wind, the AF term) is a numeric field of a recorded channel, its
 /// 3-D panel shows channels in Foxglove's own schemas and follows a recorded frame. Checked by
-/// tests/python/check_layout.py with the Python `mcap` reader.
+/// tests/python/check_layout.py with the Python `mcap` reader, and those channels' messages by
+/// Foxglove's own Python SDK (tests/python/check_foxglove.py).
 #[test]
 fn the_foxglove_layout_plots_fields_a_wind_grasp_recording_has() {
     let e = Ensemble::new("record-layout");
@@ -211,35 +212,29 @@ fn the_foxglove_layout_plots_fields_a_wind_grasp_recording_has() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    for arm in ["wg-af-off.mcap", "wg-af-on.mcap"] {
+    // A checker of tests/python run on `args`: it must succeed, and prints JSON.
+    let check = |script: &str, args: &[&std::path::Path], arm: &str| -> serde_json::Value {
         let out = Command::new(python())
-            .arg(repo_root().join("tests/python/check_layout.py"))
-            .arg(repo_root().join("deploy/foxglove-layout.json"))
-            .arg(e.run_dir.join(arm))
+            .arg(repo_root().join("tests/python").join(script))
+            .args(args)
             .output()
-            .expect("run the layout checker");
+            .expect(script);
         assert!(
             out.status.success(),
-            "{arm}: {}{}",
+            "{script} {arm}: {}{}",
             String::from_utf8_lossy(&out.stdout),
             String::from_utf8_lossy(&out.stderr)
         );
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        serde_json::from_slice(&out.stdout).expect("the checker's JSON")
+    };
+    let layout = repo_root().join("deploy/foxglove-layout.json");
+    for arm in ["wg-af-off.mcap", "wg-af-on.mcap"] {
+        let file = e.run_dir.join(arm);
+        let v = check("check_layout.py", &[&layout, &file], arm);
         assert_eq!(v["plots"], 6);
         assert!(v["paths"].as_u64().unwrap() >= 15);
         // The 3-D panel's channels are messages Foxglove's own SDK builds, field by field.
-        let out = Command::new(python())
-            .arg(repo_root().join("tests/python/check_foxglove.py"))
-            .arg(e.run_dir.join(arm))
-            .output()
-            .expect("run the Foxglove SDK checker");
-        assert!(
-            out.status.success(),
-            "{arm}: {}{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let v = check("check_foxglove.py", &[&file], arm);
         for (topic, schema) in [
             ("/view/tf", "foxglove.FrameTransforms"),
             ("/view/pose", "foxglove.PoseInFrame"),

@@ -4,9 +4,9 @@ usage: check_foxglove.py FILE.mcap
 
 Every channel whose schema says it is one of Foxglove's well-known messages (`foxglove.NAME`,
 which is what makes Foxglove's 3D panel draw it) must hold JSON that Foxglove's Python SDK
-(`foxglove-sdk`) builds into that very message: every key a field of the schema, every value
-of the field's type, nested messages as the SDK's schema descriptor says. The SDK refuses an
-unknown key or a wrong type; its protobuf encoding of the result is then decoded with Google's
+(`foxglove-sdk`) builds into that very message: every key a field of the schema and every field there, every
+value of the field's type (no boolean for a number), nested messages as the SDK's schema
+descriptor says, quaternions of unit norm. The SDK refuses an unknown key or a wrong type; its protobuf encoding of the result is then decoded with Google's
 protobuf runtime and compared with the JSON, so nothing was coerced on the way (a float that
 became an integer, a frame id that became empty). Prints {"channels": {TOPIC: {"schema",
 "messages"}}, "problems": [...]} and exits 1 on a problem.
@@ -49,20 +49,43 @@ def repeated(field):
     return field.label == field.LABEL_REPEATED
 
 
+class Refused(Exception):
+    """A message this checker refuses before the SDK sees it."""
+
+
 def build(desc, value, where):
-    """The SDK's message for `desc` from the JSON object `value` (the SDK checks names/types)."""
+    """The SDK's message for `desc` from the JSON object `value` (the SDK checks names/types).
+
+    Beyond what the SDK refuses: every field of the schema must be there (Foxglove reads a
+    missing one as nothing: a transform without a child frame, a quaternion without w), a
+    boolean is not a number, and a quaternion must be a rotation (unit norm)."""
+    if not isinstance(value, dict):
+        raise Refused(f"{where}: {value!r} is not an object ({desc.name})")
     if desc.full_name == "google.protobuf.Timestamp":
+        if set(value) != {"sec", "nsec"}:
+            raise Refused(f"{where}: a timestamp has keys {sorted(value)}, not sec and nsec")
         return fm.Timestamp(sec=value["sec"], nsec=value["nsec"])
+    missing = sorted(set(desc.fields_by_name) - set(value))
+    if missing:
+        raise Refused(f"{where}: no {', '.join(missing)} ({desc.name})")
+    if desc.name == "Quaternion":
+        norm = math.sqrt(sum(float(value[k]) ** 2 for k in "xyzw"))
+        if abs(norm - 1.0) > 1e-6:
+            raise Refused(f"{where}: a quaternion of norm {norm}")
     cls = getattr(fm, desc.name)
     kwargs = {}
     for key, v in value.items():
         field = desc.fields_by_name.get(key)
+        if isinstance(v, bool):
+            raise Refused(f"{where}.{key}: a boolean, {v}")
         if field is None:
             # Let the SDK say it: an unknown keyword is refused by the constructor.
             kwargs[key] = v
             continue
         if field.message_type is not None:
             if repeated(field):
+                if not isinstance(v, list):
+                    raise Refused(f"{where}.{key}: {v!r} is not a list")
                 kwargs[key] = [
                     build(field.message_type, x, f"{where}.{key}[{i}]") for i, x in enumerate(v)
                 ]
@@ -119,6 +142,9 @@ def main() -> int:
             value = json.loads(message.data)
             try:
                 encoded = build(desc, value, where).encode()
+            except Refused as e:
+                problems.append(str(e))
+                continue
             except (TypeError, ValueError, KeyError, OverflowError) as e:
                 problems.append(f"{where}: the SDK refuses it: {e}")
                 continue

@@ -104,8 +104,16 @@ impl Service for AttitudeCtl {
         }
         let euler = Vector3::from(st.euler_rad);
         let euler_rate = Vector3::from(st.euler_rate_radps);
-        let (rotors, nu2, torque, saturated) = if sp.thrust_n <= 0.0 {
-            (self.idle, Vector3::zeros(), Vector3::zeros(), false)
+        // `nu2` the law's (the handover carries it, as position-ctl's its ν1), `nu2_applied`
+        // what the rotors give (the observer's).
+        let (rotors, nu2, nu2_applied, torque, saturated) = if sp.thrust_n <= 0.0 {
+            (
+                self.idle,
+                Vector3::zeros(),
+                Vector3::zeros(),
+                Vector3::zeros(),
+                false,
+            )
         } else {
             let raw = attitude_law(
                 &euler,
@@ -127,25 +135,25 @@ impl Service for AttitudeCtl {
                 &r_oc,
                 sp.thrust_n,
             );
-            let alloc =
-                self.mixer
-                    .allocate(&Vector4::new(sp.thrust_n, torque.x, torque.y, torque.z));
+            let asked = Vector4::new(sp.thrust_n, torque.x, torque.y, torque.z);
+            let alloc = self.mixer.allocate(&asked);
             // The ν2 reported as applied is the one the clamped rotors give: the disturbance
             // observer must not read the mixer's saturation as a disturbance (it winds up).
             let applied = if alloc.saturated {
-                let w = self.mixer.wrench(&alloc.omega_sq);
                 achieved_nu2(
                     &nu2,
-                    &torque,
-                    &Vector3::new(w[1], w[2], w[3]),
+                    &asked,
+                    &self.mixer.wrench(&alloc.omega_sq),
                     &euler,
                     &self.mp.inertia_about_c_kgm2,
+                    &r_oc,
                 )
             } else {
                 nu2
             };
             (
                 omega_from_omega_sq(&alloc.omega_sq),
+                nu2,
                 applied,
                 torque,
                 alloc.saturated,
@@ -158,7 +166,7 @@ impl Service for AttitudeCtl {
         };
         let msg = RotorCommand {
             rotor_speed_radps: rotors,
-            nu2_radps2: nu2.into(),
+            nu2_radps2: nu2_applied.into(),
             thrust_n: sp.thrust_n,
             torque_nm: torque.into(),
             saturated: saturated as u32,

@@ -32,9 +32,9 @@ pub trait Topic: ZeroCopySend + HasHeader + Copy + Default + core::fmt::Debug + 
 /// the supervisor's census, whose listings hold a CPU for 1–5 ms at a time on a kernel that
 /// preempts SCHED_OTHER work only at its ticks (preempt=none, 250 Hz); with 16 ticks the clock
 /// waited for the recorder 10–30 times a 20 s flight (README "Recordings"). Every publisher's
-/// segment grows with it (12 subscribers × (depth + 2) samples, about 800 kB for the largest
-/// sample), but only the pages its queues reach are touched: 1.4 MB of /dev/shm for a whole
-/// recorded default ensemble.
+/// segment grows with it (12 subscribers × (depth + 2) samples: 4.7 MB for the largest sample
+/// type, `ActiveGenerations` at 1.5 kB, 0.7 MB for a 230-byte state), but only the pages its
+/// queues reach are touched: 1.4 MB of /dev/shm for a whole recorded default ensemble.
 pub const RECORD_DEPTH: usize = 256;
 
 macro_rules! topic {

@@ -7,7 +7,7 @@
 //! instead of the weight (they agree at hover; this form is exact for the rigid body about C).
 
 use crate::euler::{w_matrix, w_matrix_dot, wrap_angle};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Vector3, Vector4};
 
 /// Per-axis PD gains (roll, pitch, yaw), u_i = −k_p e_i − k_d ė_i.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,26 +51,38 @@ pub fn feedback_linearisation(
     tau_c + r_oc_body.cross(&Vector3::new(0.0, 0.0, -thrust_n))
 }
 
-/// The ν2 the rotors actually give when the mixer could not produce `torque_commanded` and
-/// gave `torque_achieved` instead (its clamped rotor speeds through M): (13) is affine in ν2,
-/// τ = J·W(Φ)·ν2 + c, so ν2_achieved = ν2 + (J·W)⁻¹ (τ_achieved − τ_commanded).
+/// Below this |cos θ| (pitch within about 0.06° of ±90°) W(Φ) is taken as singular.
+const EULER_SINGULAR_COS: f64 = 1e-3;
+
+/// The ν2 the rotors actually give when the mixer could not produce the wrench asked for,
+/// `wrench_commanded` = [F, τx, τy, τz] about O (the thrust and (13)'s torque), and gave
+/// `wrench_achieved` instead (its clamped rotor speeds through M). (13) is affine in ν2 with the
+/// thrust in its offset, τ = J·W(Φ)·ν2 + c − r_oc × F e3, so
+/// ν2_achieved = ν2 + (J·W)⁻¹ (τ_achieved − τ_commanded + r_oc × (F_achieved − F_commanded) e3).
 ///
 /// What the rotational disturbance observer must be told was applied: told the commanded ν2
 /// while the mixer gives up yaw, it reads the shortfall as a disturbance, its AF term asks for
 /// more of what cannot be given, and the loop winds up until the vehicle is lost (seed 59,
-/// README "Sweeps"). At W's singularity (pitch ±90°, the vehicle already lost) the commanded
-/// ν2 is returned.
+/// README "Sweeps"). Near W's singularity (pitch ±90°, the vehicle already lost) the inverse
+/// means nothing and the commanded ν2 is returned.
 pub fn achieved_nu2(
     nu2_commanded: &Vector3<f64>,
-    torque_commanded: &Vector3<f64>,
-    torque_achieved: &Vector3<f64>,
+    wrench_commanded: &Vector4<f64>,
+    wrench_achieved: &Vector4<f64>,
     euler: &Vector3<f64>,
     inertia_about_c: &Matrix3<f64>,
+    r_oc_body: &Vector3<f64>,
 ) -> Vector3<f64> {
-    match (inertia_about_c * w_matrix(euler)).try_inverse() {
-        Some(inv) => nu2_commanded + inv * (torque_achieved - torque_commanded),
-        None => *nu2_commanded,
+    if euler.y.cos().abs() < EULER_SINGULAR_COS {
+        return *nu2_commanded;
     }
+    let Some(inv) = (inertia_about_c * w_matrix(euler)).try_inverse() else {
+        return *nu2_commanded;
+    };
+    let torque_shortfall = wrench_achieved.fixed_rows::<3>(1) - wrench_commanded.fixed_rows::<3>(1);
+    let thrust_change = wrench_achieved.x - wrench_commanded.x;
+    nu2_commanded
+        + inv * (torque_shortfall + r_oc_body.cross(&Vector3::new(0.0, 0.0, thrust_change)))
 }
 
 #[cfg(test)]
@@ -208,14 +220,13 @@ mod tests {
     }
 
     #[test]
-    fn the_achieved_nu2_is_what_the_achieved_torque_linearises_back_to() {
+    fn the_achieved_nu2_is_what_the_achieved_wrench_linearises_back_to() {
         let euler = Vector3::new(0.2, -0.15, 1.1);
         let euler_rate = Vector3::new(0.3, -0.4, 0.8);
         let body_rate = Vector3::new(0.25, -0.35, 0.7);
         let inertia = Matrix3::new(0.3, 0.01, 0.0, 0.01, 0.32, 0.02, 0.0, 0.02, 0.5);
         let r_oc = Vector3::new(0.01, -0.005, 0.03);
-        let thrust = 60.0;
-        let fl = |nu2: &Vector3<f64>| {
+        let fl = |nu2: &Vector3<f64>, thrust: f64| {
             feedback_linearisation(
                 nu2,
                 &euler,
@@ -226,28 +237,50 @@ mod tests {
                 thrust,
             )
         };
+        let wrench = |thrust: f64, t: Vector3<f64>| Vector4::new(thrust, t.x, t.y, t.z);
         let nu2 = Vector3::new(4.0, -3.0, 25.0);
-        let torque = fl(&nu2);
-        // Unsaturated: what was commanded.
-        assert_eq!(achieved_nu2(&nu2, &torque, &torque, &euler, &inertia), nu2);
-        // The mixer gave up most of the yaw torque: the ν2 that torque stands for, exactly.
-        let given = Vector3::new(torque.x, torque.y, 0.2 * torque.z);
-        let achieved = achieved_nu2(&nu2, &torque, &given, &euler, &inertia);
-        assert!((fl(&achieved) - given).norm() < 1e-12, "{achieved}");
-        assert!(achieved.z.abs() < nu2.z.abs());
+        let asked = wrench(60.0, fl(&nu2, 60.0));
+        // Unsaturated: what was commanded, exactly.
+        assert_eq!(
+            achieved_nu2(&nu2, &asked, &asked, &euler, &inertia, &r_oc),
+            nu2
+        );
+        // The mixer gave up most of the yaw torque: the ν2 that torque stands for.
+        let given = wrench(60.0, Vector3::new(asked.y, asked.z, 0.2 * asked.w));
+        let a = achieved_nu2(&nu2, &asked, &given, &euler, &inertia, &r_oc);
+        assert!(
+            (fl(&a, 60.0) - given.fixed_rows::<3>(1)).norm() < 1e-12,
+            "{a}"
+        );
+        assert!(a.z.abs() < nu2.z.abs());
+        // It clamped the thrust too (stage 3): the thrust's moment about O changes with it.
+        let given = wrench(45.0, Vector3::new(0.5 * asked.y, 0.5 * asked.z, 0.0));
+        let a = achieved_nu2(&nu2, &asked, &given, &euler, &inertia, &r_oc);
+        assert!(
+            (fl(&a, 45.0) - given.fixed_rows::<3>(1)).norm() < 1e-12,
+            "{a}"
+        );
     }
 
     #[test]
     fn at_the_euler_singularity_the_commanded_nu2_is_kept() {
-        let euler = Vector3::new(0.0, std::f64::consts::FRAC_PI_2, 0.0);
         let nu2 = Vector3::new(1.0, 2.0, 3.0);
-        let a = achieved_nu2(
-            &nu2,
-            &Vector3::new(1.0, 1.0, 1.0),
-            &Vector3::zeros(),
-            &euler,
-            &Matrix3::identity(),
-        );
-        assert!(a.iter().all(|x| x.is_finite()), "{a}");
+        let asked = Vector4::new(50.0, 1.0, 1.0, 1.0);
+        let given = Vector4::new(50.0, 0.0, 0.0, 0.0);
+        for pitch in [
+            std::f64::consts::FRAC_PI_2,
+            -std::f64::consts::FRAC_PI_2 + 1e-5,
+        ] {
+            let euler = Vector3::new(0.0, pitch, 0.0);
+            let a = achieved_nu2(
+                &nu2,
+                &asked,
+                &given,
+                &euler,
+                &Matrix3::identity(),
+                &Vector3::zeros(),
+            );
+            assert_eq!(a, nu2, "pitch {pitch}");
+        }
     }
 }

@@ -31,7 +31,8 @@ pub struct ThrustAttitude {
     pub pitch_d: f64,
     /// The request was changed: tilt clamped, vertical guard hit, or non-finite input replaced by hover.
     pub limited: bool,
-    /// The ν1 this thrust and attitude stand for: `nu1` itself unless `limited`. What the
+    /// The ν1 this thrust and attitude stand for: `nu1` itself unless a guard cut it (a
+    /// non-finite request is kept as it was, so it is still refused downstream). What the
     /// translational disturbance observer must be told was applied, so that a guard's cut is not
     /// read as a disturbance and wound up (see `achieved_nu2`).
     pub nu1_achieved: Vector3<f64>,
@@ -60,10 +61,12 @@ pub fn thrust_and_attitude(
     tilt_max_rad: f64,
 ) -> ThrustAttitude {
     let mut limited = false;
+    let mut replaced = false;
     let mut a = nu1 - Vector3::new(0.0, 0.0, g) - com_term_c;
     if !a.iter().all(|x| x.is_finite()) {
         a = Vector3::new(0.0, 0.0, -g);
         limited = true;
+        replaced = true;
     }
     let a_z_max = -MIN_UPWARD_FRACTION * g.abs();
     if a.z > a_z_max {
@@ -103,7 +106,9 @@ pub fn thrust_and_attitude(
         roll_d: s_phi.asin(),
         pitch_d: pitch,
         limited,
-        nu1_achieved: if limited {
+        // A non-finite request stays what it was, so that whoever checks it (attitude-ctl, a
+        // swap's trial) still refuses the fault instead of a hover that hides it.
+        nu1_achieved: if limited && !replaced {
             a + Vector3::new(0.0, 0.0, g) + com_term_c
         } else {
             *nu1
@@ -306,5 +311,14 @@ mod tests {
         let a = ta.nu1_achieved - Vector3::new(0.0, 0.0, 9.81) - c;
         assert!((a.norm() * 4.0 - ta.thrust_n).abs() < 1e-9);
         assert!((f64::atan2(a.xy().norm(), -a.z) - 0.6).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_non_finite_request_is_reported_as_it_was_not_as_the_hover_that_replaced_it() {
+        let c = Vector3::new(0.01, -0.02, 0.005);
+        let bad = Vector3::new(f64::NAN, 0.0, 0.0);
+        let ta = thrust_and_attitude(&bad, 0.0, &c, 4.0, 9.81, 0.6);
+        assert!(ta.limited && ta.thrust_n.is_finite());
+        assert!(ta.nu1_achieved.x.is_nan());
     }
 }

@@ -34,7 +34,8 @@ pub use read::RecordingFile;
 /// What was recorded on one channel.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct ChannelCounts {
-    /// Messages written.
+    /// Messages taken from the bus for the file (every one of them in it once the recording
+    /// is finished, or [`Recorder::sync`] returned).
     pub recorded: u64,
     /// Samples missing between two recorded ones of the same publisher (sequence jumps).
     pub lost: u64,
@@ -153,7 +154,7 @@ impl Sink {
 type Job = Box<dyn FnOnce(&mut Sink) -> Result<()> + Send>;
 
 /// How many samples may wait between the queues' drain and the file (about 0.15 s of a
-/// lockstep flight; at most ~50 MB of the largest sample). When it is full the drain waits,
+/// lockstep flight; at most ~25 MB, were they all of the largest sample type, 1.5 kB). When it is full the drain waits,
 /// the gate stops advancing and the lockstep clock waits for the recorder: nothing is lost.
 pub const WRITE_QUEUE: usize = 16_384;
 
@@ -294,6 +295,18 @@ pub struct Recorder {
     path: PathBuf,
 }
 
+/// A recording dropped without [`Recorder::finish`] (an error on the way out) still gets every
+/// sample taken: the writer is let finish its queue and the file is closed (mcap's own drop
+/// writes its summary), instead of the process exiting under a detached writer.
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        self.jobs = None;
+        if let Some(writer) = self.writer.take() {
+            let _ = writer.join();
+        }
+    }
+}
+
 /// Something to attach to the recording at its end.
 pub struct Attachment {
     pub name: String,
@@ -341,6 +354,27 @@ impl Recorder {
             writer: Some(writer),
             path: path.to_path_buf(),
         })
+    }
+
+    /// Wait until the writer has written every sample taken so far; the writer's error if it
+    /// stopped. What makes counts reported before the file is finished mean "in the file".
+    pub fn sync(&mut self) -> Result<()> {
+        let Some(jobs) = &self.jobs else {
+            anyhow::bail!("the recording is closed");
+        };
+        let (done, written) = crossbeam::channel::bounded::<()>(1);
+        let marker: Job = Box::new(move |_sink: &mut Sink| {
+            let _ = done.send(());
+            Ok(())
+        });
+        if jobs.send(marker).is_ok() && written.recv().is_ok() {
+            return Ok(());
+        }
+        // The writer stopped before it reached the marker: say why.
+        match self.join_writer() {
+            Err(e) => Err(e),
+            Ok(_) => anyhow::bail!("the recording's writer stopped"),
+        }
     }
 
     /// The writer thread's end: its sink, or the error that stopped it.

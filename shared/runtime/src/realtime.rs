@@ -71,11 +71,12 @@ pub fn set_sched_other() {
     }
 }
 
-/// Background work beside the real-time path (the supervisor's census, the recorder's
-/// encoder): the calling thread under SCHED_OTHER at a nice above 0, so a SCHED_OTHER thread
-/// with a deadline of its own (the recorder's drain, the supervisor's pass) preempts it when
-/// it wakes, while under contention it still gets its share (nice 10: about a tenth of a CPU
-/// beside a busy nice-0 task) and is never starved.
+/// Background work beside the real-time path (the supervisor's census): the calling thread
+/// under SCHED_OTHER at a nice above 0, so a SCHED_OTHER thread with a deadline of its own (the
+/// recorder's drain, the supervisor's pass) is favoured over it, while under contention it
+/// still gets its share (nice 10: about a tenth of a CPU beside a busy nice-0 task) and is
+/// never starved. (The recorder's writer thread stays at nice 0: niced, a contended CPU would
+/// fill its queue and hold the lockstep clock.)
 pub fn set_background_thread(nice: i32) {
     set_sched_other();
     // SAFETY: setpriority on the calling thread's own id (Linux nices threads one by one).
@@ -207,7 +208,11 @@ mod affinity_tests {
         .join()
         .unwrap();
         assert_eq!(policy, libc::SCHED_OTHER);
-        assert_eq!(nice, BACKGROUND_NICE.max(before));
+        // Root may lower a nice too; anyone else only raise it.
+        assert!(
+            nice == BACKGROUND_NICE || (before > BACKGROUND_NICE && nice == before),
+            "nice {nice} (before {before})"
+        );
         // The nice is the thread's own: the test's thread keeps its own.
         assert_eq!(nice_of_this_thread(), before);
     }

@@ -245,6 +245,7 @@ pub struct RotorCommand {
     /// Virtual rotational input ν2 actually applied, rad/s² (Euler accelerations): what the
     /// mixer's clamped rotor speeds give when it saturated (`achieved_nu2`), not what was asked.
     pub nu2_radps2: [f64; 3],
+    /// The thrust and the torque about O asked of the mixer (before any saturation), N, N·m.
     pub thrust_n: f64,
     pub torque_nm: [f64; 3],
     /// 1 when the allocation saturated.

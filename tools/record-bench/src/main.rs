@@ -8,6 +8,7 @@
 //! Real time (`--realtime-pairs N`): `aerograsp profile --rt fifo` pairs; the figure is
 //! attitude-ctl's wake-up p50 / p99. Prints one JSON document on stdout; progress on stderr.
 
+use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -92,8 +93,32 @@ struct Lockstep {
     file_bytes: Option<u64>,
 }
 
+/// The flags every flight of the benchmark takes after its subcommand's own: a prefix of its
+/// own, the ensemble file, and `--record FILE` when it is recorded.
+fn common_flags(a: &Args, kind: &str, k: usize, tag: &str, record: Option<&Path>) -> Vec<OsString> {
+    let mut flags: Vec<OsString> = vec![
+        "--prefix".into(),
+        format!("recbench-{kind}-{}-{k}-{tag}", std::process::id()).into(),
+    ];
+    if let Some(c) = &a.config {
+        flags.extend(["--config".into(), c.into()]);
+    }
+    if let Some(f) = record {
+        flags.extend(["--record".into(), f.into()]);
+    }
+    flags
+}
+
+fn tag(record: bool) -> &'static str {
+    if record {
+        "with"
+    } else {
+        "without"
+    }
+}
+
 fn lockstep(a: &Args, bin: &Path, k: usize, record: bool) -> Result<Lockstep> {
-    let tag = if record { "with" } else { "without" };
+    let tag = tag(record);
     let summary = a.out.join(format!("lockstep-{k}-{tag}.json"));
     let mcap = a.out.join(format!("lockstep-{k}.mcap"));
     let mut cmd = Command::new(bin);
@@ -101,14 +126,13 @@ fn lockstep(a: &Args, bin: &Path, k: usize, record: bool) -> Result<Lockstep> {
         .arg(a.duration.to_string())
         .arg("--summary")
         .arg(&summary)
-        .arg("--prefix")
-        .arg(format!("recbench-{}-{k}-{tag}", std::process::id()));
-    if let Some(c) = &a.config {
-        cmd.arg("--config").arg(c);
-    }
-    if record {
-        cmd.arg("--record").arg(&mcap);
-    }
+        .args(common_flags(
+            a,
+            "ls",
+            k,
+            tag,
+            record.then_some(mcap.as_path()),
+        ));
     run(&mut cmd, &format!("lockstep flight {k} {tag} the recorder"))?;
     let s = read_json(&summary)?;
     Ok(Lockstep {
@@ -124,22 +148,21 @@ fn lockstep(a: &Args, bin: &Path, k: usize, record: bool) -> Result<Lockstep> {
 }
 
 fn realtime(a: &Args, bin: &Path, k: usize, record: bool) -> Result<(f64, f64)> {
-    let tag = if record { "with" } else { "without" };
+    let tag = tag(record);
     let dir = a.out.join(format!("realtime-{k}-{tag}"));
+    let mcap = a.out.join(format!("realtime-{k}.mcap"));
     let mut cmd = Command::new(bin);
     cmd.args(["profile", "--rt", "fifo", "--duration"])
         .arg(a.realtime_duration.to_string())
         .arg("--out")
         .arg(&dir)
-        .arg("--prefix")
-        .arg(format!("recbench-rt-{}-{k}-{tag}", std::process::id()));
-    if let Some(c) = &a.config {
-        cmd.arg("--config").arg(c);
-    }
-    if record {
-        cmd.arg("--record")
-            .arg(a.out.join(format!("realtime-{k}.mcap")));
-    }
+        .args(common_flags(
+            a,
+            "rt",
+            k,
+            tag,
+            record.then_some(mcap.as_path()),
+        ));
     run(
         &mut cmd,
         &format!("real-time profile {k} {tag} the recorder"),
@@ -187,7 +210,7 @@ fn main() -> Result<()> {
                 "record-bench: lockstep pair {}/{}, {} the recorder",
                 k + 1,
                 a.pairs,
-                if record { "with" } else { "without" }
+                tag(record)
             );
             got[record as usize] = Some(lockstep(&a, &bin, k, record)?);
         }
@@ -213,11 +236,28 @@ fn main() -> Result<()> {
     });
     if a.pairs > 0 {
         let (m0, m1) = (median(without.clone()), median(with.clone()));
+        let paired: Vec<f64> = without
+            .iter()
+            .zip(&with)
+            .map(|(p, r)| 1.0 - r / p)
+            .collect();
+        let n = paired.len() as f64;
+        let mean = paired.iter().sum::<f64>() / n;
+        let standard_error = if paired.len() > 1 {
+            (paired.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() / n.sqrt()
+        } else {
+            f64::NAN
+        };
         report["lockstep"] = json!({
             "median_sim_per_wall_without": m0,
             "median_sim_per_wall_with": m1,
             // Slower by this fraction of the unrecorded speed (the ≤ 5 % target).
             "slower_fraction": 1.0 - m1 / m0,
+            // Per pair, 1 − with/without: drift in the machine's speed between pairs cancels.
+            "median_paired_slower_fraction": median(paired.clone()),
+            "mean_paired_slower_fraction": mean,
+            "paired_standard_error": standard_error,
+            "flights_the_clock_waited_for_the_recorder": waits.iter().filter(|w| **w > 0.0).count(),
             "median_recorder_wait_us_per_sim_s": median(waits),
             "median_file_mb_per_min": median(sizes),
         });
@@ -237,12 +277,12 @@ fn main() -> Result<()> {
                     "record-bench: real-time pair {}/{}, {} the recorder",
                     k + 1,
                     a.realtime_pairs,
-                    if record { "with" } else { "without" }
+                    tag(record)
                 );
                 let (p50, p99) = realtime(&a, &bin, k, record)?;
                 p50s[record as usize].push(p50);
                 p99s[record as usize].push(p99);
-                pair[if record { "with" } else { "without" }] =
+                pair[tag(record)] =
                     json!({"attitude_wake_p50_us": p50, "attitude_wake_p99_us": p99});
             }
             rt_pairs.push(pair);

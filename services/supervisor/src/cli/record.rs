@@ -198,6 +198,9 @@ fn record(a: RecordArgs) -> Result<()> {
                     let line = line.trim();
                     if line == "drain" {
                         drain_all(&mut rec, gate.as_ref())?;
+                        // The counts the summary judges completeness by are of samples in
+                        // the file, not merely taken: a writer's error fails here.
+                        rec.sync()?;
                         say(&format!("counts {}", serde_json::to_string(&rec.counts())?))?;
                     } else if let Some(spec) = line.strip_prefix("finish ") {
                         drain_all(&mut rec, gate.as_ref())?;
