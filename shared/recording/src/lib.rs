@@ -181,12 +181,14 @@ impl<T: Topic + Serialize + Send> Tap for TopicTap<T> {
         let (channel, sequences) = (self.channel, &mut self.sequences);
         let n = self.subscriber.drain_from(|sample, origin| {
             sequences.seen(sample.header(), origin);
-            let sample = *sample;
-            let job: Job = Box::new(move |sink: &mut Sink| {
-                sink.write(channel, &sample, origin)?;
-                sink.view(&sample)
-            });
-            writer_gone |= !writer_gone && jobs.send(job).is_err();
+            if !writer_gone {
+                let sample = *sample;
+                let job: Job = Box::new(move |sink: &mut Sink| {
+                    sink.write(channel, &sample, origin)?;
+                    sink.view(&sample)
+                });
+                writer_gone = jobs.send(job).is_err();
+            }
         })?;
         if writer_gone {
             anyhow::bail!("the recording's writer stopped");
@@ -370,10 +372,14 @@ impl Recorder {
         if jobs.send(marker).is_ok() && written.recv().is_ok() {
             return Ok(());
         }
-        // The writer stopped before it reached the marker: say why.
+        Err(self.writer_stopped(anyhow::anyhow!("the recording's writer stopped")))
+    }
+
+    /// The writer stopped early: its own error, which says more than `otherwise`.
+    fn writer_stopped(&mut self, otherwise: anyhow::Error) -> anyhow::Error {
         match self.join_writer() {
-            Err(e) => Err(e),
-            Ok(_) => anyhow::bail!("the recording's writer stopped"),
+            Err(writer_error) => writer_error,
+            Ok(_) => otherwise,
         }
     }
 
@@ -400,12 +406,8 @@ impl Recorder {
                 Ok(k) => n += k,
                 Err(e) => {
                     let topic = tap.topic();
-                    // The writer's own error says more than "it stopped".
-                    return Err(match self.join_writer() {
-                        Err(writer_error) => writer_error,
-                        Ok(_) => e,
-                    })
-                    .with_context(|| format!("recording /{topic}"));
+                    return Err(self.writer_stopped(e))
+                        .with_context(|| format!("recording /{topic}"));
                 }
             }
         }

@@ -77,11 +77,15 @@ pub fn set_sched_other() {
 /// still gets its share (nice 10: about a tenth of a CPU beside a busy nice-0 task) and is
 /// never starved. (The recorder's writer thread stays at nice 0: niced, a contended CPU would
 /// fill its queue and hold the lockstep clock.)
-pub fn set_background_thread(nice: i32) {
+pub fn set_background_thread() {
     set_sched_other();
     // SAFETY: setpriority on the calling thread's own id (Linux nices threads one by one).
     unsafe {
-        libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, nice);
+        libc::setpriority(
+            libc::PRIO_PROCESS,
+            libc::gettid() as libc::id_t,
+            BACKGROUND_NICE,
+        );
     }
 }
 
@@ -198,7 +202,7 @@ mod affinity_tests {
         };
         let before = nice_of_this_thread();
         let (policy, nice) = std::thread::spawn(move || {
-            set_background_thread(BACKGROUND_NICE);
+            set_background_thread();
             // SAFETY: sched_getscheduler on the calling thread.
             (
                 unsafe { libc::sched_getscheduler(0) },

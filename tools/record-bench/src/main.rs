@@ -12,6 +12,7 @@ use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use aerograsp_experiment::sweep::figure_stats;
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use serde_json::{json, Value};
@@ -147,7 +148,7 @@ fn lockstep(a: &Args, bin: &Path, k: usize, record: bool) -> Result<Lockstep> {
     })
 }
 
-fn realtime(a: &Args, bin: &Path, k: usize, record: bool) -> Result<(f64, f64)> {
+fn realtime(a: &Args, bin: &Path, k: usize, record: bool) -> Result<[f64; 2]> {
     let tag = tag(record);
     let dir = a.out.join(format!("realtime-{k}-{tag}"));
     let mcap = a.out.join(format!("realtime-{k}.mcap"));
@@ -169,10 +170,41 @@ fn realtime(a: &Args, bin: &Path, k: usize, record: bool) -> Result<(f64, f64)> 
     )?;
     let report = dir.join("report.json");
     let r = read_json(&report)?;
-    Ok((
+    Ok([
         number(&r, "/processes/attitude-ctl/wake_latency_us/p50", &report)?,
         number(&r, "/processes/attitude-ctl/wake_latency_us/p99", &report)?,
-    ))
+    ])
+}
+
+/// `pairs` pairs of flights, `[without, with]` the recorder each, interleaved and alternating
+/// which goes first, so that a drift in the machine's load falls on both.
+fn interleaved<T>(
+    what: &str,
+    pairs: usize,
+    mut fly: impl FnMut(usize, bool) -> Result<T>,
+) -> Result<Vec<[T; 2]>> {
+    let mut out = Vec::with_capacity(pairs);
+    for k in 0..pairs {
+        let order = if k % 2 == 0 {
+            [false, true]
+        } else {
+            [true, false]
+        };
+        let mut got = [None, None];
+        for record in order {
+            eprintln!(
+                "record-bench: {what} pair {}/{pairs}, {} the recorder",
+                k + 1,
+                tag(record)
+            );
+            got[record as usize] = Some(fly(k, record)?);
+        }
+        let [Some(plain), Some(rec)] = got else {
+            unreachable!("both flights of a pair ran");
+        };
+        out.push([plain, rec]);
+    }
+    Ok(out)
 }
 
 fn main() -> Result<()> {
@@ -195,107 +227,68 @@ fn main() -> Result<()> {
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
 
-    let mut pairs = Vec::new();
-    let (mut without, mut with, mut waits, mut sizes) = (vec![], vec![], vec![], vec![]);
-    for k in 0..a.pairs {
-        // Alternate which goes first, so a drift in the machine's load falls on both.
-        let order = if k % 2 == 0 {
-            [false, true]
-        } else {
-            [true, false]
-        };
-        let mut got = [None, None];
-        for record in order {
-            eprintln!(
-                "record-bench: lockstep pair {}/{}, {} the recorder",
-                k + 1,
-                a.pairs,
-                tag(record)
-            );
-            got[record as usize] = Some(lockstep(&a, &bin, k, record)?);
-        }
-        let [Some(plain), Some(rec)] = got else {
-            unreachable!("both flights of a pair ran");
-        };
-        without.push(plain.sim_per_wall);
-        with.push(rec.sim_per_wall);
-        waits.push(rec.recorder_wait_us_per_sim_s);
-        if let Some(b) = rec.file_bytes {
-            sizes.push(b as f64 / (a.duration / 60.0) / 1e6);
-        }
-        pairs.push(json!({
+    let flights = interleaved("lockstep", a.pairs, |k, record| {
+        lockstep(&a, &bin, k, record)
+    })?;
+    let mut report = json!({
+        "duration_s": a.duration,
+        "pairs": flights.iter().map(|[plain, rec]| json!({
             "without": {"sim_per_wall": plain.sim_per_wall},
             "with": {"sim_per_wall": rec.sim_per_wall,
                      "recorder_wait_us_per_sim_s": rec.recorder_wait_us_per_sim_s,
                      "file_bytes": rec.file_bytes},
-        }));
-    }
-    let mut report = json!({
-        "duration_s": a.duration,
-        "pairs": pairs,
+        })).collect::<Vec<_>>(),
     });
-    if a.pairs > 0 {
-        let (m0, m1) = (median(without.clone()), median(with.clone()));
-        let paired: Vec<f64> = without
-            .iter()
-            .zip(&with)
-            .map(|(p, r)| 1.0 - r / p)
-            .collect();
-        let n = paired.len() as f64;
-        let mean = paired.iter().sum::<f64>() / n;
-        let standard_error = if paired.len() > 1 {
-            (paired.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() / n.sqrt()
-        } else {
-            f64::NAN
+    if !flights.is_empty() {
+        let speed = |i: usize| {
+            flights
+                .iter()
+                .map(|f| f[i].sim_per_wall)
+                .collect::<Vec<_>>()
         };
+        let (m0, m1) = (median(speed(0)), median(speed(1)));
+        // Per pair, 1 − with/without: drift in the machine's speed between pairs cancels.
+        let paired: Vec<f64> = flights
+            .iter()
+            .map(|[plain, rec]| 1.0 - rec.sim_per_wall / plain.sim_per_wall)
+            .collect();
+        let waits: Vec<f64> = flights
+            .iter()
+            .map(|[_, rec]| rec.recorder_wait_us_per_sim_s)
+            .collect();
+        let sizes: Vec<f64> = flights
+            .iter()
+            .filter_map(|[_, rec]| rec.file_bytes)
+            .map(|b| b as f64 / (a.duration / 60.0) / 1e6)
+            .collect();
         report["lockstep"] = json!({
             "median_sim_per_wall_without": m0,
             "median_sim_per_wall_with": m1,
             // Slower by this fraction of the unrecorded speed (the ≤ 5 % target).
             "slower_fraction": 1.0 - m1 / m0,
-            // Per pair, 1 − with/without: drift in the machine's speed between pairs cancels.
             "median_paired_slower_fraction": median(paired.clone()),
-            "mean_paired_slower_fraction": mean,
-            "paired_standard_error": standard_error,
+            // {n, mean, std, ci95}: the sweep's own statistics (Student's t interval of the mean).
+            "paired_slower_fraction": figure_stats(&paired),
             "flights_the_clock_waited_for_the_recorder": waits.iter().filter(|w| **w > 0.0).count(),
             "median_recorder_wait_us_per_sim_s": median(waits),
             "median_file_mb_per_min": median(sizes),
         });
     }
-    if a.realtime_pairs > 0 {
-        let (mut p50s, mut p99s) = ([vec![], vec![]], [vec![], vec![]]);
-        let mut rt_pairs = Vec::new();
-        for k in 0..a.realtime_pairs {
-            let order = if k % 2 == 0 {
-                [false, true]
-            } else {
-                [true, false]
-            };
-            let mut pair = json!({});
-            for record in order {
-                eprintln!(
-                    "record-bench: real-time pair {}/{}, {} the recorder",
-                    k + 1,
-                    a.realtime_pairs,
-                    tag(record)
-                );
-                let (p50, p99) = realtime(&a, &bin, k, record)?;
-                p50s[record as usize].push(p50);
-                p99s[record as usize].push(p99);
-                pair[tag(record)] =
-                    json!({"attitude_wake_p50_us": p50, "attitude_wake_p99_us": p99});
-            }
-            rt_pairs.push(pair);
-        }
-        let [p50_0, p50_1] = p50s;
-        let [p99_0, p99_1] = p99s;
+    let profiles = interleaved("real-time", a.realtime_pairs, |k, record| {
+        realtime(&a, &bin, k, record)
+    })?;
+    if !profiles.is_empty() {
+        let figure = |i: usize, j: usize| median(profiles.iter().map(|p| p[i][j]).collect());
         report["realtime"] = json!({
             "duration_s": a.realtime_duration,
-            "pairs": rt_pairs,
-            "median_attitude_wake_p50_us_without": median(p50_0),
-            "median_attitude_wake_p50_us_with": median(p50_1),
-            "median_attitude_wake_p99_us_without": median(p99_0),
-            "median_attitude_wake_p99_us_with": median(p99_1),
+            "pairs": profiles.iter().map(|p| json!({
+                "without": {"attitude_wake_p50_us": p[0][0], "attitude_wake_p99_us": p[0][1]},
+                "with": {"attitude_wake_p50_us": p[1][0], "attitude_wake_p99_us": p[1][1]},
+            })).collect::<Vec<_>>(),
+            "median_attitude_wake_p50_us_without": figure(0, 0),
+            "median_attitude_wake_p50_us_with": figure(1, 0),
+            "median_attitude_wake_p99_us_without": figure(0, 1),
+            "median_attitude_wake_p99_us_with": figure(1, 1),
         });
     }
     println!("{}", serde_json::to_string_pretty(&report)?);

@@ -89,9 +89,7 @@ impl Census {
                     // listing takes up to a few ms, which must not keep a SCHED_OTHER thread
                     // with a deadline (the recorder's drain, which the lockstep clock waits
                     // for) off its CPU: nice 10, still about a tenth of a CPU when contended.
-                    aerograsp_runtime::realtime::set_background_thread(
-                        aerograsp_runtime::realtime::BACKGROUND_NICE,
-                    );
+                    aerograsp_runtime::realtime::set_background_thread();
                     let mut plan = LookPlan::default();
                     while !stop.load(Ordering::Relaxed) {
                         let nodes = aerograsp_bus::node_fingerprint(&prefix).ok();
