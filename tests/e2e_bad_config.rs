@@ -81,6 +81,33 @@ const CORPUS: &[(&str, &[&str])] = &[
         ],
     ),
     (
+        "mavlink-lockstep.toml",
+        &[
+            "mavlink-lockstep.toml:10:",
+            "ensemble.mode",
+            "real time only",
+        ],
+    ),
+    (
+        "mavlink-serial-url.toml",
+        &[
+            "mavlink-serial-url.toml:40:",
+            "mavlink.url",
+            "not supported yet",
+        ],
+    ),
+    (
+        "mavlink-no-link.toml",
+        &["mavlink-no-link.toml", "[mavlink] section"],
+    ),
+    (
+        "mavlink-with-attitude-ctl.toml",
+        &[
+            "mavlink-with-attitude-ctl.toml:60:",
+            "remove the attitude-ctl",
+        ],
+    ),
+    (
         "huge-input-age.toml",
         &[
             "huge-input-age.toml:10:",

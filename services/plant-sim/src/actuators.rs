@@ -48,11 +48,17 @@ impl ActuatorGuard {
             k_d: Vector3::from(g.k_d),
         };
         let params = ens.vehicle.clone();
-        // The actuator period: the fastest producer of rotor commands (the attitude loop).
+        // The actuator period: the fastest producer of rotor commands (the attitude loop), or
+        // of the autopilot's setpoints when plant-sim speaks MAVLink (the position loop).
+        let commander = if ens.mavlink_sim.is_some() {
+            aerograsp_config::ServiceKind::PositionCtl
+        } else {
+            aerograsp_config::ServiceKind::AttitudeCtl
+        };
         let actuator_hz = ens
             .processes
             .iter()
-            .filter(|p| p.service == aerograsp_config::ServiceKind::AttitudeCtl)
+            .filter(|p| p.service == commander)
             .map(|p| p.timing.rate_hz)
             .fold(0.0, f64::max);
         let period_s = 1.0 / actuator_hz.max(1.0);

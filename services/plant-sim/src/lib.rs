@@ -4,6 +4,7 @@
 //! against setpoint and estimate) for the run's summary; nothing it evaluates feeds back.
 
 mod actuators;
+mod mavlink_face;
 mod physics;
 
 use aerograsp_bus::Publisher;
@@ -107,6 +108,8 @@ pub struct PlantSim {
     epoch_ns: Option<u64>,
     /// Mission time of the newest cycle.
     last_t_ns: u64,
+    /// `[mavlink_sim]`: the sensors and the rotors go over MAVLink instead of the bus.
+    face: Option<mavlink_face::MavlinkFace>,
 }
 
 impl Service for PlantSim {
@@ -164,6 +167,7 @@ impl Service for PlantSim {
             epoch_ns: None,
             last_t_ns: 0,
             guard: actuators::ActuatorGuard::new(&ens, ctx.index)?,
+            face: mavlink_face::MavlinkFace::new(&ens)?,
         })
     }
 
@@ -196,6 +200,20 @@ impl PlantSim {
         t: u64,
         t0: u64,
     ) -> Result<()> {
+        if let Some(face) = self.face.as_mut() {
+            if let Some(table) = ctx.roster() {
+                self.guard.observe(table, t, t0);
+            }
+            // An autopilot's side: its setpoints are the commands the fail-safe watches.
+            if face.receive(now_ns) {
+                self.guard.command(t);
+            }
+            let landed = self.guard.phase() == FailsafePhase::Landed;
+            face.fly(&mut self.plant, t, t, landed);
+            self.guard.failsafe(&mut self.plant, t);
+            ctx.set_law_rejects(face.refused());
+            return self.apply_joint_command(ctx, now_ns);
+        }
         let mut newest = None;
         let mut fresh = [0u64; 8];
         let mut n_fresh = 0;
@@ -223,6 +241,11 @@ impl PlantSim {
             }
         }
         self.guard.failsafe(&mut self.plant, t);
+        self.apply_joint_command(ctx, now_ns)
+    }
+
+    /// The newest joint command drives the arm; a stale or bad one stops it.
+    fn apply_joint_command(&mut self, ctx: &mut ServiceContext, now_ns: u64) -> Result<()> {
         if let Some(jc) = ctx.latest(&mut self.joint_cmd)? {
             if ctx.check(&self.joint_cmd, &jc, now_ns) {
                 self.plant
@@ -251,6 +274,10 @@ impl PlantSim {
                 ..Default::default()
             });
             self.next_imu_ns = (grid / self.imu_period_ns + 1) * self.imu_period_ns;
+            if let Some(face) = self.face.as_mut() {
+                face.send_imu(grid, r.specific_force_mps2.into(), r.body_rate_radps.into());
+                imu_due = None;
+            }
         }
         if grid >= self.next_mocap_ns {
             let n = noise6(&mut self.rng, self.noise_on);
@@ -258,6 +285,10 @@ impl PlantSim {
             self.next_mocap_ns = (grid / self.mocap_period_ns + 1) * self.mocap_period_ns;
         }
         while let Some(p) = self.plant.deliver_mocap(now) {
+            if let Some(face) = self.face.as_mut() {
+                face.send_pose(now, &p);
+                continue;
+            }
             let s = MocapPose {
                 position_m: p.position_m.into(),
                 attitude_wxyz: wxyz_from_quaternion(&p.attitude),
@@ -267,6 +298,9 @@ impl PlantSim {
         }
         // Ground truth at O, kept for the estimate comparison.
         let truth = self.plant.truth();
+        if let Some(face) = self.face.as_mut() {
+            face.send_status(grid, &truth);
+        }
         let ring = self.truth_ring.len() as u64;
         self.truth_ring[((t / self.dt_ns) % ring) as usize] = TruthAt {
             t_ns: now,
@@ -344,8 +378,12 @@ impl PlantSim {
         if let Some(st) = ctx.latest(&mut self.state)? {
             let ts = st.header.t_sample_ns;
             let ring = self.truth_ring.len() as u64;
-            let slot = self.truth_ring[((ts.saturating_sub(t0) / self.dt_ns) % ring) as usize];
-            if slot.t_ns == ts && st.validate(now, 100_000_000).is_ok() {
+            // The physics tick nearest the estimate's sample time: the same tick when the
+            // sample came from this plant, within half a tick when a link restamped it
+            // (mavlink-bridge puts the autopilot's stamps on the ensemble's clock).
+            let tick = (ts.saturating_sub(t0) + self.dt_ns / 2) / self.dt_ns;
+            let slot = self.truth_ring[(tick % ring) as usize];
+            if slot.t_ns.abs_diff(ts) <= self.dt_ns / 2 && st.validate(now, 100_000_000).is_ok() {
                 let qe = quaternion_from_wxyz(&st.attitude_wxyz);
                 point.est_position_error_m = (Vector3::from(st.position_m) - slot.position).into();
                 point.est_velocity_error_mps =
@@ -392,7 +430,7 @@ impl PlantSim {
         let end_s = self.last_t_ns as f64 / 1e9;
         self.guard.monitor.finish(end_s);
         let summary = self.recorder.summary(end_s - self.window_s);
-        let eval = serde_json::json!({
+        let mut eval = serde_json::json!({
             "sim_seconds": end_s,
             "hover": summary,
             "rotor_commands_rejected": ctx.rejects().total(),
@@ -408,6 +446,9 @@ impl PlantSim {
             "failsafe": self.guard.failsafe_report(),
             "envelope": self.envelope.report(),
         });
+        if let Some(face) = &self.face {
+            eval["mavlink_sim"] = face.report();
+        }
         let path = ctx.args.run_dir.join("evaluation.json");
         std::fs::write(&path, serde_json::to_string_pretty(&eval)?)
             .with_context(|| format!("writing {}", path.display()))?;

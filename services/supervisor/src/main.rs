@@ -68,6 +68,9 @@ enum Command {
     Swap(cli::swap::SwapArgs),
     /// End a running ensemble cleanly over its control channel (as Ctrl-C in its terminal).
     Stop(cli::stop::StopArgs),
+    /// Arm, disarm or change the mode of an autopilot over MAVLink, as a ground station would:
+    /// the only way aerograsp does any of these (mavlink-bridge never does).
+    Vehicle(cli::vehicle::VehicleArgs),
     /// A foreign process attacking a running ensemble's bus (what `aerograsp-rogue` runs;
     /// used by `aerograsp chaos`).
     #[command(hide = true)]
@@ -142,6 +145,7 @@ fn main() {
         Command::Top(t) => cli::top::run(t),
         Command::Swap(s) => cli::swap::swap(s),
         Command::Stop(s) => cli::stop::stop(s),
+        Command::Vehicle(v) => cli::vehicle::run(v),
         Command::Rogue(r) => aerograsp_supervisor::rogue::main_with(r),
         Command::Chaos(c) => cli::chaos::run(c),
         Command::Completions { shell } => {

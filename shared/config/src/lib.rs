@@ -21,6 +21,7 @@ mod failsafe;
 mod flight;
 mod gains;
 mod locate;
+mod mavlink;
 mod placement;
 mod process;
 mod roles;
@@ -47,6 +48,7 @@ pub use ensemble::{
 pub use error::{ConfigError, FieldError, UnknownVariant};
 pub use failsafe::FailsafeConfig;
 pub use flight::FlightConfig;
+pub use mavlink::{MavlinkConfig, MavlinkSimConfig, MavlinkUrl, SimMode};
 pub use placement::{
     cpu_list, LockstepPlacement, PlacementConfig, PlacementPlan, ProcessPlacement,
     RealtimePlacement, MAX_CPU,
@@ -147,6 +149,12 @@ pub struct Ensemble {
     /// Which CPU each process runs on (the supervisor's plan).
     #[serde(default)]
     pub placement: PlacementConfig,
+    /// mavlink-bridge's link to an autopilot (needed when a mavlink-bridge process runs).
+    #[serde(default)]
+    pub mavlink: Option<MavlinkConfig>,
+    /// plant-sim speaking MAVLink as an autopilot would (the bridge's test rig).
+    #[serde(default)]
+    pub mavlink_sim: Option<MavlinkSimConfig>,
     /// Resolved path of the gains file.
     #[serde(skip)]
     pub gains_path: PathBuf,
@@ -255,18 +263,69 @@ impl Ensemble {
         self.arm_ctl
             .validate(&self.vehicle)
             .map_err(|e| FieldError::new(format!("arm_ctl.{}", e.field()), e.to_string()))?;
-        self.target.validate()
+        self.target.validate()?;
+        self.validate_mavlink()
+    }
+
+    /// MAVLink runs in real time only (a UDP peer cannot be stepped by the sim clock); a bridge
+    /// needs its `[mavlink]` link, and the autopilot then flies the attitude loop.
+    fn validate_mavlink(&self) -> Result<(), FieldError> {
+        let bridges = self
+            .processes
+            .iter()
+            .filter(|p| p.service == ServiceKind::MavlinkBridge)
+            .count();
+        if let Some(m) = &self.mavlink {
+            m.validate()?;
+        }
+        if let Some(m) = &self.mavlink_sim {
+            m.validate()?;
+            require(bridges == 1, "mavlink_sim", || {
+                "plant-sim speaking MAVLink needs a mavlink-bridge process to fly it".into()
+            })?;
+        }
+        if bridges > 0 || self.mavlink_sim.is_some() {
+            require(
+                self.ensemble.mode == Mode::Realtime,
+                "ensemble.mode",
+                || {
+                    "MAVLink links run in real time only: a UDP peer is not stepped by the sim clock".into()
+                },
+            )?;
+        }
+        if bridges > 0 {
+            require(self.mavlink.is_some(), "mavlink", || {
+                "a mavlink-bridge process needs a [mavlink] section (its url)".into()
+            })?;
+        }
+        Ok(())
     }
 
     /// The services the ensemble needs exactly once, those it may have once, and AF's observer.
     fn validate_services(&self) -> Result<(), FieldError> {
         let count = |kind| self.processes.iter().filter(|p| p.service == kind).count();
+        // With a mavlink-bridge the autopilot's own attitude loop flies the setpoints: an
+        // attitude-ctl beside it would command rotors nobody drives.
+        let bridged = count(ServiceKind::MavlinkBridge) > 0;
+        require(
+            !bridged || count(ServiceKind::AttitudeCtl) == 0,
+            "process",
+            || {
+                "a mavlink-bridge sends attitude setpoints to the autopilot, whose attitude loop \
+             flies them: remove the attitude-ctl process"
+                    .into()
+            },
+        )?;
+        let attitude = (!bridged).then_some(ServiceKind::AttitudeCtl);
         for kind in [
-            ServiceKind::PlantSim,
-            ServiceKind::StateEstimator,
-            ServiceKind::AttitudeCtl,
-            ServiceKind::PositionCtl,
-        ] {
+            Some(ServiceKind::PlantSim),
+            Some(ServiceKind::StateEstimator),
+            attitude,
+            Some(ServiceKind::PositionCtl),
+        ]
+        .into_iter()
+        .flatten()
+        {
             let n = count(kind);
             require(n != 0, "process", || {
                 format!(
@@ -278,7 +337,11 @@ impl Ensemble {
                 format!("service {:?} appears {n} times", kind.as_str())
             })?;
         }
-        for kind in [ServiceKind::WindObserver, ServiceKind::ArmCtl] {
+        for kind in [
+            ServiceKind::WindObserver,
+            ServiceKind::ArmCtl,
+            ServiceKind::MavlinkBridge,
+        ] {
             require(count(kind) <= 1, "process", || {
                 format!("service {:?} appears more than once", kind.as_str())
             })?;

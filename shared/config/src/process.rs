@@ -25,17 +25,20 @@ pub enum ServiceKind {
     PositionCtl,
     WindObserver,
     ArmCtl,
+    /// The link to a real autopilot over MAVLink: stands where plant-sim's sensors stand.
+    MavlinkBridge,
 }
 
 impl ServiceKind {
     /// Every kind.
-    pub const ALL: [ServiceKind; 6] = [
+    pub const ALL: [ServiceKind; 7] = [
         ServiceKind::PlantSim,
         ServiceKind::StateEstimator,
         ServiceKind::AttitudeCtl,
         ServiceKind::PositionCtl,
         ServiceKind::WindObserver,
         ServiceKind::ArmCtl,
+        ServiceKind::MavlinkBridge,
     ];
 
     pub fn as_str(&self) -> &'static str {
@@ -46,6 +49,7 @@ impl ServiceKind {
             ServiceKind::PositionCtl => "position-ctl",
             ServiceKind::WindObserver => "wind-observer",
             ServiceKind::ArmCtl => "arm-ctl",
+            ServiceKind::MavlinkBridge => "mavlink-bridge",
         }
     }
     /// The loop rates a service may run at, Hz (DESIGN.md's table: physics ≥ 1 kHz, estimator,
@@ -61,6 +65,8 @@ impl ServiceKind {
             ServiceKind::PositionCtl => (20.0, 1000.0),
             ServiceKind::WindObserver => (50.0, 2000.0),
             ServiceKind::ArmCtl => (20.0, 1000.0),
+            // It relays each IMU sample as it comes: at least the IMU's rate.
+            ServiceKind::MavlinkBridge => (100.0, 4000.0),
         }
     }
     pub fn parse(s: &str) -> Option<Self> {

@@ -75,9 +75,12 @@ impl ServiceKind {
     pub fn criticality(self) -> Criticality {
         match self {
             ServiceKind::PlantSim => Criticality::Critical,
-            ServiceKind::StateEstimator | ServiceKind::PositionCtl | ServiceKind::AttitudeCtl => {
-                Criticality::Essential
-            }
+            // The bridge carries the vehicle's sensors and setpoints: without it the autopilot
+            // sees its setpoints stop and flies its own fail-safe.
+            ServiceKind::StateEstimator
+            | ServiceKind::PositionCtl
+            | ServiceKind::AttitudeCtl
+            | ServiceKind::MavlinkBridge => Criticality::Essential,
             ServiceKind::WindObserver | ServiceKind::ArmCtl => Criticality::Degradable,
         }
     }

@@ -65,7 +65,7 @@ fn snapshot_restore_continues_identically() {
         let t_ns = k * IMU_PERIOD_NS;
         let truth = traj.truth(t_ns as f64 * 1e-9);
         f.predict(t_ns, truth.specific_force(), truth.body_rate_radps);
-        if k % 5 == 0 && k > 10 {
+        if k.is_multiple_of(5) && k > 10 {
             let late_ns = t_ns - 10 * IMU_PERIOD_NS;
             let tl = traj.truth(late_ns as f64 * 1e-9);
             f.fuse_pose(late_ns, tl.position_m, tl.attitude);

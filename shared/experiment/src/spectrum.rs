@@ -187,7 +187,10 @@ impl Spectrum {
 
     /// Amplitude of the sinusoid each bin stands for (√(2·power), √power at DC and Nyquist).
     pub fn amplitude(&self) -> Vec<f64> {
-        let nyquist = (self.n_samples % 2 == 0).then_some(self.n_samples / 2);
+        let nyquist = self
+            .n_samples
+            .is_multiple_of(2)
+            .then_some(self.n_samples / 2);
         self.power
             .iter()
             .enumerate()
@@ -216,7 +219,7 @@ pub fn power_spectrum(x: &[f64], sample_rate_hz: f64) -> Spectrum {
     let power = (0..bins)
         .map(|k| {
             let p = spec[k].norm_sqr() / (nf * nf);
-            let nyquist = n % 2 == 0 && k == n / 2;
+            let nyquist = n.is_multiple_of(2) && k == n / 2;
             if k == 0 || nyquist {
                 p
             } else {

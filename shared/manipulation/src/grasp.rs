@@ -611,7 +611,7 @@ mod tests {
         // Flickering in and out faster than the 1 s dwell: never long enough.
         let mut k = 0u32;
         while !s.seq.phase().is_terminal() {
-            let target = if (k / 50) % 2 == 0 {
+            let target = if (k / 50).is_multiple_of(2) {
                 Vector3::new(0.56, 0.04, 0.25)
             } else {
                 Vector3::new(0.56, 0.04, 0.05)

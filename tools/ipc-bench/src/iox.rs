@@ -260,7 +260,7 @@ fn round_trip<P: BenchPayload>(
             }
             _ => {
                 spins = spins.wrapping_add(1);
-                if spins % 4096 == 0 {
+                if spins.is_multiple_of(4096) {
                     patience.check()?;
                 }
             }
@@ -343,7 +343,7 @@ pub fn serve<P: BenchPayload>(prefix: &str, mode: Mode) -> Result<()> {
             }
             _ => {
                 idle = idle.wrapping_add(1);
-                if idle % 65_536 == 0 {
+                if idle.is_multiple_of(65_536) {
                     parent.check()?;
                 }
             }

@@ -15,6 +15,7 @@ pub mod swap;
 pub mod sweep;
 pub mod top;
 pub mod up;
+pub mod vehicle;
 
 use std::path::{Path, PathBuf};
 

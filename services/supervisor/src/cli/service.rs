@@ -142,5 +142,6 @@ fn run_kind(kind: ServiceKind, args: ServiceArgs) -> anyhow::Result<()> {
         ServiceKind::PositionCtl => position_ctl::run(args),
         ServiceKind::WindObserver => wind_observer::run(args),
         ServiceKind::ArmCtl => arm_ctl::run(args),
+        ServiceKind::MavlinkBridge => mavlink_bridge::run(args),
     }
 }

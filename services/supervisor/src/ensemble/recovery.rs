@@ -251,6 +251,10 @@ pub fn loss_effect(kind: ServiceKind) -> &'static str {
         ServiceKind::StateEstimator | ServiceKind::PositionCtl | ServiceKind::AttitudeCtl => {
             "no fresh control: the plant's actuator fail-safe holds, then descends"
         }
+        ServiceKind::MavlinkBridge => {
+            "the autopilot's setpoints and the ensemble's sensors stop: the autopilot's \
+             offboard-loss fail-safe flies"
+        }
         ServiceKind::PlantSim => "the run ends",
     }
 }

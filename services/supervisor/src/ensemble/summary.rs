@@ -200,7 +200,36 @@ pub fn build(
     if !lockstep.is_null() {
         s["lockstep"] = lockstep;
     }
+    if let Some(m) = mavlink_section(run_dir, &eval) {
+        s["mavlink"] = m;
+    }
     Ok(s)
+}
+
+/// What went over MAVLink, when the run had a link: `autopilot` (mavlink-sim's counts, in its
+/// evaluation) and `bridge` (each mavlink-bridge generation's `mavlink-bridge.gN.json`, in
+/// generation order).
+fn mavlink_section(run_dir: &std::path::Path, eval: &Value) -> Option<Value> {
+    let mut bridges: Vec<(u32, Value)> = std::fs::read_dir(run_dir)
+        .ok()?
+        .filter_map(|e| {
+            let name = e.ok()?.file_name().into_string().ok()?;
+            let g = name
+                .strip_prefix("mavlink-bridge.g")?
+                .strip_suffix(".json")?
+                .parse()
+                .ok()?;
+            let text = std::fs::read_to_string(run_dir.join(&name)).ok()?;
+            Some((g, serde_json::from_str(&text).ok()?))
+        })
+        .collect();
+    bridges.sort_by_key(|b| b.0);
+    let autopilot = &eval["mavlink_sim"];
+    if bridges.is_empty() && autopilot.is_null() {
+        return None;
+    }
+    let bridge: Vec<Value> = bridges.into_iter().map(|b| b.1).collect();
+    Some(json!({ "autopilot": autopilot, "bridge": bridge }))
 }
 
 /// Where a lockstep run's wall time went, per sim second (wall-clock figures: they differ from

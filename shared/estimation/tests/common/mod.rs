@@ -216,7 +216,7 @@ pub fn run(spec: &SimSpec, config: EskfConfig) -> RunStats {
             let truth = spec.trajectory.truth(next_mocap_ns as f64 * 1e-9);
             let mut position_m = truth.position_m + draw3(&pos_noise, &mut rng);
             pose_index += 1;
-            if spec.outlier_every > 0 && pose_index % spec.outlier_every == 0 {
+            if spec.outlier_every > 0 && pose_index.is_multiple_of(spec.outlier_every) {
                 position_m += spec.outlier_offset_m;
                 outliers += 1;
             }

@@ -1,0 +1,334 @@
+//! MAVLink for the ensemble: a UDP [`Link`], the autopilot's clock against ours
+//! ([`ClockOffset`]), and the conversions between MAVLink messages and the ensemble's samples,
+//! used by mavlink-bridge (the ensemble's side) and by plant-sim's MAVLink face (mavlink-sim,
+//! an autopilot's side) alike, so the two cannot disagree on a unit, a frame or a sign.
+//!
+//! Frames: MAVLink's local frame is NED and its body frame FRD, as the ensemble's; quaternions
+//! are `[w, x, y, z]`, body to local, as the ensemble's `attitude_wxyz`.
+
+pub mod link;
+
+pub use link::{Direction, Link, LinkCounters};
+pub use mavlink;
+
+use aerograsp_control::{euler_from_quaternion, quaternion_from_euler};
+use mavlink::dialects::common::{
+    AttitudeTargetTypemask, HighresImuUpdatedFlags, MavFrame, HIGHRES_IMU_DATA, ODOMETRY_DATA,
+    SET_ATTITUDE_TARGET_DATA,
+};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+/// PX4's custom main modes (`custom_mode` bits 16–23 of HEARTBEAT, `px4_custom_mode.h`).
+pub mod px4 {
+    pub const MAIN_MODE_MANUAL: u32 = 1;
+    pub const MAIN_MODE_OFFBOARD: u32 = 6;
+    /// HEARTBEAT's `custom_mode` of a main mode.
+    pub const fn custom_mode(main: u32) -> u32 {
+        main << 16
+    }
+    pub const fn main_mode(custom_mode: u32) -> u32 {
+        (custom_mode >> 16) & 0xFF
+    }
+}
+
+/// The remote clock against ours: `ours ≈ remote + offset`, with `offset` the smallest
+/// `received − stamped` seen over the last two blocks of samples, i.e. the remote stamp plus
+/// the link's quickest delivery. The estimate never puts a sample after its own arrival (it
+/// takes the sample in before it is used), follows a slow drift block by block, and starts over
+/// when the remote clock jumps (an autopilot reboot).
+#[derive(Debug, Clone)]
+pub struct ClockOffset {
+    block: u32,
+    in_block: u32,
+    current_min: i128,
+    previous_min: i128,
+    started: bool,
+    pub resets: u64,
+}
+
+/// A jump of `received − stamped` by more than this from the estimate is a new remote clock.
+pub const CLOCK_JUMP_NS: i128 = 1_000_000_000;
+
+impl ClockOffset {
+    /// `block`: samples per block (the IMU's rate gives about a second).
+    pub fn new(block: u32) -> Self {
+        Self {
+            block: block.max(1),
+            in_block: 0,
+            current_min: i128::MAX,
+            previous_min: i128::MAX,
+            started: false,
+            resets: 0,
+        }
+    }
+
+    /// Take in a sample stamped `remote_ns` by the remote clock and received at `local_ns`;
+    /// returns its time on our clock (never after `local_ns`).
+    pub fn observe(&mut self, remote_ns: u64, local_ns: u64) -> u64 {
+        let d = local_ns as i128 - remote_ns as i128;
+        if self.started && (d - self.offset_ns()).abs() > CLOCK_JUMP_NS {
+            self.resets += 1;
+            self.started = false;
+        }
+        if !self.started {
+            self.started = true;
+            self.in_block = 0;
+            self.current_min = d;
+            self.previous_min = d;
+        }
+        self.current_min = self.current_min.min(d);
+        self.in_block += 1;
+        if self.in_block >= self.block {
+            self.previous_min = self.current_min;
+            self.current_min = i128::MAX;
+            self.in_block = 0;
+        }
+        let ours = remote_ns as i128 + self.offset_ns().min(d);
+        ours.clamp(0, local_ns as i128) as u64
+    }
+
+    /// The estimate now, ns (ours − remote).
+    pub fn offset_ns(&self) -> i128 {
+        self.current_min.min(self.previous_min)
+    }
+}
+
+/// Whether HIGHRES_IMU carries all of the accelerometer and gyro axes.
+pub fn highres_imu_has_inertial(m: &HIGHRES_IMU_DATA) -> bool {
+    let need = HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YACC
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZACC
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XGYRO
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YGYRO
+        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZGYRO;
+    m.fields_updated.contains(need)
+}
+
+/// HIGHRES_IMU of a specific force (m/s², FRD) and body rate (rad/s) stamped `time_usec`.
+pub fn highres_imu(
+    time_usec: u64,
+    specific_force: [f64; 3],
+    body_rate: [f64; 3],
+) -> HIGHRES_IMU_DATA {
+    HIGHRES_IMU_DATA {
+        time_usec,
+        xacc: specific_force[0] as f32,
+        yacc: specific_force[1] as f32,
+        zacc: specific_force[2] as f32,
+        xgyro: body_rate[0] as f32,
+        ygyro: body_rate[1] as f32,
+        zgyro: body_rate[2] as f32,
+        fields_updated: HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC
+            | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YACC
+            | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZACC
+            | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XGYRO
+            | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YGYRO
+            | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZGYRO,
+        ..Default::default()
+    }
+}
+
+/// ODOMETRY of a pose (NED position, body-to-NED `[w, x, y, z]`) and velocity, stamped
+/// `time_usec`; covariances unknown (NaN in their first element, as MAVLink asks).
+pub fn odometry(
+    time_usec: u64,
+    position_m: [f64; 3],
+    attitude_wxyz: [f64; 4],
+    velocity_mps: [f64; 3],
+    body_rate_radps: [f64; 3],
+) -> ODOMETRY_DATA {
+    let mut pose_covariance = [0.0f32; 21];
+    pose_covariance[0] = f32::NAN;
+    let mut velocity_covariance = [0.0f32; 21];
+    velocity_covariance[0] = f32::NAN;
+    // The update fills MAVLink 2's extension fields (reset_counter, estimator_type, quality)
+    // should another crate turn the `mav2-message-extensions` feature on.
+    #[allow(clippy::needless_update)]
+    ODOMETRY_DATA {
+        time_usec,
+        x: position_m[0] as f32,
+        y: position_m[1] as f32,
+        z: position_m[2] as f32,
+        q: attitude_wxyz.map(|v| v as f32),
+        vx: velocity_mps[0] as f32,
+        vy: velocity_mps[1] as f32,
+        vz: velocity_mps[2] as f32,
+        rollspeed: body_rate_radps[0] as f32,
+        pitchspeed: body_rate_radps[1] as f32,
+        yawspeed: body_rate_radps[2] as f32,
+        pose_covariance,
+        velocity_covariance,
+        frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+        child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+        ..Default::default()
+    }
+}
+
+/// The pose of an ODOMETRY in the local NED frame (`None`: another frame, or not finite).
+pub fn odometry_pose(m: &ODOMETRY_DATA) -> Option<([f64; 3], [f64; 4])> {
+    if m.frame_id != MavFrame::MAV_FRAME_LOCAL_NED {
+        return None;
+    }
+    let p = [m.x as f64, m.y as f64, m.z as f64];
+    let q = m.q.map(|v| v as f64);
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if !p.iter().chain(q.iter()).all(|v| v.is_finite()) || !(0.5..1.5).contains(&norm) {
+        return None;
+    }
+    Some((p, q.map(|v| v / norm)))
+}
+
+/// Thrust in N as SET_ATTITUDE_TARGET's normalised 0..1, linear in force (clamped).
+pub fn normalised_thrust(thrust_n: f64, full_n: f64) -> f32 {
+    (thrust_n / full_n).clamp(0.0, 1.0) as f32
+}
+
+/// SET_ATTITUDE_TARGET: attitude (Z-Y-X Euler angles, as the ensemble's setpoints) and thrust;
+/// the body rates are ignored (`type_mask`), so the autopilot's attitude loop flies it.
+pub fn attitude_target(
+    time_boot_ms: u32,
+    target: (u8, u8),
+    euler_d_rad: [f64; 3],
+    thrust_n: f64,
+    full_n: f64,
+) -> SET_ATTITUDE_TARGET_DATA {
+    let q = quaternion_from_euler(&Vector3::from(euler_d_rad));
+    SET_ATTITUDE_TARGET_DATA {
+        time_boot_ms,
+        target_system: target.0,
+        target_component: target.1,
+        type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+            | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+            | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+        q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+        thrust: normalised_thrust(thrust_n, full_n),
+        ..Default::default()
+    }
+}
+
+/// What an autopilot takes from a SET_ATTITUDE_TARGET: Euler angles and thrust in N (`None`:
+/// the attitude is ignored by its type mask, not a unit quaternion, or the thrust is outside
+/// 0..1).
+pub fn attitude_of_target(m: &SET_ATTITUDE_TARGET_DATA, full_n: f64) -> Option<([f64; 3], f64)> {
+    if m.type_mask
+        .contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE)
+    {
+        return None;
+    }
+    let q = m.q.map(|v| v as f64);
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if !q.iter().all(|v| v.is_finite()) || !(0.99..1.01).contains(&norm) {
+        return None;
+    }
+    let thrust = m.thrust as f64;
+    if !(0.0..=1.0).contains(&thrust) {
+        return None;
+    }
+    let uq = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+    Some((euler_from_quaternion(&uq).into(), thrust * full_n))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_offset_is_the_quickest_delivery_and_never_puts_a_sample_after_its_arrival() {
+        let mut c = ClockOffset::new(100);
+        let base = 5_000_000_000_000u64; // ours − remote, 5000 s
+        for k in 0..1000u64 {
+            let remote = 1_000_000 + k * 2_000_000;
+            // 40 µs delivery, plus jitter up to 300 µs.
+            let delay = 40_000 + (k * 7919 % 300) * 1000;
+            let local = remote + base + delay;
+            let ours = c.observe(remote, local);
+            assert!(ours <= local);
+            if k > 10 {
+                // Within the jitter of the true time of sampling.
+                let truth = remote + base;
+                assert!(
+                    ours >= truth && ours - truth <= 40_000 + 300_000,
+                    "{k}: {}",
+                    ours - truth
+                );
+            }
+        }
+        let offset = c.offset_ns() - base as i128;
+        assert!((40_000..=41_000).contains(&offset), "{offset}");
+    }
+
+    #[test]
+    fn a_remote_reboot_starts_the_estimate_over() {
+        let mut c = ClockOffset::new(10);
+        // The autopilot has been up 100 s, we 10 s longer.
+        for k in 0..50u64 {
+            let remote = 100_000_000_000 + k * 1_000_000;
+            c.observe(remote, remote + 10_000_000_000 + 50_000);
+        }
+        // The autopilot rebooted: its clock starts at 0 again.
+        let local = 110_000_000_000 + 60_000_000;
+        let ours = c.observe(1_000, local + 50_000);
+        assert_eq!(c.resets, 1);
+        assert_eq!(ours, local + 50_000);
+    }
+
+    #[test]
+    fn attitude_targets_round_trip_within_f32_and_refuse_what_an_autopilot_would() {
+        let full = 180.0;
+        let euler = [0.1, -0.2, 0.7];
+        let m = attitude_target(5, (1, 1), euler, 45.0, full);
+        assert_eq!(m.thrust, 0.25);
+        let (e, t) = attitude_of_target(&m, full).unwrap();
+        for i in 0..3 {
+            assert!((e[i] - euler[i]).abs() < 1e-6, "{e:?}");
+        }
+        assert!((t - 45.0).abs() < 1e-5);
+        // Thrust clamps to 0..1 on the way out.
+        assert_eq!(attitude_target(0, (1, 1), euler, 500.0, full).thrust, 1.0);
+        assert_eq!(attitude_target(0, (1, 1), euler, -5.0, full).thrust, 0.0);
+        let mut bad = m.clone();
+        bad.q = [2.0, 0.0, 0.0, 0.0];
+        assert!(attitude_of_target(&bad, full).is_none());
+        let mut bad = m.clone();
+        bad.q[0] = f32::NAN;
+        assert!(attitude_of_target(&bad, full).is_none());
+        let mut bad = m.clone();
+        bad.thrust = 1.5;
+        assert!(attitude_of_target(&bad, full).is_none());
+        let mut ignored = m;
+        ignored.type_mask |= AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE;
+        assert!(attitude_of_target(&ignored, full).is_none());
+    }
+
+    #[test]
+    fn odometry_carries_the_pose_in_ned_and_refuses_other_frames_and_non_finite_values() {
+        let q = UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3);
+        let wxyz = [q.w, q.i, q.j, q.k];
+        let m = odometry(7, [1.0, 2.0, -1.5], wxyz, [0.0; 3], [0.0; 3]);
+        let (p, back) = odometry_pose(&m).unwrap();
+        assert_eq!(p, [1.0, 2.0, -1.5]);
+        for i in 0..4 {
+            assert!((back[i] - wxyz[i]).abs() < 1e-6);
+        }
+        let mut other = m.clone();
+        other.frame_id = MavFrame::MAV_FRAME_LOCAL_FRD;
+        assert!(odometry_pose(&other).is_none());
+        let mut nan = m;
+        nan.x = f32::NAN;
+        assert!(odometry_pose(&nan).is_none());
+    }
+
+    #[test]
+    fn highres_imu_must_carry_every_inertial_axis() {
+        let mut m = highres_imu(1, [0.0, 0.0, -9.81], [0.0; 3]);
+        assert!(highres_imu_has_inertial(&m));
+        m.fields_updated = HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC;
+        assert!(!highres_imu_has_inertial(&m));
+    }
+
+    #[test]
+    fn px4_modes_sit_in_bits_16_to_23() {
+        assert_eq!(px4::custom_mode(px4::MAIN_MODE_OFFBOARD), 393_216);
+        assert_eq!(px4::main_mode(393_216), px4::MAIN_MODE_OFFBOARD);
+    }
+}
