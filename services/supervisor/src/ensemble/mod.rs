@@ -32,6 +32,7 @@ pub mod probes;
 pub mod recording;
 pub mod recovery;
 pub mod run;
+pub mod sd_notify;
 pub mod summary;
 pub mod supervisor;
 pub mod swap;

@@ -682,7 +682,21 @@ pub(crate) fn fly_and_land(
     let tty = std::io::stderr().is_terminal() && !quiet;
     let mut progress = Progress::default();
     let mut exit_code = 0;
+    // Under systemd (Type=notify): ready now that every process is, pinged from each pass.
+    let mut notifier = super::sd_notify::Notifier::from_env();
+    if let Some(n) = &notifier {
+        let ready = format!(
+            "READY=1\nSTATUS=flying: {} processes, prefix {prefix}",
+            sup.members.len()
+        );
+        if let Err(e) = n.send(&ready) {
+            eprintln!("aerograsp: warning: telling systemd we are ready: {e}");
+        }
+    }
     loop {
+        if let Some(n) = notifier.as_mut() {
+            n.ping();
+        }
         if ports.pass(&mut sup)?.is_some() {
             exit_code = 1;
             break;
@@ -714,6 +728,9 @@ pub(crate) fn fly_and_land(
         eprintln!();
     }
     let wall_run = t_go.elapsed().as_secs_f64();
+    if let Some(n) = &notifier {
+        let _ = n.send("STOPPING=1\nSTATUS=stopping the ensemble");
+    }
     let exits = sup.children.stop_all(&mut ports.command, shutdown_s);
     // Every child has exited: the last of their lines before the supervisor's own report.
     drop(logs);
