@@ -11,14 +11,18 @@ use std::process::{Child, Command, Stdio};
 
 use common::{deploy, ensemble_file, exe, python, repo_root, Ensemble};
 
-/// Two UDP ports free now (for the relay and mavlink-sim).
-fn free_ports() -> (u16, u16) {
+/// A UDP port free now (for mavlink-sim, which binds it a moment later).
+fn free_port() -> u16 {
     let a = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let b = UdpSocket::bind("127.0.0.1:0").unwrap();
-    (
-        a.local_addr().unwrap().port(),
-        b.local_addr().unwrap().port(),
-    )
+    a.local_addr().unwrap().port()
+}
+
+/// The real-time flights of this file one at a time: on 2 cores, three at once with their
+/// relays would measure the machine, not the link.
+static REALTIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn realtime() -> std::sync::MutexGuard<'static, ()> {
+    REALTIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// deploy/mavlink-loopback.toml with the bridge sending to `relay` and mavlink-sim on `sim`,
@@ -37,29 +41,33 @@ fn loopback_file(e: &Ensemble, relay: u16, sim: u16, edit: impl Fn(String) -> St
     ensemble_file(&e.run_dir.join("cfg"), "mavlink.toml", &edit(text))
 }
 
-/// pymavlink's relay between the bridge and mavlink-sim; killed with the test if it fails.
-struct Relay(Option<Child>);
+/// pymavlink's relay between the bridge and mavlink-sim, on a port it chose (`.1`); killed
+/// with the test if it fails.
+struct Relay(Option<Child>, u16);
 
 impl Relay {
-    fn start(relay: u16, sim: u16, extra: &[&str]) -> Self {
+    fn start(sim: u16, extra: &[&str]) -> Self {
         let mut child = Command::new(python())
             .arg(repo_root().join("tests/python/check_mavlink.py"))
-            .args(["--listen", &relay.to_string(), "--to", &sim.to_string()])
+            .args(["--listen", "0", "--to", &sim.to_string()])
             .args(extra)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
             .expect("start the pymavlink relay");
-        // Ready once it says so (its sockets are bound).
+        // Ready once it says so (its sockets are bound), with its port.
         use std::io::{BufRead, BufReader};
         let stderr = child.stderr.take().unwrap();
         let mut lines = BufReader::new(stderr).lines();
-        match lines.next() {
-            Some(Ok(l)) if l.contains("relay ready") => {}
+        let port = match lines.next() {
+            Some(Ok(l)) if l.starts_with("relay ready ") => l["relay ready ".len()..]
+                .trim()
+                .parse()
+                .expect("the relay's port"),
             other => panic!("the relay did not start: {other:?}"),
-        }
+        };
         std::thread::spawn(move || for _ in lines {});
-        Self(Some(child))
+        Self(Some(child), port)
     }
 
     /// SIGTERM it, and its report and exit status.
@@ -95,10 +103,11 @@ fn max_abs_error(summary: &serde_json::Value) -> f64 {
 
 #[test]
 fn a_hover_flies_through_mavlink_and_pymavlink_decodes_both_sides() {
+    let _one = realtime();
     let e = Ensemble::new("mavlink-hover");
-    let (relay, sim) = free_ports();
-    let cfg = loopback_file(&e, relay, sim, |t| t);
-    let relay_proc = Relay::start(relay, sim, &[]);
+    let sim = free_port();
+    let relay_proc = Relay::start(sim, &[]);
+    let cfg = loopback_file(&e, relay_proc.1, sim, |t| t);
     let out = e.run(
         &e.up_args(Some(&cfg), "20", &[])
             .iter()
@@ -160,13 +169,17 @@ fn a_hover_flies_through_mavlink_and_pymavlink_decodes_both_sides() {
 
 #[test]
 fn without_the_autopilots_heartbeat_the_bridge_withholds_setpoints_and_the_fail_safe_lands() {
+    let _one = realtime();
     let e = Ensemble::new("mavlink-watchdog");
-    let (relay, sim) = free_ports();
-    let cfg = loopback_file(&e, relay, sim, |t| t);
+    let sim = free_port();
     // Everything but the autopilot's HEARTBEAT still flows after 9 s: the IMU, the poses, the
     // estimate and the position loop carry on, and only the bridge's watchdog can stop the
     // setpoints.
-    let relay_proc = Relay::start(relay, sim, &["--drop-heartbeats-after", "9"]);
+    let relay_proc = Relay::start(
+        sim,
+        &["--drop-heartbeats-after", "9", "--expect-disarmed-at-end"],
+    );
+    let cfg = loopback_file(&e, relay_proc.1, sim, |t| t);
     let out = e.run(
         &e.up_args(Some(&cfg), "16", &[])
             .iter()
@@ -202,6 +215,8 @@ fn without_the_autopilots_heartbeat_the_bridge_withholds_setpoints_and_the_fail_
     let last = span[1].as_f64().unwrap();
     assert!((8.9..10.2).contains(&last), "last setpoint at {last} s");
     assert_eq!(s["failsafe"]["phase"], "landed", "{:#}", s["failsafe"]);
+    // Landed, the autopilot disarmed (as PX4 does): its rotors stopped, not idling.
+    assert_eq!(s["mavlink"]["autopilot"]["armed_at_end"], false);
     assert!(
         report["heartbeats_dropped"].as_u64().unwrap() >= 10,
         "{}",
@@ -211,8 +226,9 @@ fn without_the_autopilots_heartbeat_the_bridge_withholds_setpoints_and_the_fail_
 
 #[test]
 fn a_vehicle_waits_on_the_ground_until_aerograsp_vehicle_arms_it_in_offboard() {
+    let _one = realtime();
     let mut e = Ensemble::new("mavlink-arm");
-    let (relay, sim) = free_ports();
+    let (relay, sim) = (free_port(), free_port());
     let cfg = loopback_file(&e, relay, sim, |t| {
         t.replace("start_armed = true", "start_armed = false")
             .replace("start_mode = \"offboard\"", "start_mode = \"manual\"")
@@ -267,7 +283,7 @@ fn a_vehicle_waits_on_the_ground_until_aerograsp_vehicle_arms_it_in_offboard() {
 /// A "vehicle" command to a port nobody answers fails, naming what it waited for.
 #[test]
 fn aerograsp_vehicle_reports_an_autopilot_that_does_not_answer() {
-    let (_, port) = free_ports();
+    let port = free_port();
     let out = Command::new(exe())
         .args([
             "vehicle",

@@ -108,7 +108,7 @@ def need_rate(side, kind, lo, hi):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--listen", type=int, required=True, help="port mavlink-bridge sends to")
+    ap.add_argument("--listen", type=int, required=True, help="port mavlink-bridge sends to (0: any; printed)")
     ap.add_argument("--to", type=int, required=True, help="mavlink-sim's port")
     ap.add_argument("--imu-hz", type=float, default=500.0)
     ap.add_argument("--pose-hz", type=float, default=100.0)
@@ -119,6 +119,11 @@ def main():
         default=None,
         help="from this many seconds after the first frame, the autopilot's HEARTBEATs are not "
         "passed on to the bridge (everything else is): its link watchdog must act",
+    )
+    ap.add_argument(
+        "--expect-disarmed-at-end",
+        action="store_true",
+        help="the flight ends in a fail-safe landing, after which the autopilot disarms",
     )
     args = ap.parse_args()
     signal.signal(signal.SIGTERM, on_term)
@@ -141,7 +146,7 @@ def main():
     gcs_seen = {}
     gcs_heartbeat = None
     next_gcs_heartbeat = 0.0
-    print("relay ready", file=sys.stderr, flush=True)
+    print(f"relay ready {bridge_sock.getsockname()[1]}", file=sys.stderr, flush=True)
 
     while not stop:
         now = time.monotonic()
@@ -209,8 +214,9 @@ def main():
     else:
         if gcs_heartbeat.type != mav.MAV_TYPE_HEXAROTOR or gcs_heartbeat.autopilot != mav.MAV_AUTOPILOT_PX4:
             failures.append(f"ground station: vehicle type {gcs_heartbeat.type} autopilot {gcs_heartbeat.autopilot}")
-        if not gcs_heartbeat.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED:
-            failures.append("ground station: the vehicle is not armed")
+        armed = bool(gcs_heartbeat.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+        if armed == args.expect_disarmed_at_end:
+            failures.append(f"ground station: the vehicle's last HEARTBEAT says armed={armed}")
     for kind in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "HIGHRES_IMU"):
         if gcs_seen.get(kind, 0) < 10:
             failures.append(f"ground station: {gcs_seen.get(kind, 0)} {kind}")

@@ -17,7 +17,8 @@ use aerograsp_mavlink::mavlink::dialects::common::{
     MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
 };
 use aerograsp_mavlink::{
-    attitude_target, highres_imu_has_inertial, odometry_pose, ClockOffset, Link,
+    attitude_target, highres_imu_has_inertial, odometry_pose, ClockOffset, Frame, Link,
+    MAX_FRAMES_PER_DRAIN,
 };
 use aerograsp_runtime::{Cycle, Input, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
@@ -45,11 +46,20 @@ struct Counts {
     /// Samples refused before they reached the bus: missing axes, not finite, out of range,
     /// another frame, or (pose) before the clock offset was known.
     refused: u64,
+    /// Datagrams that had queued before the first cycle: discarded, never published (their
+    /// age could not be told from a clock offset).
+    discarded_at_start: u64,
+    /// IMU samples and poses received while the clock offset was warming up: not published.
+    warm_up: u64,
     setpoints_out: u64,
     /// Setpoints not sent because the link was lost.
     setpoints_withheld: u64,
     heartbeats_out: u64,
     link_losses: u64,
+    sys_status_in: u64,
+    /// The newest SYS_STATUS: battery voltage (mV) and load (per mille).
+    battery_mv: Option<u16>,
+    load_permille: Option<u16>,
 }
 
 pub struct MavlinkBridge {
@@ -70,8 +80,9 @@ pub struct MavlinkBridge {
     link_up: bool,
     autopilot_armed: bool,
     autopilot_custom_mode: u32,
-    /// The newest setpoint sent (its sequence), so each goes out once.
+    /// The newest setpoint judged (its sequence), so each is judged and sent once.
     last_sent_sequence: u64,
+    started: bool,
     counts: Counts,
 }
 
@@ -119,12 +130,17 @@ impl Service for MavlinkBridge {
             autopilot_armed: false,
             autopilot_custom_mode: 0,
             last_sent_sequence: 0,
+            started: false,
             counts: Counts::default(),
         })
     }
 
     fn step(&mut self, ctx: &mut ServiceContext, cycle: &Cycle) -> Result<()> {
         let now = cycle.now_ns;
+        if !self.started {
+            self.started = true;
+            self.counts.discarded_at_start = self.link.discard_waiting();
+        }
         self.receive(ctx, now)?;
         self.watch_link(now);
         self.send_setpoint(ctx, now)?;
@@ -143,12 +159,22 @@ impl MavlinkBridge {
     }
 
     fn receive(&mut self, ctx: &mut ServiceContext, now: u64) -> Result<()> {
-        while let Some((h, msg, _)) = self.link.recv(now) {
+        for _ in 0..MAX_FRAMES_PER_DRAIN {
+            let Some(Frame {
+                header: h,
+                message,
+                from,
+            }) = self.link.recv()
+            else {
+                break;
+            };
             if !self.is_autopilot(h.system_id, h.component_id) {
+                // Never answered either: a udpin link sends only to the autopilot.
                 self.counts.other_sender += 1;
                 continue;
             }
-            match msg {
+            self.link.admit(from, now);
+            match message {
                 MavMessage::HEARTBEAT(hb) => {
                     self.counts.heartbeats_in += 1;
                     if let Some(last) = self.last_autopilot_heartbeat_ns {
@@ -162,30 +188,49 @@ impl MavlinkBridge {
                 }
                 MavMessage::HIGHRES_IMU(m) => {
                     self.counts.imu_in += 1;
-                    let stamped = self.clock.observe(m.time_usec * 1000, now);
                     let s = ImuSample {
                         specific_force_mps2: [m.xacc as f64, m.yacc as f64, m.zacc as f64],
                         body_rate_radps: [m.xgyro as f64, m.ygyro as f64, m.zgyro as f64],
                         ..Default::default()
                     };
-                    if !highres_imu_has_inertial(&m) || s.check_content().is_err() {
+                    // Judged before its stamp moves the clock estimate.
+                    let remote_ns = m.time_usec.checked_mul(1000);
+                    let (Some(remote_ns), true, Ok(())) =
+                        (remote_ns, highres_imu_has_inertial(&m), s.check_content())
+                    else {
                         self.counts.refused += 1;
+                        continue;
+                    };
+                    let stamped = self.clock.observe(remote_ns, now);
+                    if !self.clock.settled() {
+                        self.counts.warm_up += 1;
                         continue;
                     }
                     self.imu.publish(s, stamped, ctx.now_ns())?;
+                }
+                MavMessage::SYS_STATUS(m) => {
+                    // Read out in the report; nothing in the loop acts on it.
+                    self.counts.sys_status_in += 1;
+                    self.counts.battery_mv = Some(m.voltage_battery);
+                    self.counts.load_permille = Some(m.load);
                 }
                 MavMessage::ODOMETRY(m) => {
                     self.counts.odometry_in += 1;
                     // The pose is stamped when it was taken, on the autopilot's clock: the IMU's
                     // offset puts it on ours (an offset of its own would hide its latency).
-                    let (Some((position_m, attitude_wxyz)), true) =
-                        (odometry_pose(&m), self.clock.offset_ns() != i128::MAX)
+                    if !self.clock.settled() {
+                        self.counts.warm_up += 1;
+                        continue;
+                    }
+                    let t = m
+                        .time_usec
+                        .checked_mul(1000)
+                        .and_then(|remote| self.clock.to_local(remote, now));
+                    let (Some((position_m, attitude_wxyz)), Some(t)) = (odometry_pose(&m), t)
                     else {
                         self.counts.refused += 1;
                         continue;
                     };
-                    let t = (m.time_usec as i128 * 1000 + self.clock.offset_ns())
-                        .clamp(0, now as i128) as u64;
                     let s = MocapPose {
                         position_m,
                         attitude_wxyz,
@@ -205,11 +250,9 @@ impl MavlinkBridge {
 
     /// An autopilot whose HEARTBEAT period is more than 60 % of the link timeout makes the link
     /// flap on ordinary jitter (lost between two heartbeats, setpoints stopped): said once, at
-    /// the first such gap that was not itself a loss.
+    /// the first such gap (a real outage says it too: the warning names the gap it saw).
     fn check_heartbeat_period(&mut self, gap_ns: u64) {
-        if gap_ns <= self.link_timeout_ns {
-            self.longest_heartbeat_gap_ns = self.longest_heartbeat_gap_ns.max(gap_ns);
-        }
+        self.longest_heartbeat_gap_ns = self.longest_heartbeat_gap_ns.max(gap_ns);
         let slow = self.longest_heartbeat_gap_ns * 10 > self.link_timeout_ns * 6;
         if slow && !self.warned_slow_heartbeat {
             self.warned_slow_heartbeat = true;
@@ -253,10 +296,14 @@ impl MavlinkBridge {
         let Some(sp) = ctx.latest(&mut self.setpoint)? else {
             return Ok(());
         };
-        if sp.header.sequence == self.last_sent_sequence || !ctx.check(&self.setpoint, &sp, now) {
+        if sp.header.sequence == self.last_sent_sequence {
             return Ok(());
         }
+        // Judged once: a stale setpoint is refused (and counted) once, not every cycle.
         self.last_sent_sequence = sp.header.sequence;
+        if !ctx.check(&self.setpoint, &sp, now) {
+            return Ok(());
+        }
         if !self.link_up {
             self.counts.setpoints_withheld += 1;
             return Ok(());
@@ -266,7 +313,8 @@ impl MavlinkBridge {
         // (mavlink-sim reports it as its end-to-end latency).
         let sample_ms = match self.clock.offset_ns() {
             i128::MAX => 0,
-            offset => ((sp.header.t_sample_ns as i128 - offset) / 1_000_000)
+            // Rounded: the estimate moves by µs between the IMU's restamp and now.
+            offset => ((sp.header.t_sample_ns as i128 - offset + 500_000) / 1_000_000)
                 .clamp(0, u32::MAX as i128) as u32,
         };
         let m = attitude_target(
@@ -309,15 +357,21 @@ impl MavlinkBridge {
             "setpoints_withheld": c.setpoints_withheld,
             "heartbeats_out": c.heartbeats_out,
             "link_losses": c.link_losses,
+            "sys_status_in": c.sys_status_in,
+            "battery_mv_at_end": c.battery_mv,
+            "load_permille_at_end": c.load_permille,
             "longest_heartbeat_gap_ms": self.longest_heartbeat_gap_ns as f64 * 1e-6,
             "link_up_at_end": self.link_up,
             "autopilot_armed_at_end": self.autopilot_armed,
             "clock_offset_resets": self.clock.resets,
+            "discarded_at_start": c.discarded_at_start,
+            "warm_up": c.warm_up,
             "frames": {
                 "received": l.received,
                 "malformed": l.malformed,
                 "sent": l.sent,
                 "send_errors": l.send_errors,
+                "peers_refused": l.peers_refused,
             },
         });
         let path = ctx

@@ -110,6 +110,61 @@ pub struct PlantSim {
     last_t_ns: u64,
     /// `[mavlink_sim]`: the sensors and the rotors go over MAVLink instead of the bus.
     face: Option<mavlink_face::MavlinkFace>,
+    /// `[mocap_udp_sim]`: the motion-capture poses go out as UDP datagrams.
+    mocap_tx: Option<MocapSender>,
+    /// A mocap-udp process supplies `mocap_pose`: plant-sim publishes none.
+    mocap_from_udp: bool,
+    /// A mavlink-bridge carries the vehicle's sensors: plant-sim publishes no IMU or poses on
+    /// the bus (a simulated vehicle's samples beside a real autopilot's would be mixed).
+    sensors_from_bridge: bool,
+}
+
+/// plant-sim as a motion-capture host: each pose as aerograsp's datagram, with the latency
+/// since it was taken.
+struct MocapSender {
+    socket: std::net::UdpSocket,
+    to: std::net::SocketAddr,
+    body_id: u16,
+    sequence: u64,
+    sent: u64,
+    send_errors: u64,
+}
+
+impl MocapSender {
+    fn new(ens: &aerograsp_config::Ensemble) -> Result<Option<Self>> {
+        let Some(cfg) = &ens.mocap_udp_sim else {
+            return Ok(None);
+        };
+        let to = cfg.send_addr().map_err(|e| anyhow::anyhow!("{e}"))?;
+        let any = if to.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" };
+        let socket = std::net::UdpSocket::bind(any).context("mocap_udp_sim: a UDP socket")?;
+        socket.set_nonblocking(true)?;
+        Ok(Some(Self {
+            socket,
+            to,
+            body_id: cfg.body_id,
+            sequence: 0,
+            sent: 0,
+            send_errors: 0,
+        }))
+    }
+
+    fn send(&mut self, p: &aerograsp_models::PoseReading) {
+        self.sequence += 1;
+        let now = aerograsp_runtime::monotonic_ns();
+        let d = aerograsp_mocap::PoseDatagram {
+            body_id: self.body_id,
+            sequence: self.sequence,
+            latency_us: (now.saturating_sub(p.t_sample_ns) / 1000) as u32,
+            position_m: p.position_m.into(),
+            attitude_wxyz: wxyz_from_quaternion(&p.attitude),
+        };
+        match self.socket.send_to(&d.encode(), self.to) {
+            Ok(_) => self.sent += 1,
+            // Nobody listening yet, or a full buffer: lost as UDP loses it, counted.
+            Err(_) => self.send_errors += 1,
+        }
+    }
 }
 
 impl Service for PlantSim {
@@ -168,6 +223,9 @@ impl Service for PlantSim {
             last_t_ns: 0,
             guard: actuators::ActuatorGuard::new(&ens, ctx.index)?,
             face: mavlink_face::MavlinkFace::new(&ens)?,
+            mocap_tx: MocapSender::new(&ens)?,
+            mocap_from_udp: ens.mocap_from_udp(),
+            sensors_from_bridge: ens.sensors_from_bridge(),
         })
     }
 
@@ -209,8 +267,14 @@ impl PlantSim {
                 self.guard.command(t);
             }
             let landed = self.guard.phase() == FailsafePhase::Landed;
+            if landed && face.armed() {
+                face.disarm();
+            }
             face.fly(&mut self.plant, t, t, landed);
-            self.guard.failsafe(&mut self.plant, t);
+            // Disarmed, the rotors stay stopped: the fail-safe flies only an armed vehicle.
+            if face.armed() {
+                self.guard.failsafe(&mut self.plant, t);
+            }
             ctx.set_law_rejects(face.refused());
             return self.apply_joint_command(ctx, now_ns);
         }
@@ -289,6 +353,13 @@ impl PlantSim {
                 face.send_pose(now, &p);
                 continue;
             }
+            if let Some(tx) = self.mocap_tx.as_mut() {
+                tx.send(&p);
+                continue;
+            }
+            if self.mocap_from_udp || self.sensors_from_bridge {
+                continue;
+            }
             let s = MocapPose {
                 position_m: p.position_m.into(),
                 attitude_wxyz: wxyz_from_quaternion(&p.attitude),
@@ -313,7 +384,7 @@ impl PlantSim {
             self.publish_slow(ctx, &truth, now)?;
             self.evaluate(ctx, &truth, now, t)?;
         }
-        if let Some(s) = imu_due {
+        if let Some(s) = imu_due.filter(|_| !self.sensors_from_bridge) {
             self.imu.publish(s, now, ctx.now_ns())?;
         }
         Ok(())
@@ -448,6 +519,13 @@ impl PlantSim {
         });
         if let Some(face) = &self.face {
             eval["mavlink_sim"] = face.report();
+        }
+        if let Some(tx) = &self.mocap_tx {
+            eval["mocap_udp_sim"] = serde_json::json!({
+                "send_to": tx.to.to_string(),
+                "sent": tx.sent,
+                "send_errors": tx.send_errors,
+            });
         }
         let path = ctx.args.run_dir.join("evaluation.json");
         std::fs::write(&path, serde_json::to_string_pretty(&eval)?)

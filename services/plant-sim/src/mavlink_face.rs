@@ -18,7 +18,9 @@ use aerograsp_mavlink::mavlink::dialects::common::{
     ATTITUDE_QUATERNION_DATA, COMMAND_ACK_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA,
     SYS_STATUS_DATA,
 };
-use aerograsp_mavlink::{attitude_of_target, highres_imu, odometry, px4, Link};
+use aerograsp_mavlink::{
+    attitude_of_target, highres_imu, odometry, px4, Frame, Link, MAX_FRAMES_PER_DRAIN,
+};
 use aerograsp_models::arm::{mass_properties, JointVector, MassProperties};
 use aerograsp_models::mixer::omega_from_omega_sq;
 use aerograsp_models::{Mixer, VehicleParams};
@@ -34,6 +36,10 @@ use crate::physics::{Plant, Truth};
 pub const AUTOPILOT_RATE_HZ: f64 = 500.0;
 /// ATTITUDE_QUATERNION and LOCAL_POSITION_NED, for ground stations.
 const GCS_STREAM_HZ: f64 = 50.0;
+/// The emulated autopilot was powered up this long before plant-sim: its own clock (time since
+/// its boot, as PX4's) is not the host's, so the bridge's clock offset has real work to do and
+/// a sign or unit error in it shows.
+const BOOTED_BEFORE_NS: u64 = 12_345_000_000;
 
 #[derive(Debug, Default, Clone, Copy)]
 struct Counts {
@@ -74,6 +80,8 @@ pub struct MavlinkFace {
     counts: Counts,
     /// IMU sample → setpoint flown here, µs, per setpoint (the first [`LATENCY_SAMPLES`]).
     latency_us: Vec<u32>,
+    /// CLOCK_MONOTONIC of this autopilot's boot: its stamps are time since then.
+    boot_ns: u64,
 }
 
 /// Setpoint latencies kept (preallocated: 10 min at 100 Hz).
@@ -126,6 +134,10 @@ impl MavlinkFace {
             next_gcs_ns: 0,
             counts: Counts::default(),
             latency_us: Vec::with_capacity(LATENCY_SAMPLES),
+            // On a whole ms of ours, so that time_boot_ms (whole ms) of a sample taken on the
+            // ms grid is exact.
+            boot_ns: (aerograsp_runtime::monotonic_ns() / 1_000_000 * 1_000_000)
+                .saturating_sub(BOOTED_BEFORE_NS),
         }))
     }
 
@@ -138,12 +150,32 @@ impl MavlinkFace {
         self.armed && self.mode == SimMode::Offboard
     }
 
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// As PX4 does after a landing: the fail-safe landed the vehicle, it disarms.
+    pub fn disarm(&mut self) {
+        self.armed = false;
+        self.setpoint = None;
+    }
+
+    /// Our time as this autopilot's (µs since its boot).
+    fn autopilot_us(&self, t_ns: u64) -> u64 {
+        t_ns.saturating_sub(self.boot_ns) / 1000
+    }
+
     /// Read what the peers sent; true if a setpoint that flies arrived (the fail-safe's
     /// command).
     pub fn receive(&mut self, now_ns: u64) -> bool {
         self.fresh = false;
-        while let Some((h, msg, _)) = self.link.recv(now_ns) {
-            match msg {
+        for _ in 0..MAX_FRAMES_PER_DRAIN {
+            let Some(Frame { message, from, .. }) = self.link.recv() else {
+                break;
+            };
+            // An autopilot answers whoever speaks to it (a companion computer, ground stations).
+            self.link.admit(from, now_ns);
+            match message {
                 MavMessage::SET_ATTITUDE_TARGET(m) => {
                     if !self.addressed(m.target_system) {
                         self.counts.setpoints_refused += 1;
@@ -153,8 +185,8 @@ impl MavlinkFace {
                         Some((euler, thrust)) => {
                             self.counts.setpoints_in += 1;
                             // The bridge stamps the setpoint with its IMU sample's time, ms
-                            // on our clock (whole ms: the IMU is sampled on the ms grid).
-                            let sampled = m.time_boot_ms as u64 * 1_000_000;
+                            // on this autopilot's clock.
+                            let sampled = m.time_boot_ms as u64 * 1_000_000 + self.boot_ns;
                             if m.time_boot_ms > 0
                                 && sampled <= now_ns
                                 && self.latency_us.len() < LATENCY_SAMPLES
@@ -190,10 +222,7 @@ impl MavlinkFace {
                     };
                     self.link.send(&MavMessage::COMMAND_ACK(ack), now_ns);
                 }
-                MavMessage::HEARTBEAT(_) => {
-                    let _ = h;
-                    self.counts.heartbeats_in += 1;
-                }
+                MavMessage::HEARTBEAT(_) => self.counts.heartbeats_in += 1,
                 _ => {}
             }
         }
@@ -238,12 +267,15 @@ impl MavlinkFace {
     /// OFFBOARD; disarmed, the rotors stop. The fail-safe (plant-sim's actuator guard) acts on
     /// the setpoints' gaps after this.
     pub fn fly(&mut self, plant: &mut Plant, grid_ns: u64, t: u64, landed: bool) {
-        if grid_ns < self.next_attitude_ns || landed {
+        if grid_ns < self.next_attitude_ns {
             return;
         }
         self.next_attitude_ns = (grid_ns / self.attitude_period_ns + 1) * self.attitude_period_ns;
         if !self.armed {
             plant.set_rotor_command(&[0.0; ROTORS], t);
+            return;
+        }
+        if landed {
             return;
         }
         let Some((euler_d, thrust_n)) = self.setpoint.filter(|_| self.flying()) else {
@@ -289,7 +321,7 @@ impl MavlinkFace {
 
     /// HIGHRES_IMU of an IMU sample taken at `grid_ns`.
     pub fn send_imu(&mut self, grid_ns: u64, specific_force: [f64; 3], body_rate: [f64; 3]) {
-        let m = highres_imu(grid_ns / 1000, specific_force, body_rate);
+        let m = highres_imu(self.autopilot_us(grid_ns), specific_force, body_rate);
         self.link.send(&MavMessage::HIGHRES_IMU(m), grid_ns);
         self.counts.imu_out += 1;
     }
@@ -298,7 +330,7 @@ impl MavlinkFace {
     pub fn send_pose(&mut self, now_ns: u64, p: &PoseReading) {
         let nan3 = [f64::NAN; 3];
         let m = odometry(
-            p.t_sample_ns / 1000,
+            self.autopilot_us(p.t_sample_ns),
             p.position_m.into(),
             wxyz_from_quaternion(&p.attitude),
             nan3,
@@ -343,7 +375,7 @@ impl MavlinkFace {
         }
         if grid_ns >= self.next_gcs_ns {
             self.next_gcs_ns = (grid_ns / self.gcs_period_ns + 1) * self.gcs_period_ns;
-            let boot_ms = (grid_ns / 1_000_000) as u32;
+            let boot_ms = (self.autopilot_us(grid_ns) / 1000) as u32;
             let q = truth.attitude;
             let rate = truth.body_rate;
             #[allow(clippy::needless_update)] // extension fields, as above

@@ -22,6 +22,7 @@ mod flight;
 mod gains;
 mod locate;
 mod mavlink;
+mod mocap;
 mod placement;
 mod process;
 mod roles;
@@ -49,6 +50,7 @@ pub use error::{ConfigError, FieldError, UnknownVariant};
 pub use failsafe::FailsafeConfig;
 pub use flight::FlightConfig;
 pub use mavlink::{MavlinkConfig, MavlinkSimConfig, MavlinkUrl, SimMode};
+pub use mocap::{MocapUdpConfig, MocapUdpSimConfig};
 pub use placement::{
     cpu_list, LockstepPlacement, PlacementConfig, PlacementPlan, ProcessPlacement,
     RealtimePlacement, MAX_CPU,
@@ -155,6 +157,12 @@ pub struct Ensemble {
     /// plant-sim speaking MAVLink as an autopilot would (the bridge's test rig).
     #[serde(default)]
     pub mavlink_sim: Option<MavlinkSimConfig>,
+    /// mocap-udp: motion capture from a UDP pose stream (needed when a mocap-udp process runs).
+    #[serde(default)]
+    pub mocap_udp: Option<MocapUdpConfig>,
+    /// plant-sim sending its motion-capture poses over UDP (mocap-udp's test rig).
+    #[serde(default)]
+    pub mocap_udp_sim: Option<MocapUdpSimConfig>,
     /// Resolved path of the gains file.
     #[serde(skip)]
     pub gains_path: PathBuf,
@@ -268,37 +276,135 @@ impl Ensemble {
     }
 
     /// MAVLink runs in real time only (a UDP peer cannot be stepped by the sim clock); a bridge
-    /// needs its `[mavlink]` link, and the autopilot then flies the attitude loop.
+    /// needs its `[mavlink]` link, and the autopilot then flies the attitude loop. With
+    /// mavlink-sim in the same file the two ends must be able to talk: ids, thrust scale, a
+    /// link timeout the sim's heartbeat can keep alive, and the bridge sending to the sim.
     fn validate_mavlink(&self) -> Result<(), FieldError> {
-        let bridges = self
+        let bridge = self
             .processes
             .iter()
-            .filter(|p| p.service == ServiceKind::MavlinkBridge)
-            .count();
+            .find(|p| p.service == ServiceKind::MavlinkBridge);
         if let Some(m) = &self.mavlink {
             m.validate()?;
-        }
-        if let Some(m) = &self.mavlink_sim {
-            m.validate()?;
-            require(bridges == 1, "mavlink_sim", || {
-                "plant-sim speaking MAVLink needs a mavlink-bridge process to fly it".into()
-            })?;
-        }
-        if bridges > 0 || self.mavlink_sim.is_some() {
             require(
-                self.ensemble.mode == Mode::Realtime,
-                "ensemble.mode",
+                (m.system_id, m.component_id) != (m.target_system, m.target_component),
+                "mavlink.target_component",
                 || {
-                    "MAVLink links run in real time only: a UDP peer is not stepped by the sim clock".into()
+                    "the autopilot's ids are the bridge's own: its own HEARTBEAT, echoed by a router, would keep the link alive".into()
                 },
             )?;
         }
-        if bridges > 0 {
+        if let Some(p) = bridge {
             require(self.mavlink.is_some(), "mavlink", || {
                 "a mavlink-bridge process needs a [mavlink] section (its url)".into()
             })?;
+            require(
+                p.timing.rate_hz >= self.sensors.imu_rate_hz,
+                "process",
+                || {
+                    format!(
+                    "mavlink-bridge at {} Hz cannot relay the IMU's {} Hz (sensors.imu_rate_hz)",
+                    p.timing.rate_hz, self.sensors.imu_rate_hz
+                )
+                },
+            )?;
         }
-        Ok(())
+        if let Some(sim) = &self.mavlink_sim {
+            sim.validate()?;
+            require(bridge.is_some(), "mavlink_sim", || {
+                "plant-sim speaking MAVLink needs a mavlink-bridge process to fly it".into()
+            })?;
+            let m = self.mavlink.as_ref().expect("checked above");
+            require(
+                matches!(MavlinkUrl::parse(&m.url), Ok(MavlinkUrl::UdpOut(_))),
+                "mavlink.url",
+                || {
+                    "mavlink-sim listens (udpin), so the bridge must send to it: udpout:HOST:PORT"
+                        .into()
+                },
+            )?;
+            require(
+                (m.target_system, m.target_component) == (sim.system_id, sim.component_id),
+                "mavlink.target_system",
+                || {
+                    format!(
+                        "the bridge expects autopilot {}/{}, mavlink-sim is {}/{}",
+                        m.target_system, m.target_component, sim.system_id, sim.component_id
+                    )
+                },
+            )?;
+            require(
+                m.thrust_full_n == sim.thrust_full_n,
+                "mavlink.thrust_full_n",
+                || {
+                    format!(
+                    "{} N here, {} N in [mavlink_sim]: the two ends would scale thrust differently",
+                    m.thrust_full_n, sim.thrust_full_n
+                )
+                },
+            )?;
+            require(
+                m.link_timeout_s * sim.heartbeat_rate_hz >= 2.0,
+                "mavlink.link_timeout_s",
+                || {
+                    format!(
+                        "{} s holds fewer than two of mavlink-sim's heartbeats ({} Hz): the link would flap",
+                        m.link_timeout_s, sim.heartbeat_rate_hz
+                    )
+                },
+            )?;
+        }
+        self.check_mode(self.ensemble.mode)?;
+        self.validate_mocap_udp(bridge.is_some() as usize)
+    }
+
+    /// What a run in `mode` cannot have (checked for the file's mode and for `--mode`): the
+    /// UDP links run in real time only, a UDP peer is not stepped by the sim clock.
+    pub fn check_mode(&self, mode: Mode) -> Result<(), FieldError> {
+        if mode == Mode::Realtime {
+            return Ok(());
+        }
+        let udp = self.processes.iter().any(|p| {
+            matches!(
+                p.service,
+                ServiceKind::MavlinkBridge | ServiceKind::MocapUdp
+            )
+        }) || self.mavlink_sim.is_some()
+            || self.mocap_udp_sim.is_some();
+        require(!udp, "ensemble.mode", || {
+            "MAVLink and UDP motion capture run in real time only: a UDP peer is not stepped by \
+             the sim clock"
+                .into()
+        })
+    }
+
+    /// mocap-udp: one at most, with its `[mocap_udp]`, and the only source of motion capture
+    /// (plant-sim then publishes none; a mavlink-bridge would be a second).
+    fn validate_mocap_udp(&self, bridges: usize) -> Result<(), FieldError> {
+        let n = self
+            .processes
+            .iter()
+            .filter(|p| p.service == ServiceKind::MocapUdp)
+            .count();
+        mocap::validate_pair(self.mocap_udp.as_ref(), self.mocap_udp_sim.as_ref(), n)?;
+        require(n == 0 || bridges == 0, "process", || {
+            "mocap-udp and mavlink-bridge would both publish mocap_pose: use one".into()
+        })
+    }
+
+    /// Whether a mavlink-bridge carries the vehicle's sensors: plant-sim then publishes no IMU
+    /// or motion capture of its own on the bus, whatever else the file says.
+    pub fn sensors_from_bridge(&self) -> bool {
+        self.processes
+            .iter()
+            .any(|p| p.service == ServiceKind::MavlinkBridge)
+    }
+
+    /// Whether a mocap-udp process supplies the motion capture (plant-sim then publishes none).
+    pub fn mocap_from_udp(&self) -> bool {
+        self.processes
+            .iter()
+            .any(|p| p.service == ServiceKind::MocapUdp)
     }
 
     /// The services the ensemble needs exactly once, those it may have once, and AF's observer.

@@ -27,11 +27,13 @@ pub enum ServiceKind {
     ArmCtl,
     /// The link to a real autopilot over MAVLink: stands where plant-sim's sensors stand.
     MavlinkBridge,
+    /// Motion capture from a UDP pose stream, onto `mocap_pose`.
+    MocapUdp,
 }
 
 impl ServiceKind {
     /// Every kind.
-    pub const ALL: [ServiceKind; 7] = [
+    pub const ALL: [ServiceKind; 8] = [
         ServiceKind::PlantSim,
         ServiceKind::StateEstimator,
         ServiceKind::AttitudeCtl,
@@ -39,6 +41,7 @@ impl ServiceKind {
         ServiceKind::WindObserver,
         ServiceKind::ArmCtl,
         ServiceKind::MavlinkBridge,
+        ServiceKind::MocapUdp,
     ];
 
     pub fn as_str(&self) -> &'static str {
@@ -50,6 +53,7 @@ impl ServiceKind {
             ServiceKind::WindObserver => "wind-observer",
             ServiceKind::ArmCtl => "arm-ctl",
             ServiceKind::MavlinkBridge => "mavlink-bridge",
+            ServiceKind::MocapUdp => "mocap-udp",
         }
     }
     /// The loop rates a service may run at, Hz (DESIGN.md's table: physics ≥ 1 kHz, estimator,
@@ -67,6 +71,8 @@ impl ServiceKind {
             ServiceKind::ArmCtl => (20.0, 1000.0),
             // It relays each IMU sample as it comes: at least the IMU's rate.
             ServiceKind::MavlinkBridge => (100.0, 4000.0),
+            // Polls its socket; the kernel stamps arrivals, so the rate only bounds the age.
+            ServiceKind::MocapUdp => (50.0, 2000.0),
         }
     }
     pub fn parse(s: &str) -> Option<Self> {

@@ -81,7 +81,11 @@ impl ServiceKind {
             | ServiceKind::PositionCtl
             | ServiceKind::AttitudeCtl
             | ServiceKind::MavlinkBridge => Criticality::Essential,
-            ServiceKind::WindObserver | ServiceKind::ArmCtl => Criticality::Degradable,
+            // Without motion capture the estimator dead-reckons on the IMU and its gates refuse
+            // what it cannot trust: the flight degrades, it does not end.
+            ServiceKind::WindObserver | ServiceKind::ArmCtl | ServiceKind::MocapUdp => {
+                Criticality::Degradable
+            }
         }
     }
 

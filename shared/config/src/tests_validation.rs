@@ -220,3 +220,64 @@ fn the_flight_section_defaults_and_refuses_a_nonsense_bound() {
     assert_eq!(err.field, "flight.max_error_m", "{err}");
     assert_eq!(err.line, Some(line_of(&text, "max_error_m")), "{err}");
 }
+
+/// The MAVLink loopback file with `from` → `to` is refused at `field`, saying `says`.
+fn mavlink_refused(from: &str, to: &str, field: &str, says: &str) {
+    let base = include_str!("../../../deploy/mavlink-loopback.toml");
+    assert!(base.contains(from), "{from}");
+    let text = base.replacen(from, to, 1);
+    let e = refusal(&text, "mavlink");
+    assert_eq!(e.field, field, "{e}");
+    assert!(e.message.contains(says), "{e}");
+}
+
+#[test]
+fn the_shipped_mavlink_loopback_file_validates() {
+    let text = include_str!("../../../deploy/mavlink-loopback.toml");
+    let ens = Ensemble::parse(text, &dir("mavlink-ok").join("e.toml")).expect("valid");
+    assert!(ens.sensors_from_bridge());
+    assert!(
+        ens.check_mode(Mode::Lockstep).is_err(),
+        "--mode lockstep is refused too"
+    );
+}
+
+#[test]
+fn the_two_ends_of_a_mavlink_loopback_must_be_able_to_talk() {
+    mavlink_refused(
+        "url = \"udpout:127.0.0.1:14560\"",
+        "url = \"udpin:127.0.0.1:14561\"",
+        "mavlink.url",
+        "udpout",
+    );
+    mavlink_refused(
+        "target_system = 1 ",
+        "target_system = 2 ",
+        "mavlink.target_system",
+        "expects autopilot 2/1",
+    );
+    mavlink_refused(
+        "thrust_full_n = 0.0                    # 0: the vehicle's",
+        "thrust_full_n = 150.0 # 0: the vehicle's",
+        "mavlink.thrust_full_n",
+        "scale thrust differently",
+    );
+    mavlink_refused(
+        "heartbeat_rate_hz = 5.0 ",
+        "heartbeat_rate_hz = 1.0 ",
+        "mavlink.link_timeout_s",
+        "fewer than two",
+    );
+    mavlink_refused(
+        "component_id = 191 ",
+        "component_id = 1 ",
+        "mavlink.target_component",
+        "the bridge's own",
+    );
+    mavlink_refused(
+        "rate_hz = 1000.0                       # polls the link",
+        "rate_hz = 250.0 # polls the link",
+        "process",
+        "cannot relay the IMU",
+    );
+}

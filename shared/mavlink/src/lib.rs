@@ -8,7 +8,7 @@
 
 pub mod link;
 
-pub use link::{Direction, Link, LinkCounters};
+pub use link::{Direction, Frame, Link, LinkCounters, MAX_FRAMES_PER_DRAIN};
 pub use mavlink;
 
 use aerograsp_control::{euler_from_quaternion, quaternion_from_euler};
@@ -32,22 +32,30 @@ pub mod px4 {
 }
 
 /// The remote clock against ours: `ours ≈ remote + offset`, with `offset` the smallest
-/// `received − stamped` seen over the last two blocks of samples, i.e. the remote stamp plus
-/// the link's quickest delivery. The estimate never puts a sample after its own arrival (it
-/// takes the sample in before it is used), follows a slow drift block by block, and starts over
-/// when the remote clock jumps (an autopilot reboot).
+/// `received − stamped` seen over the current block of samples and the two before it, i.e. the
+/// remote stamp plus the link's quickest delivery. A sample is never put after its own arrival
+/// (it is taken in before it is used). A sample delivered late keeps its old offset, so it
+/// looks as old as it is and the freshness checks downstream refuse it; only two whole blocks
+/// delivered later than before (a slower link) move the estimate, since one-way stamps cannot
+/// tell that from a clock change. When the remote clock goes back by more than [`CLOCK_JUMP_NS`] (an autopilot
+/// reboot) the estimate starts over.
 #[derive(Debug, Clone)]
 pub struct ClockOffset {
     block: u32,
     in_block: u32,
     current_min: i128,
-    previous_min: i128,
+    /// The two completed blocks before the current one.
+    previous_min: [i128; 2],
     started: bool,
+    last_remote_ns: u64,
+    observed: u64,
     pub resets: u64,
 }
 
-/// A jump of `received − stamped` by more than this from the estimate is a new remote clock.
-pub const CLOCK_JUMP_NS: i128 = 1_000_000_000;
+/// The remote clock going back by more than this is a new remote clock (a reboot).
+pub const CLOCK_JUMP_NS: u64 = 1_000_000_000;
+/// Samples taken in before the estimate is trusted ([`ClockOffset::settled`]).
+pub const CLOCK_WARM_UP: u64 = 16;
 
 impl ClockOffset {
     /// `block`: samples per block (the IMU's rate gives about a second).
@@ -56,8 +64,10 @@ impl ClockOffset {
             block: block.max(1),
             in_block: 0,
             current_min: i128::MAX,
-            previous_min: i128::MAX,
+            previous_min: [i128::MAX; 2],
             started: false,
+            last_remote_ns: 0,
+            observed: 0,
             resets: 0,
         }
     }
@@ -66,30 +76,46 @@ impl ClockOffset {
     /// returns its time on our clock (never after `local_ns`).
     pub fn observe(&mut self, remote_ns: u64, local_ns: u64) -> u64 {
         let d = local_ns as i128 - remote_ns as i128;
-        if self.started && (d - self.offset_ns()).abs() > CLOCK_JUMP_NS {
+        if self.started && remote_ns.saturating_add(CLOCK_JUMP_NS) < self.last_remote_ns {
             self.resets += 1;
             self.started = false;
         }
         if !self.started {
             self.started = true;
             self.in_block = 0;
+            self.observed = 0;
             self.current_min = d;
-            self.previous_min = d;
+            self.previous_min = [d; 2];
         }
+        self.last_remote_ns = remote_ns;
+        self.observed += 1;
         self.current_min = self.current_min.min(d);
         self.in_block += 1;
         if self.in_block >= self.block {
-            self.previous_min = self.current_min;
+            self.previous_min = [self.previous_min[1], self.current_min];
             self.current_min = i128::MAX;
             self.in_block = 0;
         }
-        let ours = remote_ns as i128 + self.offset_ns().min(d);
+        let ours = remote_ns as i128 + self.offset_ns();
         ours.clamp(0, local_ns as i128) as u64
     }
 
-    /// The estimate now, ns (ours − remote).
+    /// The estimate now, ns (ours − remote); `i128::MAX` before the first sample.
     pub fn offset_ns(&self) -> i128 {
-        self.current_min.min(self.previous_min)
+        self.current_min
+            .min(self.previous_min[0])
+            .min(self.previous_min[1])
+    }
+
+    /// Whether [`CLOCK_WARM_UP`] samples have been taken in since the estimate (re)started.
+    pub fn settled(&self) -> bool {
+        self.started && self.observed >= CLOCK_WARM_UP
+    }
+
+    /// A remote stamp on our clock by the estimate (`None` before it is settled).
+    pub fn to_local(&self, remote_ns: u64, local_now_ns: u64) -> Option<u64> {
+        self.settled()
+            .then(|| (remote_ns as i128 + self.offset_ns()).clamp(0, local_now_ns as i128) as u64)
     }
 }
 
@@ -265,11 +291,33 @@ mod tests {
             let remote = 100_000_000_000 + k * 1_000_000;
             c.observe(remote, remote + 10_000_000_000 + 50_000);
         }
+        assert!(c.settled());
         // The autopilot rebooted: its clock starts at 0 again.
         let local = 110_000_000_000 + 60_000_000;
         let ours = c.observe(1_000, local + 50_000);
         assert_eq!(c.resets, 1);
         assert_eq!(ours, local + 50_000);
+        assert!(!c.settled(), "a new estimate is not trusted at once");
+    }
+
+    #[test]
+    fn a_burst_delivered_late_is_stamped_as_old_as_it_is() {
+        let mut c = ClockOffset::new(500);
+        let base = 7_000_000_000u64;
+        let mut remote = 0;
+        for k in 0..1000u64 {
+            remote = 1_000_000 + k * 2_000_000;
+            c.observe(remote, remote + base + 50_000);
+        }
+        // The link stalls for 1.5 s, then delivers its backlog (the samples of the first
+        // 1.4 s of the stall) at once.
+        let arrival = remote + base + 1_500_000_000;
+        for k in 1..=700u64 {
+            let r = remote + k * 2_000_000;
+            let ours = c.observe(r, arrival);
+            assert_eq!(ours, r + base + 50_000, "sample {k} must keep its age");
+        }
+        assert_eq!(c.resets, 0, "a delay is not a reboot");
     }
 
     #[test]

@@ -1,12 +1,12 @@
-//! A MAVLink 2 link over UDP: non-blocking, one frame reader allocated once, and (`udpin`) every
-//! peer that has sent something in the last [`PEER_EXPIRY_NS`] gets what is sent.
+//! A MAVLink link over UDP: non-blocking, each datagram decoded on its own (a malformed one
+//! cannot swallow the next, and every frame is attributed to the datagram's sender), no heap
+//! allocation after it is opened, and (`udpin`) sending to the peers it has been told to serve.
 
-use std::io::{self, Read};
+use std::io;
 use std::net::{SocketAddr, UdpSocket};
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::error::MessageReadError;
-use mavlink::{MavHeader, MavlinkReader};
+use mavlink::{MavHeader, MavlinkVersion, Message};
 
 /// How many peers a `udpin` link serves at once (a bridge, a ground station, a CLI).
 pub const MAX_PEERS: usize = 8;
@@ -14,11 +14,15 @@ pub const MAX_PEERS: usize = 8;
 pub const PEER_EXPIRY_NS: u64 = 5_000_000_000;
 /// Largest MAVLink 2 frame.
 const MAX_FRAME: usize = 280;
+/// Largest datagram read whole (a longer one is refused as malformed).
+const MAX_DATAGRAM: usize = 2048;
+/// Frames decoded per `recv` drain at most, so a flood cannot hold a cycle.
+pub const MAX_FRAMES_PER_DRAIN: usize = 256;
 
 /// Where the link sends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Direction {
-    /// Bound to a known port: answer whoever sends to it.
+    /// Bound to a known port: answer the peers admitted ([`Link::admit`]).
     Listen,
     /// Send to this address from an ephemeral port.
     SendTo(SocketAddr),
@@ -28,44 +32,32 @@ pub enum Direction {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LinkCounters {
     pub received: u64,
-    /// Frames that failed their CRC or did not parse (skipped, never acted on).
+    /// Frames or datagram tails that failed their CRC, did not frame, or did not parse
+    /// (unknown message): skipped, never acted on.
     pub malformed: u64,
     pub sent: u64,
     pub send_errors: u64,
+    /// Peers not admitted because every slot held a live one.
+    pub peers_refused: u64,
 }
 
-/// The datagrams of a socket as a byte stream for [`MavlinkReader`], remembering who sent the
-/// one being read.
-struct Datagrams {
-    socket: UdpSocket,
-    buf: [u8; 2048],
-    len: usize,
-    pos: usize,
-    from: Option<SocketAddr>,
-}
-
-impl Read for Datagrams {
-    fn read(&mut self, out: &mut [u8]) -> io::Result<usize> {
-        if self.pos == self.len {
-            let (n, from) = self.socket.recv_from(&mut self.buf)?;
-            self.len = n;
-            self.pos = 0;
-            self.from = Some(from);
-        }
-        let n = (self.len - self.pos).min(out.len());
-        out[..n].copy_from_slice(&self.buf[self.pos..self.pos + n]);
-        self.pos += n;
-        Ok(n)
-    }
+/// One decoded frame.
+pub struct Frame {
+    pub header: MavHeader,
+    pub message: MavMessage,
+    pub from: SocketAddr,
 }
 
 pub struct Link {
     socket: UdpSocket,
     direction: Direction,
-    reader: MavlinkReader<Datagrams>,
     header: MavHeader,
     peers: [(Option<SocketAddr>, u64); MAX_PEERS],
     out: [u8; MAX_FRAME],
+    datagram: [u8; MAX_DATAGRAM + 1],
+    len: usize,
+    pos: usize,
+    from: Option<SocketAddr>,
     pub counters: LinkCounters,
 }
 
@@ -79,17 +71,9 @@ impl Link {
     ) -> io::Result<Self> {
         let socket = UdpSocket::bind(bind)?;
         socket.set_nonblocking(true)?;
-        let source = Datagrams {
-            socket: socket.try_clone()?,
-            buf: [0; 2048],
-            len: 0,
-            pos: 0,
-            from: None,
-        };
         Ok(Self {
             socket,
             direction,
-            reader: MavlinkReader::with_capacity(4096, source),
             header: MavHeader {
                 system_id: system_id as u32,
                 component_id,
@@ -97,6 +81,10 @@ impl Link {
             },
             peers: [(None, 0); MAX_PEERS],
             out: [0; MAX_FRAME],
+            datagram: [0; MAX_DATAGRAM + 1],
+            len: 0,
+            pos: 0,
+            from: None,
             counters: LinkCounters::default(),
         })
     }
@@ -104,10 +92,7 @@ impl Link {
     /// A link from a `[mavlink]`-style URL.
     pub fn from_url(url: &str, system_id: u8, component_id: u8) -> Result<Self, String> {
         let (direction, bind) = match url.split_once(':') {
-            Some(("udpin", _)) => {
-                let addr = resolve(url)?;
-                (Direction::Listen, addr)
-            }
+            Some(("udpin", _)) => (Direction::Listen, resolve(url)?),
             Some(("udpout" | "udp", _)) => {
                 let addr = resolve(url)?;
                 let any: SocketAddr = if addr.is_ipv4() {
@@ -131,29 +116,66 @@ impl Link {
         self.socket.local_addr()
     }
 
-    /// The next message waiting, with its sender's header and address; `None` when nothing is
-    /// (never blocks). Malformed frames are skipped and counted.
-    pub fn recv(&mut self, now_ns: u64) -> Option<(MavHeader, MavMessage, SocketAddr)> {
+    /// Throw away every datagram waiting (what queued before the first cycle); how many.
+    pub fn discard_waiting(&mut self) -> u64 {
+        let mut n = 0;
+        while self.socket.recv_from(&mut self.datagram).is_ok() {
+            n += 1;
+        }
+        self.len = 0;
+        self.pos = 0;
+        n
+    }
+
+    /// The next frame waiting; `None` when nothing is (never blocks). Malformed frames and
+    /// datagram tails are skipped and counted.
+    pub fn recv(&mut self) -> Option<Frame> {
         loop {
-            match self.reader.read_any_message::<MavMessage>() {
-                Ok((h, m)) => {
-                    self.counters.received += 1;
-                    let from = self.reader.get_ref().from?;
-                    self.heard(from, now_ns);
-                    return Some((h, m, from));
-                }
-                Err(MessageReadError::Io(e)) => {
-                    if e.kind() != io::ErrorKind::WouldBlock {
-                        self.counters.malformed += 1;
+            if self.pos >= self.len {
+                match self.socket.recv_from(&mut self.datagram) {
+                    Ok((n, from)) if n <= MAX_DATAGRAM => {
+                        self.len = n;
+                        self.pos = 0;
+                        self.from = Some(from);
                     }
-                    return None;
+                    // Longer than any MAVLink datagram we read whole: refused.
+                    Ok(_) => {
+                        self.counters.malformed += 1;
+                        continue;
+                    }
+                    Err(e) => {
+                        if e.kind() != io::ErrorKind::WouldBlock {
+                            self.counters.malformed += 1;
+                        }
+                        return None;
+                    }
                 }
-                Err(_) => self.counters.malformed += 1,
+            }
+            let from = self.from?;
+            match decode_frame(&self.datagram[self.pos..self.len]) {
+                Ok((header, message, used)) => {
+                    self.pos += used;
+                    self.counters.received += 1;
+                    return Some(Frame {
+                        header,
+                        message,
+                        from,
+                    });
+                }
+                Err(used) => {
+                    self.counters.malformed += 1;
+                    // Past a frame whose CRC failed; the rest of the datagram when it does not
+                    // even frame.
+                    self.pos = used.map_or(self.len, |u| self.pos + u);
+                }
             }
         }
     }
 
-    fn heard(&mut self, from: SocketAddr, now_ns: u64) {
+    /// Serve `from` (a `udpin` link sends to the peers admitted in the last
+    /// [`PEER_EXPIRY_NS`]); the caller admits only who it answers. A live peer is never
+    /// displaced: with every slot live, a new one is refused and counted.
+    pub fn admit(&mut self, from: SocketAddr, now_ns: u64) {
         if self.direction != Direction::Listen {
             return;
         }
@@ -161,28 +183,26 @@ impl Link {
             p.1 = now_ns;
             return;
         }
-        // A free slot or the stalest one.
-        let slot = self
+        match self
             .peers
             .iter_mut()
-            .min_by_key(|p| if p.0.is_none() { 0 } else { p.1.max(1) })
-            .expect("MAX_PEERS > 0");
-        *slot = (Some(from), now_ns);
+            .find(|p| p.0.is_none() || now_ns.saturating_sub(p.1) >= PEER_EXPIRY_NS)
+        {
+            Some(slot) => *slot = (Some(from), now_ns),
+            None => self.counters.peers_refused += 1,
+        }
     }
 
     /// How many peers are served now.
     pub fn peers(&self, now_ns: u64) -> usize {
         match self.direction {
             Direction::SendTo(_) => 1,
-            Direction::Listen => self.live_peers(now_ns).count(),
+            Direction::Listen => self
+                .peers
+                .iter()
+                .filter(|p| p.0.is_some() && now_ns.saturating_sub(p.1) < PEER_EXPIRY_NS)
+                .count(),
         }
-    }
-
-    fn live_peers(&self, now_ns: u64) -> impl Iterator<Item = SocketAddr> + '_ {
-        self.peers
-            .iter()
-            .filter(move |p| now_ns.saturating_sub(p.1) < PEER_EXPIRY_NS)
-            .filter_map(|p| p.0)
     }
 
     /// Send `msg` (MAVLink 2) to the link's peer or peers.
@@ -223,6 +243,62 @@ fn send_frame(socket: &UdpSocket, counters: &mut LinkCounters, frame: &[u8], to:
     }
 }
 
+/// Decode the frame at the start of `b` (MAVLink 2, or 1): the header, the message and the
+/// bytes it took; `Err(Some(n))` for a frame of `n` bytes that failed its CRC or did not parse,
+/// `Err(None)` when `b` does not start with a whole frame.
+fn decode_frame(b: &[u8]) -> Result<(MavHeader, MavMessage, usize), Option<usize>> {
+    let (version, header_len, payload_len, sig_len, system, component, sequence, id) =
+        match *b.first().ok_or(None)? {
+            0xFD if b.len() >= 10 => {
+                let incompat = b[2];
+                // Only signing is a known incompatibility flag; anything else we cannot read.
+                if incompat & !0x01 != 0 {
+                    return Err(None);
+                }
+                let sig = if incompat & 0x01 != 0 { 13 } else { 0 };
+                let id = u32::from_le_bytes([b[7], b[8], b[9], 0]);
+                (
+                    MavlinkVersion::V2,
+                    10,
+                    b[1] as usize,
+                    sig,
+                    b[5],
+                    b[6],
+                    b[4],
+                    id,
+                )
+            }
+            0xFE if b.len() >= 6 => (
+                MavlinkVersion::V1,
+                6,
+                b[1] as usize,
+                0,
+                b[3],
+                b[4],
+                b[2],
+                b[5] as u32,
+            ),
+            _ => return Err(None),
+        };
+    let crc_at = header_len + payload_len;
+    let total = crc_at + 2 + sig_len;
+    if b.len() < total {
+        return Err(None);
+    }
+    let expected = u16::from_le_bytes([b[crc_at], b[crc_at + 1]]);
+    if mavlink::calculate_crc(&b[1..crc_at], MavMessage::extra_crc(id)) != expected {
+        return Err(Some(total));
+    }
+    let message =
+        MavMessage::parse(version, id, &b[header_len..crc_at]).map_err(|_| Some(total))?;
+    let header = MavHeader {
+        system_id: system as u32,
+        component_id: component,
+        sequence,
+    };
+    Ok((header, message, total))
+}
+
 fn resolve(url: &str) -> Result<SocketAddr, String> {
     use std::net::ToSocketAddrs;
     let addr = url.split_once(':').map(|x| x.1).unwrap_or("");
@@ -236,75 +312,106 @@ fn resolve(url: &str) -> Result<SocketAddr, String> {
 mod tests {
     use super::*;
     use mavlink::dialects::common::HEARTBEAT_DATA;
-    use mavlink::Message as _;
 
     fn heartbeat() -> MavMessage {
         MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())
     }
 
+    fn frame(system: u8) -> Vec<u8> {
+        let mut out = [0u8; MAX_FRAME];
+        let n = {
+            let mut w: &mut [u8] = &mut out;
+            let h = MavHeader {
+                system_id: system as u32,
+                component_id: 1,
+                sequence: 7,
+            };
+            mavlink::write_v2_msg(&mut w, h, &heartbeat()).unwrap()
+        };
+        out[..n].to_vec()
+    }
+
+    fn drain(link: &mut Link) -> Vec<Frame> {
+        let mut got = Vec::new();
+        for _ in 0..100 {
+            while let Some(f) = link.recv() {
+                got.push(f);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        got
+    }
+
     #[test]
-    fn a_listening_link_answers_every_peer_that_spoke_and_counts_what_went_over() {
+    fn a_listening_link_answers_only_the_peers_it_admits() {
         let mut server = Link::from_url("udpin:127.0.0.1:0", 1, 1).unwrap();
         let port = server.local_addr().unwrap().port();
         let url = format!("udpout:127.0.0.1:{port}");
         let mut a = Link::from_url(&url, 2, 191).unwrap();
         let mut b = Link::from_url(&url, 3, 190).unwrap();
-        // Nobody heard yet: nothing goes out.
+        // Nobody admitted yet: nothing goes out.
         server.send(&heartbeat(), 0);
         assert_eq!(server.counters.sent, 0);
         a.send(&heartbeat(), 0);
         b.send(&heartbeat(), 0);
-        let mut senders = Vec::new();
-        for _ in 0..200 {
-            if let Some((h, m, _)) = server.recv(1) {
-                assert_eq!(m.message_id(), 0);
-                senders.push(h.system_id);
-            }
-            if senders.len() == 2 {
-                break;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
+        let got = drain(&mut server);
+        let mut senders: Vec<u32> = got.iter().map(|f| f.header.system_id).collect();
         senders.sort();
         assert_eq!(senders, vec![2, 3]);
-        assert_eq!(server.peers(1), 2);
+        // Only system 2 is answered.
+        let from_a = got.iter().find(|f| f.header.system_id == 2).unwrap().from;
+        server.admit(from_a, 1);
+        assert_eq!(server.peers(1), 1);
         server.send(&heartbeat(), 2);
-        assert_eq!(server.counters.sent, 2);
-        for link in [&mut a, &mut b] {
-            let mut got = None;
-            for _ in 0..200 {
-                got = link.recv(3);
-                if got.is_some() {
-                    break;
-                }
-                std::thread::sleep(std::time::Duration::from_millis(1));
-            }
-            let (h, _, _) = got.expect("the server's heartbeat");
-            assert_eq!((h.system_id, h.component_id), (1, 1));
-        }
+        assert_eq!(server.counters.sent, 1);
+        assert_eq!(drain(&mut a).len(), 1);
+        assert_eq!(drain(&mut b).len(), 0);
         // Silent peers expire.
         assert_eq!(server.peers(2 + PEER_EXPIRY_NS), 0);
     }
 
     #[test]
-    fn garbage_is_counted_and_skipped_never_parsed_as_a_message() {
+    fn a_malformed_datagram_is_counted_and_cannot_swallow_the_next() {
         let mut server = Link::from_url("udpin:127.0.0.1:0", 1, 1).unwrap();
         let to = server.local_addr().unwrap();
         let raw = UdpSocket::bind("127.0.0.1:0").unwrap();
+        // A truncated frame (a header announcing 9 payload bytes, and nothing after it).
         raw.send_to(&[0xFD, 9, 0, 0, 0, 1, 1, 0, 0, 0, 1, 2, 3], to)
             .unwrap();
-        // A frame with a flipped CRC byte.
-        let mut frame = [0u8; MAX_FRAME];
-        let n = {
-            let mut w: &mut [u8] = &mut frame;
-            mavlink::write_v2_msg(&mut w, MavHeader::default(), &heartbeat()).unwrap()
-        };
-        frame[n - 1] ^= 0xFF;
-        raw.send_to(&frame[..n], to).unwrap();
-        std::thread::sleep(std::time::Duration::from_millis(20));
-        for _ in 0..5 {
-            assert!(server.recv(0).is_none());
+        // A frame with a flipped CRC byte, then a good one in the same datagram.
+        let mut bad = frame(5);
+        let n = bad.len();
+        bad[n - 1] ^= 0xFF;
+        bad.extend(frame(6));
+        raw.send_to(&bad, to).unwrap();
+        // An empty datagram, then a good frame from system 7.
+        raw.send_to(&[], to).unwrap();
+        raw.send_to(&frame(7), to).unwrap();
+        let got = drain(&mut server);
+        let systems: Vec<u32> = got.iter().map(|f| f.header.system_id).collect();
+        assert_eq!(systems, vec![6, 7], "the good frames, each whole");
+        assert_eq!(server.counters.received, 2);
+        assert_eq!(
+            server.counters.malformed, 3,
+            "the truncated frame, the bad CRC and the empty datagram"
+        );
+        assert_eq!(got[0].header.sequence, 7);
+    }
+
+    #[test]
+    fn every_slot_live_refuses_a_new_peer_rather_than_dropping_one() {
+        let mut server = Link::from_url("udpin:127.0.0.1:0", 1, 1).unwrap();
+        for i in 0..MAX_PEERS as u16 {
+            server.admit(SocketAddr::from(([127, 0, 0, 1], 1000 + i)), 10);
         }
-        assert_eq!(server.counters.received, 0);
+        server.admit(SocketAddr::from(([127, 0, 0, 1], 2000)), 11);
+        assert_eq!(server.counters.peers_refused, 1);
+        assert_eq!(server.peers(11), MAX_PEERS);
+        // Once one has expired, its slot is taken.
+        server.admit(
+            SocketAddr::from(([127, 0, 0, 1], 2000)),
+            10 + PEER_EXPIRY_NS,
+        );
+        assert_eq!(server.counters.peers_refused, 1);
     }
 }

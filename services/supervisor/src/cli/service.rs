@@ -143,5 +143,6 @@ fn run_kind(kind: ServiceKind, args: ServiceArgs) -> anyhow::Result<()> {
         ServiceKind::WindObserver => wind_observer::run(args),
         ServiceKind::ArmCtl => arm_ctl::run(args),
         ServiceKind::MavlinkBridge => mavlink_bridge::run(args),
+        ServiceKind::MocapUdp => mocap_udp::run(args),
     }
 }

@@ -128,8 +128,8 @@ pub fn run(a: VehicleArgs) -> i32 {
             link.send(&MavMessage::COMMAND_LONG(cmd), monotonic_ns());
             confirmation = confirmation.saturating_add(1);
         }
-        while let Some((h, msg, _)) = link.recv(monotonic_ns()) {
-            let MavMessage::COMMAND_ACK(ack) = msg else {
+        while let Some(frame) = link.recv() {
+            let (h, MavMessage::COMMAND_ACK(ack)) = (frame.header, frame.message) else {
                 continue;
             };
             if h.system_id != a.target_system as u32 || ack.command != command {

@@ -255,6 +255,9 @@ pub fn loss_effect(kind: ServiceKind) -> &'static str {
             "the autopilot's setpoints and the ensemble's sensors stop: the autopilot's \
              offboard-loss fail-safe flies"
         }
+        ServiceKind::MocapUdp => {
+            "no motion capture: the estimator dead-reckons on the IMU until it is back"
+        }
         ServiceKind::PlantSim => "the run ends",
     }
 }

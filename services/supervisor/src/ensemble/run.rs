@@ -339,6 +339,11 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         }
     };
     let mode = a.mode.unwrap_or(ens.ensemble.mode);
+    // `--mode` may ask for what the file's own mode was checked against.
+    if let Err(e) = ens.check_mode(mode) {
+        eprintln!("error: --mode {}: {}", mode.as_str(), ens.field_error(e));
+        return Ok(Outcome::early(2));
+    }
     let machine_cpus = aerograsp_runtime::realtime::allowed_cpus();
     // Held until the run ends: other lockstep runs then choose other CPUs.
     let cpu_claim = (mode == Mode::Lockstep

@@ -203,6 +203,10 @@ pub fn build(
     if let Some(m) = mavlink_section(run_dir, &eval) {
         s["mavlink"] = m;
     }
+    let mocap = generation_reports(run_dir, "mocap-udp");
+    if !mocap.is_empty() || !eval["mocap_udp_sim"].is_null() {
+        s["mocap_udp"] = json!({ "receiver": mocap, "sender": eval["mocap_udp_sim"] });
+    }
     Ok(s)
 }
 
@@ -210,26 +214,34 @@ pub fn build(
 /// evaluation) and `bridge` (each mavlink-bridge generation's `mavlink-bridge.gN.json`, in
 /// generation order).
 fn mavlink_section(run_dir: &std::path::Path, eval: &Value) -> Option<Value> {
-    let mut bridges: Vec<(u32, Value)> = std::fs::read_dir(run_dir)
-        .ok()?
+    let bridge = generation_reports(run_dir, "mavlink-bridge");
+    let autopilot = &eval["mavlink_sim"];
+    if bridge.is_empty() && autopilot.is_null() {
+        return None;
+    }
+    Some(json!({ "autopilot": autopilot, "bridge": bridge }))
+}
+
+/// Each generation's `NAME.gN.json` report in the run dir, in generation order.
+fn generation_reports(run_dir: &std::path::Path, name: &str) -> Vec<Value> {
+    let Ok(dir) = std::fs::read_dir(run_dir) else {
+        return Vec::new();
+    };
+    let mut reports: Vec<(u32, Value)> = dir
         .filter_map(|e| {
-            let name = e.ok()?.file_name().into_string().ok()?;
-            let g = name
-                .strip_prefix("mavlink-bridge.g")?
+            let file = e.ok()?.file_name().into_string().ok()?;
+            let g = file
+                .strip_prefix(name)?
+                .strip_prefix(".g")?
                 .strip_suffix(".json")?
                 .parse()
                 .ok()?;
-            let text = std::fs::read_to_string(run_dir.join(&name)).ok()?;
+            let text = std::fs::read_to_string(run_dir.join(&file)).ok()?;
             Some((g, serde_json::from_str(&text).ok()?))
         })
         .collect();
-    bridges.sort_by_key(|b| b.0);
-    let autopilot = &eval["mavlink_sim"];
-    if bridges.is_empty() && autopilot.is_null() {
-        return None;
-    }
-    let bridge: Vec<Value> = bridges.into_iter().map(|b| b.1).collect();
-    Some(json!({ "autopilot": autopilot, "bridge": bridge }))
+    reports.sort_by_key(|r| r.0);
+    reports.into_iter().map(|r| r.1).collect()
 }
 
 /// Where a lockstep run's wall time went, per sim second (wall-clock figures: they differ from
