@@ -119,15 +119,17 @@ impl ClockOffset {
     }
 }
 
+/// HIGHRES_IMU's accelerometer and gyro axes: all six or the sample is refused.
+const INERTIAL: HighresImuUpdatedFlags = HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC
+    .union(HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YACC)
+    .union(HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZACC)
+    .union(HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XGYRO)
+    .union(HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YGYRO)
+    .union(HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZGYRO);
+
 /// Whether HIGHRES_IMU carries all of the accelerometer and gyro axes.
 pub fn highres_imu_has_inertial(m: &HIGHRES_IMU_DATA) -> bool {
-    let need = HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC
-        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YACC
-        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZACC
-        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XGYRO
-        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YGYRO
-        | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZGYRO;
-    m.fields_updated.contains(need)
+    m.fields_updated.contains(INERTIAL)
 }
 
 /// HIGHRES_IMU of a specific force (m/s², FRD) and body rate (rad/s) stamped `time_usec`.
@@ -144,12 +146,7 @@ pub fn highres_imu(
         xgyro: body_rate[0] as f32,
         ygyro: body_rate[1] as f32,
         zgyro: body_rate[2] as f32,
-        fields_updated: HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC
-            | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YACC
-            | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZACC
-            | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XGYRO
-            | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YGYRO
-            | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZGYRO,
+        fields_updated: INERTIAL,
         ..Default::default()
     }
 }
