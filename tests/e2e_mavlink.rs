@@ -264,6 +264,17 @@ fn a_vehicle_waits_on_the_ground_until_aerograsp_vehicle_arms_it_in_offboard() {
         );
         assert!(String::from_utf8_lossy(&out.stderr).contains("accepted"));
     }
+    // In the air (take-off from mission time 4 s), a disarm would stop the rotors: refused
+    // unless forced, as PX4 does.
+    std::thread::sleep(std::time::Duration::from_millis(5000));
+    let out = vehicle(&["disarm"]);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("DENIED"));
     let status = e.child.as_mut().unwrap().wait().expect("wait");
     assert!(status.success(), "{status}");
     let s = e.summary();
@@ -275,7 +286,10 @@ fn a_vehicle_waits_on_the_ground_until_aerograsp_vehicle_arms_it_in_offboard() {
     );
     assert_eq!(autopilot["armed_at_end"], true);
     assert_eq!(autopilot["mode_at_end"], "offboard");
-    assert_eq!(autopilot["commands_refused"], 0);
+    assert_eq!(
+        autopilot["commands_refused"], 1,
+        "the disarm in the air: {autopilot:#}"
+    );
     let max = max_abs_error(&s);
     assert!(max < 0.05, "hover max |e| {max} m after the arm");
 }

@@ -108,10 +108,13 @@ fn the_supervisor_notifies_systemd_ready_watchdog_and_stopping_in_order() {
         .position(|m| m.starts_with("STOPPING=1"))
         .expect("STOPPING=1");
     assert!(ready < stopping, "{got:?}");
-    assert!(
-        got[ready..stopping].iter().any(|m| m == "WATCHDOG=1"),
-        "no watchdog ping while flying: {got:?}"
-    );
+    // Pings at half of WATCHDOG_USEC (50 ms) all through the flight, not only once: the
+    // 3 s lockstep flight takes at least 0.3 s of wall time here.
+    let pings = got[ready..stopping]
+        .iter()
+        .filter(|m| *m == "WATCHDOG=1")
+        .count();
+    assert!(pings >= 3, "{pings} watchdog pings while flying: {got:?}");
     // Nothing before READY: systemd must not think the ensemble up while a process is not.
     assert_eq!(ready, 0, "{got:?}");
 }

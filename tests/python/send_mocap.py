@@ -26,6 +26,10 @@ def main():
     ap.add_argument("--latency-us", type=int, default=10000)
     args = ap.parse_args()
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    # Another host (as far as mocap-udp's `from = "127.0.0.1"` can tell).
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.bind(("127.0.0.2", 0))
     to = ("127.0.0.1", args.to)
     still = ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0])
     sent = {"good": 0}
@@ -51,6 +55,9 @@ def main():
             kind, data = bad
             s.sendto(data, to)
             sent[kind] = sent.get(kind, 0) + 1
+        if k == 210:
+            stranger.sendto(datagram(args.body, seq + 1, args.latency_us, *still), to)
+            sent["other_sender"] = sent.get("other_sender", 0) + 1
         next_t = t0 + (k + 1) * period
         time.sleep(max(0.0, next_t - time.monotonic()))
     print(json.dumps(sent))

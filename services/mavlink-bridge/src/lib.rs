@@ -17,8 +17,8 @@ use aerograsp_mavlink::mavlink::dialects::common::{
     MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
 };
 use aerograsp_mavlink::{
-    attitude_target, highres_imu_has_inertial, odometry_pose, ClockOffset, Frame, Link,
-    MAX_FRAMES_PER_DRAIN,
+    attitude_target, highres_imu_has_inertial, odometry_pose, offboard_in_control, ClockOffset,
+    ControlGate, Frame, Link, MAX_FRAMES_PER_DRAIN,
 };
 use aerograsp_runtime::{Cycle, Input, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
@@ -52,8 +52,11 @@ struct Counts {
     /// IMU samples and poses received while the clock offset was warming up: not published.
     warm_up: u64,
     setpoints_out: u64,
-    /// Setpoints not sent because the link was lost.
+    /// Setpoints not sent because the link was lost (or not yet heard).
     setpoints_withheld: u64,
+    /// Setpoints not sent because the autopilot was first heard armed in offboard
+    /// ([`ControlGate`]).
+    setpoints_withheld_gate: u64,
     heartbeats_out: u64,
     link_losses: u64,
     sys_status_in: u64,
@@ -78,6 +81,7 @@ pub struct MavlinkBridge {
     longest_heartbeat_gap_ns: u64,
     warned_slow_heartbeat: bool,
     link_up: bool,
+    gate: ControlGate,
     autopilot_armed: bool,
     autopilot_custom_mode: u32,
     /// The newest setpoint judged (its sequence), so each is judged and sent once.
@@ -111,6 +115,7 @@ impl Service for MavlinkBridge {
             cfg.target_component,
             link.local_addr().map(|a| a.to_string()).unwrap_or_default()
         );
+        let cfg_take_control_at_once = cfg.take_control_at_once;
         Ok(Self {
             heartbeat_period_ns: (1e9 / cfg.heartbeat_rate_hz) as u64,
             link_timeout_ns: (cfg.link_timeout_s * 1e9) as u64,
@@ -127,6 +132,7 @@ impl Service for MavlinkBridge {
             longest_heartbeat_gap_ns: 0,
             warned_slow_heartbeat: false,
             link_up: false,
+            gate: ControlGate::new(cfg_take_control_at_once),
             autopilot_armed: false,
             autopilot_custom_mode: 0,
             last_sent_sequence: 0,
@@ -185,6 +191,24 @@ impl MavlinkBridge {
                         .base_mode
                         .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                     self.autopilot_custom_mode = hb.custom_mode;
+                    let before = self.gate;
+                    self.gate.heartbeat(
+                        self.autopilot_armed,
+                        offboard_in_control(hb.autopilot, hb.custom_mode),
+                    );
+                    // Transitions only, at most twice a run.
+                    match (before, self.gate) {
+                        (ControlGate::Unknown, ControlGate::WaitForModeChange) => tracing::warn!(
+                            "mavlink-bridge: the autopilot is already armed in offboard: no \
+                             setpoint until it has left offboard and been switched back \
+                             (mavlink.take_control_at_once)"
+                        ),
+                        (ControlGate::WaitForModeChange, ControlGate::Open) => tracing::info!(
+                            "mavlink-bridge: the autopilot left offboard: setpoints stream \
+                             again, and fly once it is switched back to offboard"
+                        ),
+                        _ => {}
+                    }
                 }
                 MavMessage::HIGHRES_IMU(m) => {
                     self.counts.imu_in += 1;
@@ -308,6 +332,10 @@ impl MavlinkBridge {
             self.counts.setpoints_withheld += 1;
             return Ok(());
         }
+        if !self.gate.open() {
+            self.counts.setpoints_withheld_gate += 1;
+            return Ok(());
+        }
         // time_boot_ms: when the IMU sample this setpoint was computed from was taken, on the
         // autopilot's clock (the restamp undone), so the autopilot can tell the setpoint's age
         // (mavlink-sim reports it as its end-to-end latency).
@@ -355,6 +383,8 @@ impl MavlinkBridge {
             "refused": c.refused,
             "setpoints_out": c.setpoints_out,
             "setpoints_withheld": c.setpoints_withheld,
+            "setpoints_withheld_gate": c.setpoints_withheld_gate,
+            "gate_open_at_end": self.gate.open(),
             "heartbeats_out": c.heartbeats_out,
             "link_losses": c.link_losses,
             "sys_status_in": c.sys_status_in,

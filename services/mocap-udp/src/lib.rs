@@ -3,9 +3,11 @@
 //! publishes the vehicle's body (`body_id`) on `mocap_pose`, stamped when the pose was taken:
 //! the datagram's arrival as the kernel stamped it, minus the latency the motion-capture system
 //! reports, minus `extra_latency_ms`. Refused and counted, never published: malformed
-//! datagrams (by reason), other bodies, sequences that do not increase (a replay or a
-//! restarted sender: it starts over after 1 s of silence), and poses older than
-//! `max_latency_ms` on arrival.
+//! datagrams (by reason), senders other than `from`, sequences that do not increase (a replay;
+//! a restarted sender may start over once 1 s has passed since the last pose accepted), poses
+//! older than `max_latency_ms` on arrival, and poses whose sample time is not after the last
+//! one published (the sender's latency figure jittered by more than a frame). What queued
+//! before the first cycle is discarded; at most [`MAX_DATAGRAMS_PER_CYCLE`] are read a cycle.
 
 use aerograsp_bus::Publisher;
 use aerograsp_config::MocapUdpConfig;
@@ -22,8 +24,10 @@ pub fn run(args: ServiceArgs) -> Result<()> {
     result
 }
 
-/// A sender silent this long may start its sequence over.
+/// This long after the last pose accepted, a sender may start its sequence over.
 const SEQUENCE_RESET_NS: u64 = 1_000_000_000;
+/// Datagrams read per cycle at most: a flood cannot hold the cycle.
+pub const MAX_DATAGRAMS_PER_CYCLE: usize = 64;
 
 #[derive(Debug, Default, Clone, Copy)]
 struct Counts {
@@ -34,6 +38,9 @@ struct Counts {
     bad_version: u64,
     bad_values: u64,
     other_body: u64,
+    other_sender: u64,
+    out_of_order: u64,
+    discarded_at_start: u64,
     sequence_regress: u64,
     too_old: u64,
     /// Arrivals without a kernel stamp (stamped when read instead).
@@ -44,14 +51,16 @@ struct Counts {
 }
 
 impl Counts {
+    /// Refused samples of the vehicle's own stream (another body or sender is not one: a
+    /// motion-capture system streams every body it sees).
     fn refused(&self) -> u64 {
         self.bad_length
             + self.bad_magic
             + self.bad_version
             + self.bad_values
-            + self.other_body
             + self.sequence_regress
             + self.too_old
+            + self.out_of_order
     }
 }
 
@@ -61,8 +70,11 @@ pub struct MocapUdp {
     out: Publisher<MocapPose>,
     extra_ns: u64,
     max_age_ns: u64,
-    /// Newest sequence accepted and when.
+    /// Newest sequence accepted and when; the newest sample time published.
     last: Option<(u64, u64)>,
+    last_t_sample: u64,
+    from: Option<(std::net::IpAddr, Option<u16>)>,
+    started: bool,
     buf: [u8; 256],
     counts: Counts,
 }
@@ -80,7 +92,11 @@ impl Service for MocapUdp {
         socket.set_nonblocking(true)?;
         enable_arrival_stamps(&socket).context("SO_TIMESTAMPNS")?;
         tracing::info!("mocap-udp: listening on {addr} for body {}", cfg.body_id);
+        let from = cfg.from_addr().map_err(|e| anyhow!("{e}"))?;
         Ok(Self {
+            last_t_sample: 0,
+            from,
+            started: false,
             extra_ns: (cfg.extra_latency_ms * 1e6) as u64,
             max_age_ns: (cfg.max_latency_ms * 1e6) as u64,
             cfg,
@@ -93,13 +109,28 @@ impl Service for MocapUdp {
     }
 
     fn step(&mut self, ctx: &mut ServiceContext, _cycle: &Cycle) -> Result<()> {
-        loop {
-            let (n, _, arrival, stamped) = match recv_stamped(&self.socket, &mut self.buf) {
+        if !self.started {
+            // Queued while the ensemble started: their age is known, but they are a burst of
+            // the past, not motion capture.
+            self.started = true;
+            while recv_stamped(&self.socket, &mut self.buf).is_ok() {
+                self.counts.discarded_at_start += 1;
+            }
+        }
+        for _ in 0..MAX_DATAGRAMS_PER_CYCLE {
+            let (n, sender, arrival, stamped) = match recv_stamped(&self.socket, &mut self.buf) {
                 Ok(r) => r,
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
                 Err(e) => return Err(anyhow!("mocap_udp: receive: {e}")),
             };
             self.counts.received += 1;
+            if let Some((ip, port)) = self.from {
+                let ok = sender.is_some_and(|a| a.ip() == ip && port.is_none_or(|p| a.port() == p));
+                if !ok {
+                    self.counts.other_sender += 1;
+                    continue;
+                }
+            }
             if !stamped {
                 self.counts.unstamped += 1;
             }
@@ -130,8 +161,13 @@ impl Service for MocapUdp {
                 self.counts.too_old += 1;
                 continue;
             }
-            self.last = Some((pose.sequence, arrival));
             let t_sample = arrival - latency;
+            if t_sample <= self.last_t_sample {
+                self.counts.out_of_order += 1;
+                continue;
+            }
+            self.last = Some((pose.sequence, arrival));
+            self.last_t_sample = t_sample;
             let sample = MocapPose {
                 position_m: pose.position_m,
                 attitude_wxyz: pose.attitude_wxyz,
@@ -163,10 +199,13 @@ impl MocapUdp {
                 "version": c.bad_version,
                 "values": c.bad_values,
                 "other_body": c.other_body,
+                "other_sender": c.other_sender,
+                "out_of_order": c.out_of_order,
                 "sequence_regress": c.sequence_regress,
                 "too_old": c.too_old,
             },
             "unstamped": c.unstamped,
+            "discarded_at_start": c.discarded_at_start,
             "age_at_publish_ms": {
                 "mean": if c.published > 0 { c.age_sum_ns as f64 * 1e-6 / c.published as f64 } else { 0.0 },
                 "max": c.age_max_ns as f64 * 1e-6,

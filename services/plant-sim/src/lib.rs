@@ -263,7 +263,7 @@ impl PlantSim {
                 self.guard.observe(table, t, t0);
             }
             // An autopilot's side: its setpoints are the commands the fail-safe watches.
-            if face.receive(now_ns) {
+            if face.receive(now_ns, self.plant.is_landed()) {
                 self.guard.command(t);
             }
             let landed = self.guard.phase() == FailsafePhase::Landed;

@@ -32,6 +32,9 @@ use aerograsp_models::PoseReading;
 
 use crate::physics::{Plant, Truth};
 
+/// MAV_CMD_COMPONENT_ARM_DISARM's param2 that forces a disarm in the air (PX4's value).
+pub const FORCE_DISARM: f32 = 21196.0;
+
 /// The emulated autopilot's attitude loop rate.
 pub const AUTOPILOT_RATE_HZ: f64 = 500.0;
 /// ATTITUDE_QUATERNION and LOCAL_POSITION_NED, for ground stations.
@@ -166,8 +169,8 @@ impl MavlinkFace {
     }
 
     /// Read what the peers sent; true if a setpoint that flies arrived (the fail-safe's
-    /// command).
-    pub fn receive(&mut self, now_ns: u64) -> bool {
+    /// command). `on_ground`: whether a disarm is allowed without being forced.
+    pub fn receive(&mut self, now_ns: u64, on_ground: bool) -> bool {
         self.fresh = false;
         for _ in 0..MAX_FRAMES_PER_DRAIN {
             let Some(Frame { message, from, .. }) = self.link.recv() else {
@@ -208,7 +211,7 @@ impl MavlinkFace {
                         continue;
                     }
                     self.counts.commands_in += 1;
-                    let result = self.command(c.command, c.param1, c.param2);
+                    let result = self.command(c.command, c.param1, c.param2, on_ground);
                     if result != MavResult::MAV_RESULT_ACCEPTED {
                         self.counts.commands_refused += 1;
                     }
@@ -233,11 +236,17 @@ impl MavlinkFace {
         target_system == self.cfg.system_id || target_system == 0
     }
 
-    /// Arm/disarm and PX4's DO_SET_MODE (MANUAL, OFFBOARD); anything else is unsupported.
-    fn command(&mut self, cmd: MavCmd, param1: f32, param2: f32) -> MavResult {
+    /// Arm/disarm and PX4's DO_SET_MODE (MANUAL, OFFBOARD); anything else is unsupported. A
+    /// disarm in the air is refused unless forced (param2 = 21196, as PX4 asks): it stops the
+    /// rotors.
+    fn command(&mut self, cmd: MavCmd, param1: f32, param2: f32, on_ground: bool) -> MavResult {
         match cmd {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
-                self.armed = param1 >= 0.5;
+                let arm = param1 >= 0.5;
+                if !arm && self.armed && !on_ground && param2 != FORCE_DISARM {
+                    return MavResult::MAV_RESULT_DENIED;
+                }
+                self.armed = arm;
                 if !self.armed {
                     self.setpoint = None;
                 }

@@ -64,6 +64,11 @@ pub struct MavlinkConfig {
     /// vehicle's (6 rotors at `vehicle.rotor_speed_max_radps`). A real vehicle needs its own
     /// calibration: PX4 and ArduPilot map 0..1 to throttle, not to newtons.
     pub thrust_full_n: f64,
+    /// Send setpoints to an autopilot first heard already armed in offboard. Off (the
+    /// default): a restarted ensemble waits until the autopilot has left offboard and been put
+    /// back, so it never takes over a vehicle in the air with a filter that has just started.
+    /// The loopback rig, which starts armed in OFFBOARD, turns it on.
+    pub take_control_at_once: bool,
 }
 
 impl Default for MavlinkConfig {
@@ -77,6 +82,7 @@ impl Default for MavlinkConfig {
             heartbeat_rate_hz: 2.0,
             link_timeout_s: 0.5,
             thrust_full_n: 0.0,
+            take_control_at_once: false,
         }
     }
 }

@@ -24,6 +24,9 @@ pub struct MocapUdpConfig {
     pub extra_latency_ms: f64,
     /// A pose older than this on arrival is refused (the estimator could not fuse it anyway).
     pub max_latency_ms: f64,
+    /// Only this host (`IP`, or `IP:PORT`) is listened to; empty: any. With `listen` on a
+    /// network, set it: anyone who can reach the port could otherwise inject a pose.
+    pub from: String,
 }
 
 impl Default for MocapUdpConfig {
@@ -33,6 +36,7 @@ impl Default for MocapUdpConfig {
             body_id: 1,
             extra_latency_ms: 0.0,
             max_latency_ms: 100.0,
+            from: String::new(),
         }
     }
 }
@@ -42,19 +46,50 @@ impl MocapUdpConfig {
         socket_addr("mocap_udp.listen", &self.listen)
     }
 
+    /// The only sender listened to: (IP, port or any port); `None`: any.
+    pub fn from_addr(&self) -> Result<Option<(std::net::IpAddr, Option<u16>)>, FieldError> {
+        let f = self.from.trim();
+        if f.is_empty() {
+            return Ok(None);
+        }
+        if let Ok(a) = f.parse::<std::net::SocketAddr>() {
+            return Ok(Some((a.ip(), Some(a.port()))));
+        }
+        f.parse::<std::net::IpAddr>()
+            .map(|ip| Some((ip, None)))
+            .map_err(|e| {
+                FieldError::new(
+                    "mocap_udp.from",
+                    format!("{f:?} is not IP or IP:PORT ({e})"),
+                )
+            })
+    }
+
     pub(crate) fn validate(&self) -> Result<(), FieldError> {
         self.listen_addr()?;
+        self.from_addr()?;
         check::non_negative_at_most(
             "mocap_udp.extra_latency_ms",
             self.extra_latency_ms,
             100.0,
             " ms",
         )?;
+        // The estimator fuses a pose at most 200 ms old: one it would refuse is refused here.
         check::positive_at_most(
             "mocap_udp.max_latency_ms",
             self.max_latency_ms,
-            1000.0,
+            150.0,
             " ms",
+        )?;
+        require(
+            self.extra_latency_ms < self.max_latency_ms,
+            "mocap_udp.extra_latency_ms",
+            || {
+                format!(
+                    "{} ms is not below max_latency_ms ({} ms): every pose would be refused",
+                    self.extra_latency_ms, self.max_latency_ms
+                )
+            },
         )
     }
 }
@@ -103,5 +138,23 @@ pub(crate) fn validate_pair(
     })?;
     require(processes == 0 || udp.is_some(), "mocap_udp", || {
         "a mocap-udp process needs a [mocap_udp] section (where it listens)".into()
-    })
+    })?;
+    if let Some(s) = sim {
+        // plant-sim then publishes no poses itself: somebody must receive them.
+        require(processes == 1, "mocap_udp_sim", || {
+            "plant-sim sending its poses over UDP needs a mocap-udp process to receive them".into()
+        })?;
+        let u = udp.expect("checked above");
+        require(s.body_id == u.body_id, "mocap_udp_sim.body_id", || {
+            format!(
+                "{} here, {} in [mocap_udp]: every pose would be refused",
+                s.body_id, u.body_id
+            )
+        })?;
+        let (to, at) = (s.send_addr()?, u.listen_addr()?);
+        require(to.port() == at.port(), "mocap_udp_sim.send_to", || {
+            format!("{to} does not reach mocap-udp's {at}")
+        })?;
+    }
+    Ok(())
 }

@@ -13,8 +13,8 @@ pub use mavlink;
 
 use aerograsp_control::{euler_from_quaternion, quaternion_from_euler};
 use mavlink::dialects::common::{
-    AttitudeTargetTypemask, HighresImuUpdatedFlags, MavFrame, HIGHRES_IMU_DATA, ODOMETRY_DATA,
-    SET_ATTITUDE_TARGET_DATA,
+    AttitudeTargetTypemask, HighresImuUpdatedFlags, MavAutopilot, MavFrame, HIGHRES_IMU_DATA,
+    ODOMETRY_DATA, SET_ATTITUDE_TARGET_DATA,
 };
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
@@ -28,6 +28,54 @@ pub mod px4 {
     }
     pub const fn main_mode(custom_mode: u32) -> u32 {
         (custom_mode >> 16) & 0xFF
+    }
+}
+
+/// Whether an autopilot's HEARTBEAT says its offboard computer is in control: PX4's OFFBOARD,
+/// ArduPilot Copter's GUIDED or GUIDED_NOGPS.
+pub fn offboard_in_control(autopilot: MavAutopilot, custom_mode: u32) -> bool {
+    match autopilot {
+        MavAutopilot::MAV_AUTOPILOT_PX4 => px4::main_mode(custom_mode) == px4::MAIN_MODE_OFFBOARD,
+        MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA => matches!(custom_mode, 4 | 20),
+        _ => false,
+    }
+}
+
+/// When the bridge may take control: not at once from an autopilot it first hears already
+/// armed and in offboard (a restarted ensemble must not take over a vehicle in the air with an
+/// estimator that has just started), only once the autopilot has been out of offboard and a
+/// pilot has switched it back. While the gate is open the setpoints stream whatever the mode
+/// (PX4 wants them streaming before it accepts OFFBOARD).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControlGate {
+    /// No HEARTBEAT yet.
+    Unknown,
+    /// First heard armed in offboard: setpoints withheld until it leaves offboard.
+    WaitForModeChange,
+    Open,
+}
+
+impl ControlGate {
+    /// `at_once`: the file says the bridge may take control at once (the loopback rig).
+    pub fn new(at_once: bool) -> Self {
+        if at_once {
+            ControlGate::Open
+        } else {
+            ControlGate::Unknown
+        }
+    }
+
+    /// An autopilot HEARTBEAT: armed, and whether offboard is in control.
+    pub fn heartbeat(&mut self, armed: bool, offboard: bool) {
+        *self = match *self {
+            ControlGate::Unknown if armed && offboard => ControlGate::WaitForModeChange,
+            ControlGate::WaitForModeChange if offboard => ControlGate::WaitForModeChange,
+            _ => ControlGate::Open,
+        };
+    }
+
+    pub fn open(&self) -> bool {
+        *self == ControlGate::Open
     }
 }
 
@@ -369,6 +417,40 @@ mod tests {
         assert!(highres_imu_has_inertial(&m));
         m.fields_updated = HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC;
         assert!(!highres_imu_has_inertial(&m));
+    }
+
+    #[test]
+    fn a_restarted_bridge_does_not_take_over_an_autopilot_already_flying_offboard() {
+        // First heard armed in OFFBOARD: withheld, through any number of such heartbeats.
+        let mut g = ControlGate::new(false);
+        g.heartbeat(true, true);
+        g.heartbeat(true, true);
+        assert!(!g.open());
+        // The pilot (or the autopilot's fail-safe) takes it out of offboard: open; setpoints
+        // stream, and fly once the pilot switches back.
+        g.heartbeat(true, false);
+        assert!(g.open());
+        g.heartbeat(true, true);
+        assert!(g.open());
+        // On the ground (disarmed) at first: open at once.
+        let mut g = ControlGate::new(false);
+        g.heartbeat(false, true);
+        assert!(g.open());
+        // A file may say so for a test rig.
+        assert!(ControlGate::new(true).open());
+        assert!(offboard_in_control(
+            MavAutopilot::MAV_AUTOPILOT_PX4,
+            px4::custom_mode(px4::MAIN_MODE_OFFBOARD)
+        ));
+        assert!(!offboard_in_control(
+            MavAutopilot::MAV_AUTOPILOT_PX4,
+            px4::custom_mode(px4::MAIN_MODE_MANUAL)
+        ));
+        assert!(offboard_in_control(
+            MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            20
+        ));
+        assert!(!offboard_in_control(MavAutopilot::MAV_AUTOPILOT_GENERIC, 0));
     }
 
     #[test]

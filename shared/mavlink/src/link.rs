@@ -162,11 +162,16 @@ impl Link {
                         from,
                     });
                 }
-                Err(used) => {
+                Err(()) => {
                     self.counters.malformed += 1;
-                    // Past a frame whose CRC failed; the rest of the datagram when it does not
-                    // even frame.
-                    self.pos = used.map_or(self.len, |u| self.pos + u);
+                    // On to the next frame start in this datagram (a corrupt length byte must
+                    // not make us skip a good frame after it; the CRC refuses a false start).
+                    // (An empty datagram has no rest: nothing to index past.)
+                    let rest = self.datagram.get(self.pos + 1..self.len).unwrap_or(&[]);
+                    self.pos = rest
+                        .iter()
+                        .position(|&b| b == 0xFD || b == 0xFE)
+                        .map_or(self.len, |i| self.pos + 1 + i);
                 }
             }
         }
@@ -244,53 +249,44 @@ fn send_frame(socket: &UdpSocket, counters: &mut LinkCounters, frame: &[u8], to:
 }
 
 /// Decode the frame at the start of `b` (MAVLink 2, or 1): the header, the message and the
-/// bytes it took; `Err(Some(n))` for a frame of `n` bytes that failed its CRC or did not parse,
-/// `Err(None)` when `b` does not start with a whole frame.
-fn decode_frame(b: &[u8]) -> Result<(MavHeader, MavMessage, usize), Option<usize>> {
-    let (version, header_len, payload_len, sig_len, system, component, sequence, id) =
-        match *b.first().ok_or(None)? {
-            0xFD if b.len() >= 10 => {
-                let incompat = b[2];
-                // Only signing is a known incompatibility flag; anything else we cannot read.
-                if incompat & !0x01 != 0 {
-                    return Err(None);
-                }
-                let sig = if incompat & 0x01 != 0 { 13 } else { 0 };
-                let id = u32::from_le_bytes([b[7], b[8], b[9], 0]);
-                (
-                    MavlinkVersion::V2,
-                    10,
-                    b[1] as usize,
-                    sig,
-                    b[5],
-                    b[6],
-                    b[4],
-                    id,
-                )
-            }
+/// bytes it took; `Err` when `b` does not start with a whole frame that passes its CRC and
+/// parses. Frames with an incompatibility flag are refused, signed ones among them: their
+/// signatures are not verified here, and a signed frame taken unverified would only look
+/// trusted.
+fn decode_frame(b: &[u8]) -> Result<(MavHeader, MavMessage, usize), ()> {
+    // (version, header length, payload length, system, component, sequence, message id)
+    let (version, header_len, payload_len, system, component, sequence, id) =
+        match *b.first().ok_or(())? {
+            0xFD if b.len() >= 10 && b[2] == 0 => (
+                MavlinkVersion::V2,
+                10,
+                b[1] as usize,
+                b[5],
+                b[6],
+                b[4],
+                u32::from_le_bytes([b[7], b[8], b[9], 0]),
+            ),
             0xFE if b.len() >= 6 => (
                 MavlinkVersion::V1,
                 6,
                 b[1] as usize,
-                0,
                 b[3],
                 b[4],
                 b[2],
                 b[5] as u32,
             ),
-            _ => return Err(None),
+            _ => return Err(()),
         };
     let crc_at = header_len + payload_len;
-    let total = crc_at + 2 + sig_len;
+    let total = crc_at + 2;
     if b.len() < total {
-        return Err(None);
+        return Err(());
     }
     let expected = u16::from_le_bytes([b[crc_at], b[crc_at + 1]]);
     if mavlink::calculate_crc(&b[1..crc_at], MavMessage::extra_crc(id)) != expected {
-        return Err(Some(total));
+        return Err(());
     }
-    let message =
-        MavMessage::parse(version, id, &b[header_len..crc_at]).map_err(|_| Some(total))?;
+    let message = MavMessage::parse(version, id, &b[header_len..crc_at]).map_err(|_| ())?;
     let header = MavHeader {
         system_id: system as u32,
         component_id: component,
@@ -396,6 +392,33 @@ mod tests {
             "the truncated frame, the bad CRC and the empty datagram"
         );
         assert_eq!(got[0].header.sequence, 7);
+    }
+
+    #[test]
+    fn a_signed_frame_is_refused_and_a_good_frame_behind_a_corrupt_one_is_found() {
+        let mut server = Link::from_url("udpin:127.0.0.1:0", 1, 1).unwrap();
+        let to = server.local_addr().unwrap();
+        let raw = UdpSocket::bind("127.0.0.1:0").unwrap();
+        // Signed: the flag set, the CRC recomputed over the header that carries it, 13 bytes
+        // of signature after it. Its signature is not verified, so it is not taken.
+        let mut signed = frame(8);
+        signed[2] = 0x01;
+        let crc_at = signed.len() - 2;
+        let crc = mavlink::calculate_crc(&signed[1..crc_at], MavMessage::extra_crc(0));
+        signed[crc_at..].copy_from_slice(&crc.to_le_bytes());
+        signed.extend([0u8; 13]);
+        raw.send_to(&signed, to).unwrap();
+        // A frame whose length byte is corrupt, then a good one in the same datagram.
+        let mut corrupt = frame(5);
+        corrupt[1] = 3;
+        corrupt.extend(frame(9));
+        raw.send_to(&corrupt, to).unwrap();
+        let systems: Vec<u32> = drain(&mut server)
+            .iter()
+            .map(|f| f.header.system_id)
+            .collect();
+        assert_eq!(systems, vec![9]);
+        assert!(server.counters.malformed >= 2);
     }
 
     #[test]

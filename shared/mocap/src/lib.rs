@@ -163,22 +163,34 @@ pub fn recv_stamped(
     msg.msg_iov = &mut iov;
     msg.msg_iovlen = 1;
     msg.msg_control = control.as_mut_ptr() as *mut libc::c_void;
-    msg.msg_controllen = std::mem::size_of_val(&control);
+    msg.msg_controllen = std::mem::size_of_val(&control) as _;
     // SAFETY: recvmsg into the buffers described by `msg`, all valid for the call.
     let n = unsafe { libc::recvmsg(socket.as_raw_fd(), &mut msg, libc::MSG_DONTWAIT) };
+    // errno before anything else can change it.
+    let error = (n < 0).then(io::Error::last_os_error);
     let mono = clock_ns(libc::CLOCK_MONOTONIC);
     let real = clock_ns(libc::CLOCK_REALTIME);
-    if n < 0 {
-        return Err(io::Error::last_os_error());
+    if let Some(e) = error {
+        return Err(e);
     }
     let mut arrival = None;
+    // A truncated control message carries no usable stamp (the read's time is used).
+    let control_whole = msg.msg_flags & libc::MSG_CTRUNC == 0;
     // SAFETY: walking the control messages the kernel wrote into `control`, with its macros.
     unsafe {
         let mut c = libc::CMSG_FIRSTHDR(&msg);
         while !c.is_null() {
-            if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
+            let whole = (*c).cmsg_len as usize
+                >= libc::CMSG_LEN(std::mem::size_of::<libc::timespec>() as u32) as usize;
+            if control_whole
+                && whole
+                && (*c).cmsg_level == libc::SOL_SOCKET
+                && (*c).cmsg_type == libc::SCM_TIMESTAMPNS
+            {
                 let ts = std::ptr::read_unaligned(libc::CMSG_DATA(c) as *const libc::timespec);
                 let stamp = ts.tv_sec as i128 * 1_000_000_000 + ts.tv_nsec as i128;
+                // Never after the read: should CLOCK_REALTIME step back between the arrival
+                // and now, the pose would look fresher by at most its time in the queue.
                 arrival = Some((stamp - (real - mono)).clamp(0, mono));
             }
             c = libc::CMSG_NXTHDR(&msg, c);
@@ -257,11 +269,23 @@ mod tests {
         let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
         enable_arrival_stamps(&rx).unwrap();
         let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        // The kernel turns receive stamping on a moment after the first socket asks for it
+        // (a deferred static key); until then a datagram is stamped when it is read. The
+        // service opens its socket long before its first pose; here, wait for it.
+        let mut buf = [0u8; 128];
+        for _ in 0..50 {
+            tx.send_to(&pose().encode(), rx.local_addr().unwrap())
+                .unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            let (_, _, arrival, _) = recv_stamped(&rx, &mut buf).unwrap();
+            if clock_ns(libc::CLOCK_MONOTONIC) as u64 - arrival >= 15_000_000 {
+                break;
+            }
+        }
         let before = clock_ns(libc::CLOCK_MONOTONIC) as u64;
         tx.send_to(&pose().encode(), rx.local_addr().unwrap())
             .unwrap();
         std::thread::sleep(std::time::Duration::from_millis(30));
-        let mut buf = [0u8; 128];
         let (n, from, arrival, stamped) = recv_stamped(&rx, &mut buf).unwrap();
         let after = clock_ns(libc::CLOCK_MONOTONIC) as u64;
         assert_eq!(n, DATAGRAM_LEN);

@@ -44,8 +44,13 @@ pub struct VehicleArgs {
 pub enum VehicleAction {
     /// MAV_CMD_COMPONENT_ARM_DISARM 1.
     Arm,
-    /// MAV_CMD_COMPONENT_ARM_DISARM 0: the rotors stop, in flight too.
-    Disarm,
+    /// MAV_CMD_COMPONENT_ARM_DISARM 0. An autopilot refuses it in the air (the rotors would
+    /// stop) unless --force is given.
+    Disarm {
+        /// Disarm in the air too (param2 = 21196): the vehicle falls.
+        #[arg(long)]
+        force: bool,
+    },
     /// MAV_CMD_DO_SET_MODE with PX4's custom main mode.
     Mode {
         #[arg(value_enum)]
@@ -80,10 +85,11 @@ pub fn run(a: VehicleArgs) -> i32 {
             0.0,
             "arm".to_string(),
         ),
-        VehicleAction::Disarm => (
+        VehicleAction::Disarm { force } => (
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
             0.0,
-            0.0,
+            // PX4's magic value that forces a disarm in the air.
+            if force { 21196.0 } else { 0.0 },
             "disarm".into(),
         ),
         VehicleAction::Mode { mode } => {
