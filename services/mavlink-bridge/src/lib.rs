@@ -22,7 +22,7 @@ use aerograsp_mavlink::{
 };
 use aerograsp_runtime::{Cycle, Input, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, Result};
 
 pub fn run(args: ServiceArgs) -> Result<()> {
     let mut ctx = aerograsp_runtime::ServiceContext::start(args)?;
@@ -404,11 +404,6 @@ impl MavlinkBridge {
                 "peers_refused": l.peers_refused,
             },
         });
-        let path = ctx
-            .args
-            .run_dir
-            .join(format!("mavlink-bridge.g{}.json", ctx.generation()));
-        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("writing {}", path.display()))
+        ctx.write_report("mavlink-bridge", &report)
     }
 }

@@ -211,11 +211,6 @@ impl MocapUdp {
                 "max": c.age_max_ns as f64 * 1e-6,
             },
         });
-        let path = ctx
-            .args
-            .run_dir
-            .join(format!("mocap-udp.g{}.json", ctx.generation()));
-        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("writing {}", path.display()))
+        ctx.write_report("mocap-udp", &report)
     }
 }

@@ -144,8 +144,12 @@ impl ClockOffset {
             self.current_min = i128::MAX;
             self.in_block = 0;
         }
-        let ours = remote_ns as i128 + self.offset_ns();
-        ours.clamp(0, local_ns as i128) as u64
+        self.place(remote_ns, local_ns)
+    }
+
+    /// `remote_ns` on our clock by the estimate, never after `local_ns`.
+    fn place(&self, remote_ns: u64, local_ns: u64) -> u64 {
+        (remote_ns as i128 + self.offset_ns()).clamp(0, local_ns as i128) as u64
     }
 
     /// The estimate now, ns (ours − remote); `i128::MAX` before the first sample.
@@ -162,8 +166,7 @@ impl ClockOffset {
 
     /// A remote stamp on our clock by the estimate (`None` before it is settled).
     pub fn to_local(&self, remote_ns: u64, local_now_ns: u64) -> Option<u64> {
-        self.settled()
-            .then(|| (remote_ns as i128 + self.offset_ns()).clamp(0, local_now_ns as i128) as u64)
+        self.settled().then(|| self.place(remote_ns, local_now_ns))
     }
 }
 

@@ -1155,6 +1155,15 @@ impl ServiceContext {
     pub fn stats_path(&self) -> PathBuf {
         stats_path(&self.args.run_dir, &self.process.name, self.args.generation)
     }
+
+    /// Write this generation's own report (what a service counted beyond the common
+    /// counters) to [`report_path`] under `kind`, the service's name; the summary reads it
+    /// back by the same rule.
+    pub fn write_report(&self, kind: &str, report: &serde_json::Value) -> Result<()> {
+        let path = report_path(&self.args.run_dir, kind, self.args.generation);
+        let text = serde_json::to_string_pretty(report)?;
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+    }
 }
 
 /// A registered input topic of a profiled process (inert when not profiling).
@@ -1168,6 +1177,11 @@ pub struct Hop {
 /// Where a process's profile goes.
 pub fn profile_path(run_dir: &std::path::Path, name: &str, generation: u32) -> PathBuf {
     run_dir.join(format!("{name}.g{generation}.profile.json"))
+}
+
+/// Where a service's own report goes (`ServiceContext::write_report`).
+pub fn report_path(run_dir: &std::path::Path, kind: &str, generation: u32) -> PathBuf {
+    run_dir.join(format!("{kind}.g{generation}.json"))
 }
 
 /// Where a process's final counters go.

@@ -222,7 +222,8 @@ fn mavlink_section(run_dir: &std::path::Path, eval: &Value) -> Option<Value> {
     Some(json!({ "autopilot": autopilot, "bridge": bridge }))
 }
 
-/// Each generation's `NAME.gN.json` report in the run dir, in generation order.
+/// Each generation's report in the run dir (`aerograsp_runtime::service::report_path`:
+/// `NAME.gN.json`), in generation order.
 fn generation_reports(run_dir: &std::path::Path, name: &str) -> Vec<Value> {
     let Ok(dir) = std::fs::read_dir(run_dir) else {
         return Vec::new();
