@@ -43,6 +43,10 @@ enum Command {
     /// one channel per topic, JSON with its schema, losses counted. `up --record FILE` records
     /// a run from its first sample.
     Record(cli::record::RecordArgs),
+    /// Publish a running ensemble over Zenoh for a ground station (status, vehicle state,
+    /// swaps, fail-overs, summary; JSON on aerograsp/PREFIX/...) and answer status and
+    /// token-checked swap queries. A `[zenoh]` section in the ensemble file starts it with the run.
+    ZenohBridge(cli::zenoh_bridge::ZenohBridgeArgs),
     /// Fly a recorded lockstep flight again through the processes under test, fed the
     /// recorded sensors, and compare their outputs with the recorded ones message by message
     /// (bit for bit): a recorded flight as a regression test.
@@ -130,6 +134,7 @@ fn main() {
         Command::Resources(r) => cli::resources::run(r),
         Command::Profile(p) => cli::profile::run(p),
         Command::Record(r) => cli::record::run(r),
+        Command::ZenohBridge(z) => cli::zenoh_bridge::run(z),
         Command::Replay(r) => cli::replay::run(r),
         Command::Experiment(e) => cli::experiment::run(e),
         Command::Sweep(s) => cli::sweep::run(s),

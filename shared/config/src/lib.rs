@@ -30,6 +30,7 @@ mod scenario;
 mod sensors;
 mod supervisor;
 mod wind;
+mod zenoh;
 
 pub use aerograsp_disturbance::{
     AccelKalmanConfig, DragConfig, DrydenConfig, FanGustConfig, ObserverConfig,
@@ -67,6 +68,10 @@ pub use scenario::{ScenarioConfig, TargetConfig};
 pub use sensors::SensorConfig;
 pub use supervisor::SupervisorConfig;
 pub use wind::{WindConfig, WindModel, WindObserverConfig};
+pub use zenoh::{
+    zenoh_endpoint_ok, zenoh_sample_topics, ZenohConfig, ZENOH_DEFAULT_RATE_HZ, ZENOH_EVENT_TOPICS,
+    ZENOH_MAX_RATE_HZ,
+};
 
 use check::{require, NAME_HINT};
 
@@ -163,6 +168,9 @@ pub struct Ensemble {
     /// plant-sim sending its motion-capture poses over UDP (mocap-udp's test rig).
     #[serde(default)]
     pub mocap_udp_sim: Option<MocapUdpSimConfig>,
+    /// The ground link: with it the supervisor starts `aerograsp zenoh-bridge` beside the run.
+    #[serde(default)]
+    pub zenoh: Option<ZenohConfig>,
     /// Resolved path of the gains file.
     #[serde(skip)]
     pub gains_path: PathBuf,
@@ -272,6 +280,9 @@ impl Ensemble {
             .validate(&self.vehicle)
             .map_err(|e| FieldError::new(format!("arm_ctl.{}", e.field()), e.to_string()))?;
         self.target.validate()?;
+        if let Some(z) = &self.zenoh {
+            z.validate()?;
+        }
         self.validate_mavlink()
     }
 

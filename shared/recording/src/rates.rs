@@ -11,7 +11,7 @@ use serde::Serialize;
 use crate::{Seen, Sequences, TopicVisitor};
 
 /// One topic's rate over the last poll.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct TopicRate {
     /// Samples per second, summed over publishers.
     pub rate_hz: f64,

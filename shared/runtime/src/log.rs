@@ -28,15 +28,21 @@ macro_rules! log_line {
 /// written at once, filtered by `RUST_LOG` (default `info`; e.g. `RUST_LOG=debug`,
 /// `RUST_LOG=warn,iceoryx2=debug`). Each line: seconds since the process started, the level,
 /// the message (a child's file is prefixed with its name and generation by the supervisor's
-/// copy to the terminal). A `RUST_LOG` that does not parse is said once, and `info` used.
+/// copy to the terminal). A `RUST_LOG` that does not parse is said once, and the default used.
+/// Zenoh's own events default to `error`: its `info` and `warn` lines (session ids, a refused
+/// connection) are said once by our own errors, not repeated by the library at every start.
 pub fn init() {
+    const DEFAULT_FILTER: &str = "info,zenoh=error";
     use tracing_subscriber::EnvFilter;
     let (filter, bad) = match std::env::var("RUST_LOG") {
         Ok(v) if !v.trim().is_empty() => match EnvFilter::try_new(&v) {
             Ok(f) => (f, None),
-            Err(e) => (EnvFilter::new("info"), Some(format!("RUST_LOG={v:?}: {e}"))),
+            Err(e) => (
+                EnvFilter::new(DEFAULT_FILTER),
+                Some(format!("RUST_LOG={v:?}: {e}")),
+            ),
         },
-        _ => (EnvFilter::new("info"), None),
+        _ => (EnvFilter::new(DEFAULT_FILTER), None),
     };
     let installed = tracing_subscriber::fmt()
         .with_env_filter(filter)

@@ -16,6 +16,7 @@ pub mod sweep;
 pub mod top;
 pub mod up;
 pub mod vehicle;
+pub mod zenoh_bridge;
 
 use std::path::{Path, PathBuf};
 

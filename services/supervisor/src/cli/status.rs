@@ -20,21 +20,49 @@ pub struct StatusArgs {
     /// The run's directory, where its control token is (default: found from the prefix).
     #[arg(long)]
     pub run_dir: Option<std::path::PathBuf>,
+    /// Ask over Zenoh instead, from any machine that reaches ENDPOINT (the vehicle's
+    /// `[zenoh] endpoint`, e.g. `tcp/192.168.1.20:7447`); the JSON then also has the
+    /// bridge's `topic_rates`.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub zenoh: Option<String>,
+}
+
+/// The status of the ensemble at `endpoint` over Zenoh (one of `prefix`, or the only one).
+pub fn status_over_zenoh(endpoint: &str, prefix: Option<&str>) -> Result<Value, String> {
+    aerograsp_config::zenoh_endpoint_ok(endpoint).map_err(|m| format!("--zenoh: {m}"))?;
+    let session = aerograsp_zenoh::open_client(endpoint).map_err(|e| format!("{e:#}"))?;
+    let found = aerograsp_zenoh::query_status(&session, prefix, Duration::from_secs(3))
+        .map_err(|e| format!("{e:#}"))?;
+    let (_, s) =
+        aerograsp_zenoh::one_status(found, endpoint, prefix).map_err(|e| format!("{e:#}"))?;
+    if s.get("result").and_then(Value::as_str) == Some("refused") {
+        return Err(format!(
+            "the bridge refused: {}",
+            s["reason"].as_str().unwrap_or("?")
+        ));
+    }
+    Ok(s)
 }
 
 pub fn status(a: StatusArgs) -> i32 {
-    let req = ControlRequest::new(CONTROL_STATUS, "", "").expect("empty names fit");
-    let s = match call(
-        a.prefix.as_deref(),
-        a.run_dir.as_deref(),
-        req,
-        Duration::from_secs(5),
-    ) {
-        Ok(ControlReply::Status(s)) => serde_json::to_value(&s).unwrap_or_default(),
-        Ok(other) => {
-            eprintln!("error: unexpected reply {}", other.to_json());
-            return 1;
+    let got = match &a.zenoh {
+        Some(endpoint) => status_over_zenoh(endpoint, a.prefix.as_deref()),
+        None => {
+            let req = ControlRequest::new(CONTROL_STATUS, "", "").expect("empty names fit");
+            match call(
+                a.prefix.as_deref(),
+                a.run_dir.as_deref(),
+                req,
+                Duration::from_secs(5),
+            ) {
+                Ok(ControlReply::Status(s)) => Ok(serde_json::to_value(&s).unwrap_or_default()),
+                Ok(other) => Err(format!("unexpected reply {}", other.to_json())),
+                Err(e) => Err(e),
+            }
         }
+    };
+    let s = match got {
+        Ok(s) => s,
         Err(e) => {
             eprintln!("error: {e}");
             return 1;

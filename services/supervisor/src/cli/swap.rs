@@ -31,6 +31,44 @@ pub struct SwapArgs {
     /// Print the supervisor's swap record as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Ask over Zenoh instead, from any machine that reaches ENDPOINT (the vehicle's
+    /// `[zenoh] endpoint`); needs --token-file.
+    #[arg(long, value_name = "ENDPOINT", requires = "token_file")]
+    pub zenoh: Option<String>,
+    /// With --zenoh: the swap token (hex): the run's RUN_DIR/control.token, or the file that
+    /// `[zenoh] token_file` names.
+    #[arg(long, requires = "zenoh")]
+    pub token_file: Option<std::path::PathBuf>,
+}
+
+/// A swap asked of the bridge at `endpoint`: the supervisor's reply as the bridge relays it.
+fn swap_over_zenoh(a: &SwapArgs, endpoint: &str) -> Result<ControlReply, String> {
+    let token_path = a.token_file.as_deref().expect("clap requires --token-file");
+    let token = std::fs::read_to_string(token_path)
+        .map_err(|e| format!("reading {}: {e}", token_path.display()))?;
+    aerograsp_config::zenoh_endpoint_ok(endpoint).map_err(|m| format!("--zenoh: {m}"))?;
+    let session = aerograsp_zenoh::open_client(endpoint).map_err(|e| format!("{e:#}"))?;
+    let prefix = match &a.prefix {
+        Some(p) => p.clone(),
+        None => {
+            let found = aerograsp_zenoh::query_status(&session, None, Duration::from_secs(3))
+                .map_err(|e| format!("{e:#}"))?;
+            aerograsp_zenoh::one_status(found, endpoint, None)
+                .map_err(|e| format!("{e:#}"))?
+                .0
+        }
+    };
+    let q = aerograsp_zenoh::SwapQuery {
+        role: a.role.clone(),
+        to: a.to.clone(),
+        token: token.trim().to_string(),
+        timeout_s: Some(a.timeout),
+    };
+    // The bridge's own wait plus the way there and back.
+    let wait = Duration::from_secs_f64(a.timeout + 5.0);
+    let v =
+        aerograsp_zenoh::request_swap(&session, &prefix, &q, wait).map_err(|e| format!("{e:#}"))?;
+    ControlReply::from_json(&v.to_string()).map_err(|e| format!("unreadable reply {v}: {e}"))
 }
 
 pub fn swap(a: SwapArgs) -> i32 {
@@ -48,12 +86,15 @@ pub fn swap(a: SwapArgs) -> i32 {
         return 2;
     }
     eprintln!("aerograsp: swapping role {:?} to {:?} ...", a.role, a.to);
-    let reply = match call(
-        a.prefix.as_deref(),
-        a.run_dir.as_deref(),
-        req,
-        Duration::from_secs_f64(a.timeout),
-    ) {
+    let reply = match match &a.zenoh {
+        Some(endpoint) => swap_over_zenoh(&a, endpoint),
+        None => call(
+            a.prefix.as_deref(),
+            a.run_dir.as_deref(),
+            req,
+            Duration::from_secs_f64(a.timeout),
+        ),
+    } {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");

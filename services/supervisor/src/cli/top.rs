@@ -28,6 +28,10 @@ pub struct TopArgs {
     /// The run's directory, where its control token is (default: found from the prefix).
     #[arg(long)]
     pub run_dir: Option<PathBuf>,
+    /// Watch over Zenoh instead, from any machine that reaches ENDPOINT (the vehicle's
+    /// `[zenoh] endpoint`, e.g. `tcp/192.168.1.20:7447`): the same view, from the bridge.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub zenoh: Option<String>,
     /// Refresh period, ms.
     #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(100..=10_000))]
     pub interval_ms: u64,
@@ -88,11 +92,23 @@ pub fn run(a: TopArgs) -> i32 {
 /// What `top` holds of a running ensemble. Fields drop in order: the subscribers before the
 /// node that made them.
 struct Live {
-    rates: TopicRates,
-    _bus: aerograsp_bus::Bus,
-    session: Session,
+    source: Source,
     /// Status requests in a row that got no answer.
     silent: u32,
+}
+
+enum Source {
+    /// On this machine: the control channel and a subscriber per topic.
+    Local {
+        rates: TopicRates,
+        _bus: aerograsp_bus::Bus,
+        session: Session,
+    },
+    /// From another: the bridge's status (with its topic rates) over Zenoh.
+    Zenoh {
+        session: zenoh::Session,
+        prefix: String,
+    },
 }
 
 /// Unanswered status requests after which the ensemble counts as ended and `top` lets go of
@@ -100,7 +116,8 @@ struct Live {
 /// clean-up).
 const GIVE_UP_AFTER: u32 = 3;
 
-fn top(a: &TopArgs) -> Result<()> {
+/// The local source: the control channel and the topics of the ensemble on this machine.
+fn local(a: &TopArgs) -> Result<(String, Source)> {
     let session =
         Session::open(a.prefix.as_deref(), a.run_dir.as_deref()).map_err(anyhow::Error::msg)?;
     let prefix = session.prefix.clone();
@@ -110,12 +127,32 @@ fn top(a: &TopArgs) -> Result<()> {
     let bus =
         aerograsp_bus::Bus::new(&prefix, &format!("top-{}", std::process::id()), u32::MAX, 0)?;
     let rates = TopicRates::new(&bus)?;
-    let mut live = Some(Live {
-        rates,
-        _bus: bus,
-        session,
-        silent: 0,
-    });
+    Ok((
+        prefix,
+        Source::Local {
+            rates,
+            _bus: bus,
+            session,
+        },
+    ))
+}
+
+/// The Zenoh source: the one ensemble (or `--prefix`) the bridge at `endpoint` answers for.
+fn over_zenoh(a: &TopArgs, endpoint: &str) -> Result<(String, Source)> {
+    aerograsp_config::zenoh_endpoint_ok(endpoint).map_err(|m| anyhow::anyhow!("--zenoh: {m}"))?;
+    let session = aerograsp_zenoh::open_client(endpoint)?;
+    let found =
+        aerograsp_zenoh::query_status(&session, a.prefix.as_deref(), Duration::from_secs(3))?;
+    let (prefix, _) = aerograsp_zenoh::one_status(found, endpoint, a.prefix.as_deref())?;
+    Ok((prefix.clone(), Source::Zenoh { session, prefix }))
+}
+
+fn top(a: &TopArgs) -> Result<()> {
+    let (prefix, source) = match &a.zenoh {
+        Some(e) => over_zenoh(a, e)?,
+        None => local(a)?,
+    };
+    let mut live = Some(Live { source, silent: 0 });
     let mut view = View {
         prefix,
         status: None,
@@ -185,23 +222,55 @@ fn top(a: &TopArgs) -> Result<()> {
 }
 
 fn refresh(live: &mut Live, view: &mut View) {
-    let req = ControlRequest::new(CONTROL_STATUS, "", "").expect("empty names fit");
-    match live.session.call(req, Duration::from_secs(1)) {
-        Ok(ControlReply::Status(s)) => {
-            view.status = Some(*s);
-            view.trouble = None;
-            live.silent = 0;
+    match &mut live.source {
+        Source::Local { rates, session, .. } => {
+            let req = ControlRequest::new(CONTROL_STATUS, "", "").expect("empty names fit");
+            match session.call(req, Duration::from_secs(1)) {
+                Ok(ControlReply::Status(s)) => {
+                    view.status = Some(*s);
+                    view.trouble = None;
+                    live.silent = 0;
+                }
+                Ok(other) => view.trouble = Some(format!("unexpected reply {}", other.to_json())),
+                Err(e) => {
+                    live.silent += 1;
+                    view.trouble = Some(format!("{e} (showing the last answer)"));
+                }
+            }
+            match rates.poll(aerograsp_runtime::clock::monotonic_ns()) {
+                Ok(Some(t)) => view.topics = t,
+                Ok(None) => {}
+                Err(e) => view.trouble = Some(format!("reading the topics: {e:#}")),
+            }
         }
-        Ok(other) => view.trouble = Some(format!("unexpected reply {}", other.to_json())),
-        Err(e) => {
-            live.silent += 1;
-            view.trouble = Some(format!("{e} (showing the last answer)"));
+        Source::Zenoh { session, prefix } => {
+            let got = aerograsp_zenoh::query_status(session, Some(prefix), Duration::from_secs(1))
+                .and_then(|found| aerograsp_zenoh::one_status(found, "the bridge", Some(prefix)));
+            match got {
+                Ok((_, mut v)) => {
+                    let topics = v
+                        .get_mut("topic_rates")
+                        .map(serde_json::Value::take)
+                        .and_then(|t| serde_json::from_value(t).ok());
+                    match serde_json::from_value::<StatusReport>(v) {
+                        Ok(s) => {
+                            view.status = Some(s);
+                            view.trouble = None;
+                            live.silent = 0;
+                        }
+                        Err(e) => view.trouble = Some(format!("unreadable status: {e}")),
+                    }
+                    if let Some(t) = topics {
+                        view.topics = t;
+                    }
+                }
+                Err(e) => {
+                    // The bridge goes with the run: silence is its end, as on this machine.
+                    live.silent += 1;
+                    view.trouble = Some(format!("{e:#} (showing the last answer)"));
+                }
+            }
         }
-    }
-    match live.rates.poll(aerograsp_runtime::clock::monotonic_ns()) {
-        Ok(Some(t)) => view.topics = t,
-        Ok(None) => {}
-        Err(e) => view.trouble = Some(format!("reading the topics: {e:#}")),
     }
 }
 

@@ -274,6 +274,24 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
         None => 0.0,
     };
     let shutdown_s = ens.ensemble.shutdown_timeout_s;
+    // The old supervisor's bridge ended with it (EOF on its stdin): a new one. In the air a
+    // bridge that cannot start costs the ground its view, not the vehicle its flight.
+    let ground = ens.zenoh.as_ref().and_then(|_| {
+        let exe = std::env::current_exe().ok()?;
+        match super::ground_link::GroundLink::start(
+            &exe,
+            &a.prefix,
+            &run_dir,
+            &orphan.start.config,
+            &placement,
+        ) {
+            Ok(g) => Some(g),
+            Err(e) => {
+                eprintln!("aerograsp: warning: [zenoh]: {e:#}; flying on without a ground link");
+                None
+            }
+        }
+    });
     fly_and_land(
         sup,
         ports,
@@ -296,6 +314,7 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
             // An adopted run keeps the recorder it had, if any, as it was (its own child).
             record: None,
             logs: Some(logs),
+            ground,
         },
     )
 }

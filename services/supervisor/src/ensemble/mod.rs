@@ -24,6 +24,7 @@ pub mod control_server;
 pub mod cpu_claim;
 pub mod cyclictest;
 pub mod events;
+pub mod ground_link;
 pub mod journal;
 pub mod logs;
 pub mod members;

@@ -22,6 +22,7 @@ use anyhow::{Context, Result};
 use super::census::{Census, CENSUS_PERIOD};
 use super::control_server::{self, ControlPort};
 use super::events::Event;
+use super::ground_link::GroundLink;
 use super::journal::{self, Entry, Journal};
 use super::logs::LogTail;
 use super::members::{Part, Processes};
@@ -501,6 +502,28 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     let mut ports = Ports::open(&prefix, journal, token)?;
     ports.announce(&run_dir)?;
     ports.set_run_state(RUN_STATE_WAIT, 0)?;
+    // The ground link once the control channel answers, before any process: the ground sees
+    // the run from its first status.
+    let ground = match &ens.zenoh {
+        Some(z) => match GroundLink::start(&exe, &prefix, &run_dir, &config_path, &placement) {
+            Ok(g) => {
+                eprintln!(
+                    "aerograsp: ground link on {} (Zenoh keys aerograsp/{prefix}/...)",
+                    z.endpoint
+                );
+                Some(g)
+            }
+            Err(e) => {
+                eprintln!("error: [zenoh]: {e:#}; nothing started");
+                if let Some(r) = record {
+                    r.abandon();
+                }
+                finish_cleanup(ports, &prefix);
+                return Ok(Outcome::early(1));
+            }
+        },
+        None => None,
+    };
 
     eprintln!(
         "aerograsp: ensemble {:?} ({} processes, {}, seed {seed}, prefix {prefix:?})",
@@ -539,6 +562,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         eprintln!("error: {e}");
         let exits = sup.children.stop_all(&mut ports.command, shutdown_s);
         sup.record_stop(&exits);
+        drop(ground);
         if let Some(r) = record {
             r.abandon();
         }
@@ -560,6 +584,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         sup.record_stop(&exits);
         stop_probes(&mut probes);
         drop(sup);
+        drop(ground);
         // The recorder first: it holds every service until it has closed its file.
         if let Some(r) = record {
             r.abandon();
@@ -606,6 +631,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
             t_wall,
             placement,
             logs: Some(log_tail),
+            ground,
             record: record.map(|child| Recording {
                 child,
                 config: config_path.clone(),
@@ -643,6 +669,8 @@ pub(crate) struct Flight<'a> {
     pub record: Option<Recording>,
     /// The children's log files copied to the terminal (ended once they have exited).
     pub logs: Option<LogTail>,
+    /// `[zenoh]`: the ground link.
+    pub ground: Option<GroundLink>,
 }
 
 /// Monitor until the run ends, stop everything, and write the summary.
@@ -669,6 +697,7 @@ pub(crate) fn fly_and_land(
         placement,
         record,
         logs,
+        mut ground,
     } = f;
     // Beside the summary, not in it: which CPU a lockstep run took depends on what else ran,
     // and a lockstep summary is the same byte for byte for one file and seed.
@@ -727,6 +756,20 @@ pub(crate) fn fly_and_land(
         if !quiet {
             progress.show(&sup, epoch, mode, duration_s, tty);
         }
+        if let Some(g) = ground.as_mut() {
+            if let Some(status) = g.exited() {
+                // The ground loses its view; the vehicle goes on flying.
+                ports.print_event(
+                    &Event::Warning(format!(
+                        "the Zenoh bridge ended ({status}): no ground link for the rest of the run"
+                    )),
+                    "",
+                    monotonic_ns(),
+                    sup.mission_now_s(monotonic_ns()),
+                );
+                g.death_reported = true;
+            }
+        }
         sup.children.wait(pass_interval);
     }
     if tty {
@@ -740,6 +783,13 @@ pub(crate) fn fly_and_land(
     // Every child has exited: the last of their lines before the supervisor's own report.
     drop(logs);
     let deaths = sup.record_stop(&exits);
+    // Before the clean-up: the bridge holds ports on the ensemble's services.
+    let mut ground_trouble = None;
+    if let Some(g) = ground.as_mut() {
+        if let Err(e) = g.release() {
+            ground_trouble = Some(format!("{e:#}"));
+        }
+    }
     let wall = monotonic_ns();
     let t_s = sup.mission_now_s(wall);
     for e in sup.take_events() {
@@ -857,6 +907,21 @@ pub(crate) fn fly_and_land(
     }
     if let Some(p) = ports.take() {
         finish_cleanup(p, &prefix);
+    }
+    if let Some(g) = ground {
+        // Published without its own `zenoh` section (the bridge's counts come back after).
+        let died = g.death_reported;
+        s["zenoh"] = match (ground_trouble, g.finish(&s, &run_dir)) {
+            (None, Ok(report)) => serde_json::json!({"bridge": report, "died_in_flight": died}),
+            (trouble, Err(e)) => {
+                let why = trouble.unwrap_or_else(|| format!("{e:#}"));
+                eprintln!("aerograsp: warning: the Zenoh bridge: {why}");
+                serde_json::json!({"bridge": null, "died_in_flight": died, "error": why})
+            }
+            (Some(why), Ok(report)) => {
+                serde_json::json!({"bridge": report, "died_in_flight": died, "error": why})
+            }
+        };
     }
     if let Some(path) = &summary_path {
         std::fs::write(path, serde_json::to_string_pretty(&s)? + "\n")
