@@ -108,6 +108,10 @@ const CORPUS: &[(&str, &[&str])] = &[
         ],
     ),
     (
+        "zenoh-udp-endpoint.toml",
+        &["zenoh-udp-endpoint.toml:156:", "zenoh.endpoint", "only TCP"],
+    ),
+    (
         "huge-input-age.toml",
         &[
             "huge-input-age.toml:10:",

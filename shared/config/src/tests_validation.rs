@@ -281,3 +281,108 @@ fn the_two_ends_of_a_mavlink_loopback_must_be_able_to_talk() {
         "cannot relay the IMU",
     );
 }
+
+const ZENOH_ENSEMBLE: &str = include_str!("../../../deploy/zenoh.toml");
+
+/// deploy/zenoh.toml with `from` → `to` is refused at `field`, on the line starting `to`,
+/// saying `says`.
+fn zenoh_refused(from: &str, to: &str, field: &str, says: &str) {
+    assert!(ZENOH_ENSEMBLE.contains(from), "{from}");
+    let text = ZENOH_ENSEMBLE.replacen(from, to, 1);
+    let e = refusal(&text, "zenoh");
+    assert_eq!(e.field, field, "{e}");
+    assert!(e.message.contains(says), "{e}");
+    assert_eq!(e.line, Some(line_of(&text, to)), "{e}");
+}
+
+#[test]
+fn the_shipped_zenoh_file_is_the_default_ensemble_plus_the_ground_link() {
+    let d = dir("zenoh-ok");
+    let z = Ensemble::parse(ZENOH_ENSEMBLE, &d.join("z.toml")).expect("valid");
+    let base = Ensemble::parse(DEFAULT_ENSEMBLE, &d.join("d.toml")).expect("valid");
+    let zc = z.zenoh.as_ref().expect("[zenoh]");
+    assert!(base.zenoh.is_none());
+    assert_eq!(zc.endpoint, "tcp/127.0.0.1:7447");
+    assert_eq!(zc.streams(), vec![("vehicle_state".to_string(), 50.0)]);
+    for t in ["status", "swaps", "failovers", "summary"] {
+        assert!(zc.publishes(t), "{t}");
+    }
+    // Everything above [zenoh] is deploy/default.toml as it is, but the name.
+    let above = ZENOH_ENSEMBLE.split("\n[zenoh]").next().unwrap();
+    let body = |t: &str| {
+        t.lines()
+            .filter(|l| !l.starts_with('#'))
+            .map(|l| l.replace("name = \"aerograsp-zenoh\"", "name = \"aerograsp\""))
+            .collect::<Vec<_>>()
+            .join("\n")
+            .trim()
+            .to_string()
+    };
+    assert_eq!(body(above), body(DEFAULT_ENSEMBLE));
+}
+
+#[test]
+fn a_ground_link_that_could_not_work_is_refused_where_it_is_written() {
+    zenoh_refused(
+        "endpoint = \"tcp/127.0.0.1:7447\"",
+        "endpoint = \"udp/127.0.0.1:7447\"",
+        "zenoh.endpoint",
+        "only TCP",
+    );
+    zenoh_refused(
+        "endpoint = \"tcp/127.0.0.1:7447\"",
+        "endpoint = \"tcp/127.0.0.1:74470\"",
+        "zenoh.endpoint",
+        "not a port",
+    );
+    zenoh_refused(
+        "connect = []",
+        "connect = [\"tcp/10.0.0.1\"]",
+        "zenoh.connect[0]",
+        "no :PORT",
+    );
+    zenoh_refused(
+        "topics = [\"status\", \"vehicle_state\", \"swaps\", \"failovers\", \"summary\"]",
+        "topics = [\"status\", \"vehicle_stat\"]",
+        "zenoh.topics[1]",
+        "not a topic the bridge publishes",
+    );
+    zenoh_refused(
+        "topics = [\"status\", \"vehicle_state\", \"swaps\", \"failovers\", \"summary\"]",
+        "topics = [\"status\", \"vehicle_state\", \"status\"]",
+        "zenoh.topics[2]",
+        "listed twice",
+    );
+    zenoh_refused(
+        "rate_hz = { vehicle_state = 50.0 }",
+        "rate_hz = { vehicle_state = 5000.0 }",
+        "zenoh.rate_hz.vehicle_state",
+        "(0, 1000] Hz",
+    );
+    zenoh_refused(
+        "rate_hz = { vehicle_state = 50.0 }",
+        "rate_hz = { vehicle_state = 50.0, imu = 100.0 }",
+        "zenoh.rate_hz.imu",
+        "not in zenoh.topics",
+    );
+    zenoh_refused(
+        "status_period_s = 0.5",
+        "status_period_s = 0.0",
+        "zenoh.status_period_s",
+        "(0, 60] s",
+    );
+    // The run's own control token never travels beyond loopback.
+    let text = ZENOH_ENSEMBLE.replacen("tcp/127.0.0.1:7447\"", "tcp/0.0.0.0:7447\"", 1);
+    let e = refusal(&text, "zenoh-open");
+    assert_eq!(e.field, "zenoh.token_file", "{e}");
+    assert!(e.message.contains("not loopback"), "{e}");
+    assert_eq!(e.line, Some(line_of(&text, "token_file")), "{e}");
+    let text = ZENOH_ENSEMBLE
+        .replacen("tcp/127.0.0.1:7447\"", "tcp/0.0.0.0:7447\"", 1)
+        .replacen("allow_swap = true", "allow_swap = false", 1);
+    Ensemble::parse(&text, &dir("zenoh-noswap").join("e.toml")).expect("no swaps: fine");
+    // A typo is an unknown field.
+    let text = ZENOH_ENSEMBLE.replacen("allow_swap = true", "alow_swap = true", 1);
+    let e = refusal(&text, "zenoh-typo");
+    assert!(e.message.contains("alow_swap"), "{e}");
+}

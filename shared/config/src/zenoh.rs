@@ -120,6 +120,24 @@ impl ZenohConfig {
         self.topics.iter().any(|t| t == topic)
     }
 
+    /// Whether the bridge is reachable from this machine only: it listens on loopback and
+    /// connects to nothing.
+    pub fn loopback_only(&self) -> bool {
+        let host = self
+            .endpoint
+            .strip_prefix("tcp/")
+            .and_then(|r| r.rsplit_once(':'))
+            .map(|(h, _)| h.trim_start_matches('[').trim_end_matches(']'));
+        let loopback = match host {
+            Some("localhost") => true,
+            Some(h) => h
+                .parse::<std::net::IpAddr>()
+                .is_ok_and(|ip| ip.is_loopback()),
+            None => false,
+        };
+        loopback && self.connect.is_empty()
+    }
+
     pub(crate) fn validate(&self) -> Result<(), FieldError> {
         zenoh_endpoint_ok(&self.endpoint).map_err(|m| FieldError::new("zenoh.endpoint", m))?;
         for (i, c) in self.connect.iter().enumerate() {
@@ -154,6 +172,19 @@ impl ZenohConfig {
             })?;
             check::positive_at_most(&field, *hz, ZENOH_MAX_RATE_HZ, " Hz")?;
         }
+        // Over plain TCP the token is readable by anyone on the path: the run's control token
+        // (which also stops the run, on this machine) must never travel beyond loopback.
+        require(
+            !self.allow_swap || !self.token_file.trim().is_empty() || self.loopback_only(),
+            "zenoh.token_file",
+            || {
+                format!(
+                    "swaps are allowed on {} (not loopback) with the run's own control token: set \
+                     token_file to a token of the ground's own, or allow_swap = false",
+                    self.endpoint
+                )
+            },
+        )?;
         check::positive_at_most("zenoh.status_period_s", self.status_period_s, 60.0, " s")
     }
 }

@@ -37,9 +37,9 @@ pub fn prefix_of(key: &str) -> Option<&str> {
     rest.split('/').next().filter(|p| !p.is_empty())
 }
 
-/// A Zenoh configuration with nothing implicit: no multicast scouting (a flight stack does not
-/// announce itself to whatever shares its network, and tests running side by side must never
-/// meet); peers are only those named.
+/// A Zenoh configuration with nothing implicit: no multicast or gossip scouting (a flight stack
+/// does not announce itself to whatever shares its network, nor dial peers others tell it of,
+/// and tests running side by side must never meet); peers are only those named.
 fn base_config(mode: &str) -> Result<zenoh::Config> {
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: &str| {
@@ -48,6 +48,7 @@ fn base_config(mode: &str) -> Result<zenoh::Config> {
     };
     set(&mut c, "mode", &format!("{mode:?}"))?;
     set(&mut c, "scouting/multicast/enabled", "false")?;
+    set(&mut c, "scouting/gossip/enabled", "false")?;
     Ok(c)
 }
 
@@ -101,7 +102,7 @@ pub struct SwapQuery {
 /// Hex text (two digits a byte, either case, surrounding white space ignored) as bytes.
 pub fn unhex(text: &str) -> Option<Vec<u8>> {
     let t = text.trim();
-    if t.is_empty() || t.len() % 2 != 0 {
+    if t.is_empty() || !t.len().is_multiple_of(2) {
         return None;
     }
     (0..t.len())
@@ -210,7 +211,8 @@ pub fn check_swap(
 
 /// One published sample per slot of `1/rate` of sample time: the first sample of each slot
 /// goes out, the others are skipped (counted). On sample time, not arrival: the stream's rate
-/// is the same in lockstep and real time, and a burst read late does not come out as a burst.
+/// is the same in lockstep and real time. One per publisher (two generations during a swap
+/// each keep their own grid).
 #[derive(Debug, Clone)]
 pub struct Downsampler {
     period_ns: u64,

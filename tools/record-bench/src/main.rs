@@ -1,6 +1,14 @@
-//! `record-bench`: what `--record` costs a flight, measured the only way this shared, noisy
-//! machine allows: pairs of the same flight without and with the recorder, interleaved in one
-//! run, compared by their medians.
+//! `record-bench`: what `--record` (or, `--beside zenoh`, the Zenoh ground link) costs a
+//! flight, measured the only way this shared, noisy machine allows: pairs of the same flight
+//! without and with it, interleaved in one run, compared by their medians.
+//!
+//! `--beside zenoh`: the "with" flights use `--zenoh-config` (deploy/zenoh.toml: the default
+//! ensemble plus `[zenoh]`), the "without" flights `--config` (default: the embedded default
+//! ensemble, which is what deploy/zenoh.toml is without its `[zenoh]`; a `--config` of your own
+//! must be `--zenoh-config` without it, or the pairs compare two ensembles). The bridge listens
+//! where the file says (7447 in deploy/zenoh.toml: nothing else may hold it). During each real-time "with" flight this tool subscribes to everything the bridge
+//! publishes, as a ground station would, and reports the vehicle_state stream's rate and
+//! latency (receipt minus the sample's `t_publish_ns`, one CLOCK_MONOTONIC on one machine).
 //!
 //! Lockstep: `aerograsp up --mode lockstep --duration D` pairs; the figure is the summary's
 //! `lockstep.sim_per_wall` (the clock master's own first-to-last tick, start-up excluded) and
@@ -41,6 +49,100 @@ struct Args {
     /// Where the flights' files go (kept: the recordings and summaries behind each figure).
     #[arg(long, default_value = "record-bench")]
     out: PathBuf,
+    /// What the "with" flights have beside the ensemble.
+    #[arg(long, value_enum, default_value_t = Beside::Recorder)]
+    beside: Beside,
+    /// `--beside zenoh`: the ensemble file of the "with" flights.
+    #[arg(long, default_value = "deploy/zenoh.toml")]
+    zenoh_config: PathBuf,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Beside {
+    /// `--record FILE`.
+    Recorder,
+    /// The `[zenoh]` bridge, with a subscriber on everything it publishes.
+    Zenoh,
+}
+
+/// What the ground station heard during one flight.
+#[derive(Debug, Default, Clone)]
+struct Heard {
+    vehicle_state: u64,
+    first_ns: Option<u64>,
+    last_ns: u64,
+    latency_ms: Vec<f64>,
+    other: u64,
+}
+
+/// CLOCK_MONOTONIC, the clock of the samples' stamps in real time.
+fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// A ground station subscribed to `aerograsp/**` at `endpoint` until `stop`; it connects as
+/// soon as the bridge listens.
+fn listen(
+    endpoint: String,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<Heard> {
+    use std::sync::atomic::Ordering;
+    use zenoh::Wait;
+    std::thread::spawn(move || {
+        let heard = std::sync::Arc::new(std::sync::Mutex::new(Heard::default()));
+        let session = loop {
+            if stop.load(Ordering::SeqCst) {
+                return Heard::default();
+            }
+            match aerograsp_zenoh::open_client(&endpoint) {
+                Ok(s) => break s,
+                Err(_) => std::thread::sleep(std::time::Duration::from_millis(100)),
+            }
+        };
+        let h = heard.clone();
+        let sub = session
+            .declare_subscriber("aerograsp/**")
+            .callback(move |sample| {
+                let now = monotonic_ns();
+                let mut h = h.lock().unwrap_or_else(|e| e.into_inner());
+                if !sample.key_expr().as_str().ends_with("/vehicle_state") {
+                    h.other += 1;
+                    return;
+                }
+                let text = sample.payload().try_to_string().unwrap_or_default();
+                let t_pub = serde_json::from_str::<Value>(&text)
+                    .ok()
+                    .and_then(|v| v.pointer("/header/t_publish_ns").and_then(Value::as_u64));
+                h.vehicle_state += 1;
+                h.first_ns.get_or_insert(now);
+                h.last_ns = now;
+                if let Some(t) = t_pub {
+                    h.latency_ms.push(now.saturating_sub(t) as f64 * 1e-6);
+                }
+            })
+            .wait();
+        while !stop.load(Ordering::SeqCst) {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        drop(sub);
+        let _ = session.close().wait();
+        let h = heard.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        h
+    })
+}
+
+fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((q / 100.0) * (v.len() - 1) as f64).round() as usize]
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -101,10 +203,15 @@ fn common_flags(a: &Args, kind: &str, k: usize, tag: &str, record: Option<&Path>
         "--prefix".into(),
         format!("recbench-{kind}-{}-{k}-{tag}", std::process::id()).into(),
     ];
-    if let Some(c) = &a.config {
+    let with = record.is_some();
+    let config = match a.beside {
+        Beside::Zenoh if with => Some(&a.zenoh_config),
+        _ => a.config.as_ref(),
+    };
+    if let Some(c) = config {
         flags.extend(["--config".into(), c.into()]);
     }
-    if let Some(f) = record {
+    if let (Beside::Recorder, Some(f)) = (a.beside, record) {
         flags.extend(["--record".into(), f.into()]);
     }
     flags
@@ -134,7 +241,7 @@ fn lockstep(a: &Args, bin: &Path, k: usize, record: bool) -> Result<Lockstep> {
             tag,
             record.then_some(mcap.as_path()),
         ));
-    run(&mut cmd, &format!("lockstep flight {k} {tag} the recorder"))?;
+    run(&mut cmd, &format!("lockstep flight {k} {tag} it"))?;
     let s = read_json(&summary)?;
     Ok(Lockstep {
         sim_per_wall: number(&s, "/lockstep/sim_per_wall", &summary)?,
@@ -144,11 +251,12 @@ fn lockstep(a: &Args, bin: &Path, k: usize, record: bool) -> Result<Lockstep> {
             .unwrap_or(0.0),
         file_bytes: record
             .then(|| std::fs::metadata(&mcap).map(|m| m.len()).ok())
+            .filter(|_| a.beside == Beside::Recorder)
             .flatten(),
     })
 }
 
-fn realtime(a: &Args, bin: &Path, k: usize, record: bool) -> Result<[f64; 2]> {
+fn realtime(a: &Args, bin: &Path, k: usize, record: bool) -> Result<([f64; 2], Option<Heard>)> {
     let tag = tag(record);
     let dir = a.out.join(format!("realtime-{k}-{tag}"));
     let mcap = a.out.join(format!("realtime-{k}.mcap"));
@@ -164,16 +272,38 @@ fn realtime(a: &Args, bin: &Path, k: usize, record: bool) -> Result<[f64; 2]> {
             tag,
             record.then_some(mcap.as_path()),
         ));
-    run(
-        &mut cmd,
-        &format!("real-time profile {k} {tag} the recorder"),
-    )?;
+    let ground = match (a.beside, record) {
+        (Beside::Zenoh, true) => {
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            Some((stop.clone(), listen(zenoh_endpoint(a)?, stop)))
+        }
+        _ => None,
+    };
+    let flown = run(&mut cmd, &format!("real-time profile {k} {tag} it"));
+    let heard = ground.map(|(stop, h)| {
+        stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        h.join().unwrap_or_default()
+    });
+    flown?;
     let report = dir.join("report.json");
     let r = read_json(&report)?;
-    Ok([
-        number(&r, "/processes/attitude-ctl/wake_latency_us/p50", &report)?,
-        number(&r, "/processes/attitude-ctl/wake_latency_us/p99", &report)?,
-    ])
+    Ok((
+        [
+            number(&r, "/processes/attitude-ctl/wake_latency_us/p50", &report)?,
+            number(&r, "/processes/attitude-ctl/wake_latency_us/p99", &report)?,
+        ],
+        heard,
+    ))
+}
+
+/// The endpoint the "with" flights' bridge listens on.
+fn zenoh_endpoint(a: &Args) -> Result<String> {
+    let ens =
+        aerograsp_config::Ensemble::load(&a.zenoh_config).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(ens
+        .zenoh
+        .with_context(|| format!("{} has no [zenoh] section", a.zenoh_config.display()))?
+        .endpoint)
 }
 
 /// `pairs` pairs of flights, `[without, with]` the recorder each, interleaved and alternating
@@ -193,7 +323,7 @@ fn interleaved<T>(
         let mut got = [None, None];
         for record in order {
             eprintln!(
-                "record-bench: {what} pair {}/{pairs}, {} the recorder",
+                "record-bench: {what} pair {}/{pairs}, {} it",
                 k + 1,
                 tag(record)
             );
@@ -231,6 +361,7 @@ fn main() -> Result<()> {
         lockstep(&a, &bin, k, record)
     })?;
     let mut report = json!({
+        "beside": format!("{:?}", a.beside).to_lowercase(),
         "duration_s": a.duration,
         "pairs": flights.iter().map(|[plain, rec]| json!({
             "without": {"sim_per_wall": plain.sim_per_wall},
@@ -277,6 +408,28 @@ fn main() -> Result<()> {
     let profiles = interleaved("real-time", a.realtime_pairs, |k, record| {
         realtime(&a, &bin, k, record)
     })?;
+    let heard: Vec<Heard> = profiles.iter().filter_map(|p| p[1].1.clone()).collect();
+    let profiles: Vec<[[f64; 2]; 2]> = profiles.into_iter().map(|[p, q]| [p.0, q.0]).collect();
+    if !heard.is_empty() {
+        let rates: Vec<f64> = heard
+            .iter()
+            .filter_map(|h| {
+                let span = h.last_ns.saturating_sub(h.first_ns?) as f64 * 1e-9;
+                (span > 0.0).then(|| (h.vehicle_state - 1) as f64 / span)
+            })
+            .collect();
+        let lat: Vec<f64> = heard.iter().flat_map(|h| h.latency_ms.clone()).collect();
+        report["zenoh_ground_station"] = json!({
+            "vehicle_state_messages": heard.iter().map(|h| h.vehicle_state).collect::<Vec<_>>(),
+            "other_messages": heard.iter().map(|h| h.other).collect::<Vec<_>>(),
+            "median_vehicle_state_rate_hz": median(rates),
+            "vehicle_state_latency_ms": {
+                "p50": percentile(lat.clone(), 50.0),
+                "p99": percentile(lat.clone(), 99.0),
+                "max": lat.iter().copied().fold(f64::NAN, f64::max),
+            },
+        });
+    }
     if !profiles.is_empty() {
         let figure = |i: usize, j: usize| median(profiles.iter().map(|p| p[i][j]).collect());
         report["realtime"] = json!({

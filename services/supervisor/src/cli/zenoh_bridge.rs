@@ -62,6 +62,10 @@ pub struct ZenohBridgeArgs {
     /// Started by the supervisor of the run: commands on stdin, answers on stdout.
     #[arg(long, hide = true)]
     pub supervised: bool,
+    /// Keep trying to listen for this long, s (a supervisor that adopts a run starts its bridge
+    /// while the old one may still hold the port).
+    #[arg(long, hide = true, default_value_t = 0.0)]
+    pub listen_retry_s: f64,
 }
 
 pub fn run(a: ZenohBridgeArgs) -> i32 {
@@ -98,9 +102,19 @@ pub struct StreamCounts {
     pub put_errors: u64,
 }
 
+/// A publisher as its samples name it: (process id, producer slot, generation).
+type PublisherKey = (u32, u32, u32);
+
+/// At most this many publishers of one topic keep their own slot grid (a swap's two
+/// generations, a standby, a restart); beyond it the grids start over.
+const MAX_GRIDS: usize = 8;
+
 struct Tap<T: Topic> {
     subscriber: Subscriber<T>,
-    down: Downsampler,
+    rate_hz: f64,
+    /// One grid per publisher: two publishers' stamps interleaved would reset one shared grid
+    /// at every switch and let more than the rate through.
+    down: BTreeMap<PublisherKey, Downsampler>,
     counts: StreamCounts,
     buf: Vec<u8>,
 }
@@ -113,17 +127,27 @@ impl<T: Topic + Serialize + Validate> Stream for Tap<T> {
     fn pass(&mut self, put: &mut dyn FnMut(&[u8]) -> bool) -> Result<usize> {
         let Self {
             subscriber,
+            rate_hz,
             down,
             counts,
             buf,
         } = self;
         Ok(subscriber.drain_from(|s, origin| {
             counts.received += 1;
-            if s.header().sequence == 0 || s.check_content().is_err() {
+            let h = s.header();
+            if h.sequence == 0 || s.check_content().is_err() {
                 counts.rejected += 1;
                 return;
             }
-            if !down.offer(s.header().t_sample_ns) {
+            let key = (origin.pid, h.producer, h.generation);
+            if !down.contains_key(&key) && down.len() >= MAX_GRIDS {
+                down.clear();
+            }
+            let grid = down
+                .entry(key)
+                .or_insert_with(|| Downsampler::new(*rate_hz));
+            if !grid.offer(h.t_sample_ns) {
+                counts.skipped += 1;
                 return;
             }
             buf.clear();
@@ -138,18 +162,16 @@ impl<T: Topic + Serialize + Validate> Stream for Tap<T> {
                 origin.pid,
                 aerograsp_runtime::clock::monotonic_ns()
             );
-            if !put(buf) {
+            if put(buf) {
+                counts.published += 1;
+            } else {
                 counts.put_errors += 1;
             }
         })?)
     }
 
     fn counts(&self) -> StreamCounts {
-        StreamCounts {
-            published: self.down.published - self.counts.put_errors.min(self.down.published),
-            skipped: self.down.skipped,
-            ..self.counts
-        }
+        self.counts
     }
 }
 
@@ -157,7 +179,8 @@ fn tap<T: Topic + Serialize + Validate>(bus: &Bus, rate_hz: f64) -> Result<Box<d
     Ok(Box::new(Tap::<T> {
         // The recorder's depth: a bridge that stalls for a while still sees every slot.
         subscriber: bus.subscriber_recording::<T>()?,
-        down: Downsampler::new(rate_hz),
+        rate_hz,
+        down: BTreeMap::new(),
         counts: StreamCounts {
             rate_hz,
             ..Default::default()
@@ -190,6 +213,11 @@ fn stream_of(bus: &Bus, name: &str, rate_hz: f64) -> Result<Box<dyn Stream>> {
     );
     bail!("{name:?} is not a topic the bridge streams")
 }
+
+/// Queries answered a pass at most.
+const MAX_QUERIES_PER_PASS: usize = 16;
+/// Unanswered status polls in a row after which an attached bridge lets go of the run.
+const GIVE_UP_AFTER: u32 = 3;
 
 /// The queries' counts (the report's `queries`).
 #[derive(Debug, Clone, Default, Serialize)]
@@ -308,22 +336,30 @@ fn opened_on(rx: Receiver<std::result::Result<(), String>>, what: &str) -> Resul
     }
 }
 
+/// The longest a swap asked over Zenoh is waited for, s (the supervisor's swap timeouts are
+/// far shorter; a bound keeps the worker, and its control port, from outliving the run).
+const MAX_SWAP_WAIT_S: f64 = 60.0;
+
 /// A swap asked over Zenoh, forwarded to the supervisor on this thread (a swap takes up to its
 /// timeout; the streams go on meanwhile). One at a time.
 struct SwapWorker {
     jobs: Sender<(zenoh::query::Query, SwapQuery)>,
     busy: Arc<AtomicBool>,
-    handle: std::thread::JoinHandle<()>,
+    /// Set when the thread has ended (its control session dropped).
+    ended: Arc<AtomicBool>,
 }
 
 fn spawn_swap_worker(prefix: String, run_dir: PathBuf) -> Result<SwapWorker> {
     let (jobs, rx) = channel::<(zenoh::query::Query, SwapQuery)>();
     let busy = Arc::new(AtomicBool::new(false));
     let b = busy.clone();
+    let ended = Arc::new(AtomicBool::new(false));
+    let e = ended.clone();
     let (opened_tx, opened) = channel();
-    let handle = std::thread::Builder::new()
+    std::thread::Builder::new()
         .name("swap".into())
         .spawn(move || {
+            let _ended = SetOnDrop(e);
             let session = match Session::open(Some(&prefix), Some(&run_dir)) {
                 Ok(s) => {
                     let _ = opened_tx.send(Ok(()));
@@ -337,8 +373,9 @@ fn spawn_swap_worker(prefix: String, run_dir: PathBuf) -> Result<SwapWorker> {
             for (query, q) in rx {
                 let timeout = q
                     .timeout_s
-                    .filter(|t| *t > 0.0 && *t <= aerograsp_config::MAX_TIMEOUT_S)
-                    .unwrap_or(30.0);
+                    .filter(|t| *t > 0.0)
+                    .unwrap_or(30.0)
+                    .min(MAX_SWAP_WAIT_S);
                 let reply = match ControlRequest::new(CONTROL_SWAP, &q.role, &q.to) {
                     None => serde_json::json!({"result": "refused", "reason": "role and variant names are at most 64 bytes"}).to_string(),
                     Some(req) => match session.call(req, Duration::from_secs_f64(timeout)) {
@@ -356,7 +393,16 @@ fn spawn_swap_worker(prefix: String, run_dir: PathBuf) -> Result<SwapWorker> {
             }
         })?;
     opened_on(opened, "the swap worker")?;
-    Ok(SwapWorker { jobs, busy, handle })
+    Ok(SwapWorker { jobs, busy, ended })
+}
+
+/// Sets its flag when dropped (a thread's end, however it ends).
+struct SetOnDrop(Arc<AtomicBool>);
+
+impl Drop for SetOnDrop {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
 }
 
 /// What the bridge holds of the ensemble (its ports and control sessions): let go of at
@@ -378,9 +424,17 @@ impl OnBus {
         }
         self.poller_stop.store(true, Ordering::SeqCst);
         let _ = self.poller.join();
+        // An idle worker ends at once; one waiting on a swap is given 2 s, then left: the
+        // clean-up then names its port as still present (its wait is bounded by
+        // MAX_SWAP_WAIT_S).
         drop(self.swap.jobs);
-        // A swap in progress ends within its timeout; the bridge does not wait for it.
-        drop(self.swap.handle);
+        let until = Instant::now() + Duration::from_secs(2);
+        while !self.swap.ended.load(Ordering::SeqCst) && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if !self.swap.ended.load(Ordering::SeqCst) {
+            eprintln!("aerograsp zenoh-bridge: warning: a swap asked over Zenoh is still waiting for the supervisor at the end of the run");
+        }
     }
 }
 
@@ -426,7 +480,16 @@ fn bridge(a: ZenohBridgeArgs) -> Result<()> {
             .context("installing the Ctrl-C handler")?;
     }
 
-    let zenoh = aerograsp_zenoh::open_listening(&z.endpoint, &z.connect)?;
+    let zenoh = {
+        let until = Instant::now() + Duration::from_secs_f64(a.listen_retry_s.clamp(0.0, 30.0));
+        loop {
+            match aerograsp_zenoh::open_listening(&z.endpoint, &z.connect) {
+                Ok(s) => break s,
+                Err(_) if Instant::now() < until => std::thread::sleep(Duration::from_millis(200)),
+                Err(e) => return Err(e),
+            }
+        }
+    };
     let json = zenoh::bytes::Encoding::APPLICATION_JSON;
     let publisher = |topic: &str| {
         zenoh
@@ -499,7 +562,14 @@ fn bridge(a: ZenohBridgeArgs) -> Result<()> {
         ..Default::default()
     };
     let mut last_status: Option<serde_json::Value> = None;
-    let (mut swaps_seen, mut failovers_seen) = (0usize, 0usize);
+    // What the first status already lists is history (a bridge attached late, or started by a
+    // supervisor that adopted the run): only records after it are published, each once.
+    let (mut swaps_seen, mut failovers_seen) = (None::<usize>, None::<usize>);
+    // Status polls in a row without an answer: an attached bridge takes that as the run's end.
+    let mut silent = 0u32;
+    // Refused swaps said on stderr: the first few, then every hundredth (a flood of queries
+    // must not become a flood of lines in the operator's terminal).
+    let mut refusals_said = 0u64;
     // A pass well inside the fastest stream's period: the lag it adds is at most a pass.
     let fastest = z.streams().iter().map(|(_, hz)| *hz).fold(0.0, f64::max);
     let pass = if fastest > 0.0 {
@@ -529,8 +599,10 @@ fn bridge(a: ZenohBridgeArgs) -> Result<()> {
             while let Ok(got) = b.status_rx.try_recv() {
                 let Some(mut status) = got else {
                     report.status_unanswered += 1;
+                    silent += 1;
                     continue;
                 };
+                silent = 0;
                 if let Some(r) = b.rates.as_mut() {
                     if let Ok(Some(t)) = r.poll(aerograsp_runtime::clock::monotonic_ns()) {
                         status["topic_rates"] = serde_json::to_value(t).unwrap_or_default();
@@ -557,28 +629,18 @@ fn bridge(a: ZenohBridgeArgs) -> Result<()> {
                     ),
                 ] {
                     let records = status[key].as_array().cloned().unwrap_or_default();
-                    for r in records.iter().skip(*seen) {
+                    let from = *seen.get_or_insert(records.len());
+                    for r in records.iter().skip(from) {
                         if let Some(p) = publisher {
                             if p.put(r.to_string()).wait().is_ok() {
                                 *count += 1;
                             }
                         }
                     }
-                    *seen = (*seen).max(records.len());
+                    *seen = Some(from.max(records.len()));
                 }
                 last_status = Some(status);
             }
-        }
-        while let Ok(Some(query)) = queryable.try_recv() {
-            answer(
-                query,
-                &prefix,
-                &z,
-                &token,
-                last_status.as_ref(),
-                on_bus.as_ref().map(|b| &b.swap),
-                &mut report.queries,
-            );
         }
         if let Some(rx) = &commands {
             match rx.try_recv() {
@@ -614,6 +676,38 @@ fn bridge(a: ZenohBridgeArgs) -> Result<()> {
                     break;
                 }
             }
+            // As `top`: a supervisor that stopped answering is a run that ended; the ports go
+            // before its clean-up would find them.
+            if silent >= GIVE_UP_AFTER {
+                eprintln!(
+                    "aerograsp zenoh-bridge: the supervisor stopped answering; the run ended"
+                );
+                break;
+            }
+        }
+        // A bounded number a pass, after the supervisor's commands: a flood of queries can
+        // slow the ground's answers, never the run's end.
+        for _ in 0..MAX_QUERIES_PER_PASS {
+            let Ok(Some(query)) = queryable.try_recv() else {
+                break;
+            };
+            if let Some(refusal) = answer(
+                query,
+                &prefix,
+                &z,
+                &token,
+                last_status.as_ref(),
+                on_bus.as_ref().map(|b| &b.swap),
+                &mut report.queries,
+            ) {
+                refusals_said += 1;
+                if refusals_said <= 5 || refusals_said.is_multiple_of(100) {
+                    eprintln!(
+                        "aerograsp zenoh-bridge: a swap query refused ({refusals_said} so far): {}",
+                        refusal.reason()
+                    );
+                }
+            }
         }
         std::thread::sleep(pass);
     }
@@ -634,18 +728,21 @@ fn bridge(a: ZenohBridgeArgs) -> Result<()> {
             report.summary_published = true;
         }
     }
-    // Whatever is still queued for the ground goes out before the session closes.
-    std::thread::sleep(Duration::from_millis(300));
-    let _ = zenoh.close().wait();
     let text = serde_json::to_string(&report)?;
     if let Err(e) = std::fs::write(run_dir.join("zenoh-bridge.json"), format!("{text}\n")) {
         eprintln!("aerograsp zenoh-bridge: warning: writing its report: {e}");
     }
     if a.supervised {
+        // Before the close: the supervisor waits for this, not for the network.
         say(&format!("done {text}"))?;
     } else {
         eprintln!("aerograsp zenoh-bridge: {text}");
     }
+    // Whatever is still queued for the ground goes out before the session closes. Zenoh bounds
+    // the close at 10 s; a supervised bridge that takes longer is killed after 5 (it has said
+    // everything by then).
+    std::thread::sleep(Duration::from_millis(300));
+    let _ = zenoh.close().wait();
     Ok(())
 }
 
@@ -658,7 +755,7 @@ fn answer(
     status: Option<&serde_json::Value>,
     swap: Option<&SwapWorker>,
     counts: &mut QueryCounts,
-) {
+) -> Option<SwapRefusal> {
     let key = query.key_expr().as_str().to_string();
     let status_key = control_key(prefix, "status");
     let reply = |text: String| reply_json(&query, &status_key, text);
@@ -684,7 +781,7 @@ fn answer(
             reply(
                 serde_json::json!({"result": "refused", "reason": "the run is ending"}).to_string(),
             );
-            return;
+            return None;
         };
         match check_swap(
             payload.as_deref(),
@@ -723,9 +820,10 @@ fn answer(
     } else {
         counts.unknown += 1;
         let _ = query
-            .reply_err(format!("{{\"error\":\"no such key {key:?}\"}}"))
+            .reply_err(serde_json::json!({"error": format!("no such key {key:?}")}).to_string())
             .wait();
     }
+    None
 }
 
 /// Reply on `key` (a concrete key under the query's expression) with JSON `text`.

@@ -274,16 +274,19 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
         None => 0.0,
     };
     let shutdown_s = ens.ensemble.shutdown_timeout_s;
-    // The old supervisor's bridge ended with it (EOF on its stdin): a new one. In the air a
-    // bridge that cannot start costs the ground its view, not the vehicle its flight.
+    // The old supervisor's bridge ends with it (EOF on its stdin): a new one, not waited for
+    // (supervising the flight comes first), trying for 5 s to take the port the old one may
+    // still hold. In the air a bridge that cannot start costs the ground its view, not the
+    // vehicle its flight: its end is reported as a bridge lost in flight.
     let ground = ens.zenoh.as_ref().and_then(|_| {
         let exe = std::env::current_exe().ok()?;
-        match super::ground_link::GroundLink::start(
+        match super::ground_link::GroundLink::spawn(
             &exe,
             &a.prefix,
             &run_dir,
             &orphan.start.config,
             &placement,
+            5.0,
         ) {
             Ok(g) => Some(g),
             Err(e) => {

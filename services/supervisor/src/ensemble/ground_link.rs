@@ -19,8 +19,9 @@ use aerograsp_config::PlacementPlan;
 use aerograsp_runtime::realtime::CpuMask;
 use anyhow::{bail, Context, Result};
 
-/// How long the bridge may take to listen, and to answer each command at the end.
-const ANSWER_TIMEOUT: Duration = Duration::from_secs(15);
+/// How long the bridge may take to listen (its two control sessions and Zenoh's), and to
+/// answer each command at the end (the summary's blocking put included).
+const ANSWER_TIMEOUT: Duration = Duration::from_secs(30);
 
 pub struct GroundLink {
     child: Child,
@@ -42,6 +43,25 @@ impl GroundLink {
         config: &Path,
         plan: &PlacementPlan,
     ) -> Result<Self> {
+        let mut me = Self::spawn(exe, prefix, run_dir, config, plan, 0.0)?;
+        let first = me.answer("ready")?;
+        if first != "ready" {
+            me.kill();
+            bail!("the Zenoh bridge said {first:?} instead of ready");
+        }
+        Ok(me)
+    }
+
+    /// Start it without waiting for it to listen (a supervisor adopting a run in the air must
+    /// not stop supervising for it); it keeps trying to listen for `listen_retry_s`.
+    pub fn spawn(
+        exe: &Path,
+        prefix: &str,
+        run_dir: &Path,
+        config: &Path,
+        plan: &PlacementPlan,
+        listen_retry_s: f64,
+    ) -> Result<Self> {
         let mut cmd = Command::new(exe);
         cmd.args([
             "zenoh-bridge",
@@ -53,6 +73,8 @@ impl GroundLink {
         .arg(run_dir)
         .arg("--config")
         .arg(config)
+        .arg("--listen-retry-s")
+        .arg(listen_retry_s.to_string())
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit());
@@ -85,18 +107,44 @@ impl GroundLink {
                 }
             }
         });
-        let mut me = Self {
+        Ok(Self {
             child,
             stdin: Some(stdin),
             lines,
             reaped: false,
             death_reported: false,
-        };
-        let first = me.answer("ready")?;
-        if first != "ready" {
-            bail!("the Zenoh bridge said {first:?} instead of ready");
+        })
+    }
+
+    /// Kill it now and reap it (a bridge that did not do as asked must not outlive the
+    /// ensemble's clean-up holding its ports).
+    pub fn kill(&mut self) {
+        if self.reaped {
+            return;
         }
-        Ok(me)
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        self.reaped = true;
+    }
+
+    /// Its exit status within `within`, else killed (never an unbounded wait).
+    fn reap(&mut self, within: Duration) -> Option<std::process::ExitStatus> {
+        let deadline = std::time::Instant::now() + within;
+        loop {
+            match self.child.try_wait() {
+                Ok(Some(s)) => {
+                    self.reaped = true;
+                    return Some(s);
+                }
+                Ok(None) if std::time::Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(10))
+                }
+                _ => {
+                    self.kill();
+                    return None;
+                }
+            }
+        }
     }
 
     /// Whether the bridge has ended (checked from the monitor loop: one waitpid).
@@ -113,17 +161,22 @@ impl GroundLink {
         }
     }
 
+    /// Its next line but `ready` (which a bridge started by `spawn` says whenever it gets to).
     fn answer(&mut self, what: &str) -> Result<String> {
-        match self.lines.recv_timeout(ANSWER_TIMEOUT) {
-            Ok(l) => Ok(l),
-            Err(RecvTimeoutError::Timeout) => bail!(
-                "the Zenoh bridge did not answer ({what}) within {} s",
-                ANSWER_TIMEOUT.as_secs()
-            ),
-            Err(RecvTimeoutError::Disconnected) => {
-                let status = self.child.wait().ok();
-                self.reaped = true;
-                bail!("the Zenoh bridge ended before it answered ({what}): {status:?}")
+        let deadline = std::time::Instant::now() + ANSWER_TIMEOUT;
+        loop {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(l) if l == "ready" && what != "ready" => continue,
+                Ok(l) => return Ok(l),
+                Err(RecvTimeoutError::Timeout) => bail!(
+                    "the Zenoh bridge did not answer ({what}) within {} s",
+                    ANSWER_TIMEOUT.as_secs()
+                ),
+                Err(RecvTimeoutError::Disconnected) => {
+                    let status = self.reap(Duration::from_secs(2));
+                    bail!("the Zenoh bridge ended before it answered ({what}): {status:?}")
+                }
             }
         }
     }
@@ -138,17 +191,24 @@ impl GroundLink {
         Ok(())
     }
 
-    /// Let go of the ensemble's ports (before their clean-up); the Zenoh session stays.
+    /// Let go of the ensemble's ports (before their clean-up); the Zenoh session stays. A
+    /// bridge that does not is killed here, so the clean-up can reclaim what it held.
     pub fn release(&mut self) -> Result<()> {
         if self.reaped {
             bail!("the Zenoh bridge had already ended");
         }
-        self.send("release")?;
-        let line = self.answer("release")?;
-        if line != "released" {
-            bail!("the Zenoh bridge said {line:?} instead of released");
+        let done = self.send("release").and_then(|()| self.answer("release"));
+        match done {
+            Ok(line) if line == "released" => Ok(()),
+            Ok(line) => {
+                self.kill();
+                bail!("the Zenoh bridge said {line:?} instead of released; killed")
+            }
+            Err(e) => {
+                self.kill();
+                Err(e.context("killed"))
+            }
         }
-        Ok(())
     }
 
     /// Publish `summary` to the ground; the bridge's report (the summary's `zenoh`).
@@ -168,13 +228,13 @@ impl GroundLink {
             .strip_prefix("done ")
             .with_context(|| format!("the Zenoh bridge said {line:?} instead of done"))?;
         let report: serde_json::Value = serde_json::from_str(json)?;
-        let status = self.child.wait()?;
-        self.reaped = true;
         let _ = std::fs::remove_file(&path);
-        if !status.success() {
-            bail!("the Zenoh bridge exited with {status}");
+        // It closes its Zenoh session after saying done: 5 s for that, then it is killed.
+        match self.reap(Duration::from_secs(5)) {
+            Some(status) if status.success() => Ok(report),
+            Some(status) => bail!("the Zenoh bridge exited with {status}"),
+            None => bail!("the Zenoh bridge did not exit after the summary; killed"),
         }
-        Ok(report)
     }
 }
 
@@ -183,19 +243,8 @@ impl Drop for GroundLink {
         if self.reaped {
             return;
         }
-        // EOF on its stdin: it lets go of everything and exits. Killed only if it hangs.
+        // EOF on its stdin: it lets go of everything and exits. Killed if it has not within 5 s.
         self.stdin = None;
-        let deadline = std::time::Instant::now() + ANSWER_TIMEOUT;
-        loop {
-            match self.child.try_wait() {
-                Ok(Some(_)) | Err(_) => return,
-                Ok(None) if std::time::Instant::now() >= deadline => {
-                    let _ = self.child.kill();
-                    let _ = self.child.wait();
-                    return;
-                }
-                Ok(None) => std::thread::sleep(Duration::from_millis(10)),
-            }
-        }
+        self.reap(Duration::from_secs(5));
     }
 }

@@ -504,7 +504,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     ports.set_run_state(RUN_STATE_WAIT, 0)?;
     // The ground link once the control channel answers, before any process: the ground sees
     // the run from its first status.
-    let ground = match &ens.zenoh {
+    let mut ground = match &ens.zenoh {
         Some(z) => match GroundLink::start(&exe, &prefix, &run_dir, &config_path, &placement) {
             Ok(g) => {
                 eprintln!(
@@ -602,6 +602,19 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
         probes.extend(super::cyclictest::spawn_beside(
             &ens, &placement, &run_dir, bound_s,
         ));
+    }
+    // No take-off without the ground link the file asks for.
+    if let Some(status) = ground.as_mut().and_then(GroundLink::exited) {
+        eprintln!("error: [zenoh]: the Zenoh bridge ended before the go ({status}); stopping");
+        let exits = sup.children.stop_all(&mut ports.command, shutdown_s);
+        sup.record_stop(&exits);
+        stop_probes(&mut probes);
+        drop(sup);
+        if let Some(r) = record {
+            r.abandon();
+        }
+        finish_cleanup(ports, &prefix);
+        return Ok(Outcome::early(1));
     }
     let epoch = monotonic_ns();
     sup.epoch_ns = epoch;
@@ -786,7 +799,9 @@ pub(crate) fn fly_and_land(
     // Before the clean-up: the bridge holds ports on the ensemble's services.
     let mut ground_trouble = None;
     if let Some(g) = ground.as_mut() {
-        if let Err(e) = g.release() {
+        if g.death_reported {
+            ground_trouble = Some("the Zenoh bridge ended in flight".to_string());
+        } else if let Err(e) = g.release() {
             ground_trouble = Some(format!("{e:#}"));
         }
     }
