@@ -77,7 +77,7 @@ pub fn run(a: RecordArgs) -> i32 {
 }
 
 /// Lines from stdin, read on their own thread (EOF: the supervisor is gone).
-fn stdin_lines() -> Receiver<Option<String>> {
+pub(crate) fn stdin_lines() -> Receiver<Option<String>> {
     let (tx, rx) = channel();
     std::thread::spawn(move || {
         let stdin = std::io::stdin();
@@ -96,7 +96,7 @@ fn stdin_lines() -> Receiver<Option<String>> {
     rx
 }
 
-fn say(line: &str) -> Result<()> {
+pub(crate) fn say(line: &str) -> Result<()> {
     let mut out = std::io::stdout().lock();
     writeln!(out, "{line}")?;
     out.flush()?;

@@ -17,7 +17,7 @@
 //! the ground its view, never the vehicle its flight.
 
 use std::collections::BTreeMap;
-use std::io::{BufRead, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender, TryRecvError};
@@ -38,6 +38,7 @@ use serde::Serialize;
 use zenoh::Wait;
 
 use super::control_client::Session;
+use super::record::{say, stdin_lines};
 
 #[derive(Args, Debug)]
 #[command(
@@ -242,32 +243,6 @@ pub struct BridgeReport {
     pub queries: QueryCounts,
 }
 
-/// Lines from stdin, read on their own thread (None: EOF, the supervisor is gone).
-fn stdin_lines() -> Receiver<Option<String>> {
-    let (tx, rx) = channel();
-    std::thread::spawn(move || {
-        for line in std::io::stdin().lock().lines() {
-            match line {
-                Ok(l) => {
-                    if tx.send(Some(l)).is_err() {
-                        return;
-                    }
-                }
-                Err(_) => break,
-            }
-        }
-        let _ = tx.send(None);
-    });
-    rx
-}
-
-fn say(line: &str) -> Result<()> {
-    let mut out = std::io::stdout().lock();
-    writeln!(out, "{line}")?;
-    out.flush()?;
-    Ok(())
-}
-
 /// The `[zenoh]` section to use: the file's (its defaults when it has none), `--endpoint` over it.
 fn section(a: &ZenohBridgeArgs) -> Result<ZenohConfig> {
     let mut z = match &a.config {
@@ -296,16 +271,8 @@ fn spawn_status_poller(
     let handle = std::thread::Builder::new()
         .name("status".into())
         .spawn(move || {
-            // iceoryx2 ports stay on the thread that made them.
-            let session = match Session::open(Some(&prefix), Some(&run_dir)) {
-                Ok(s) => {
-                    let _ = opened_tx.send(Ok(()));
-                    s
-                }
-                Err(e) => {
-                    let _ = opened_tx.send(Err(e));
-                    return;
-                }
+            let Some(session) = open_here(&prefix, &run_dir, &opened_tx) else {
+                return;
             };
             let req = ControlRequest::new(CONTROL_STATUS, "", "").expect("empty names fit");
             let mut next = Instant::now();
@@ -325,6 +292,25 @@ fn spawn_status_poller(
         })?;
     opened_on(opened, "the status poller")?;
     Ok(handle)
+}
+
+/// A control session opened on the calling thread (iceoryx2 ports stay on the thread that made
+/// them), its opening told to `opened`.
+fn open_here(
+    prefix: &str,
+    run_dir: &Path,
+    opened: &Sender<std::result::Result<(), String>>,
+) -> Option<Session> {
+    match Session::open(Some(prefix), Some(run_dir)) {
+        Ok(s) => {
+            let _ = opened.send(Ok(()));
+            Some(s)
+        }
+        Err(e) => {
+            let _ = opened.send(Err(e));
+            None
+        }
+    }
 }
 
 /// Wait for a thread's control session to be open (or its error).
@@ -360,15 +346,8 @@ fn spawn_swap_worker(prefix: String, run_dir: PathBuf) -> Result<SwapWorker> {
         .name("swap".into())
         .spawn(move || {
             let _ended = SetOnDrop(e);
-            let session = match Session::open(Some(&prefix), Some(&run_dir)) {
-                Ok(s) => {
-                    let _ = opened_tx.send(Ok(()));
-                    s
-                }
-                Err(e) => {
-                    let _ = opened_tx.send(Err(e));
-                    return;
-                }
+            let Some(session) = open_here(&prefix, &run_dir, &opened_tx) else {
+                return;
             };
             for (query, q) in rx {
                 let timeout = q

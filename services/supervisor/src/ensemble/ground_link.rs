@@ -8,15 +8,13 @@
 //! publish the summary. Only a bridge that cannot start stops the run, on the ground: a file
 //! that asks for a ground link does not fly without one.
 
-use std::io::{BufRead, BufReader, Write};
-use std::os::unix::process::CommandExt;
+use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::mpsc::{channel, Receiver, RecvTimeoutError};
+use std::process::{Child, ChildStdin, Command};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::Duration;
 
 use aerograsp_config::PlacementPlan;
-use aerograsp_runtime::realtime::CpuMask;
 use anyhow::{bail, Context, Result};
 
 /// How long the bridge may take to listen (its two control sessions and Zenoh's), and to
@@ -74,39 +72,10 @@ impl GroundLink {
         .arg("--config")
         .arg(config)
         .arg("--listen-retry-s")
-        .arg(listen_retry_s.to_string())
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit());
-        // Where the recorder goes: off the control chain's CPUs.
-        let mask = CpuMask::of(&super::recording::recorder_cpus(plan));
-        // SAFETY: setpgid, sched_setaffinity and setpriority are async-signal-safe. Its own
-        // process group: a Ctrl-C in the terminal reaches the supervisor, which ends the
-        // bridge in order (summary last). Nice 10: the census's own level, below every loop.
-        unsafe {
-            cmd.pre_exec(move || {
-                libc::setpgid(0, 0);
-                if let Some(m) = &mask {
-                    let _ = m.apply();
-                }
-                libc::setpriority(libc::PRIO_PROCESS, 0, 10);
-                Ok(())
-            });
-        }
-        let mut child = cmd
-            .spawn()
-            .with_context(|| format!("starting the Zenoh bridge ({})", exe.display()))?;
-        let stdin = child.stdin.take().context("the bridge's stdin")?;
-        let stdout = child.stdout.take().context("the bridge's stdout")?;
-        let (tx, lines) = channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines() {
-                let Ok(l) = line else { return };
-                if tx.send(l).is_err() {
-                    return;
-                }
-            }
-        });
+        .arg(listen_retry_s.to_string());
+        // Where the recorder goes, at nice 10 (the census's own level, below every loop).
+        let (child, stdin, lines) =
+            super::recording::spawn_line_child(cmd, plan, 10, "the Zenoh bridge")?;
         Ok(Self {
             child,
             stdin: Some(stdin),

@@ -59,6 +59,57 @@ pub fn recorder_cpus(plan: &PlacementPlan) -> Vec<usize> {
     }
 }
 
+/// Start `cmd` as a supervised observer child (the recorder, the Zenoh bridge): commands on its
+/// stdin, one answer a line on its stdout (read on a thread of its own), stderr shared. It runs
+/// on [`recorder_cpus`], at `nice` (0: as the supervisor), in a process group of its own: a
+/// Ctrl-C in the terminal reaches the supervisor, which ends the child in order, not mid-write.
+pub(crate) fn spawn_line_child(
+    mut cmd: Command,
+    plan: &PlacementPlan,
+    nice: i32,
+    what: &str,
+) -> Result<(Child, ChildStdin, Receiver<String>)> {
+    cmd.stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+    let mask = CpuMask::of(&recorder_cpus(plan));
+    // SAFETY: the closure makes only async-signal-safe system calls (setpgid,
+    // sched_setaffinity, setpriority).
+    unsafe {
+        cmd.pre_exec(move || {
+            libc::setpgid(0, 0);
+            if let Some(m) = &mask {
+                let _ = m.apply();
+            }
+            if nice != 0 {
+                libc::setpriority(libc::PRIO_PROCESS, 0, nice);
+            }
+            Ok(())
+        });
+    }
+    let mut child = cmd
+        .spawn()
+        .with_context(|| format!("starting {what} ({:?})", cmd.get_program()))?;
+    let stdin = child
+        .stdin
+        .take()
+        .with_context(|| format!("{what}'s stdin"))?;
+    let stdout = child
+        .stdout
+        .take()
+        .with_context(|| format!("{what}'s stdout"))?;
+    let (tx, lines) = channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines() {
+            let Ok(l) = line else { return };
+            if tx.send(l).is_err() {
+                return;
+            }
+        }
+    });
+    Ok((child, stdin, lines))
+}
+
 impl RecorderChild {
     /// Start the recorder of `prefix` writing `out`, and wait until it listens on every topic.
     /// In lockstep the run's gate is created first, so the clock master waits for it.
@@ -76,37 +127,8 @@ impl RecorderChild {
         cmd.args(["record", "--supervised", "--prefix", prefix, "--run-dir"])
             .arg(run_dir)
             .arg("--out")
-            .arg(out)
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit());
-        let mask = CpuMask::of(&recorder_cpus(plan));
-        // SAFETY: the closure makes two system calls (setpgid, sched_setaffinity), both
-        // async-signal-safe. A process group of its own: a Ctrl-C in the terminal reaches the
-        // supervisor, which ends the recording properly, not the recorder mid-write.
-        unsafe {
-            cmd.pre_exec(move || {
-                libc::setpgid(0, 0);
-                if let Some(m) = &mask {
-                    let _ = m.apply();
-                }
-                Ok(())
-            });
-        }
-        let mut child = cmd
-            .spawn()
-            .with_context(|| format!("starting the recorder ({})", exe.display()))?;
-        let stdin = child.stdin.take().context("the recorder's stdin")?;
-        let stdout = child.stdout.take().context("the recorder's stdout")?;
-        let (tx, lines) = channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines() {
-                let Ok(l) = line else { return };
-                if tx.send(l).is_err() {
-                    return;
-                }
-            }
-        });
+            .arg(out);
+        let (child, stdin, lines) = spawn_line_child(cmd, plan, 0, "the recorder")?;
         let mut me = Self {
             child,
             stdin: Some(stdin),
