@@ -126,6 +126,15 @@ fn a_python_ground_station_sees_the_flight_swaps_a_controller_and_gets_the_summa
         assert!(names.contains(&p), "{p} missing from {names:?}");
     }
     assert!(st["topic_rates"]["imu"]["rate_hz"].as_f64().unwrap() > 250.0);
+    // The streamed topic's rate from the bridge's own subscriber (one place, not two).
+    let vs_rate = st["topic_rates"]["vehicle_state"]["rate_hz"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (250.0..=750.0).contains(&vs_rate),
+        "{:#}",
+        st["topic_rates"]
+    );
     assert!(
         r["any_status"]
             .as_array()
@@ -243,6 +252,23 @@ fn a_bridge_that_cannot_listen_keeps_the_vehicle_on_the_ground() {
     );
     assert!(!err.contains("ready; running"), "{err}");
     assert!(e.live_children().is_empty());
+    // An attached bridge may not put the run's control token on a network either.
+    let out = Command::new(exe())
+        .args([
+            "zenoh-bridge",
+            "--prefix",
+            &e.prefix,
+            "--endpoint",
+            "tcp/0.0.0.0:1",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("zenoh.token_file") && err.contains("not loopback"),
+        "{err}"
+    );
     // A ground station's typo is named as such.
     let out = Command::new(exe())
         .args(["status", "--zenoh", "udp/127.0.0.1:1"])

@@ -315,8 +315,9 @@ pub fn wait_for_line(
 }
 
 /// A summary without its wall-clock measurements (`wall_seconds`, a swap's `ready_ms`, the
-/// `lockstep` section: cost figures and iceoryx2's `transport_allocations`): what must be
-/// byte-identical between two lockstep runs of one file and seed.
+/// `lockstep` section: cost figures and iceoryx2's `transport_allocations`; the `zenoh`
+/// section: the ground link's counts, polls on the wall clock): what must be byte-identical
+/// between two lockstep runs of one file and seed.
 pub fn without_wall_time(mut v: serde_json::Value) -> serde_json::Value {
     fn strip(v: &mut serde_json::Value) {
         match v {
@@ -324,6 +325,7 @@ pub fn without_wall_time(mut v: serde_json::Value) -> serde_json::Value {
                 m.remove("wall_seconds");
                 m.remove("lockstep");
                 m.remove("ready_ms");
+                m.remove("zenoh");
                 m.values_mut().for_each(strip);
             }
             serde_json::Value::Array(a) => a.iter_mut().for_each(strip),

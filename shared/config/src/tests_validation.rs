@@ -369,7 +369,7 @@ fn a_ground_link_that_could_not_work_is_refused_where_it_is_written() {
         "status_period_s = 0.5",
         "status_period_s = 0.0",
         "zenoh.status_period_s",
-        "(0, 60] s",
+        "[0.2, 60] s",
     );
     // The run's own control token never travels beyond loopback.
     let text = ZENOH_ENSEMBLE.replacen("tcp/127.0.0.1:7447\"", "tcp/0.0.0.0:7447\"", 1);
@@ -381,6 +381,19 @@ fn a_ground_link_that_could_not_work_is_refused_where_it_is_written() {
         .replacen("tcp/127.0.0.1:7447\"", "tcp/0.0.0.0:7447\"", 1)
         .replacen("allow_swap = true", "allow_swap = false", 1);
     Ensemble::parse(&text, &dir("zenoh-noswap").join("e.toml")).expect("no swaps: fine");
+    // A minimal section: topics without rates get 50 Hz each.
+    let text = ZENOH_ENSEMBLE
+        .replacen("rate_hz = { vehicle_state = 50.0 }", "", 1)
+        .replacen(
+            "topics = [\"status\", \"vehicle_state\", \"swaps\", \"failovers\", \"summary\"]",
+            "topics = [\"status\", \"imu\"]",
+            1,
+        );
+    let ens = Ensemble::parse(&text, &dir("zenoh-min").join("e.toml")).expect("minimal: fine");
+    assert_eq!(
+        ens.zenoh.unwrap().streams(),
+        vec![("imu".to_string(), 50.0)]
+    );
     // A typo is an unknown field.
     let text = ZENOH_ENSEMBLE.replacen("allow_swap = true", "alow_swap = true", 1);
     let e = refusal(&text, "zenoh-typo");

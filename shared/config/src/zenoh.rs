@@ -71,7 +71,9 @@ impl Default for ZenohConfig {
             topics: ["status", "vehicle_state", "swaps", "failovers", "summary"]
                 .map(String::from)
                 .to_vec(),
-            rate_hz: BTreeMap::from([(VehicleState::NAME.to_string(), 50.0)]),
+            // Empty: every listed topic gets ZENOH_DEFAULT_RATE_HZ (a default entry here would
+            // be refused for a file that does not list vehicle_state).
+            rate_hz: BTreeMap::new(),
             status_period_s: 0.5,
             allow_swap: true,
             token_file: String::new(),
@@ -138,7 +140,8 @@ impl ZenohConfig {
         loopback && self.connect.is_empty()
     }
 
-    pub(crate) fn validate(&self) -> Result<(), FieldError> {
+    /// The section's rules (also applied to `zenoh-bridge --endpoint`).
+    pub fn validate(&self) -> Result<(), FieldError> {
         zenoh_endpoint_ok(&self.endpoint).map_err(|m| FieldError::new("zenoh.endpoint", m))?;
         for (i, c) in self.connect.iter().enumerate() {
             zenoh_endpoint_ok(c).map_err(|m| FieldError::new(format!("zenoh.connect[{i}]"), m))?;
@@ -185,6 +188,12 @@ impl ZenohConfig {
                 )
             },
         )?;
-        check::positive_at_most("zenoh.status_period_s", self.status_period_s, 60.0, " s")
+        // The poller is one control client: the control channel answers 10 requests a second
+        // of each (README "The control channel"), so faster polls would be refused.
+        require(
+            (0.2..=60.0).contains(&self.status_period_s),
+            "zenoh.status_period_s",
+            || format!("must be in [0.2, 60] s, got {}", self.status_period_s),
+        )
     }
 }

@@ -57,6 +57,7 @@ impl<T: Topic> RateTap for Tap<T> {
 struct Builder<'a> {
     bus: &'a Bus,
     taps: Vec<Box<dyn RateTap>>,
+    skip: &'a [&'a str],
 }
 
 impl TopicVisitor for Builder<'_> {
@@ -64,7 +65,7 @@ impl TopicVisitor for Builder<'_> {
         // Not the supervisor's own topics: every generation must subscribe to them, within
         // a service's subscriber limit, and a viewer must never take the place a restart or a
         // swap's new process needs.
-        if crate::compare::SUPERVISOR_TOPICS.contains(&T::NAME) {
+        if crate::compare::SUPERVISOR_TOPICS.contains(&T::NAME) || self.skip.contains(&T::NAME) {
             return Ok(());
         }
         self.taps.push(Box::new(Tap::<T> {
@@ -83,9 +84,16 @@ pub struct TopicRates {
 
 impl TopicRates {
     pub fn new(bus: &Bus) -> Result<Self> {
+        Self::new_except(bus, &[])
+    }
+
+    /// Every topic but `skip` (a caller that already subscribes to those counts them itself:
+    /// a viewer takes one of a topic's places, never two).
+    pub fn new_except(bus: &Bus, skip: &[&str]) -> Result<Self> {
         let mut b = Builder {
             bus,
             taps: Vec::new(),
+            skip,
         };
         crate::visit_recorded_types(&mut b)?;
         Ok(Self {

@@ -274,6 +274,7 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
             quiet: a.quiet,
             record: a.record.as_deref().map(|f| arm_recording(f, tag)),
             play_back: None,
+            no_ground_link: true,
             ..Default::default()
         })?;
         let flight = outcome

@@ -279,6 +279,8 @@ fn differs_outside(recorded: &str, other: &str, tested: &[String]) -> Result<Opt
     let strip = |text: &str| -> Result<toml::Table> {
         let mut t: toml::Table = text.parse()?;
         t.remove("variant");
+        // Not part of the flight: the replay never starts the ground link.
+        t.remove("zenoh");
         if let Some(toml::Value::Table(e)) = t.get_mut("ensemble") {
             e.remove("gains_file");
         }
@@ -508,6 +510,7 @@ fn replay(a: &ReplayArgs) -> Result<(Comparison, bool)> {
         quiet: a.quiet,
         record: Some(out.clone()),
         play_back: Some((tracks, played_back)),
+        no_ground_link: true,
         ..Default::default()
     })?;
     if outcome.code == 2 {

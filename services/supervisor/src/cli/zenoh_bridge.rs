@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 use aerograsp_bus::{Bus, Subscriber, Topic};
 use aerograsp_config::{Ensemble, ZenohConfig};
 use aerograsp_protocol::{ControlReply, ControlRequest, CONTROL_STATUS, CONTROL_SWAP};
-use aerograsp_recording::rates::TopicRates;
+use aerograsp_recording::rates::{TopicRate, TopicRates};
 use aerograsp_samples::*;
 use aerograsp_zenoh::{
     check_swap, control_key, topic_key, Downsampler, SwapQuery, SwapRefusal, SwapToken,
@@ -85,6 +85,9 @@ trait Stream {
     /// Drain the queue; each sample kept goes out through `put`.
     fn pass(&mut self, put: &mut dyn FnMut(&[u8]) -> bool) -> Result<usize>;
     fn counts(&self) -> StreamCounts;
+    /// Samples received since the last call, and by how many publishers (the status's
+    /// `topic_rates` for a streamed topic: the bridge's one subscriber counts them).
+    fn received_since(&mut self) -> (u64, usize);
 }
 
 /// A streamed topic's counts (the report's `streams`).
@@ -118,6 +121,8 @@ struct Tap<T: Topic> {
     down: BTreeMap<PublisherKey, Downsampler>,
     counts: StreamCounts,
     buf: Vec<u8>,
+    /// `received` at the last `received_since`.
+    received_at_poll: u64,
 }
 
 impl<T: Topic + Serialize + Validate> Stream for Tap<T> {
@@ -132,6 +137,7 @@ impl<T: Topic + Serialize + Validate> Stream for Tap<T> {
             down,
             counts,
             buf,
+            ..
         } = self;
         Ok(subscriber.drain_from(|s, origin| {
             counts.received += 1;
@@ -174,6 +180,12 @@ impl<T: Topic + Serialize + Validate> Stream for Tap<T> {
     fn counts(&self) -> StreamCounts {
         self.counts
     }
+
+    fn received_since(&mut self) -> (u64, usize) {
+        let n = self.counts.received - self.received_at_poll;
+        self.received_at_poll = self.counts.received;
+        (n, self.down.len())
+    }
 }
 
 fn tap<T: Topic + Serialize + Validate>(bus: &Bus, rate_hz: f64) -> Result<Box<dyn Stream>> {
@@ -187,6 +199,7 @@ fn tap<T: Topic + Serialize + Validate>(bus: &Bus, rate_hz: f64) -> Result<Box<d
             ..Default::default()
         },
         buf: Vec::with_capacity(1024),
+        received_at_poll: 0,
     }))
 }
 
@@ -253,9 +266,12 @@ fn section(a: &ZenohBridgeArgs) -> Result<ZenohConfig> {
         None => ZenohConfig::default(),
     };
     if let Some(e) = &a.endpoint {
-        aerograsp_config::zenoh_endpoint_ok(e).map_err(|m| anyhow::anyhow!("--endpoint: {m}"))?;
         z.endpoint = e.clone();
     }
+    // The file's rules hold for what the command line changed too (the control token never
+    // beyond loopback, above all).
+    z.validate()
+        .map_err(|e| anyhow::anyhow!("{}: {}", e.field, e.message))?;
     Ok(z)
 }
 
@@ -512,7 +528,8 @@ fn bridge(a: ZenohBridgeArgs) -> Result<()> {
         .then(|| publisher("failovers"))
         .transpose()?;
     let rates = if z.publishes("status") {
-        Some(TopicRates::new(&bus)?)
+        let streamed: Vec<&str> = streams.iter().map(|s| s.topic()).collect();
+        Some(TopicRates::new_except(&bus, &streamed)?)
     } else {
         None
     };
@@ -549,6 +566,8 @@ fn bridge(a: ZenohBridgeArgs) -> Result<()> {
     // Refused swaps said on stderr: the first few, then every hundredth (a flood of queries
     // must not become a flood of lines in the operator's terminal).
     let mut refusals_said = 0u64;
+    // When the topic rates were last polled.
+    let mut rates_polled_ns: Option<u64> = None;
     // A pass well inside the fastest stream's period: the lag it adds is at most a pass.
     let fastest = z.streams().iter().map(|(_, hz)| *hz).fold(0.0, f64::max);
     let pass = if fastest > 0.0 {
@@ -583,7 +602,23 @@ fn bridge(a: ZenohBridgeArgs) -> Result<()> {
                 };
                 silent = 0;
                 if let Some(r) = b.rates.as_mut() {
-                    if let Ok(Some(t)) = r.poll(aerograsp_runtime::clock::monotonic_ns()) {
+                    let now = aerograsp_runtime::clock::monotonic_ns();
+                    let since = rates_polled_ns.replace(now);
+                    if let Ok(Some(mut t)) = r.poll(now) {
+                        // The streamed topics from their own subscriber.
+                        let dt = since.map_or(0.0, |t0| now.saturating_sub(t0) as f64 * 1e-9);
+                        for st in b.streams.iter_mut() {
+                            let (n, publishers) = st.received_since();
+                            if dt > 0.0 {
+                                t.insert(
+                                    st.topic().to_string(),
+                                    TopicRate {
+                                        rate_hz: n as f64 / dt,
+                                        publishers,
+                                    },
+                                );
+                            }
+                        }
                         status["topic_rates"] = serde_json::to_value(t).unwrap_or_default();
                     }
                 }
@@ -789,11 +824,8 @@ fn answer(
                     SwapRefusal::Busy => "busy",
                 };
                 *counts.swap_refused.entry(name.into()).or_default() += 1;
-                eprintln!(
-                    "aerograsp zenoh-bridge: a swap query refused: {}",
-                    r.reason()
-                );
                 reply(r.json());
+                return Some(r);
             }
         }
     } else {

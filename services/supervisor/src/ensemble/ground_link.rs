@@ -185,7 +185,7 @@ impl GroundLink {
         mut self,
         summary: &serde_json::Value,
         run_dir: &Path,
-    ) -> Result<serde_json::Value> {
+    ) -> Result<(serde_json::Value, Option<String>)> {
         if self.reaped {
             bail!("the Zenoh bridge had already ended");
         }
@@ -198,12 +198,14 @@ impl GroundLink {
             .with_context(|| format!("the Zenoh bridge said {line:?} instead of done"))?;
         let report: serde_json::Value = serde_json::from_str(json)?;
         let _ = std::fs::remove_file(&path);
-        // It closes its Zenoh session after saying done: 5 s for that, then it is killed.
-        match self.reap(Duration::from_secs(5)) {
-            Some(status) if status.success() => Ok(report),
-            Some(status) => bail!("the Zenoh bridge exited with {status}"),
-            None => bail!("the Zenoh bridge did not exit after the summary; killed"),
-        }
+        // It closes its Zenoh session after saying done: 5 s for that, then it is killed. Its
+        // report stands either way (what it says of its exit goes beside it).
+        let exit = match self.reap(Duration::from_secs(5)) {
+            Some(status) if status.success() => None,
+            Some(status) => Some(format!("the Zenoh bridge exited with {status}")),
+            None => Some("the Zenoh bridge did not exit after the summary; killed".to_string()),
+        };
+        Ok((report, exit))
     }
 }
 

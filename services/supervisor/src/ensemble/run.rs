@@ -64,6 +64,9 @@ pub struct RunOptions {
     pub record: Option<PathBuf>,
     /// `aerograsp replay`: these processes play this recording back instead of running.
     pub play_back: Option<(PathBuf, std::collections::BTreeSet<String>)>,
+    /// No ground link whatever the file's `[zenoh]` says (replays and experiments: a replayed
+    /// or swept flight is not the vehicle, and parallel runs would fight over its port).
+    pub no_ground_link: bool,
 }
 
 /// How a run ended.
@@ -504,7 +507,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     ports.set_run_state(RUN_STATE_WAIT, 0)?;
     // The ground link once the control channel answers, before any process: the ground sees
     // the run from its first status.
-    let mut ground = match &ens.zenoh {
+    let mut ground = match ens.zenoh.as_ref().filter(|_| !a.no_ground_link) {
         Some(z) => match GroundLink::start(&exe, &prefix, &run_dir, &config_path, &placement) {
             Ok(g) => {
                 eprintln!(
@@ -927,14 +930,18 @@ pub(crate) fn fly_and_land(
         // Published without its own `zenoh` section (the bridge's counts come back after).
         let died = g.death_reported;
         s["zenoh"] = match (ground_trouble, g.finish(&s, &run_dir)) {
-            (None, Ok(report)) => serde_json::json!({"bridge": report, "died_in_flight": died}),
+            (None, Ok((report, None))) => {
+                serde_json::json!({"bridge": report, "died_in_flight": died})
+            }
+            (trouble, Ok((report, exit))) => {
+                let why = trouble.or(exit).unwrap_or_default();
+                eprintln!("aerograsp: warning: the Zenoh bridge: {why}");
+                serde_json::json!({"bridge": report, "died_in_flight": died, "error": why})
+            }
             (trouble, Err(e)) => {
                 let why = trouble.unwrap_or_else(|| format!("{e:#}"));
                 eprintln!("aerograsp: warning: the Zenoh bridge: {why}");
                 serde_json::json!({"bridge": null, "died_in_flight": died, "error": why})
-            }
-            (Some(why), Ok(report)) => {
-                serde_json::json!({"bridge": report, "died_in_flight": died, "error": why})
             }
         };
     }
