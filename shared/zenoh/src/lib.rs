@@ -250,8 +250,19 @@ impl Downsampler {
     }
 }
 
+/// The status of the one ensemble (of `prefix`, or the only one) whose bridge answers on
+/// `session` within `timeout`: its prefix and status JSON, or why there is not exactly one.
+pub fn status_of(
+    session: &zenoh::Session,
+    endpoint: &str,
+    prefix: Option<&str>,
+    timeout: Duration,
+) -> Result<(String, serde_json::Value)> {
+    one_status(query_status(session, prefix, timeout)?, endpoint, prefix)
+}
+
 /// What one `status` query brought back: per prefix the status JSON.
-pub fn query_status(
+fn query_status(
     session: &zenoh::Session,
     prefix: Option<&str>,
     timeout: Duration,
@@ -285,7 +296,7 @@ pub fn query_status(
 }
 
 /// The one ensemble's status `query_status` found, or why there is not exactly one.
-pub fn one_status(
+fn one_status(
     found: Vec<(String, serde_json::Value)>,
     endpoint: &str,
     prefix: Option<&str>,

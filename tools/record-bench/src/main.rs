@@ -75,17 +75,6 @@ struct Heard {
     other: u64,
 }
 
-/// CLOCK_MONOTONIC, the clock of the samples' stamps in real time.
-fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
 /// A ground station subscribed to `aerograsp/**` at `endpoint` until `stop`; it connects as
 /// soon as the bridge listens.
 fn listen(
@@ -109,7 +98,7 @@ fn listen(
         let sub = session
             .declare_subscriber("aerograsp/**")
             .callback(move |sample| {
-                let now = monotonic_ns();
+                let now = aerograsp_runtime::clock::monotonic_ns();
                 let mut h = h.lock().unwrap_or_else(|e| e.into_inner());
                 if !sample.key_expr().as_str().ends_with("/vehicle_state") {
                     h.other += 1;

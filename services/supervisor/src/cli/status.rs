@@ -27,14 +27,18 @@ pub struct StatusArgs {
     pub zenoh: Option<String>,
 }
 
+/// A ground station's Zenoh session to `--zenoh ENDPOINT` (status, top, swap): the endpoint
+/// judged by the `[zenoh]` section's rule first.
+pub fn ground_session(endpoint: &str) -> anyhow::Result<zenoh::Session> {
+    aerograsp_config::zenoh_endpoint_ok(endpoint).map_err(|m| anyhow::anyhow!("--zenoh: {m}"))?;
+    aerograsp_zenoh::open_client(endpoint)
+}
+
 /// The status of the ensemble at `endpoint` over Zenoh (one of `prefix`, or the only one).
 pub fn status_over_zenoh(endpoint: &str, prefix: Option<&str>) -> Result<Value, String> {
-    aerograsp_config::zenoh_endpoint_ok(endpoint).map_err(|m| format!("--zenoh: {m}"))?;
-    let session = aerograsp_zenoh::open_client(endpoint).map_err(|e| format!("{e:#}"))?;
-    let found = aerograsp_zenoh::query_status(&session, prefix, Duration::from_secs(3))
+    let session = ground_session(endpoint).map_err(|e| format!("{e:#}"))?;
+    let (_, s) = aerograsp_zenoh::status_of(&session, endpoint, prefix, Duration::from_secs(3))
         .map_err(|e| format!("{e:#}"))?;
-    let (_, s) =
-        aerograsp_zenoh::one_status(found, endpoint, prefix).map_err(|e| format!("{e:#}"))?;
     if s.get("result").and_then(Value::as_str) == Some("refused") {
         return Err(format!(
             "the bridge refused: {}",

@@ -46,14 +46,11 @@ fn swap_over_zenoh(a: &SwapArgs, endpoint: &str) -> Result<ControlReply, String>
     let token_path = a.token_file.as_deref().expect("clap requires --token-file");
     let token = std::fs::read_to_string(token_path)
         .map_err(|e| format!("reading {}: {e}", token_path.display()))?;
-    aerograsp_config::zenoh_endpoint_ok(endpoint).map_err(|m| format!("--zenoh: {m}"))?;
-    let session = aerograsp_zenoh::open_client(endpoint).map_err(|e| format!("{e:#}"))?;
+    let session = super::status::ground_session(endpoint).map_err(|e| format!("{e:#}"))?;
     let prefix = match &a.prefix {
         Some(p) => p.clone(),
         None => {
-            let found = aerograsp_zenoh::query_status(&session, None, Duration::from_secs(3))
-                .map_err(|e| format!("{e:#}"))?;
-            aerograsp_zenoh::one_status(found, endpoint, None)
+            aerograsp_zenoh::status_of(&session, endpoint, None, Duration::from_secs(3))
                 .map_err(|e| format!("{e:#}"))?
                 .0
         }

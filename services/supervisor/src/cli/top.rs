@@ -139,11 +139,13 @@ fn local(a: &TopArgs) -> Result<(String, Source)> {
 
 /// The Zenoh source: the one ensemble (or `--prefix`) the bridge at `endpoint` answers for.
 fn over_zenoh(a: &TopArgs, endpoint: &str) -> Result<(String, Source)> {
-    aerograsp_config::zenoh_endpoint_ok(endpoint).map_err(|m| anyhow::anyhow!("--zenoh: {m}"))?;
-    let session = aerograsp_zenoh::open_client(endpoint)?;
-    let found =
-        aerograsp_zenoh::query_status(&session, a.prefix.as_deref(), Duration::from_secs(3))?;
-    let (prefix, _) = aerograsp_zenoh::one_status(found, endpoint, a.prefix.as_deref())?;
+    let session = super::status::ground_session(endpoint)?;
+    let (prefix, _) = aerograsp_zenoh::status_of(
+        &session,
+        endpoint,
+        a.prefix.as_deref(),
+        Duration::from_secs(3),
+    )?;
     Ok((prefix.clone(), Source::Zenoh { session, prefix }))
 }
 
@@ -244,8 +246,12 @@ fn refresh(live: &mut Live, view: &mut View) {
             }
         }
         Source::Zenoh { session, prefix } => {
-            let got = aerograsp_zenoh::query_status(session, Some(prefix), Duration::from_secs(1))
-                .and_then(|found| aerograsp_zenoh::one_status(found, "the bridge", Some(prefix)));
+            let got = aerograsp_zenoh::status_of(
+                session,
+                "the bridge",
+                Some(prefix),
+                Duration::from_secs(1),
+            );
             match got {
                 Ok((_, mut v)) => {
                     let topics = v
