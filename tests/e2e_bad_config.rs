@@ -93,7 +93,8 @@ const CORPUS: &[(&str, &[&str])] = &[
         &[
             "mavlink-serial-url.toml:40:",
             "mavlink.url",
-            "not supported yet",
+            "912600 is not a standard baud rate",
+            "921600",
         ],
     ),
     (
@@ -105,6 +106,14 @@ const CORPUS: &[(&str, &[&str])] = &[
         &[
             "mavlink-with-attitude-ctl.toml:60:",
             "remove the attitude-ctl",
+        ],
+    ),
+    (
+        "mavlink-ekf-with-estimator.toml",
+        &[
+            "mavlink-ekf-with-estimator.toml:55:",
+            "mavlink.use_autopilot_ekf",
+            "remove the state-estimator",
         ],
     ),
     (

@@ -167,6 +167,132 @@ fn a_hover_flies_through_mavlink_and_pymavlink_decodes_both_sides() {
     common::assert_no_cycle_allocations(&s, 1000);
 }
 
+/// The file without its `[[process]]` named `name` (the block up to the next section).
+fn without_process(text: &str, name: &str) -> String {
+    let at = text
+        .find(&format!("name = \"{name}\""))
+        .unwrap_or_else(|| panic!("no process {name}"));
+    let start = text[..at].rfind("[[process]]").unwrap();
+    let end = text[at..].find("\n[").map_or(text.len(), |i| at + i + 1);
+    format!("{}{}", &text[..start], &text[end..])
+}
+
+#[test]
+fn body_rate_setpoints_fly_on_the_autopilots_own_estimate_without_a_state_estimator() {
+    let _one = realtime();
+    let e = Ensemble::new("mavlink-rates");
+    let sim = free_port();
+    let relay_proc = Relay::start(
+        sim,
+        &["--setpoint-kind", "body_rate", "--estimate-hz", "100"],
+    );
+    let cfg = loopback_file(&e, relay_proc.1, sim, |t| {
+        let t = t
+            .replace("setpoint = \"attitude\"", "setpoint = \"body_rate\"")
+            .replace("use_autopilot_ekf = false", "use_autopilot_ekf = true")
+            .replace("estimate_rate_hz = 50.0", "estimate_rate_hz = 100.0");
+        assert!(t.contains("body_rate\"") && t.contains("use_autopilot_ekf = true"));
+        without_process(&t, "state-estimator")
+    });
+    let out = e.run(
+        &e.up_args(Some(&cfg), "16", &[])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    let (report, relay_ok) = relay_proc.finish();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        relay_ok,
+        "pymavlink's checks failed: {:#}",
+        report["failures"]
+    );
+    let s = e.summary();
+    assert_eq!(s["flight"]["outcome"], "nominal", "{:#}", s["flight"]);
+    let max = max_abs_error(&s);
+    assert!(max < 0.05, "hover max |e| {max} m on body rates");
+    let bridge = &s["mavlink"]["bridge"][0];
+    let autopilot = &s["mavlink"]["autopilot"];
+    assert_eq!(bridge["setpoint"], "body_rate");
+    assert_eq!(bridge["use_autopilot_ekf"], true);
+    // Every estimate taken was published (100 Hz for about 15 s), none without its position.
+    let states = bridge["states_out"].as_u64().unwrap();
+    assert!(states > 1300, "{bridge:#}");
+    assert_eq!(bridge["refused"], 0, "{bridge:#}");
+    assert_eq!(bridge["states_without_position"], 0, "{bridge:#}");
+    // Every setpoint the autopilot flew was a rate setpoint.
+    let rates = autopilot["rate_setpoints_in"].as_u64().unwrap();
+    assert!(rates > 1200, "{autopilot:#}");
+    assert_eq!(autopilot["setpoints_in"], autopilot["rate_setpoints_in"]);
+    assert_eq!(autopilot["setpoints_refused"], 0, "{autopilot:#}");
+    // No estimator ran: the bridge's vehicle_state was the only one.
+    let processes = s["processes"].as_object().expect("processes");
+    assert!(processes.contains_key("mavlink-bridge"), "{processes:?}");
+    assert!(!processes.contains_key("state-estimator"), "{processes:?}");
+    common::assert_no_cycle_allocations(&s, 1000);
+}
+
+/// The paper's experiment through MAVLink (deploy/mavlink-wind-grasp.toml): the switched
+/// fan's gusts, the arm reaching for the target, the position loop's AF, the autopilot flying
+/// the attitude.
+#[test]
+fn the_wind_grasp_flight_holds_its_hover_through_mavlink() {
+    let _one = realtime();
+    let e = Ensemble::new("mavlink-wind");
+    let sim = free_port();
+    let text = deploy("mavlink-wind-grasp.toml")
+        .replace(
+            "url = \"udpout:127.0.0.1:14560\"",
+            &format!("url = \"udpout:127.0.0.1:{sim}\""),
+        )
+        .replace(
+            "url = \"udpin:127.0.0.1:14560\"",
+            &format!("url = \"udpin:127.0.0.1:{sim}\""),
+        )
+        // 30 s: two fan cycles after the take-off, the grasp from 20 s; the window after the
+        // take-off.
+        .replace("hover_window_s = 40.0", "hover_window_s = 22.0");
+    assert_eq!(text.matches(&format!(":{sim}\"")).count(), 2);
+    assert!(text.contains("hover_window_s = 22.0"));
+    let cfg = ensemble_file(&e.run_dir.join("cfg"), "mavlink-wind.toml", &text);
+    let out = e.run(
+        &e.up_args(Some(&cfg), "30", &[])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = e.summary();
+    // In the gusts, through the bridge: within 5 cm of the hover point, never in the
+    // fail-safe's descent.
+    let max = max_abs_error(&s);
+    assert!(
+        max < 0.05,
+        "wind-grasp hover max |e| {max} m through MAVLink"
+    );
+    assert_ne!(s["flight"]["outcome"], "failed", "{:#}", s["flight"]);
+    assert_eq!(s["failsafe"]["descent_started_s"], serde_json::Value::Null);
+    let bridge = &s["mavlink"]["bridge"][0];
+    assert_eq!(bridge["link_losses"], 0, "{bridge:#}");
+    assert!(
+        bridge["setpoints_out"].as_u64().unwrap() > 2500,
+        "{bridge:#}"
+    );
+    // The fan blew: the along-wind error is the paper's kind, not zero.
+    let along = s["hover"]["position_error_m"]["mean_abs"][0]
+        .as_f64()
+        .unwrap();
+    assert!(along > 1e-4, "along-wind mean |e| {along} m: no wind?");
+}
+
 #[test]
 fn without_the_autopilots_heartbeat_the_bridge_withholds_setpoints_and_the_fail_safe_lands() {
     let _one = realtime();
@@ -312,14 +438,121 @@ fn aerograsp_vehicle_reports_an_autopilot_that_does_not_answer() {
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("no COMMAND_ACK from system 1"), "{err}");
+    // A serial line that is not there: refused as a bad argument, naming it.
     let out = Command::new(exe())
-        .args(["vehicle", "--url", "serial:/dev/ttyACM0:57600", "arm"])
+        .args([
+            "vehicle",
+            "--url",
+            "serial:/dev/aerograsp-no-such-tty:57600",
+            "arm",
+        ])
         .output()
         .unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(2),
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("cannot open the serial line") && err.contains("aerograsp-no-such-tty"),
+        "{err}"
+    );
+}
+
+/// The loopback rig over a serial line instead of UDP: the bridge and mavlink-sim on the two
+/// ends of a null modem (two pty pairs and a relay, like `socat pty pty`), each opening its tty
+/// as it would a flight controller's port (`serial:PATH:921600`, raw 8N1). A pty has no baud
+/// limit, so this checks the framing of a byte stream, not the line's capacity: the bytes/s
+/// each way are printed to compare with a real 921600 baud line's ~92 kB/s.
+#[test]
+fn a_hover_flies_over_a_serial_line_between_the_bridge_and_mavlink_sim() {
+    let _one = realtime();
+    let e = Ensemble::new("mavlink-serial");
+    let modem = common::pty::NullModem::start();
+    let (bridge_tty, sim_tty) = (modem.a.path.clone(), modem.b.path.clone());
+    let text = deploy("mavlink-loopback.toml")
+        .replace(
+            "url = \"udpout:127.0.0.1:14560\"",
+            &format!("url = \"serial:{bridge_tty}:921600\""),
+        )
+        .replace(
+            "url = \"udpin:127.0.0.1:14560\"",
+            &format!("url = \"serial:{sim_tty}:921600\""),
+        )
+        // 12 s: the hover window after the take-off (1 s + 5 s).
+        .replace("hover_window_s = 10.0", "hover_window_s = 5.0");
+    assert!(
+        text.contains(&format!("serial:{bridge_tty}:"))
+            && text.contains(&format!("serial:{sim_tty}:"))
+    );
+    let cfg = ensemble_file(&e.run_dir.join("cfg"), "mavlink.toml", &text);
+    let out = e.run(
+        &e.up_args(Some(&cfg), "12", &[])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    let (to_sim, to_bridge) = modem.stop();
+    assert!(
+        out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let s = e.summary();
+    let max = max_abs_error(&s);
+    let rms = s["hover"]["position_error_m"]["rms"].as_f64().unwrap();
+    let bridge = &s["mavlink"]["bridge"][0];
+    let autopilot = &s["mavlink"]["autopilot"];
+    let line = 921_600.0 / 10.0; // 8N1: 10 bits a byte
+    eprintln!(
+        "serial hover: position error rms {:.2} mm, max {:.2} mm; bridge frames {}, \
+         mavlink-sim frames {}",
+        rms * 1e3,
+        max * 1e3,
+        bridge["frames"],
+        autopilot["frames"]
+    );
+    for (what, f) in [
+        ("mavlink-sim → bridge", to_bridge),
+        ("bridge → mavlink-sim", to_sim),
+    ] {
+        eprintln!(
+            "serial line {what}: {} bytes in {:.1} s = {:.0} B/s ({:.0} % of a 921600 baud \
+             line's {line:.0} B/s), {} dropped",
+            f.bytes,
+            f.span_s,
+            f.bytes_per_s(),
+            100.0 * f.bytes_per_s() / line,
+            f.dropped
+        );
+    }
+    assert!(max < 0.05, "hover max |e| {max} m over a serial line");
+    assert_eq!(s["flight"]["outcome"], "nominal", "{:#}", s["flight"]);
+    assert_eq!(bridge["url"], format!("serial:{bridge_tty}:921600"));
+    assert_eq!(bridge["link_losses"], 0, "{bridge:#}");
+    assert_eq!(bridge["refused"], 0, "{bridge:#}");
+    assert_eq!(autopilot["setpoints_refused"], 0, "{autopilot:#}");
+    // Every frame whole: a byte stream cut into frames loses none and mis-frames none (what
+    // precedes the first good frame, a line joined mid-frame, is not counted).
+    for side in [&bridge["frames"], &autopilot["frames"]] {
+        assert!(side["malformed"].as_u64().unwrap() <= 2, "{side:#}");
+        assert_eq!(side["send_errors"], 0, "{side:#}");
+    }
+    assert_eq!(to_sim.dropped + to_bridge.dropped, 0);
+    let sent_sp = bridge["setpoints_out"].as_u64().unwrap();
+    assert!(sent_sp > 800, "{sent_sp} setpoints in 12 s");
+    let got_sp = autopilot["setpoints_in"].as_u64().unwrap();
+    assert!(
+        got_sp <= sent_sp && got_sp * 100 >= sent_sp * 99,
+        "{got_sp} of {sent_sp} setpoints"
+    );
+    let imu = autopilot["imu_out"].as_u64().unwrap();
+    let relayed = bridge["imu_in"].as_u64().unwrap();
+    assert!(imu > 4000, "{imu} IMU samples in 12 s");
+    assert!(
+        relayed <= imu && relayed * 100 >= imu * 99,
+        "bridge took {relayed} of {imu} IMU samples"
+    );
+    assert!(bridge["frames"]["received"].as_u64().unwrap() >= relayed);
+    assert!(autopilot["frames"]["received"].as_u64().unwrap() >= got_sp);
+    let est = s["estimation_error"]["position_rms_m"].as_f64().unwrap();
+    assert!(est.is_finite() && est < 0.01, "estimation error {est}");
+    common::assert_no_cycle_allocations(&s, 1000);
 }

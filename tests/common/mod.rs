@@ -2,6 +2,7 @@
 //! directory, and is torn down (processes killed, iceoryx2 leftovers removed) even when a test fails.
 #![allow(dead_code)]
 
+pub mod pty;
 pub mod tmux;
 
 use std::path::{Path, PathBuf};

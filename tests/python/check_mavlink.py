@@ -64,7 +64,16 @@ class Side:
             norm = math.sqrt(sum(q * q for q in m.q))
             if abs(norm - 1.0) > 1e-3 or not 0.0 <= m.thrust <= 1.0:
                 failures.append(f"{self.name}: SET_ATTITUDE_TARGET q {list(m.q)} thrust {m.thrust}")
-            if m.type_mask != 7 or (m.target_system, m.target_component) != (1, 1):
+            if setpoint_kind == "body_rate":
+                # Attitude ignored (bit 7), every body rate given; a hover's rates are small.
+                want_mask = mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+                rates = [m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate]
+                if not all(math.isfinite(r) and abs(r) < 3.0 for r in rates):
+                    failures.append(f"{self.name}: SET_ATTITUDE_TARGET body rates {rates}")
+            else:
+                # The three body rates ignored (bits 0-2): the attitude flies.
+                want_mask = 7
+            if m.type_mask != want_mask or (m.target_system, m.target_component) != (1, 1):
                 failures.append(
                     f"{self.name}: SET_ATTITUDE_TARGET type_mask {m.type_mask} "
                     f"target {m.target_system}/{m.target_component}"
@@ -98,6 +107,7 @@ class Side:
 
 
 failures = []
+setpoint_kind = "attitude"
 
 
 def need_rate(side, kind, lo, hi):
@@ -114,6 +124,18 @@ def main():
     ap.add_argument("--pose-hz", type=float, default=100.0)
     ap.add_argument("--setpoint-hz", type=float, default=100.0)
     ap.add_argument(
+        "--setpoint-kind",
+        choices=["attitude", "body_rate"],
+        default="attitude",
+        help="what SET_ATTITUDE_TARGET must carry ([mavlink] setpoint)",
+    )
+    ap.add_argument(
+        "--estimate-hz",
+        type=float,
+        default=50.0,
+        help="ATTITUDE_QUATERNION and LOCAL_POSITION_NED rate ([mavlink_sim] estimate_rate_hz)",
+    )
+    ap.add_argument(
         "--drop-heartbeats-after",
         type=float,
         default=None,
@@ -126,6 +148,8 @@ def main():
         help="the flight ends in a fail-safe landing, after which the autopilot disarms",
     )
     args = ap.parse_args()
+    global setpoint_kind
+    setpoint_kind = args.setpoint_kind
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, on_term)
 
@@ -198,8 +222,8 @@ def main():
     need_rate(from_sim, "HIGHRES_IMU", 0.8 * args.imu_hz, 1.2 * args.imu_hz)
     need_rate(from_sim, "ODOMETRY", 0.8 * args.pose_hz, 1.2 * args.pose_hz)
     need_rate(from_sim, "HEARTBEAT", 4.5, 5.5)
-    need_rate(from_sim, "ATTITUDE_QUATERNION", 40, 60)
-    need_rate(from_sim, "LOCAL_POSITION_NED", 40, 60)
+    need_rate(from_sim, "ATTITUDE_QUATERNION", 0.8 * args.estimate_hz, 1.2 * args.estimate_hz)
+    need_rate(from_sim, "LOCAL_POSITION_NED", 0.8 * args.estimate_hz, 1.2 * args.estimate_hz)
     if "SYS_STATUS" not in from_sim.times:
         failures.append("autopilot sent no SYS_STATUS")
     imu = from_sim.last.get("HIGHRES_IMU")

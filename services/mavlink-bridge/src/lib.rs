@@ -1,10 +1,17 @@
 //! mavlink-bridge: stands where plant-sim's sensors stand, so no controller can tell an
-//! autopilot from the simulator. From the autopilot (MAVLink 2 over UDP, `[mavlink] url`):
+//! autopilot from the simulator. From the autopilot (MAVLink 2 over UDP or a serial line,
+//! `[mavlink] url`):
 //! HIGHRES_IMU → `imu`, ODOMETRY (local NED) → `mocap_pose`, each restamped on the ensemble's
 //! clock ([`ClockOffset`] on the IMU's stamps); HEARTBEAT → the link watchdog. To the autopilot:
 //! the position loop's `attitude_setpoint` as SET_ATTITUDE_TARGET (attitude + normalised
 //! thrust; the autopilot's own attitude loop flies it, in PX4's OFFBOARD or ArduPilot's
 //! GUIDED_NOGPS), and our HEARTBEAT at `heartbeat_rate_hz`.
+//!
+//! Two choices in `[mavlink]`: `setpoint = "body_rate"` sends body rates + thrust instead,
+//! the outer attitude loop closed here on the newest `vehicle_state`
+//! ([`rate_setpoint_from_attitude`]); `use_autopilot_ekf` publishes the autopilot's own
+//! estimate (ATTITUDE_QUATERNION + LOCAL_POSITION_NED) as `vehicle_state`, in place of
+//! state-estimator.
 //!
 //! It never arms, disarms or changes the autopilot's mode. When the autopilot's HEARTBEAT has
 //! been missing for `link_timeout_s` the link is lost: reported, counted, and no setpoint is
@@ -12,17 +19,20 @@
 //! Setpoints also stop when the ensemble's own are stale or refused (the position loop died).
 
 use aerograsp_bus::Publisher;
-use aerograsp_config::MavlinkConfig;
+use aerograsp_config::{MavlinkConfig, SetpointKind};
+use aerograsp_control::{cascade_attitude_gain, rate_setpoint_from_attitude, AttitudeGains};
 use aerograsp_mavlink::mavlink::dialects::common::{
     MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
+    LOCAL_POSITION_NED_DATA,
 };
 use aerograsp_mavlink::{
-    attitude_target, highres_imu_has_inertial, odometry_pose, offboard_in_control, ClockOffset,
-    ControlGate, Frame, Link, MAX_FRAMES_PER_DRAIN,
+    attitude_target, estimate_state, highres_imu_has_inertial, odometry_pose, offboard_in_control,
+    rate_target, ClockOffset, ControlGate, Frame, Link, MAX_FRAMES_PER_DRAIN,
 };
 use aerograsp_runtime::{Cycle, Input, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
 use anyhow::{anyhow, Result};
+use nalgebra::Vector3;
 
 pub fn run(args: ServiceArgs) -> Result<()> {
     let mut ctx = aerograsp_runtime::ServiceContext::start(args)?;
@@ -63,6 +73,16 @@ struct Counts {
     /// The newest SYS_STATUS: battery voltage (mV) and load (per mille).
     battery_mv: Option<u16>,
     load_permille: Option<u16>,
+    /// `use_autopilot_ekf`: the autopilot's estimate in, and published as vehicle_state.
+    attitude_in: u64,
+    local_position_in: u64,
+    states_out: u64,
+    /// Estimates not published: no LOCAL_POSITION_NED within `control.max_input_age_ms` of
+    /// the attitude (also counted in `refused`).
+    states_without_position: u64,
+    /// `setpoint = "body_rate"`: setpoints withheld for want of a fresh vehicle_state to
+    /// close the attitude loop on.
+    setpoints_withheld_no_state: u64,
 }
 
 pub struct MavlinkBridge {
@@ -71,6 +91,17 @@ pub struct MavlinkBridge {
     imu: Publisher<ImuSample>,
     mocap: Publisher<MocapPose>,
     setpoint: Input<AttitudeSetpoint>,
+    /// `use_autopilot_ekf`: the autopilot's estimate as the ensemble's vehicle_state.
+    state_out: Option<Publisher<VehicleState>>,
+    /// The newest LOCAL_POSITION_NED and its time on our clock.
+    local_position: Option<(LOCAL_POSITION_NED_DATA, u64)>,
+    /// The newest IMU sample's specific force (the estimate's).
+    last_specific_force: [f64; 3],
+    /// `setpoint = "body_rate"`: the estimate the outer attitude loop is closed on, and its
+    /// gain per axis.
+    state_in: Option<Input<VehicleState>>,
+    attitude_gain: Vector3<f64>,
+    max_input_age_ns: u64,
     clock: ClockOffset,
     thrust_full_n: f64,
     heartbeat_period_ns: u64,
@@ -116,7 +147,45 @@ impl Service for MavlinkBridge {
             link.local_addr().map(|a| a.to_string()).unwrap_or_default()
         );
         let cfg_take_control_at_once = cfg.take_control_at_once;
+        let g = ens.gains().rotation;
+        let from_gains = cascade_attitude_gain(&AttitudeGains {
+            k_p: Vector3::from(g.k_p),
+            k_d: Vector3::from(g.k_d),
+        });
+        let attitude_gain = Vector3::from_fn(|i, _| match cfg.attitude_gain_per_s[i] {
+            k if k > 0.0 => k,
+            _ => from_gains[i],
+        });
+        let body_rate = cfg.setpoint == SetpointKind::BodyRate;
+        if body_rate {
+            tracing::info!(
+                "mavlink-bridge: body-rate setpoints, outer attitude gain {:.2}/{:.2}/{:.2} rad/s per rad",
+                attitude_gain.x,
+                attitude_gain.y,
+                attitude_gain.z
+            );
+        }
+        if cfg.use_autopilot_ekf {
+            tracing::info!(
+                "mavlink-bridge: the autopilot's estimate (ATTITUDE_QUATERNION + \
+                 LOCAL_POSITION_NED) is the ensemble's vehicle_state"
+            );
+        }
         Ok(Self {
+            state_out: if cfg.use_autopilot_ekf {
+                Some(ctx.bus.publisher()?)
+            } else {
+                None
+            },
+            local_position: None,
+            last_specific_force: [0.0; 3],
+            state_in: if body_rate {
+                Some(Input::new(ctx, max_age)?)
+            } else {
+                None
+            },
+            attitude_gain,
+            max_input_age_ns: max_age,
             heartbeat_period_ns: (1e9 / cfg.heartbeat_rate_hz) as u64,
             link_timeout_ns: (cfg.link_timeout_s * 1e9) as u64,
             cfg,
@@ -230,7 +299,51 @@ impl MavlinkBridge {
                         self.counts.warm_up += 1;
                         continue;
                     }
+                    self.last_specific_force = s.specific_force_mps2;
                     self.imu.publish(s, stamped, ctx.now_ns())?;
+                }
+                MavMessage::LOCAL_POSITION_NED(m) if self.state_out.is_some() => {
+                    self.counts.local_position_in += 1;
+                    match self.clock.to_local(m.time_boot_ms as u64 * 1_000_000, now) {
+                        Some(t) => self.local_position = Some((m, t)),
+                        None => self.counts.warm_up += 1,
+                    }
+                }
+                MavMessage::ATTITUDE_QUATERNION(m) if self.state_out.is_some() => {
+                    self.counts.attitude_in += 1;
+                    // Its stamp feeds the clock estimate too, so an autopilot that streams no
+                    // HIGHRES_IMU (ArduPilot) still gets one. Whole ms, truncated: a stamp
+                    // only ever looks older, so the quickest-delivery estimate is not pulled
+                    // below the IMU's when both stream.
+                    let t = self.clock.observe(m.time_boot_ms as u64 * 1_000_000, now);
+                    if !self.clock.settled() {
+                        self.counts.warm_up += 1;
+                        continue;
+                    }
+                    // The state is of the attitude's time, its position brought there with its
+                    // velocity (back, when it is the newer); one further than the ensemble's
+                    // input age from it is not (a stale one would look fresh downstream).
+                    let Some((position, t_position)) = self.local_position.clone() else {
+                        // None yet (the two streams start apart): not a refusal.
+                        self.counts.warm_up += 1;
+                        continue;
+                    };
+                    if t.abs_diff(t_position) > self.max_input_age_ns {
+                        self.counts.states_without_position += 1;
+                        self.counts.refused += 1;
+                        continue;
+                    }
+                    let age_s = (t as i128 - t_position as i128) as f64 * 1e-9;
+                    let Some(state) =
+                        estimate_state(&m, &position, age_s, self.last_specific_force)
+                    else {
+                        self.counts.refused += 1;
+                        continue;
+                    };
+                    if let Some(out) = self.state_out.as_mut() {
+                        out.publish(state, t, ctx.now_ns())?;
+                        self.counts.states_out += 1;
+                    }
                 }
                 MavMessage::SYS_STATUS(m) => {
                     // Read out in the report; nothing in the loop acts on it.
@@ -345,13 +458,37 @@ impl MavlinkBridge {
             offset => ((sp.header.t_sample_ns as i128 - offset + 500_000) / 1_000_000)
                 .clamp(0, u32::MAX as i128) as u32,
         };
-        let m = attitude_target(
-            sample_ms,
-            (self.cfg.target_system, self.cfg.target_component),
-            sp.euler_d_rad,
-            sp.thrust_n,
-            self.thrust_full_n,
-        );
+        let target = (self.cfg.target_system, self.cfg.target_component);
+        let m = match self.state_in.as_mut() {
+            None => attitude_target(
+                sample_ms,
+                target,
+                sp.euler_d_rad,
+                sp.thrust_n,
+                self.thrust_full_n,
+            ),
+            Some(state_in) => {
+                // The outer attitude loop, on the newest estimate: none fresh, no setpoint
+                // (the autopilot's own fail-safe is better than rates from an old attitude).
+                let state = ctx.latest(state_in)?;
+                let Some(state) = state.filter(|st| ctx.check(state_in, st, now)) else {
+                    self.counts.setpoints_withheld_no_state += 1;
+                    return Ok(());
+                };
+                let rates = rate_setpoint_from_attitude(
+                    &Vector3::from(state.euler_rad),
+                    &Vector3::from(sp.euler_d_rad),
+                    &self.attitude_gain,
+                );
+                rate_target(
+                    sample_ms,
+                    target,
+                    rates.into(),
+                    sp.thrust_n,
+                    self.thrust_full_n,
+                )
+            }
+        };
         self.link.send(&MavMessage::SET_ATTITUDE_TARGET(m), now);
         self.counts.setpoints_out += 1;
         Ok(())
@@ -375,6 +512,16 @@ impl MavlinkBridge {
         let l = &self.link.counters;
         let report = serde_json::json!({
             "url": self.cfg.url,
+            "setpoint": match self.cfg.setpoint {
+                SetpointKind::Attitude => "attitude",
+                SetpointKind::BodyRate => "body_rate",
+            },
+            "use_autopilot_ekf": self.cfg.use_autopilot_ekf,
+            "attitude_in": c.attitude_in,
+            "local_position_in": c.local_position_in,
+            "states_out": c.states_out,
+            "states_without_position": c.states_without_position,
+            "setpoints_withheld_no_state": c.setpoints_withheld_no_state,
             "imu_in": c.imu_in,
             "odometry_in": c.odometry_in,
             "heartbeats_in": c.heartbeats_in,

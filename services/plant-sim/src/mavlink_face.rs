@@ -1,17 +1,19 @@
 //! mavlink-sim: plant-sim seen over MAVLink as a PX4-like autopilot would be (`[mavlink_sim]`).
 //! It streams HIGHRES_IMU (the IMU samples), ODOMETRY (the motion-capture poses, with their
 //! latency: stamped when taken), ATTITUDE_QUATERNION and LOCAL_POSITION_NED (for a ground
-//! station), HEARTBEAT and SYS_STATUS to every peer that talks to it, and flies
-//! SET_ATTITUDE_TARGET with its own attitude loop when armed in OFFBOARD. It arms, disarms and
+//! station, or the ensemble's state with `mavlink.use_autopilot_ekf`), HEARTBEAT and SYS_STATUS
+//! to every peer that talks to it, and flies SET_ATTITUDE_TARGET when armed in OFFBOARD: an
+//! attitude with its attitude loop, body rates with its rate loop. It arms, disarms and
 //! changes mode only on a COMMAND_LONG (or starts armed when the file says so, standing in for
 //! the pilot). Its attitude loop is the ensemble's own law (the paper's, with its gains) on the
-//! plant's true state at [`AUTOPILOT_RATE_HZ`]: an ideal autopilot, so that a test through it
-//! measures the bridge, not an autopilot.
+//! plant's true state at [`AUTOPILOT_RATE_HZ`], its rate loop ω̇_d = k_d∘(ω_d − ω) with the
+//! same gains' k_d: an ideal autopilot, so that a test through it measures the bridge, not an
+//! autopilot.
 
 use aerograsp_config::{Ensemble, MavlinkSimConfig, SimMode};
 use aerograsp_control::{
     attitude_law, euler_from_quaternion, euler_rate_from_body_rate, feedback_linearisation,
-    wxyz_from_quaternion, AttitudeGains,
+    rate_loop, rate_torque, wxyz_from_quaternion, AttitudeGains,
 };
 use aerograsp_mavlink::mavlink::dialects::common::{
     MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType,
@@ -19,7 +21,7 @@ use aerograsp_mavlink::mavlink::dialects::common::{
     SYS_STATUS_DATA,
 };
 use aerograsp_mavlink::{
-    attitude_of_target, highres_imu, odometry, px4, Frame, Link, MAX_FRAMES_PER_DRAIN,
+    highres_imu, odometry, px4, target_of, Frame, Link, Target, MAX_FRAMES_PER_DRAIN,
 };
 use aerograsp_models::arm::{mass_properties, JointVector, MassProperties};
 use aerograsp_models::mixer::omega_from_omega_sq;
@@ -37,8 +39,6 @@ pub const FORCE_DISARM: f32 = 21196.0;
 
 /// The emulated autopilot's attitude loop rate.
 pub const AUTOPILOT_RATE_HZ: f64 = 500.0;
-/// ATTITUDE_QUATERNION and LOCAL_POSITION_NED, for ground stations.
-const GCS_STREAM_HZ: f64 = 50.0;
 /// The emulated autopilot was powered up this long before plant-sim: its own clock (time since
 /// its boot, as PX4's) is not the host's, so the bridge's clock offset has real work to do and
 /// a sign or unit error in it shows.
@@ -47,6 +47,8 @@ const BOOTED_BEFORE_NS: u64 = 12_345_000_000;
 #[derive(Debug, Default, Clone, Copy)]
 struct Counts {
     setpoints_in: u64,
+    /// Of which body rates.
+    rate_setpoints_in: u64,
     /// SET_ATTITUDE_TARGETs refused (attitude ignored, not a unit quaternion, thrust outside
     /// 0..1) or for another system: never flown.
     setpoints_refused: u64,
@@ -68,8 +70,8 @@ pub struct MavlinkFace {
     mixer: Mixer,
     params: VehicleParams,
     thrust_full_n: f64,
-    /// Newest accepted setpoint: (roll, pitch, yaw) and thrust, N.
-    setpoint: Option<(Vector3<f64>, f64)>,
+    /// Newest accepted setpoint.
+    setpoint: Option<Target>,
     /// Whether a setpoint arrived since the last tick (the fail-safe's "command").
     fresh: bool,
     attitude_period_ns: u64,
@@ -113,6 +115,7 @@ impl MavlinkFace {
             if cfg.start_armed { "armed" } else { "disarmed" },
             cfg.start_mode
         );
+        let cfg_estimate_rate_hz = cfg.estimate_rate_hz;
         Ok(Some(Self {
             armed: cfg.start_armed,
             mode: cfg.start_mode,
@@ -133,7 +136,7 @@ impl MavlinkFace {
             attitude_period_ns: (1e9 / AUTOPILOT_RATE_HZ) as u64,
             next_attitude_ns: 0,
             next_heartbeat_ns: 0,
-            gcs_period_ns: (1e9 / GCS_STREAM_HZ) as u64,
+            gcs_period_ns: (1e9 / cfg_estimate_rate_hz) as u64,
             next_gcs_ns: 0,
             counts: Counts::default(),
             latency_us: Vec::with_capacity(LATENCY_SAMPLES),
@@ -184,9 +187,12 @@ impl MavlinkFace {
                         self.counts.setpoints_refused += 1;
                         continue;
                     }
-                    match attitude_of_target(&m, self.thrust_full_n) {
-                        Some((euler, thrust)) => {
+                    match target_of(&m, self.thrust_full_n) {
+                        Some(target) => {
                             self.counts.setpoints_in += 1;
+                            if matches!(target, Target::BodyRate { .. }) {
+                                self.counts.rate_setpoints_in += 1;
+                            }
                             // The bridge stamps the setpoint with its IMU sample's time, ms
                             // on this autopilot's clock.
                             let sampled = m.time_boot_ms as u64 * 1_000_000 + self.boot_ns;
@@ -197,7 +203,7 @@ impl MavlinkFace {
                                 self.latency_us.push(((now_ns - sampled) / 1000) as u32);
                             }
                             if self.flying() {
-                                self.setpoint = Some((Vector3::from(euler), thrust));
+                                self.setpoint = Some(target);
                                 self.fresh = true;
                             } else {
                                 self.counts.setpoints_ignored += 1;
@@ -287,8 +293,11 @@ impl MavlinkFace {
         if landed {
             return;
         }
-        let Some((euler_d, thrust_n)) = self.setpoint.filter(|_| self.flying()) else {
+        let Some(target) = self.setpoint.filter(|_| self.flying()) else {
             return;
+        };
+        let thrust_n = match target {
+            Target::Attitude { thrust_n, .. } | Target::BodyRate { thrust_n, .. } => thrust_n,
         };
         let q = JointVector::from(plant.joint_angles());
         if (q - self.last_q).amax() > 1e-3 {
@@ -299,27 +308,47 @@ impl MavlinkFace {
         let rotors = if thrust_n <= 0.0 {
             [self.params.rotor_speed_min_radps; ROTORS]
         } else {
-            let euler = euler_from_quaternion(&truth.attitude);
-            let Ok(euler_rate) = euler_rate_from_body_rate(&euler, &truth.body_rate) else {
-                return;
+            let torque = match target {
+                Target::Attitude { euler_rad, .. } => {
+                    let euler = euler_from_quaternion(&truth.attitude);
+                    let Ok(euler_rate) = euler_rate_from_body_rate(&euler, &truth.body_rate) else {
+                        return;
+                    };
+                    let nu2 = attitude_law(
+                        &euler,
+                        &euler_rate,
+                        &Vector3::from(euler_rad),
+                        &Vector3::zeros(),
+                        &Vector3::zeros(),
+                        &self.gains,
+                    );
+                    feedback_linearisation(
+                        &nu2,
+                        &euler,
+                        &euler_rate,
+                        &truth.body_rate,
+                        &self.mp.inertia_about_c_kgm2,
+                        &truth.r_oc,
+                        thrust_n,
+                    )
+                }
+                Target::BodyRate {
+                    body_rate_radps, ..
+                } => {
+                    let omega_dot = rate_loop(
+                        &truth.body_rate,
+                        &Vector3::from(body_rate_radps),
+                        &self.gains.k_d,
+                    );
+                    rate_torque(
+                        &omega_dot,
+                        &truth.body_rate,
+                        &self.mp.inertia_about_c_kgm2,
+                        &truth.r_oc,
+                        thrust_n,
+                    )
+                }
             };
-            let nu2 = attitude_law(
-                &euler,
-                &euler_rate,
-                &euler_d,
-                &Vector3::zeros(),
-                &Vector3::zeros(),
-                &self.gains,
-            );
-            let torque = feedback_linearisation(
-                &nu2,
-                &euler,
-                &euler_rate,
-                &truth.body_rate,
-                &self.mp.inertia_about_c_kgm2,
-                &truth.r_oc,
-                thrust_n,
-            );
             let alloc = self
                 .mixer
                 .allocate(&Vector4::new(thrust_n, torque.x, torque.y, torque.z));
@@ -387,6 +416,20 @@ impl MavlinkFace {
             let boot_ms = (self.autopilot_us(grid_ns) / 1000) as u32;
             let q = truth.attitude;
             let rate = truth.body_rate;
+            // The position first: a bridge that takes the two as one state
+            // (`use_autopilot_ekf`) then has both of this tick when the attitude arrives.
+            let (p, v) = (truth.position_o, truth.velocity_o);
+            let pos = LOCAL_POSITION_NED_DATA {
+                time_boot_ms: boot_ms,
+                x: p.x as f32,
+                y: p.y as f32,
+                z: p.z as f32,
+                vx: v.x as f32,
+                vy: v.y as f32,
+                vz: v.z as f32,
+            };
+            self.link
+                .send(&MavMessage::LOCAL_POSITION_NED(pos), grid_ns);
             #[allow(clippy::needless_update)] // extension fields, as above
             let att = ATTITUDE_QUATERNION_DATA {
                 time_boot_ms: boot_ms,
@@ -401,18 +444,6 @@ impl MavlinkFace {
             };
             self.link
                 .send(&MavMessage::ATTITUDE_QUATERNION(att), grid_ns);
-            let (p, v) = (truth.position_o, truth.velocity_o);
-            let pos = LOCAL_POSITION_NED_DATA {
-                time_boot_ms: boot_ms,
-                x: p.x as f32,
-                y: p.y as f32,
-                z: p.z as f32,
-                vx: v.x as f32,
-                vy: v.y as f32,
-                vz: v.z as f32,
-            };
-            self.link
-                .send(&MavMessage::LOCAL_POSITION_NED(pos), grid_ns);
         }
     }
 
@@ -438,6 +469,7 @@ impl MavlinkFace {
             "armed_at_end": self.armed,
             "mode_at_end": match self.mode { SimMode::Manual => "manual", SimMode::Offboard => "offboard" },
             "setpoints_in": c.setpoints_in,
+            "rate_setpoints_in": c.rate_setpoints_in,
             "setpoints_refused": c.setpoints_refused,
             "setpoints_ignored": c.setpoints_ignored,
             "commands_in": c.commands_in,

@@ -50,7 +50,7 @@ pub use ensemble::{
 pub use error::{ConfigError, FieldError, UnknownVariant};
 pub use failsafe::FailsafeConfig;
 pub use flight::FlightConfig;
-pub use mavlink::{MavlinkConfig, MavlinkSimConfig, MavlinkUrl, SimMode};
+pub use mavlink::{MavlinkConfig, MavlinkSimConfig, MavlinkUrl, SetpointKind, SimMode};
 pub use mocap::{MocapUdpConfig, MocapUdpSimConfig};
 pub use placement::{
     cpu_list, LockstepPlacement, PlacementConfig, PlacementPlan, ProcessPlacement,
@@ -326,14 +326,30 @@ impl Ensemble {
                 "plant-sim speaking MAVLink needs a mavlink-bridge process to fly it".into()
             })?;
             let m = self.mavlink.as_ref().expect("checked above");
-            require(
-                matches!(MavlinkUrl::parse(&m.url), Ok(MavlinkUrl::UdpOut(_))),
-                "mavlink.url",
-                || {
-                    "mavlink-sim listens (udpin), so the bridge must send to it: udpout:HOST:PORT"
-                        .into()
-                },
-            )?;
+            match (MavlinkUrl::parse(&sim.url), MavlinkUrl::parse(&m.url)) {
+                (Ok(MavlinkUrl::Serial { path: sim_path, .. }), bridge_url) => {
+                    let ok = match &bridge_url {
+                        Ok(MavlinkUrl::Serial { path, .. }) => *path != sim_path,
+                        _ => false,
+                    };
+                    require(ok, "mavlink.url", || {
+                        format!(
+                            "mavlink-sim is on the serial port {sim_path}, so the bridge must be \
+                             on the other end of its null modem: serial:PATH:BAUD with another \
+                             tty than mavlink-sim's"
+                        )
+                    })?;
+                }
+                (_, bridge_url) => require(
+                    matches!(bridge_url, Ok(MavlinkUrl::UdpOut(_))),
+                    "mavlink.url",
+                    || {
+                        "mavlink-sim listens (udpin), so the bridge must send to it: \
+                         udpout:HOST:PORT"
+                            .into()
+                    },
+                )?,
+            }
             require(
                 (m.target_system, m.target_component) == (sim.system_id, sim.component_id),
                 "mavlink.target_system",
@@ -434,9 +450,21 @@ impl Ensemble {
             },
         )?;
         let attitude = (!bridged).then_some(ServiceKind::AttitudeCtl);
+        // The autopilot's estimate is the vehicle_state: a state-estimator would be a second.
+        let autopilot_ekf = bridged && self.mavlink.as_ref().is_some_and(|m| m.use_autopilot_ekf);
+        require(
+            !autopilot_ekf || count(ServiceKind::StateEstimator) == 0,
+            "mavlink.use_autopilot_ekf",
+            || {
+                "the bridge publishes the autopilot's estimate as vehicle_state: remove the \
+                 state-estimator process (or set use_autopilot_ekf = false)"
+                    .into()
+            },
+        )?;
+        let estimator = (!autopilot_ekf).then_some(ServiceKind::StateEstimator);
         for kind in [
             Some(ServiceKind::PlantSim),
-            Some(ServiceKind::StateEstimator),
+            estimator,
             attitude,
             Some(ServiceKind::PositionCtl),
         ]

@@ -6,20 +6,31 @@ use serde::Deserialize;
 use crate::check::{self, require};
 use crate::FieldError;
 
-/// Where a MAVLink link goes: `udpin:HOST:PORT` (bind there; answer whoever sends), or
-/// `udpout:HOST:PORT` (send there from an ephemeral port). The same spelling as MAVProxy,
+/// Where a MAVLink link goes: `udpin:HOST:PORT` (bind there; answer whoever sends),
+/// `udpout:HOST:PORT` (send there from an ephemeral port), or `serial:PATH:BAUD` (a tty, e.g.
+/// `serial:/dev/ttyACM0:921600`: the baud after the last colon). The same spelling as MAVProxy,
 /// mavlink-router and the `mavlink` crate.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum MavlinkUrl {
     UdpIn(std::net::SocketAddr),
     UdpOut(std::net::SocketAddr),
+    Serial { path: String, baud: u32 },
 }
+
+/// The baud rates a serial link may use: the standard termios rates (Linux's `B9600` ..
+/// `B3000000` from 9600 up). aerograsp_mavlink's link maps the same list to termios speeds.
+pub const SERIAL_BAUDS: [u32; 14] = [
+    9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600, 1000000, 1500000,
+    2000000, 3000000,
+];
+
+const EXPECTED: &str = "udpin:HOST:PORT, udpout:HOST:PORT or serial:PATH:BAUD";
 
 impl MavlinkUrl {
     pub fn parse(s: &str) -> Result<Self, String> {
         let (scheme, addr) = s
             .split_once(':')
-            .ok_or_else(|| format!("{s:?}: expected udpin:HOST:PORT or udpout:HOST:PORT"))?;
+            .ok_or_else(|| format!("{s:?}: expected {EXPECTED}"))?;
         let parse_addr = || {
             use std::net::ToSocketAddrs;
             addr.to_socket_addrs()
@@ -30,15 +41,47 @@ impl MavlinkUrl {
         match scheme {
             "udpin" => Ok(Self::UdpIn(parse_addr()?)),
             "udpout" | "udp" => Ok(Self::UdpOut(parse_addr()?)),
-            "serial" | "tcpin" | "tcpout" => Err(format!(
-                "{s:?}: {scheme} links are not supported yet (udpin or udpout; a serial \
+            "serial" => {
+                let (path, baud) = parse_serial(addr).map_err(|e| format!("{s:?}: {e}"))?;
+                Ok(Self::Serial { path, baud })
+            }
+            "tcpin" | "tcpout" => Err(format!(
+                "{s:?}: {scheme} links are not supported (udpin, udpout or serial; a TCP \
                  autopilot can be reached through mavlink-router or MAVProxy)"
             )),
-            other => Err(format!(
-                "{s:?}: unknown scheme {other:?} (udpin:HOST:PORT or udpout:HOST:PORT)"
-            )),
+            other => Err(format!("{s:?}: unknown scheme {other:?} ({EXPECTED})")),
         }
     }
+}
+
+/// `PATH:BAUD` of a `serial:` URL (the baud after the last colon).
+fn parse_serial(rest: &str) -> Result<(String, u32), String> {
+    let (path, baud) = rest
+        .rsplit_once(':')
+        .ok_or_else(|| "expected serial:PATH:BAUD, e.g. serial:/dev/ttyACM0:921600".to_string())?;
+    if !path.starts_with('/') {
+        return Err(format!(
+            "the serial device {path:?} must be an absolute path (e.g. /dev/ttyACM0 or \
+             /dev/serial/by-id/...)"
+        ));
+    }
+    let standard = || {
+        SERIAL_BAUDS
+            .iter()
+            .map(u32::to_string)
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let baud: u32 = baud
+        .parse()
+        .map_err(|_| format!("the baud {baud:?} is not a number (one of {})", standard()))?;
+    if !SERIAL_BAUDS.contains(&baud) {
+        return Err(format!(
+            "{baud} is not a standard baud rate (one of {})",
+            standard()
+        ));
+    }
+    Ok((path.to_string(), baud))
 }
 
 /// `[mavlink]`: the bridge's side of the link.
@@ -69,6 +112,29 @@ pub struct MavlinkConfig {
     /// back, so it never takes over a vehicle in the air with a filter that has just started.
     /// The loopback rig, which starts armed in OFFBOARD, turns it on.
     pub take_control_at_once: bool,
+    /// What the bridge sends: `"attitude"` (SET_ATTITUDE_TARGET's attitude + thrust; the
+    /// autopilot's attitude loop flies it) or `"body_rate"` (body rates + thrust; the
+    /// bridge closes the outer attitude loop on the ensemble's estimate, the autopilot's rate
+    /// loop flies the rates).
+    pub setpoint: SetpointKind,
+    /// `"body_rate"` only: the outer loop's gain per axis (roll, pitch, yaw), rad/s per rad of
+    /// attitude error. 0 takes k_p/k_d of the ensemble's rotation gains, with which the
+    /// cascade is the attitude PD law near hover (the autopilot's rate gain then stands for
+    /// k_d: mavlink-sim's is).
+    pub attitude_gain_per_s: [f64; 3],
+    /// Take the autopilot's own estimate (ATTITUDE_QUATERNION + LOCAL_POSITION_NED) as the
+    /// ensemble's `vehicle_state`, instead of running state-estimator on its IMU and poses.
+    /// The file then has no state-estimator process.
+    pub use_autopilot_ekf: bool,
+}
+
+/// What SET_ATTITUDE_TARGET carries from the bridge.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SetpointKind {
+    #[default]
+    Attitude,
+    BodyRate,
 }
 
 impl Default for MavlinkConfig {
@@ -83,6 +149,9 @@ impl Default for MavlinkConfig {
             link_timeout_s: 0.5,
             thrust_full_n: 0.0,
             take_control_at_once: false,
+            setpoint: SetpointKind::Attitude,
+            attitude_gain_per_s: [0.0; 3],
+            use_autopilot_ekf: false,
         }
     }
 }
@@ -116,6 +185,10 @@ pub struct MavlinkSimConfig {
     pub heartbeat_rate_hz: f64,
     /// Total thrust, N, of normalised thrust 1.0; 0 takes the vehicle's.
     pub thrust_full_n: f64,
+    /// ATTITUDE_QUATERNION and LOCAL_POSITION_NED, its estimate (the plant's true state: an
+    /// ideal EKF), Hz: what a ground station sees, and the ensemble's state with
+    /// `mavlink.use_autopilot_ekf`. Like PX4's `mavlink stream -r`.
+    pub estimate_rate_hz: f64,
 }
 
 impl Default for MavlinkSimConfig {
@@ -130,6 +203,7 @@ impl Default for MavlinkSimConfig {
             // 2.5 periods and does not flap.
             heartbeat_rate_hz: 5.0,
             thrust_full_n: 0.0,
+            estimate_rate_hz: 50.0,
         }
     }
 }
@@ -161,6 +235,17 @@ impl MavlinkConfig {
         )?;
         check::positive_at_most("mavlink.link_timeout_s", self.link_timeout_s, 10.0, " s")?;
         check::non_negative("mavlink.thrust_full_n", self.thrust_full_n)?;
+        for (i, &k) in self.attitude_gain_per_s.iter().enumerate() {
+            require(
+                k.is_finite() && (0.0..=50.0).contains(&k),
+                "mavlink.attitude_gain_per_s",
+                || {
+                    format!(
+                        "axis {i}: 0 (from the gains) or a gain up to 50 rad/s per rad, got {k}"
+                    )
+                },
+            )?;
+        }
         require(self.system_id != 0, "mavlink.system_id", || {
             "0 is MAVLink's broadcast id".into()
         })?;
@@ -174,9 +259,16 @@ impl MavlinkSimConfig {
     pub(crate) fn validate(&self) -> Result<(), FieldError> {
         validate_url("mavlink_sim.url", &self.url)?;
         require(
-            matches!(MavlinkUrl::parse(&self.url), Ok(MavlinkUrl::UdpIn(_))),
+            matches!(
+                MavlinkUrl::parse(&self.url),
+                Ok(MavlinkUrl::UdpIn(_) | MavlinkUrl::Serial { .. })
+            ),
             "mavlink_sim.url",
-            || "an autopilot listens: udpin:HOST:PORT".into(),
+            || {
+                "an autopilot listens on UDP (udpin:HOST:PORT) or sits on a serial port \
+                 (serial:PATH:BAUD); udpout is the bridge's side"
+                    .into()
+            },
         )?;
         check::positive_at_most(
             "mavlink_sim.heartbeat_rate_hz",
@@ -185,6 +277,12 @@ impl MavlinkSimConfig {
             " Hz",
         )?;
         check::non_negative("mavlink_sim.thrust_full_n", self.thrust_full_n)?;
+        check::positive_at_most(
+            "mavlink_sim.estimate_rate_hz",
+            self.estimate_rate_hz,
+            500.0,
+            " Hz",
+        )?;
         require(self.system_id != 0, "mavlink_sim.system_id", || {
             "0 is MAVLink's broadcast id".into()
         })
@@ -205,10 +303,62 @@ mod tests {
             MavlinkUrl::parse("udpout:127.0.0.1:14580"),
             Ok(MavlinkUrl::UdpOut("127.0.0.1:14580".parse().unwrap()))
         );
-        let e = MavlinkUrl::parse("serial:/dev/ttyACM0:921600").unwrap_err();
-        assert!(e.contains("not supported yet"), "{e}");
+        assert_eq!(
+            MavlinkUrl::parse("serial:/dev/ttyACM0:921600"),
+            Ok(MavlinkUrl::Serial {
+                path: "/dev/ttyACM0".into(),
+                baud: 921600
+            })
+        );
+        // The baud is after the last colon: a path may hold colons (by-path names do).
+        assert_eq!(
+            MavlinkUrl::parse("serial:/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0:57600"),
+            Ok(MavlinkUrl::Serial {
+                path: "/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0".into(),
+                baud: 57600
+            })
+        );
+        let e = MavlinkUrl::parse("serial:/dev/ttyACM0:921601").unwrap_err();
+        assert!(
+            e.contains("not a standard baud rate") && e.contains("921600"),
+            "{e}"
+        );
+        let e = MavlinkUrl::parse("serial:/dev/ttyACM0:fast").unwrap_err();
+        assert!(e.contains("not a number"), "{e}");
+        let e = MavlinkUrl::parse("serial:ttyACM0:921600").unwrap_err();
+        assert!(e.contains("absolute path"), "{e}");
+        let e = MavlinkUrl::parse("serial:/dev/ttyACM0").unwrap_err();
+        assert!(e.contains("serial:PATH:BAUD"), "{e}");
+        let e = MavlinkUrl::parse("tcpout:127.0.0.1:5760").unwrap_err();
+        assert!(e.contains("not supported"), "{e}");
         let e = MavlinkUrl::parse("udpin:14540").unwrap_err();
         assert!(e.contains("HOST:PORT"), "{e}");
         assert!(MavlinkUrl::parse("tcp://x").is_err());
+    }
+
+    #[test]
+    fn body_rate_gains_and_the_estimate_rate_are_bounded() {
+        let ok = MavlinkConfig {
+            setpoint: SetpointKind::BodyRate,
+            attitude_gain_per_s: [0.0, 9.0, 50.0],
+            ..Default::default()
+        };
+        assert!(ok.validate().is_ok());
+        for bad in [[-1.0, 0.0, 0.0], [0.0, f64::NAN, 0.0], [0.0, 0.0, 51.0]] {
+            let c = MavlinkConfig {
+                attitude_gain_per_s: bad,
+                ..ok.clone()
+            };
+            let e = c.validate().unwrap_err();
+            assert_eq!(e.field, "mavlink.attitude_gain_per_s", "{bad:?}");
+        }
+        let sim = MavlinkSimConfig {
+            estimate_rate_hz: 0.0,
+            ..Default::default()
+        };
+        assert_eq!(
+            sim.validate().unwrap_err().field,
+            "mavlink_sim.estimate_rate_hz"
+        );
     }
 }

@@ -282,6 +282,48 @@ fn the_two_ends_of_a_mavlink_loopback_must_be_able_to_talk() {
     );
 }
 
+/// The loopback file with the bridge on `bridge` and mavlink-sim on `sim`.
+fn mavlink_on(bridge: &str, sim: &str) -> String {
+    include_str!("../../../deploy/mavlink-loopback.toml")
+        .replacen(
+            "url = \"udpout:127.0.0.1:14560\"",
+            &format!("url = \"{bridge}\""),
+            1,
+        )
+        .replacen(
+            "url = \"udpin:127.0.0.1:14560\"",
+            &format!("url = \"{sim}\""),
+            1,
+        )
+}
+
+#[test]
+fn mavlink_sim_on_a_serial_port_wants_the_bridge_on_the_other_end_of_the_line() {
+    let text = mavlink_on("serial:/dev/pts/7:921600", "serial:/dev/pts/8:921600");
+    Ensemble::parse(&text, &dir("mavlink-serial-ok").join("e.toml")).expect("valid");
+    for (bridge, sim) in [
+        // The same tty is not a line between two ends.
+        ("serial:/dev/pts/7:921600", "serial:/dev/pts/7:921600"),
+        ("udpout:127.0.0.1:14560", "serial:/dev/pts/8:921600"),
+        ("serial:/dev/pts/7:921600", "udpin:127.0.0.1:14560"),
+    ] {
+        let e = refusal(&mavlink_on(bridge, sim), "mavlink-serial");
+        assert_eq!(e.field, "mavlink.url", "{bridge} {sim}: {e}");
+    }
+    let e = refusal(
+        &mavlink_on("udpin:127.0.0.1:14561", "udpout:127.0.0.1:14560"),
+        "mavlink-serial",
+    );
+    assert_eq!(e.field, "mavlink_sim.url", "{e}");
+    assert!(e.message.contains("serial:PATH:BAUD"), "{e}");
+    let e = refusal(
+        &mavlink_on("serial:/dev/pts/7:921600", "serial:/dev/pts/8:1234"),
+        "mavlink-serial",
+    );
+    assert_eq!(e.field, "mavlink_sim.url", "{e}");
+    assert!(e.message.contains("not a standard baud rate"), "{e}");
+}
+
 const ZENOH_ENSEMBLE: &str = include_str!("../../../deploy/zenoh.toml");
 
 /// deploy/zenoh.toml with `from` → `to` is refused at `field`, on the line starting `to`,

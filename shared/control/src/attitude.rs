@@ -47,8 +47,48 @@ pub fn feedback_linearisation(
     thrust_n: f64,
 ) -> Vector3<f64> {
     let omega_dot = w_matrix(euler) * nu2 + w_matrix_dot(euler, euler_rate) * euler_rate;
+    rate_torque(&omega_dot, body_rate, inertia_about_c, r_oc_body, thrust_n)
+}
+
+/// The body torque about O the rotors must produce for the body angular acceleration
+/// `omega_dot` about C: I_C ω̇ + ω × I_C ω, plus r_oc × (0, 0, −F_t) (the thrust applied at O).
+pub fn rate_torque(
+    omega_dot: &Vector3<f64>,
+    body_rate: &Vector3<f64>,
+    inertia_about_c: &Matrix3<f64>,
+    r_oc_body: &Vector3<f64>,
+    thrust_n: f64,
+) -> Vector3<f64> {
     let tau_c = inertia_about_c * omega_dot + body_rate.cross(&(inertia_about_c * body_rate));
     tau_c + r_oc_body.cross(&Vector3::new(0.0, 0.0, -thrust_n))
+}
+
+/// The attitude loop split as an autopilot splits it, for body-rate setpoints: the outer
+/// proportional loop (ours) asks for the body rate ω_d = W(Φ)·(−k_att∘e_Φ), the autopilot's rate
+/// loop flies ω̇_d = k_rate∘(ω_d − ω) ([`rate_loop`]). With k_att = k_p/k_d and k_rate = k_d
+/// the cascade is the PD law ν2 = −k_p∘e_Φ − k_d∘Φ̇ wherever W(Φ) ≈ I (near hover), so the
+/// same gains fly both ways.
+pub fn rate_setpoint_from_attitude(
+    euler: &Vector3<f64>,
+    euler_d: &Vector3<f64>,
+    k_att: &Vector3<f64>,
+) -> Vector3<f64> {
+    let euler_rate_d = -k_att.component_mul(&attitude_error(euler, euler_d));
+    w_matrix(euler) * euler_rate_d
+}
+
+/// The outer loop's gain of the cascade equal to a PD law: k_p/k_d per axis (rad/s per rad).
+pub fn cascade_attitude_gain(gains: &AttitudeGains) -> Vector3<f64> {
+    gains.k_p.component_div(&gains.k_d)
+}
+
+/// A rate loop's body angular acceleration: ω̇_d = k_rate∘(ω_d − ω).
+pub fn rate_loop(
+    body_rate: &Vector3<f64>,
+    body_rate_d: &Vector3<f64>,
+    k_rate: &Vector3<f64>,
+) -> Vector3<f64> {
+    k_rate.component_mul(&(body_rate_d - body_rate))
 }
 
 /// Below this |cos θ| (pitch within about 0.06° of ±90°) W(Φ) is taken as singular.
@@ -104,6 +144,62 @@ mod tests {
 
     fn q_grasp() -> JointVector {
         JointVector::from([0.0, -0.3, 0.0, 1.5, 0.0, -0.6, 0.0])
+    }
+
+    #[test]
+    fn the_rate_cascade_is_the_pd_law_near_hover_and_torques_agree() {
+        let g = gains();
+        let k_att = cascade_attitude_gain(&g);
+        assert!((k_att.x - 228.63 / 24.69).abs() < 1e-12);
+        // Level, at rest, a small roll/pitch/yaw error: the cascade's angular acceleration is
+        // the PD law's ν2 (W = I at level attitude, Φ̇ = ω = 0).
+        let z = Vector3::zeros();
+        let euler = Vector3::new(0.02, -0.01, 0.0);
+        let euler_d = Vector3::new(0.0, 0.0, 0.03);
+        let w_d = rate_setpoint_from_attitude(&euler, &euler_d, &k_att);
+        let cascade = rate_loop(&z, &w_d, &g.k_d);
+        let pd = attitude_law(&euler, &z, &euler_d, &z, &z, &g);
+        assert!(
+            (cascade - pd).norm() < 2e-2 * pd.norm(),
+            "{cascade} vs {pd}"
+        );
+        // Rates: the PD's −k_d Φ̇ is the rate loop's −k_rate ω at level attitude.
+        let w = Vector3::new(0.1, -0.2, 0.05);
+        let cascade = rate_loop(&w, &rate_setpoint_from_attitude(&z, &z, &k_att), &g.k_d);
+        let pd = attitude_law(&z, &w, &z, &z, &z, &g);
+        assert!((cascade - pd).norm() < 1e-12);
+        // The yaw error wraps the short way, as the PD law's.
+        let w_d = rate_setpoint_from_attitude(
+            &Vector3::new(0.0, 0.0, 179f64.to_radians()),
+            &Vector3::new(0.0, 0.0, -179f64.to_radians()),
+            &k_att,
+        );
+        assert!(w_d.z > 0.0 && (w_d.z - k_att.z * 2f64.to_radians()).abs() < 1e-9);
+        // rate_torque is (13)'s torque for the same angular acceleration.
+        let p = VehicleParams::default();
+        let props = mass_properties(&q_grasp(), &p);
+        let euler = Vector3::new(0.1, -0.05, 0.3);
+        let body_rate = Vector3::new(0.2, 0.1, -0.3);
+        let euler_rate = euler_rate_from_body_rate(&euler, &body_rate).unwrap();
+        let nu2 = Vector3::new(1.0, -2.0, 0.5);
+        let omega_dot = w_matrix(&euler) * nu2 + w_matrix_dot(&euler, &euler_rate) * euler_rate;
+        let a = feedback_linearisation(
+            &nu2,
+            &euler,
+            &euler_rate,
+            &body_rate,
+            &props.inertia_about_c_kgm2,
+            &props.r_oc_body_m,
+            40.0,
+        );
+        let b = rate_torque(
+            &omega_dot,
+            &body_rate,
+            &props.inertia_about_c_kgm2,
+            &props.r_oc_body_m,
+            40.0,
+        );
+        assert!((a - b).norm() < 1e-12);
     }
 
     #[test]

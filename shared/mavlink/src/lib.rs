@@ -1,20 +1,25 @@
-//! MAVLink for the ensemble: a UDP [`Link`], the autopilot's clock against ours
-//! ([`ClockOffset`]), and the conversions between MAVLink messages and the ensemble's samples,
-//! used by mavlink-bridge (the ensemble's side) and by plant-sim's MAVLink face (mavlink-sim,
-//! an autopilot's side) alike, so the two cannot disagree on a unit, a frame or a sign.
+//! MAVLink for the ensemble: a [`Link`] over UDP or a serial line, the autopilot's clock
+//! against ours ([`ClockOffset`]), and the conversions between MAVLink messages and the
+//! ensemble's samples, used by mavlink-bridge (the ensemble's side) and by plant-sim's MAVLink
+//! face (mavlink-sim, an autopilot's side) alike, so the two cannot disagree on a unit, a frame
+//! or a sign.
 //!
 //! Frames: MAVLink's local frame is NED and its body frame FRD, as the ensemble's; quaternions
 //! are `[w, x, y, z]`, body to local, as the ensemble's `attitude_wxyz`.
 
 pub mod link;
 
-pub use link::{Direction, Frame, Link, LinkCounters, MAX_FRAMES_PER_DRAIN};
+pub use link::{Direction, Frame, Link, LinkCounters, Peer, MAX_FRAMES_PER_DRAIN};
 pub use mavlink;
 
-use aerograsp_control::{euler_from_quaternion, quaternion_from_euler};
+use aerograsp_control::{
+    euler_from_quaternion, euler_rate_from_body_rate, quaternion_from_euler, wxyz_from_quaternion,
+};
+use aerograsp_samples::{Validate, VehicleState};
 use mavlink::dialects::common::{
-    AttitudeTargetTypemask, HighresImuUpdatedFlags, MavAutopilot, MavFrame, HIGHRES_IMU_DATA,
-    ODOMETRY_DATA, SET_ATTITUDE_TARGET_DATA,
+    AttitudeTargetTypemask, HighresImuUpdatedFlags, MavAutopilot, MavFrame,
+    ATTITUDE_QUATERNION_DATA, HIGHRES_IMU_DATA, LOCAL_POSITION_NED_DATA, ODOMETRY_DATA,
+    SET_ATTITUDE_TARGET_DATA,
 };
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
@@ -280,26 +285,150 @@ pub fn attitude_target(
     }
 }
 
-/// What an autopilot takes from a SET_ATTITUDE_TARGET: Euler angles and thrust in N (`None`:
-/// the attitude is ignored by its type mask, not a unit quaternion, or the thrust is outside
-/// 0..1).
-pub fn attitude_of_target(m: &SET_ATTITUDE_TARGET_DATA, full_n: f64) -> Option<([f64; 3], f64)> {
-    if m.type_mask
-        .contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE)
-    {
-        return None;
+/// The three body-rate bits of SET_ATTITUDE_TARGET's type mask.
+const BODY_RATES_IGNORED: AttitudeTargetTypemask =
+    AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+        .union(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE)
+        .union(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE);
+
+/// Largest body rate a setpoint may ask for, rad/s (about 570 °/s, PX4's MC_*RATE_MAX is
+/// 220–720 °/s): a larger one is refused as corrupt, not flown.
+pub const MAX_RATE_SETPOINT_RADPS: f64 = 10.0;
+
+/// SET_ATTITUDE_TARGET: body rates (FRD, rad/s) and thrust, the attitude ignored (`type_mask`),
+/// so the autopilot's rate loop flies it (PX4's offboard body-rate control).
+pub fn rate_target(
+    time_boot_ms: u32,
+    target: (u8, u8),
+    body_rate_radps: [f64; 3],
+    thrust_n: f64,
+    full_n: f64,
+) -> SET_ATTITUDE_TARGET_DATA {
+    // The update fills MAVLink 2's extension fields (thrust_body), should another crate turn
+    // the `mav2-message-extensions` feature on.
+    #[allow(clippy::needless_update)]
+    SET_ATTITUDE_TARGET_DATA {
+        time_boot_ms,
+        target_system: target.0,
+        target_component: target.1,
+        type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE,
+        // Ignored by the mask; a unit quaternion all the same, for a reader that looks.
+        q: [1.0, 0.0, 0.0, 0.0],
+        body_roll_rate: body_rate_radps[0] as f32,
+        body_pitch_rate: body_rate_radps[1] as f32,
+        body_yaw_rate: body_rate_radps[2] as f32,
+        thrust: normalised_thrust(thrust_n, full_n),
+        ..Default::default()
     }
-    let q = m.q.map(|v| v as f64);
-    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-    if !q.iter().all(|v| v.is_finite()) || !(0.99..1.01).contains(&norm) {
-        return None;
-    }
+}
+
+/// What a SET_ATTITUDE_TARGET asks an autopilot to fly.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Target {
+    /// Z-Y-X Euler angles, rad, and thrust, N: its attitude loop flies them.
+    Attitude { euler_rad: [f64; 3], thrust_n: f64 },
+    /// Body rates (FRD), rad/s, and thrust, N: its rate loop flies them.
+    BodyRate {
+        body_rate_radps: [f64; 3],
+        thrust_n: f64,
+    },
+}
+
+/// What an autopilot takes from a SET_ATTITUDE_TARGET (`None`: refused). The attitude when the
+/// type mask gives it (a unit quaternion); otherwise the body rates when it gives all three
+/// (finite, within [`MAX_RATE_SETPOINT_RADPS`]); the thrust within 0..1 either way. A mask
+/// that gives neither, or only some rates, is refused: half a command is not flown.
+pub fn target_of(m: &SET_ATTITUDE_TARGET_DATA, full_n: f64) -> Option<Target> {
     let thrust = m.thrust as f64;
     if !(0.0..=1.0).contains(&thrust) {
         return None;
     }
+    let thrust_n = thrust * full_n;
+    if !m
+        .type_mask
+        .contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE)
+    {
+        let q = m.q.map(|v| v as f64);
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !q.iter().all(|v| v.is_finite()) || !(0.99..1.01).contains(&norm) {
+            return None;
+        }
+        let uq = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+        return Some(Target::Attitude {
+            euler_rad: euler_from_quaternion(&uq).into(),
+            thrust_n,
+        });
+    }
+    if m.type_mask.intersects(BODY_RATES_IGNORED) {
+        return None;
+    }
+    let rates = [m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate].map(|v| v as f64);
+    if !rates
+        .iter()
+        .all(|v| v.is_finite() && v.abs() <= MAX_RATE_SETPOINT_RADPS)
+    {
+        return None;
+    }
+    Some(Target::BodyRate {
+        body_rate_radps: rates,
+        thrust_n,
+    })
+}
+
+/// Euler angles and thrust in N of an attitude SET_ATTITUDE_TARGET (`None`: refused, or body
+/// rates).
+pub fn attitude_of_target(m: &SET_ATTITUDE_TARGET_DATA, full_n: f64) -> Option<([f64; 3], f64)> {
+    match target_of(m, full_n)? {
+        Target::Attitude {
+            euler_rad,
+            thrust_n,
+        } => Some((euler_rad, thrust_n)),
+        Target::BodyRate { .. } => None,
+    }
+}
+
+/// The autopilot's own estimate as the ensemble's [`VehicleState`] (`use_autopilot_ekf`):
+/// attitude and body rates from ATTITUDE_QUATERNION, position and velocity from
+/// LOCAL_POSITION_NED (both local NED, body FRD, as the ensemble's), the specific force from
+/// the newest IMU sample. An autopilot streams the two at their own rates and times, so the
+/// position is brought to the attitude's time with its velocity: `position_age_s` is how much
+/// older the position is (the state is then of the attitude's time). `None` when a value is
+/// not finite, the quaternion is far from unit, or the attitude is at the Euler singularity
+/// (pitch ±90°). The header is left to the publisher; `position_std_m` is NaN: neither message
+/// carries a covariance.
+pub fn estimate_state(
+    attitude: &ATTITUDE_QUATERNION_DATA,
+    position: &LOCAL_POSITION_NED_DATA,
+    position_age_s: f64,
+    specific_force_mps2: [f64; 3],
+) -> Option<VehicleState> {
+    let q = [attitude.q1, attitude.q2, attitude.q3, attitude.q4].map(|v| v as f64);
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if !q.iter().all(|v| v.is_finite()) || !(0.5..1.5).contains(&norm) {
+        return None;
+    }
     let uq = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
-    Some((euler_from_quaternion(&uq).into(), thrust * full_n))
+    let body_rate = Vector3::new(
+        attitude.rollspeed as f64,
+        attitude.pitchspeed as f64,
+        attitude.yawspeed as f64,
+    );
+    let euler = euler_from_quaternion(&uq);
+    let euler_rate = euler_rate_from_body_rate(&euler, &body_rate).ok()?;
+    let velocity = [position.vx, position.vy, position.vz].map(|v| v as f64);
+    let p = [position.x, position.y, position.z].map(|v| v as f64);
+    let state = VehicleState {
+        position_m: [0, 1, 2].map(|i| p[i] + velocity[i] * position_age_s),
+        velocity_mps: velocity,
+        attitude_wxyz: wxyz_from_quaternion(&uq),
+        body_rate_radps: body_rate.into(),
+        euler_rad: euler.into(),
+        euler_rate_radps: euler_rate.into(),
+        position_std_m: [f64::NAN; 3],
+        specific_force_mps2,
+        ..Default::default()
+    };
+    state.check_content().is_ok().then_some(state)
 }
 
 #[cfg(test)]
@@ -394,6 +523,88 @@ mod tests {
         let mut ignored = m;
         ignored.type_mask |= AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE;
         assert!(attitude_of_target(&ignored, full).is_none());
+    }
+
+    #[test]
+    fn rate_targets_round_trip_and_half_a_command_is_refused() {
+        let full = 180.0;
+        let m = rate_target(9, (1, 1), [0.3, -0.2, 0.1], 90.0, full);
+        assert_eq!(
+            target_of(&m, full),
+            Some(Target::BodyRate {
+                body_rate_radps: [0.3f32 as f64, -0.2f32 as f64, 0.1f32 as f64],
+                thrust_n: 90.0
+            })
+        );
+        assert!(attitude_of_target(&m, full).is_none());
+        // One rate ignored: neither an attitude nor all three rates.
+        let mut half = m.clone();
+        half.type_mask |= AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE;
+        assert!(target_of(&half, full).is_none());
+        let mut fast = m.clone();
+        fast.body_roll_rate = 50.0;
+        assert!(target_of(&fast, full).is_none());
+        let mut nan = m.clone();
+        nan.body_yaw_rate = f32::NAN;
+        assert!(target_of(&nan, full).is_none());
+        let mut over = m;
+        over.thrust = 1.2;
+        assert!(target_of(&over, full).is_none());
+        // An attitude target is still an attitude.
+        let a = attitude_target(1, (1, 1), [0.1, 0.0, 0.0], 45.0, full);
+        assert!(matches!(target_of(&a, full), Some(Target::Attitude { .. })));
+    }
+
+    #[test]
+    fn the_autopilots_estimate_is_a_vehicle_state_in_the_ensembles_frames() {
+        let uq = UnitQuaternion::from_euler_angles(0.1, -0.05, 0.4);
+        #[allow(clippy::needless_update)]
+        let att = ATTITUDE_QUATERNION_DATA {
+            time_boot_ms: 10,
+            q1: uq.w as f32,
+            q2: uq.i as f32,
+            q3: uq.j as f32,
+            q4: uq.k as f32,
+            rollspeed: 0.2,
+            pitchspeed: -0.1,
+            yawspeed: 0.05,
+            ..Default::default()
+        };
+        let pos = LOCAL_POSITION_NED_DATA {
+            time_boot_ms: 10,
+            x: 1.0,
+            y: -2.0,
+            z: -1.5,
+            vx: 0.1,
+            vy: 0.2,
+            vz: -0.3,
+        };
+        let s = estimate_state(&att, &pos, 0.0, [0.0, 0.0, -9.81]).unwrap();
+        assert_eq!(s.position_m, [1.0, -2.0, -1.5]);
+        // A position 20 ms older than the attitude is moved on by its velocity.
+        let later = estimate_state(&att, &pos, 0.02, [0.0; 3]).unwrap();
+        for i in 0..3 {
+            let want = s.position_m[i] + s.velocity_mps[i] * 0.02;
+            assert!((later.position_m[i] - want).abs() < 1e-12, "{i}");
+        }
+        assert_eq!(
+            s.velocity_mps,
+            [0.1f32 as f64, 0.2f32 as f64, -0.3f32 as f64]
+        );
+        assert!((s.euler_rad[0] - 0.1).abs() < 1e-6 && (s.euler_rad[2] - 0.4).abs() < 1e-6);
+        let back = euler_rate_from_body_rate(
+            &Vector3::from(s.euler_rad),
+            &Vector3::from(s.body_rate_radps),
+        )
+        .unwrap();
+        assert!((back - Vector3::from(s.euler_rate_radps)).norm() < 1e-12);
+        assert!(s.position_std_m.iter().all(|v| v.is_nan()));
+        let mut bad = att.clone();
+        bad.q1 = f32::NAN;
+        assert!(estimate_state(&bad, &pos, 0.0, [0.0; 3]).is_none());
+        let mut far = pos;
+        far.x = 1e9;
+        assert!(estimate_state(&att, &far, 0.0, [0.0; 3]).is_none());
     }
 
     #[test]

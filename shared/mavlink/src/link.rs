@@ -1,9 +1,20 @@
-//! A MAVLink link over UDP: non-blocking, each datagram decoded on its own (a malformed one
-//! cannot swallow the next, and every frame is attributed to the datagram's sender), no heap
-//! allocation after it is opened, and (`udpin`) sending to the peers it has been told to serve.
+//! A MAVLink link over UDP or a serial line, non-blocking and with no heap allocation after it
+//! is opened.
+//!
+//! UDP: each datagram is decoded on its own (a malformed one cannot swallow the next, and every
+//! frame is attributed to the datagram's sender), and a `udpin` link sends to the peers it has
+//! been told to serve.
+//!
+//! Serial (`serial:PATH:BAUD`): a raw 8N1 tty with no flow control. The line is a byte stream,
+//! not datagrams: frames are cut from a fixed receive buffer, a frame whose rest has not arrived
+//! yet waits at its tail, and after garbage or a bad CRC the decoder resynchronises on the next
+//! frame start (0xFD, 0xFE) as the UDP path does within a datagram. The line has one peer.
 
+use std::ffi::CString;
+use std::fmt;
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 
 use mavlink::dialects::common::MavMessage;
 use mavlink::{MavHeader, MavlinkVersion, Message};
@@ -14,10 +25,30 @@ pub const MAX_PEERS: usize = 8;
 pub const PEER_EXPIRY_NS: u64 = 5_000_000_000;
 /// Largest MAVLink 2 frame.
 const MAX_FRAME: usize = 280;
-/// Largest datagram read whole (a longer one is refused as malformed).
+/// Largest datagram read whole (a longer one is refused as malformed). Also the serial
+/// receive buffer: several frames, and always room after a partial frame (< `MAX_FRAME`).
 const MAX_DATAGRAM: usize = 2048;
 /// Frames decoded per `recv` drain at most, so a flood cannot hold a cycle.
 pub const MAX_FRAMES_PER_DRAIN: usize = 256;
+
+/// The baud rates a serial link opens at: the standard termios ones from 9600 up (the same list
+/// as aerograsp_config's `SERIAL_BAUDS`, which validates ensemble files).
+const SERIAL_SPEEDS: [(u32, libc::speed_t); 14] = [
+    (9600, libc::B9600),
+    (19200, libc::B19200),
+    (38400, libc::B38400),
+    (57600, libc::B57600),
+    (115200, libc::B115200),
+    (230400, libc::B230400),
+    (460800, libc::B460800),
+    (500000, libc::B500000),
+    (576000, libc::B576000),
+    (921600, libc::B921600),
+    (1000000, libc::B1000000),
+    (1500000, libc::B1500000),
+    (2000000, libc::B2000000),
+    (3000000, libc::B3000000),
+];
 
 /// Where the link sends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -28,12 +59,35 @@ pub enum Direction {
     SendTo(SocketAddr),
 }
 
+/// Who sent a frame: a UDP peer, or the other end of the serial line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Peer {
+    Udp(SocketAddr),
+    Serial,
+}
+
+impl From<SocketAddr> for Peer {
+    fn from(a: SocketAddr) -> Self {
+        Self::Udp(a)
+    }
+}
+
+impl fmt::Display for Peer {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Udp(a) => a.fmt(f),
+            Self::Serial => f.write_str("serial"),
+        }
+    }
+}
+
 /// What went over a link.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LinkCounters {
     pub received: u64,
     /// Frames or datagram tails that failed their CRC, did not frame, or did not parse
-    /// (unknown message): skipped, never acted on.
+    /// (unknown message): skipped, never acted on. On a serial line, a run of garbage counts
+    /// once; what precedes the first good frame (a line joined mid-frame) is not counted.
     pub malformed: u64,
     pub sent: u64,
     pub send_errors: u64,
@@ -45,15 +99,39 @@ pub struct LinkCounters {
 pub struct Frame {
     pub header: MavHeader,
     pub message: MavMessage,
-    pub from: SocketAddr,
+    pub from: Peer,
+}
+
+// One per link, made at open and never moved after: the serial variant's fixed buffer is the
+// point (no allocation), not a cost.
+#[allow(clippy::large_enum_variant)]
+enum Transport {
+    Udp {
+        socket: UdpSocket,
+        direction: Direction,
+    },
+    Serial(SerialLine),
+}
+
+/// A tty opened raw, and what its byte stream needs beyond the link's buffers.
+struct SerialLine {
+    fd: OwnedFd,
+    path: String,
+    /// The rest of a frame a write took only part of (`pending[..pending_len]`), written
+    /// before anything else.
+    pending: [u8; MAX_FRAME],
+    pending_len: usize,
+    /// A good frame has been decoded since the line was opened or flushed: until then the
+    /// stream may have been joined mid-frame, and what does not decode is not counted.
+    synced: bool,
 }
 
 pub struct Link {
-    socket: UdpSocket,
-    direction: Direction,
+    transport: Transport,
     header: MavHeader,
     peers: [(Option<SocketAddr>, u64); MAX_PEERS],
     out: [u8; MAX_FRAME],
+    /// UDP: the datagram being decoded. Serial: the bytes read and not yet decoded.
     datagram: [u8; MAX_DATAGRAM + 1],
     len: usize,
     pos: usize,
@@ -71,9 +149,111 @@ impl Link {
     ) -> io::Result<Self> {
         let socket = UdpSocket::bind(bind)?;
         socket.set_nonblocking(true)?;
-        Ok(Self {
-            socket,
-            direction,
+        Ok(Self::with(
+            Transport::Udp { socket, direction },
+            system_id,
+            component_id,
+        ))
+    }
+
+    /// The tty at `path` (absolute), raw 8N1 at `baud` (one of the standard rates), no flow
+    /// control, non-blocking. Refused if `path` is not a tty, or another process holds the
+    /// line (an advisory `flock`, released when that process ends): two readers would split
+    /// the byte stream between them.
+    pub fn open_serial(path: &str, baud: u32, system_id: u8, component_id: u8) -> io::Result<Self> {
+        let speed = SERIAL_SPEEDS
+            .iter()
+            .find(|(b, _)| *b == baud)
+            .map(|(_, s)| *s)
+            .ok_or_else(|| {
+                io::Error::new(
+                    io::ErrorKind::InvalidInput,
+                    format!("{baud} is not a standard baud rate ({})", standard_bauds()),
+                )
+            })?;
+        let c_path = CString::new(path)
+            .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, "a NUL in the path"))?;
+        // SAFETY: open(2) of a NUL-terminated path; the descriptor is owned at once.
+        let raw = unsafe {
+            libc::open(
+                c_path.as_ptr(),
+                libc::O_RDWR | libc::O_NOCTTY | libc::O_NONBLOCK | libc::O_CLOEXEC,
+            )
+        };
+        if raw < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        // SAFETY: `raw` is a descriptor just opened and owned by nobody else.
+        let fd = unsafe { OwnedFd::from_raw_fd(raw) };
+        let f = fd.as_raw_fd();
+        // SAFETY: isatty on our own descriptor.
+        if unsafe { libc::isatty(f) } != 1 {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                format!("{path} is not a tty (a serial link needs a serial device)"),
+            ));
+        }
+        // SAFETY: flock on our own descriptor.
+        if unsafe { libc::flock(f, libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+            let e = io::Error::last_os_error();
+            return Err(if e.kind() == io::ErrorKind::WouldBlock {
+                io::Error::new(
+                    io::ErrorKind::ResourceBusy,
+                    format!("{path} is in use by another process (it holds a lock on it)"),
+                )
+            } else {
+                e
+            });
+        }
+        // SAFETY: termios is plain data; tcgetattr fills it.
+        let mut t: libc::termios = unsafe { std::mem::zeroed() };
+        // SAFETY: termios calls on our own descriptor and a termios we own.
+        unsafe {
+            if libc::tcgetattr(f, &mut t) != 0 {
+                return Err(io::Error::last_os_error());
+            }
+            libc::cfmakeraw(&mut t);
+            // 8N1, no hardware or software flow control, the modem lines ignored, reading on.
+            t.c_cflag &= !(libc::CSIZE | libc::PARENB | libc::CSTOPB | libc::CRTSCTS);
+            t.c_cflag |= libc::CS8 | libc::CLOCAL | libc::CREAD;
+            t.c_iflag &= !(libc::IXON | libc::IXOFF | libc::IXANY);
+            // A read returns what is there at once, nothing included (with O_NONBLOCK: EAGAIN).
+            t.c_cc[libc::VMIN] = 0;
+            t.c_cc[libc::VTIME] = 0;
+            if libc::cfsetispeed(&mut t, speed) != 0 || libc::cfsetospeed(&mut t, speed) != 0 {
+                return Err(io::Error::last_os_error());
+            }
+            if libc::tcsetattr(f, libc::TCSANOW, &t) != 0 {
+                return Err(io::Error::last_os_error());
+            }
+            // tcsetattr succeeds if any of the change took: check the speed did.
+            let mut now: libc::termios = std::mem::zeroed();
+            if libc::tcgetattr(f, &mut now) != 0 {
+                return Err(io::Error::last_os_error());
+            }
+            if libc::cfgetospeed(&now) != speed || libc::cfgetispeed(&now) != speed {
+                return Err(io::Error::new(
+                    io::ErrorKind::Unsupported,
+                    format!("{path} does not take {baud} baud"),
+                ));
+            }
+        }
+        Ok(Self::with(
+            Transport::Serial(SerialLine {
+                fd,
+                path: path.to_string(),
+                pending: [0; MAX_FRAME],
+                pending_len: 0,
+                synced: false,
+            }),
+            system_id,
+            component_id,
+        ))
+    }
+
+    fn with(transport: Transport, system_id: u8, component_id: u8) -> Self {
+        Self {
+            transport,
             header: MavHeader {
                 system_id: system_id as u32,
                 component_id,
@@ -86,10 +266,11 @@ impl Link {
             pos: 0,
             from: None,
             counters: LinkCounters::default(),
-        })
+        }
     }
 
-    /// A link from a `[mavlink]`-style URL.
+    /// A link from a `[mavlink]`-style URL: `udpin:HOST:PORT`, `udpout:HOST:PORT` or
+    /// `serial:PATH:BAUD` (the baud after the last colon).
     pub fn from_url(url: &str, system_id: u8, component_id: u8) -> Result<Self, String> {
         let (direction, bind) = match url.split_once(':') {
             Some(("udpin", _)) => (Direction::Listen, resolve(url)?),
@@ -102,9 +283,27 @@ impl Link {
                 };
                 (Direction::SendTo(addr), any)
             }
+            Some(("serial", rest)) => {
+                let (path, baud) = rest.rsplit_once(':').ok_or_else(|| {
+                    format!("{url:?}: expected serial:PATH:BAUD, e.g. serial:/dev/ttyACM0:921600")
+                })?;
+                if !path.starts_with('/') {
+                    return Err(format!(
+                        "{url:?}: the serial device {path:?} must be an absolute path"
+                    ));
+                }
+                let baud: u32 = baud.parse().map_err(|_| {
+                    format!(
+                        "{url:?}: the baud {baud:?} is not a number ({})",
+                        standard_bauds()
+                    )
+                })?;
+                return Self::open_serial(path, baud, system_id, component_id)
+                    .map_err(|e| format!("{url:?}: cannot open the serial line: {e}"));
+            }
             _ => {
                 return Err(format!(
-                    "{url:?}: expected udpin:HOST:PORT or udpout:HOST:PORT"
+                    "{url:?}: expected udpin:HOST:PORT, udpout:HOST:PORT or serial:PATH:BAUD"
                 ))
             }
         };
@@ -112,16 +311,43 @@ impl Link {
             .map_err(|e| format!("{url:?}: cannot open the UDP socket: {e}"))
     }
 
+    /// The UDP socket's address; an error for a serial line (it has none).
     pub fn local_addr(&self) -> io::Result<SocketAddr> {
-        self.socket.local_addr()
+        match &self.transport {
+            Transport::Udp { socket, .. } => socket.local_addr(),
+            Transport::Serial(line) => Err(io::Error::new(
+                io::ErrorKind::Unsupported,
+                format!("{}: a serial line has no socket address", line.path),
+            )),
+        }
     }
 
-    /// Throw away every datagram waiting (what queued before the first cycle); how many.
+    /// Throw away everything waiting (what queued before the first cycle); how much: datagrams
+    /// on UDP, bytes on a serial line (its input queue is flushed).
     pub fn discard_waiting(&mut self) -> u64 {
-        let mut n = 0;
-        while self.socket.recv_from(&mut self.datagram).is_ok() {
-            n += 1;
-        }
+        let n = match &mut self.transport {
+            Transport::Udp { socket, .. } => {
+                let mut n = 0;
+                while socket.recv_from(&mut self.datagram).is_ok() {
+                    n += 1;
+                }
+                n
+            }
+            Transport::Serial(line) => {
+                let f = line.fd.as_raw_fd();
+                let mut queued: libc::c_int = 0;
+                // SAFETY: TIOCINQ writes one int; tcflush on our own descriptor.
+                unsafe {
+                    if libc::ioctl(f, libc::TIOCINQ, &mut queued) != 0 {
+                        queued = 0;
+                    }
+                    libc::tcflush(f, libc::TCIFLUSH);
+                }
+                // The stream now resumes mid-frame, as at open.
+                line.synced = false;
+                queued.max(0) as u64 + (self.len - self.pos) as u64
+            }
+        };
         self.len = 0;
         self.pos = 0;
         n
@@ -130,9 +356,13 @@ impl Link {
     /// The next frame waiting; `None` when nothing is (never blocks). Malformed frames and
     /// datagram tails are skipped and counted.
     pub fn recv(&mut self) -> Option<Frame> {
+        let socket = match &mut self.transport {
+            Transport::Udp { socket, .. } => socket,
+            Transport::Serial(_) => return self.recv_serial(),
+        };
         loop {
             if self.pos >= self.len {
-                match self.socket.recv_from(&mut self.datagram) {
+                match socket.recv_from(&mut self.datagram) {
                     Ok((n, from)) if n <= MAX_DATAGRAM => {
                         self.len = n;
                         self.pos = 0;
@@ -159,29 +389,92 @@ impl Link {
                     return Some(Frame {
                         header,
                         message,
-                        from,
+                        from: Peer::Udp(from),
                     });
                 }
                 Err(()) => {
                     self.counters.malformed += 1;
                     // On to the next frame start in this datagram (a corrupt length byte must
                     // not make us skip a good frame after it; the CRC refuses a false start).
-                    // (An empty datagram has no rest: nothing to index past.)
-                    let rest = self.datagram.get(self.pos + 1..self.len).unwrap_or(&[]);
-                    self.pos = rest
-                        .iter()
-                        .position(|&b| b == 0xFD || b == 0xFE)
-                        .map_or(self.len, |i| self.pos + 1 + i);
+                    self.pos = next_start(&self.datagram, self.pos, self.len);
                 }
             }
         }
     }
 
+    /// [`Link::recv`] on a serial line: frames cut from the byte stream in `datagram[pos..len]`.
+    fn recv_serial(&mut self) -> Option<Frame> {
+        let Transport::Serial(line) = &mut self.transport else {
+            unreachable!("a serial link");
+        };
+        // The rest of a frame a write took only part of goes out as soon as the line takes it.
+        flush_pending(line);
+        let f = line.fd.as_raw_fd();
+        loop {
+            if self.pos < self.len {
+                match scan_frame(&self.datagram[self.pos..self.len]) {
+                    Scan::Frame(header, message, used) => {
+                        self.pos += used;
+                        line.synced = true;
+                        self.counters.received += 1;
+                        return Some(Frame {
+                            header,
+                            message,
+                            from: Peer::Serial,
+                        });
+                    }
+                    // Its rest is still on the way: it waits at the tail.
+                    Scan::Incomplete => {}
+                    Scan::Bad => {
+                        if line.synced {
+                            self.counters.malformed += 1;
+                        }
+                        self.pos = next_start(&self.datagram, self.pos, self.len);
+                        continue;
+                    }
+                }
+            }
+            // What is left (nothing, or the start of a frame, < MAX_FRAME) to the front, and
+            // read after it.
+            self.datagram.copy_within(self.pos..self.len, 0);
+            self.len -= self.pos;
+            self.pos = 0;
+            let room = &mut self.datagram[self.len..MAX_DATAGRAM];
+            // SAFETY: read(2) into the unused part of our own buffer, at most its length.
+            let n = unsafe { libc::read(f, room.as_mut_ptr().cast(), room.len()) };
+            if n > 0 {
+                self.len += n as usize;
+                continue;
+            }
+            if n < 0 {
+                let e = io::Error::last_os_error();
+                // EIO: the line hung up (a USB adapter unplugged, a pty's other end closed).
+                if !matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted
+                ) {
+                    self.counters.malformed += 1;
+                }
+            }
+            return None;
+        }
+    }
+
     /// Serve `from` (a `udpin` link sends to the peers admitted in the last
     /// [`PEER_EXPIRY_NS`]); the caller admits only who it answers. A live peer is never
-    /// displaced: with every slot live, a new one is refused and counted.
-    pub fn admit(&mut self, from: SocketAddr, now_ns: u64) {
-        if self.direction != Direction::Listen {
+    /// displaced: with every slot live, a new one is refused and counted. A no-op on a
+    /// `udpout` link and on a serial line (one peer, always served).
+    pub fn admit(&mut self, from: impl Into<Peer>, now_ns: u64) {
+        let Peer::Udp(from) = from.into() else {
+            return;
+        };
+        if !matches!(
+            self.transport,
+            Transport::Udp {
+                direction: Direction::Listen,
+                ..
+            }
+        ) {
             return;
         }
         if let Some(p) = self.peers.iter_mut().find(|p| p.0 == Some(from)) {
@@ -200,13 +493,16 @@ impl Link {
 
     /// How many peers are served now.
     pub fn peers(&self, now_ns: u64) -> usize {
-        match self.direction {
-            Direction::SendTo(_) => 1,
-            Direction::Listen => self
+        match self.transport {
+            Transport::Udp {
+                direction: Direction::Listen,
+                ..
+            } => self
                 .peers
                 .iter()
                 .filter(|p| p.0.is_some() && now_ns.saturating_sub(p.1) < PEER_EXPIRY_NS)
                 .count(),
+            Transport::Udp { .. } | Transport::Serial(_) => 1,
         }
     }
 
@@ -224,17 +520,24 @@ impl Link {
         };
         self.header.sequence = self.header.sequence.wrapping_add(1);
         let frame = &self.out[..len];
-        match self.direction {
-            Direction::SendTo(to) => send_frame(&self.socket, &mut self.counters, frame, to),
-            Direction::Listen => {
+        match &mut self.transport {
+            Transport::Udp {
+                socket,
+                direction: Direction::SendTo(to),
+            } => send_frame(socket, &mut self.counters, frame, *to),
+            Transport::Udp {
+                socket,
+                direction: Direction::Listen,
+            } => {
                 for (peer, heard) in self.peers {
                     if let Some(to) = peer {
                         if now_ns.saturating_sub(heard) < PEER_EXPIRY_NS {
-                            send_frame(&self.socket, &mut self.counters, frame, to);
+                            send_frame(socket, &mut self.counters, frame, to);
                         }
                     }
                 }
             }
+            Transport::Serial(line) => write_frame(line, &mut self.counters, frame),
         }
     }
 }
@@ -245,6 +548,104 @@ fn send_frame(socket: &UdpSocket, counters: &mut LinkCounters, frame: &[u8], to:
         // A full socket buffer or a peer not listening (ECONNREFUSED on loopback): the frame is
         // lost, as UDP loses it; counted.
         Err(_) => counters.send_errors += 1,
+    }
+}
+
+/// Write `frame` whole onto a serial line, or not at all.
+///
+/// The line is a byte stream, so a frame must never be followed by another one before all of
+/// it is out: a receiver would read the next frame's first bytes as this one's rest, fail the
+/// CRC and lose that frame too while it resynchronises. So the rest of a short write is kept
+/// (`pending`, one frame at most, no allocation) and written before anything else; a frame
+/// sent while a rest is still waiting is dropped and counted, as is one the line takes none
+/// of (EAGAIN: the output queue is full): lost as UDP loses a datagram, with the stream still
+/// well framed. Dropping the rest of a short write instead would leave a truncated frame on
+/// the wire, costing the receiver that frame and the next.
+fn write_frame(line: &mut SerialLine, counters: &mut LinkCounters, frame: &[u8]) {
+    if !flush_pending(line) {
+        counters.send_errors += 1;
+        return;
+    }
+    match write_some(&line.fd, frame) {
+        Some(n) if n == frame.len() => counters.sent += 1,
+        // Short: the frame's first bytes are on the wire; its rest goes first next time.
+        Some(n) if n > 0 => {
+            let rest = &frame[n..];
+            line.pending[..rest.len()].copy_from_slice(rest);
+            line.pending_len = rest.len();
+            counters.sent += 1;
+        }
+        // Nothing taken: the frame is lost, whole, the stream intact.
+        _ => counters.send_errors += 1,
+    }
+}
+
+/// Write what is pending; whether nothing is left.
+fn flush_pending(line: &mut SerialLine) -> bool {
+    if line.pending_len == 0 {
+        return true;
+    }
+    if let Some(n) = write_some(&line.fd, &line.pending[..line.pending_len]) {
+        line.pending.copy_within(n..line.pending_len, 0);
+        line.pending_len -= n;
+    }
+    line.pending_len == 0
+}
+
+/// One non-blocking write(2): the bytes taken (`None`: an error, EAGAIN among them).
+fn write_some(fd: &OwnedFd, b: &[u8]) -> Option<usize> {
+    // SAFETY: write(2) from a slice we own, at most its length.
+    let n = unsafe { libc::write(fd.as_raw_fd(), b.as_ptr().cast(), b.len()) };
+    (n >= 0).then_some(n as usize)
+}
+
+/// The standard baud rates, for error messages.
+fn standard_bauds() -> String {
+    let list: Vec<String> = SERIAL_SPEEDS.iter().map(|(b, _)| b.to_string()).collect();
+    format!("one of {}", list.join(", "))
+}
+
+/// The next frame start (0xFD, 0xFE) after `pos` in `b[..len]`, or `len`.
+fn next_start(b: &[u8], pos: usize, len: usize) -> usize {
+    // (An empty rest has nothing to index past.)
+    b.get(pos + 1..len)
+        .unwrap_or(&[])
+        .iter()
+        .position(|&b| b == 0xFD || b == 0xFE)
+        .map_or(len, |i| pos + 1 + i)
+}
+
+/// What starts a byte stream.
+// Returned by value for each frame: boxing the message would allocate per frame.
+#[allow(clippy::large_enum_variant)]
+enum Scan {
+    /// A whole frame that passed its CRC and parsed, and the bytes it took.
+    Frame(MavHeader, MavMessage, usize),
+    /// The start of a frame whose announced length has not all arrived: wait for more.
+    Incomplete,
+    /// Not a frame start, a refused header, or a whole frame that failed its CRC or did not
+    /// parse.
+    Bad,
+}
+
+/// [`decode_frame`] on a stream: tells a frame still arriving from a bad one.
+fn scan_frame(b: &[u8]) -> Scan {
+    let total = match (b.first(), b.get(1), b.get(2)) {
+        (None, _, _) | (Some(0xFD | 0xFE), None, _) | (Some(0xFD), Some(_), None) => {
+            return Scan::Incomplete
+        }
+        // Incompatibility flags (a signed frame): refused as decode_frame refuses them.
+        (Some(0xFD), Some(_), Some(&flags)) if flags != 0 => return Scan::Bad,
+        (Some(0xFD), Some(&len), Some(_)) => 10 + len as usize + 2,
+        (Some(0xFE), Some(&len), _) => 6 + len as usize + 2,
+        (Some(_), _, _) => return Scan::Bad,
+    };
+    if b.len() < total {
+        return Scan::Incomplete;
+    }
+    match decode_frame(&b[..total]) {
+        Ok((header, message, used)) => Scan::Frame(header, message, used),
+        Err(()) => Scan::Bad,
     }
 }
 
@@ -436,5 +837,329 @@ mod tests {
             10 + PEER_EXPIRY_NS,
         );
         assert_eq!(server.counters.peers_refused, 1);
+    }
+
+    /// A pty pair: the master (non-blocking, the test's end of the "line") and the slave's
+    /// path (the Link's end). The slave stays open here too, so the master never sees a hang-up
+    /// between Links.
+    struct Pty {
+        master: OwnedFd,
+        _slave: OwnedFd,
+        path: String,
+    }
+
+    fn pty() -> Pty {
+        let (mut m, mut s) = (0, 0);
+        // SAFETY: openpty fills two descriptors we then own; no name buffer, default termios.
+        let r = unsafe {
+            libc::openpty(
+                &mut m,
+                &mut s,
+                std::ptr::null_mut(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
+        assert_eq!(r, 0, "openpty: {}", io::Error::last_os_error());
+        // SAFETY: both just opened, owned by nobody else.
+        let (master, slave) = unsafe { (OwnedFd::from_raw_fd(m), OwnedFd::from_raw_fd(s)) };
+        let mut name = [0 as libc::c_char; 128];
+        // SAFETY: ptsname_r writes a NUL-terminated name of at most `name.len()` bytes.
+        assert_eq!(
+            unsafe { libc::ptsname_r(m, name.as_mut_ptr(), name.len()) },
+            0
+        );
+        // SAFETY: NUL-terminated by ptsname_r.
+        let path = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }
+            .to_str()
+            .unwrap()
+            .to_string();
+        // SAFETY: fcntl on our own descriptor.
+        unsafe {
+            let fl = libc::fcntl(m, libc::F_GETFL);
+            libc::fcntl(m, libc::F_SETFL, fl | libc::O_NONBLOCK);
+        }
+        Pty {
+            master,
+            _slave: slave,
+            path,
+        }
+    }
+
+    impl Pty {
+        fn link(&self) -> Link {
+            Link::from_url(&format!("serial:{}:921600", self.path), 1, 1).unwrap()
+        }
+
+        fn write(&self, b: &[u8]) {
+            let n = unsafe { libc::write(self.master.as_raw_fd(), b.as_ptr().cast(), b.len()) };
+            assert_eq!(n, b.len() as isize, "{}", io::Error::last_os_error());
+        }
+
+        /// What the Link wrote, read until 50 ms pass without a byte.
+        fn read_all(&self) -> Vec<u8> {
+            let mut got = Vec::new();
+            let mut buf = [0u8; 4096];
+            let mut idle = 0;
+            while idle < 25 {
+                // SAFETY: read(2) into our own buffer.
+                let n = unsafe {
+                    libc::read(self.master.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len())
+                };
+                if n > 0 {
+                    got.extend_from_slice(&buf[..n as usize]);
+                    idle = 0;
+                } else {
+                    idle += 1;
+                    std::thread::sleep(std::time::Duration::from_millis(2));
+                }
+            }
+            got
+        }
+    }
+
+    fn frame_of(system: u8, sequence: u8, msg: &MavMessage) -> Vec<u8> {
+        let mut out = [0u8; MAX_FRAME];
+        let n = {
+            let mut w: &mut [u8] = &mut out;
+            let h = MavHeader {
+                system_id: system as u32,
+                component_id: 1,
+                sequence,
+            };
+            mavlink::write_v2_msg(&mut w, h, msg).unwrap()
+        };
+        out[..n].to_vec()
+    }
+
+    fn odometry_msg(k: u64) -> MavMessage {
+        MavMessage::ODOMETRY(crate::odometry(
+            k,
+            [1.0, 2.0, -1.5],
+            [1.0, 0.0, 0.0, 0.0],
+            [0.1, 0.2, 0.3],
+            [0.0; 3],
+        ))
+    }
+
+    /// Every frame of a byte stream, in order, and how many bytes did not decode.
+    fn frames_in(mut b: &[u8]) -> (Vec<(MavHeader, MavMessage)>, usize) {
+        let (mut frames, mut bad) = (Vec::new(), 0);
+        while !b.is_empty() {
+            match scan_frame(b) {
+                Scan::Frame(h, m, used) => {
+                    frames.push((h, m));
+                    b = &b[used..];
+                }
+                Scan::Incomplete | Scan::Bad => {
+                    bad += 1;
+                    b = &b[1..];
+                }
+            }
+        }
+        (frames, bad)
+    }
+
+    #[test]
+    fn a_frame_split_across_two_writes_waits_for_its_rest() {
+        let p = pty();
+        let mut link = p.link();
+        let f = frame_of(4, 1, &odometry_msg(7));
+        assert!(f.len() > 200, "{}", f.len());
+        p.write(&f[..100]);
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        assert!(link.recv().is_none(), "only part of the frame is there");
+        assert!(link.recv().is_none());
+        p.write(&f[100..]);
+        let got = drain(&mut link);
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].header.system_id, 4);
+        assert_eq!(got[0].from, Peer::Serial);
+        assert!(matches!(got[0].message, MavMessage::ODOMETRY(ref m) if m.time_usec == 7));
+        assert_eq!(
+            link.counters.malformed, 0,
+            "a frame still arriving is not malformed"
+        );
+        assert_eq!(link.counters.received, 1);
+        // One byte at a time, too.
+        let f = frame_of(5, 2, &heartbeat());
+        for b in &f {
+            assert!(link.recv().is_none());
+            p.write(std::slice::from_ref(b));
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        let got = drain(&mut link);
+        assert_eq!(got.len(), 1);
+        assert_eq!(link.counters.malformed, 0);
+    }
+
+    #[test]
+    fn garbage_and_corrupt_frames_are_skipped_and_counted_and_the_good_one_after_is_found() {
+        let p = pty();
+        let mut link = p.link();
+        p.write(&frame(2));
+        assert_eq!(drain(&mut link).len(), 1);
+        let mut bytes = vec![0x00, 0x55, 0x13, 0xAA, 0x42];
+        // A flipped CRC byte.
+        let mut bad_crc = frame(3);
+        *bad_crc.last_mut().unwrap() ^= 0xFF;
+        bytes.extend(&bad_crc);
+        // A length byte that takes two bytes of the next frame.
+        let mut bad_len = frame(4);
+        bad_len[1] += 2;
+        bytes.extend(&bad_len);
+        bytes.extend(frame(9));
+        p.write(&bytes);
+        let systems: Vec<u32> = drain(&mut link)
+            .iter()
+            .map(|f| f.header.system_id)
+            .collect();
+        assert_eq!(systems, vec![9]);
+        assert_eq!(link.counters.malformed, 3, "{:?}", link.counters);
+        assert_eq!(link.counters.received, 2);
+    }
+
+    #[test]
+    fn a_line_joined_mid_frame_is_not_counted_malformed() {
+        let p = pty();
+        let mut link = p.link();
+        let f = frame_of(3, 0, &odometry_msg(1));
+        let mut bytes = f[150..].to_vec();
+        bytes.extend(frame(6));
+        p.write(&bytes);
+        let got = drain(&mut link);
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].header.system_id, 6);
+        assert_eq!(link.counters.malformed, 0);
+        // Flushed: the line is joined anew.
+        p.write(&f[..50]);
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        assert!(link.discard_waiting() >= 50);
+        p.write(&f[50..]);
+        p.write(&frame(7));
+        let got = drain(&mut link);
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].header.system_id, 7);
+        assert_eq!(link.counters.malformed, 0);
+    }
+
+    #[test]
+    fn several_frames_in_one_write_come_out_in_order() {
+        let p = pty();
+        let mut link = p.link();
+        let mut bytes = Vec::new();
+        for k in 0..12u8 {
+            bytes.extend(if k % 3 == 0 {
+                frame_of(10 + k, k, &odometry_msg(k as u64))
+            } else {
+                frame_of(10 + k, k, &heartbeat())
+            });
+        }
+        // More than the receive buffer holds at once.
+        assert!(bytes.len() > MAX_DATAGRAM / 2, "{}", bytes.len());
+        for _ in 0..3 {
+            p.write(&bytes);
+        }
+        let got: Vec<u32> = drain(&mut link)
+            .iter()
+            .map(|f| f.header.system_id)
+            .collect();
+        let want: Vec<u32> = (0..3).flat_map(|_| 10..22).collect();
+        assert_eq!(got, want);
+        assert_eq!(link.counters.malformed, 0);
+    }
+
+    #[test]
+    fn what_a_serial_link_sends_arrives_as_whole_frames() {
+        let p = pty();
+        let mut link = p.link();
+        assert_eq!(link.peers(0), 1);
+        // Admitting is a no-op on a line.
+        link.admit(Peer::Serial, 0);
+        link.admit(SocketAddr::from(([127, 0, 0, 1], 9)), 0);
+        assert_eq!(link.peers(0), 1);
+        assert!(link.local_addr().is_err());
+        for k in 0..20 {
+            if k % 2 == 0 {
+                link.send(&heartbeat(), 0);
+            } else {
+                link.send(&odometry_msg(k), 0);
+            }
+        }
+        assert_eq!(link.counters.sent, 20);
+        assert_eq!(link.counters.send_errors, 0);
+        let (frames, bad) = frames_in(&p.read_all());
+        assert_eq!(bad, 0);
+        assert_eq!(frames.len(), 20);
+        for (k, (h, m)) in frames.iter().enumerate() {
+            assert_eq!(h.sequence as usize, k);
+            assert_eq!(h.system_id, 1);
+            assert_eq!(matches!(m, MavMessage::HEARTBEAT(_)), k % 2 == 0);
+        }
+    }
+
+    #[test]
+    fn a_line_that_takes_no_more_loses_whole_frames_and_stays_well_framed() {
+        let p = pty();
+        let mut link = p.link();
+        // Nobody reads the master: the line's queues fill, writes come back short, then EAGAIN.
+        let mut k = 0;
+        while link.counters.send_errors < 50 && k < 100_000 {
+            link.send(&odometry_msg(k), 0);
+            k += 1;
+        }
+        assert!(link.counters.send_errors >= 50, "{:?}", link.counters);
+        let mut bytes = p.read_all();
+        // The rest of a short write goes out first once the line takes it.
+        link.recv();
+        link.send(&heartbeat(), 0);
+        bytes.extend(p.read_all());
+        let (frames, bad) = frames_in(&bytes);
+        assert_eq!(bad, 0, "a frame was cut");
+        assert_eq!(
+            frames.len() as u64,
+            link.counters.sent,
+            "{:?}",
+            link.counters
+        );
+        assert!(matches!(frames.last().unwrap().1, MavMessage::HEARTBEAT(_)));
+        assert_eq!(link.counters.sent + link.counters.send_errors, k + 1);
+    }
+
+    #[test]
+    fn only_a_tty_at_a_standard_baud_opens_and_one_process_holds_it() {
+        let e = Link::from_url("serial:/dev/null:57600", 1, 1)
+            .err()
+            .unwrap();
+        assert!(e.contains("not a tty"), "{e}");
+        let file = std::env::temp_dir().join(format!("aerograsp-not-a-tty-{}", std::process::id()));
+        std::fs::write(&file, b"x").unwrap();
+        let e = Link::from_url(&format!("serial:{}:57600", file.display()), 1, 1)
+            .err()
+            .unwrap();
+        assert!(e.contains("not a tty"), "{e}");
+        let _ = std::fs::remove_file(&file);
+        let e = Link::from_url("serial:/dev/no-such-tty:57600", 1, 1)
+            .err()
+            .unwrap();
+        assert!(e.contains("No such file"), "{e}");
+        let p = pty();
+        let e = Link::from_url(&format!("serial:{}:12345", p.path), 1, 1)
+            .err()
+            .unwrap();
+        assert!(e.contains("not a standard baud rate"), "{e}");
+        let e = Link::from_url("serial:dev/ttyACM0:57600", 1, 1)
+            .err()
+            .unwrap();
+        assert!(e.contains("absolute path"), "{e}");
+        let e = Link::from_url("serial:/dev/ttyACM0", 1, 1).err().unwrap();
+        assert!(e.contains("serial:PATH:BAUD"), "{e}");
+        let held = p.link();
+        let e = Link::from_url(&format!("serial:{}:57600", p.path), 1, 1)
+            .err()
+            .unwrap();
+        assert!(e.contains("in use"), "{e}");
+        drop(held);
+        assert!(Link::from_url(&format!("serial:{}:57600", p.path), 1, 1).is_ok());
     }
 }

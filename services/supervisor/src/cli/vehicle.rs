@@ -21,7 +21,8 @@ use clap::{Args, Subcommand, ValueEnum};
 )]
 pub struct VehicleArgs {
     /// The autopilot's MAVLink endpoint (a ground-station port: PX4 SITL `udpout:127.0.0.1:18570`,
-    /// mavlink-sim its `[mavlink_sim] url` as udpout).
+    /// mavlink-sim its `[mavlink_sim] url` as udpout; or a serial line,
+    /// `serial:/dev/ttyUSB0:57600`, that the bridge is not holding).
     #[arg(long)]
     pub url: String,
     /// The autopilot's system id.
