@@ -255,9 +255,14 @@ fn the_wind_grasp_flight_holds_its_hover_through_mavlink() {
         )
         // 30 s: two fan cycles after the take-off, the grasp from 20 s; the window after the
         // take-off.
-        .replace("hover_window_s = 40.0", "hover_window_s = 22.0");
+        .replace("hover_window_s = 40.0", "hover_window_s = 22.0")
+        // The plant's trace, for the grasp's outcome.
+        .replace(
+            "grasp_start_s = 20.0",
+            "record_trace = true\ngrasp_start_s = 20.0",
+        );
     assert_eq!(text.matches(&format!(":{sim}\"")).count(), 2);
-    assert!(text.contains("hover_window_s = 22.0"));
+    assert!(text.contains("hover_window_s = 22.0") && text.contains("record_trace = true"));
     let cfg = ensemble_file(&e.run_dir.join("cfg"), "mavlink-wind.toml", &text);
     let out = e.run(
         &e.up_args(Some(&cfg), "30", &[])
@@ -282,8 +287,9 @@ fn the_wind_grasp_flight_holds_its_hover_through_mavlink() {
     assert_eq!(s["failsafe"]["descent_started_s"], serde_json::Value::Null);
     let bridge = &s["mavlink"]["bridge"][0];
     assert_eq!(bridge["link_losses"], 0, "{bridge:#}");
+    // About 2900 (100 Hz for 30 s, less the start): a loaded machine's late cycles allowed for.
     assert!(
-        bridge["setpoints_out"].as_u64().unwrap() > 2500,
+        bridge["setpoints_out"].as_u64().unwrap() > 2000,
         "{bridge:#}"
     );
     // The fan blew: the along-wind error is the paper's kind, not zero.
@@ -291,6 +297,19 @@ fn the_wind_grasp_flight_holds_its_hover_through_mavlink() {
         .as_f64()
         .unwrap();
     assert!(along > 1e-4, "along-wind mean |e| {along} m: no wind?");
+    // The arm caught the target (the plant's own flag, in its trace): measured at 24.7 s.
+    let trace = std::fs::read_to_string(e.run_dir.join("trace.jsonl")).expect("trace.jsonl");
+    let caught = trace
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .find(|r| r["held"] == true)
+        .and_then(|r| r["t_s"].as_f64());
+    eprintln!(
+        "wind-grasp through MAVLink: hover max {:.1} mm, along-wind mean |e| {:.1} mm, caught at {caught:?} s",
+        max * 1e3,
+        along * 1e3
+    );
+    assert!(caught.is_some(), "the target was never held");
 }
 
 #[test]

@@ -20,14 +20,15 @@
 
 use aerograsp_bus::Publisher;
 use aerograsp_config::{MavlinkConfig, SetpointKind};
-use aerograsp_control::{cascade_attitude_gain, rate_setpoint_from_attitude, AttitudeGains};
+use aerograsp_control::{
+    cascade_attitude_gain, limit_body_rate, rate_setpoint_from_attitude, AttitudeGains,
+};
 use aerograsp_mavlink::mavlink::dialects::common::{
     MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
-    LOCAL_POSITION_NED_DATA,
 };
 use aerograsp_mavlink::{
-    attitude_target, estimate_state, highres_imu_has_inertial, odometry_pose, offboard_in_control,
-    rate_target, ClockOffset, ControlGate, Frame, Link, MAX_FRAMES_PER_DRAIN,
+    attitude_target, highres_imu_has_inertial, odometry_pose, offboard_in_control, rate_target,
+    ClockOffset, ControlGate, EstimatePairing, EstimateRefusal, Frame, Link, MAX_FRAMES_PER_DRAIN,
 };
 use aerograsp_runtime::{Cycle, Input, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
@@ -80,9 +81,14 @@ struct Counts {
     /// Estimates not published: no LOCAL_POSITION_NED within `control.max_input_age_ms` of
     /// the attitude (also counted in `refused`).
     states_without_position: u64,
-    /// `setpoint = "body_rate"`: setpoints withheld for want of a fresh vehicle_state to
-    /// close the attitude loop on.
-    setpoints_withheld_no_state: u64,
+    /// Attitudes not newer than the last one published (reordered or repeated): dropped.
+    states_not_newer: u64,
+    /// `setpoint = "body_rate"`: no fresh vehicle_state to close the attitude loop on, so the
+    /// attitude itself was sent (the autopilot's attitude loop holds it on its own estimate)
+    /// rather than rates from an old attitude.
+    setpoints_attitude_fallback: u64,
+    /// `setpoint = "body_rate"`: rate setpoints scaled down to `max_body_rate_radps`.
+    rates_limited: u64,
 }
 
 pub struct MavlinkBridge {
@@ -93,14 +99,17 @@ pub struct MavlinkBridge {
     setpoint: Input<AttitudeSetpoint>,
     /// `use_autopilot_ekf`: the autopilot's estimate as the ensemble's vehicle_state.
     state_out: Option<Publisher<VehicleState>>,
-    /// The newest LOCAL_POSITION_NED and its time on our clock.
-    local_position: Option<(LOCAL_POSITION_NED_DATA, u64)>,
-    /// The newest IMU sample's specific force (the estimate's).
+    /// The newest LOCAL_POSITION_NED, paired with each attitude.
+    pairing: EstimatePairing,
+    /// The newest IMU sample's specific force and its time (the estimate's; NaN once older
+    /// than the input age, or with no IMU stream at all).
     last_specific_force: [f64; 3],
+    last_imu_ns: Option<u64>,
     /// `setpoint = "body_rate"`: the estimate the outer attitude loop is closed on, and its
     /// gain per axis.
     state_in: Option<Input<VehicleState>>,
     attitude_gain: Vector3<f64>,
+    max_body_rate: Vector3<f64>,
     max_input_age_ns: u64,
     clock: ClockOffset,
     thrust_full_n: f64,
@@ -177,8 +186,10 @@ impl Service for MavlinkBridge {
             } else {
                 None
             },
-            local_position: None,
-            last_specific_force: [0.0; 3],
+            pairing: EstimatePairing::default(),
+            last_specific_force: [f64::NAN; 3],
+            last_imu_ns: None,
+            max_body_rate: Vector3::from(cfg.max_body_rate_radps),
             state_in: if body_rate {
                 Some(Input::new(ctx, max_age)?)
             } else {
@@ -217,6 +228,12 @@ impl Service for MavlinkBridge {
             self.counts.discarded_at_start = self.link.discard_waiting();
         }
         self.receive(ctx, now)?;
+        // A serial line that hung up (an adapter unplugged) never comes back on its own: the
+        // process exits, and the supervisor's restart reopens it (restart = "on-failure").
+        // Meanwhile no setpoint goes out and the autopilot's fail-safe holds.
+        if let Some(why) = self.link.failure() {
+            return Err(anyhow!("mavlink.url {}: {why}", self.cfg.url));
+        }
         self.watch_link(now);
         self.send_setpoint(ctx, now)?;
         if now >= self.next_heartbeat_ns {
@@ -300,12 +317,13 @@ impl MavlinkBridge {
                         continue;
                     }
                     self.last_specific_force = s.specific_force_mps2;
+                    self.last_imu_ns = Some(stamped);
                     self.imu.publish(s, stamped, ctx.now_ns())?;
                 }
                 MavMessage::LOCAL_POSITION_NED(m) if self.state_out.is_some() => {
                     self.counts.local_position_in += 1;
                     match self.clock.to_local(m.time_boot_ms as u64 * 1_000_000, now) {
-                        Some(t) => self.local_position = Some((m, t)),
+                        Some(t) => self.pairing.position(m, t),
                         None => self.counts.warm_up += 1,
                     }
                 }
@@ -323,22 +341,32 @@ impl MavlinkBridge {
                     // The state is of the attitude's time, its position brought there with its
                     // velocity (back, when it is the newer); one further than the ensemble's
                     // input age from it is not (a stale one would look fresh downstream).
-                    let Some((position, t_position)) = self.local_position.clone() else {
-                        // None yet (the two streams start apart): not a refusal.
-                        self.counts.warm_up += 1;
-                        continue;
+                    let fresh_imu = self
+                        .last_imu_ns
+                        .is_some_and(|ti| t.abs_diff(ti) <= self.max_input_age_ns);
+                    let force = if fresh_imu {
+                        self.last_specific_force
+                    } else {
+                        [f64::NAN; 3]
                     };
-                    if t.abs_diff(t_position) > self.max_input_age_ns {
-                        self.counts.states_without_position += 1;
-                        self.counts.refused += 1;
-                        continue;
-                    }
-                    let age_s = (t as i128 - t_position as i128) as f64 * 1e-9;
-                    let Some(state) =
-                        estimate_state(&m, &position, age_s, self.last_specific_force)
-                    else {
-                        self.counts.refused += 1;
-                        continue;
+                    let state = match self.pairing.attitude(&m, t, self.max_input_age_ns, force) {
+                        Ok(state) => state,
+                        // None yet (the two streams start apart): not a refusal.
+                        Err(EstimateRefusal::NoPositionYet) => {
+                            self.counts.warm_up += 1;
+                            continue;
+                        }
+                        Err(why) => {
+                            match why {
+                                EstimateRefusal::PositionTooFar => {
+                                    self.counts.states_without_position += 1
+                                }
+                                EstimateRefusal::NotNewer => self.counts.states_not_newer += 1,
+                                _ => {}
+                            }
+                            self.counts.refused += 1;
+                            continue;
+                        }
                     };
                     if let Some(out) = self.state_out.as_mut() {
                         out.publish(state, t, ctx.now_ns())?;
@@ -468,25 +496,39 @@ impl MavlinkBridge {
                 self.thrust_full_n,
             ),
             Some(state_in) => {
-                // The outer attitude loop, on the newest estimate: none fresh, no setpoint
-                // (the autopilot's own fail-safe is better than rates from an old attitude).
+                // The outer attitude loop, on the newest estimate. None fresh: the attitude
+                // itself, which the autopilot's attitude loop holds on its own estimate.
+                // Sending nothing would leave the autopilot flying the last rate until its
+                // offboard-loss timeout; rates from an old attitude would be worse.
                 let state = ctx.latest(state_in)?;
-                let Some(state) = state.filter(|st| ctx.check(state_in, st, now)) else {
-                    self.counts.setpoints_withheld_no_state += 1;
-                    return Ok(());
-                };
-                let rates = rate_setpoint_from_attitude(
-                    &Vector3::from(state.euler_rad),
-                    &Vector3::from(sp.euler_d_rad),
-                    &self.attitude_gain,
-                );
-                rate_target(
-                    sample_ms,
-                    target,
-                    rates.into(),
-                    sp.thrust_n,
-                    self.thrust_full_n,
-                )
+                match state.filter(|st| ctx.check(state_in, st, now)) {
+                    None => {
+                        self.counts.setpoints_attitude_fallback += 1;
+                        attitude_target(
+                            sample_ms,
+                            target,
+                            sp.euler_d_rad,
+                            sp.thrust_n,
+                            self.thrust_full_n,
+                        )
+                    }
+                    Some(state) => {
+                        let rates = rate_setpoint_from_attitude(
+                            &Vector3::from(state.euler_rad),
+                            &Vector3::from(sp.euler_d_rad),
+                            &self.attitude_gain,
+                        );
+                        let (rates, limited) = limit_body_rate(&rates, &self.max_body_rate);
+                        self.counts.rates_limited += limited as u64;
+                        rate_target(
+                            sample_ms,
+                            target,
+                            rates.into(),
+                            sp.thrust_n,
+                            self.thrust_full_n,
+                        )
+                    }
+                }
             }
         };
         self.link.send(&MavMessage::SET_ATTITUDE_TARGET(m), now);
@@ -521,7 +563,9 @@ impl MavlinkBridge {
             "local_position_in": c.local_position_in,
             "states_out": c.states_out,
             "states_without_position": c.states_without_position,
-            "setpoints_withheld_no_state": c.setpoints_withheld_no_state,
+            "states_not_newer": c.states_not_newer,
+            "setpoints_attitude_fallback": c.setpoints_attitude_fallback,
+            "rates_limited": c.rates_limited,
             "imu_in": c.imu_in,
             "odometry_in": c.odometry_in,
             "heartbeats_in": c.heartbeats_in,
@@ -549,6 +593,9 @@ impl MavlinkBridge {
                 "sent": l.sent,
                 "send_errors": l.send_errors,
                 "peers_refused": l.peers_refused,
+                "unknown": l.unknown,
+                "line_backlog": l.line_backlog,
+                "failure": self.link.failure(),
             },
         });
         ctx.write_report("mavlink-bridge", &report)

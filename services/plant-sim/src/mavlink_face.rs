@@ -87,6 +87,7 @@ pub struct MavlinkFace {
     latency_us: Vec<u32>,
     /// CLOCK_MONOTONIC of this autopilot's boot: its stamps are time since then.
     boot_ns: u64,
+    warned_failure: bool,
 }
 
 /// Setpoint latencies kept (preallocated: 10 min at 100 Hz).
@@ -144,6 +145,7 @@ impl MavlinkFace {
             // ms grid is exact.
             boot_ns: (aerograsp_runtime::monotonic_ns() / 1_000_000 * 1_000_000)
                 .saturating_sub(BOOTED_BEFORE_NS),
+            warned_failure: false,
         }))
     }
 
@@ -175,6 +177,11 @@ impl MavlinkFace {
     /// command). `on_ground`: whether a disarm is allowed without being forced.
     pub fn receive(&mut self, now_ns: u64, on_ground: bool) -> bool {
         self.fresh = false;
+        // A hung-up line: said once; the setpoints stop, and the actuator fail-safe lands.
+        if let (Some(why), false) = (self.link.failure(), self.warned_failure) {
+            self.warned_failure = true;
+            tracing::error!("mavlink-sim: {}: {why}", self.cfg.url);
+        }
         for _ in 0..MAX_FRAMES_PER_DRAIN {
             let Some(Frame { message, from, .. }) = self.link.recv() else {
                 break;
@@ -483,6 +490,9 @@ impl MavlinkFace {
                 "malformed": l.malformed,
                 "sent": l.sent,
                 "send_errors": l.send_errors,
+                "unknown": l.unknown,
+                "line_backlog": l.line_backlog,
+                "failure": self.link.failure(),
             },
         })
     }

@@ -228,6 +228,11 @@ impl Ensemble {
         )
         .map_err(|e| err(&e.field, e.message))?;
         ens.gains = Some(gains);
+        // Again with the gains loaded: a body-rate outer gain taken from them.
+        if let Some(m) = ens.mavlink.clone() {
+            ens.validate_bridge_loops(&m)
+                .map_err(|e| err(&e.field, e.message))?;
+        }
         for i in 0..ens.variants.len() {
             if let Some(g) = ens.variants[i].gains_file.clone() {
                 let field = format!("variant[{i}].gains_file");
@@ -320,6 +325,9 @@ impl Ensemble {
                 },
             )?;
         }
+        if let Some(m) = &self.mavlink {
+            self.validate_bridge_loops(m)?;
+        }
         if let Some(sim) = &self.mavlink_sim {
             sim.validate()?;
             require(bridge.is_some(), "mavlink_sim", || {
@@ -383,6 +391,61 @@ impl Ensemble {
         }
         self.check_mode(self.ensemble.mode)?;
         self.validate_mocap_udp(bridge.is_some() as usize)
+    }
+
+    /// The loops a bridge closes or feeds: the body-rate outer loop runs once per position-loop
+    /// period, so its gain times that period must stay small (0.3: a discrete P loop with a
+    /// period's delay keeps its phase margin); with the autopilot's estimate and mavlink-sim
+    /// in the file, the estimate must come at least as often as the position loop runs, and
+    /// as often as the wind observer's translational step assumes (it steps on each state).
+    fn validate_bridge_loops(&self, m: &MavlinkConfig) -> Result<(), FieldError> {
+        let position_hz = self
+            .processes
+            .iter()
+            .find(|p| p.service == ServiceKind::PositionCtl)
+            .map(|p| p.timing.rate_hz);
+        if m.setpoint == SetpointKind::BodyRate {
+            if let (Some(hz), Some(g)) = (position_hz, self.gains.as_ref()) {
+                let r = g.rotation;
+                for i in 0..3 {
+                    let k = match m.attitude_gain_per_s[i] {
+                        k if k > 0.0 => k,
+                        _ => r.k_p[i] / r.k_d[i],
+                    };
+                    require(k / hz <= 0.3, "mavlink.attitude_gain_per_s", || {
+                        format!(
+                            "axis {i}: {k:.2} rad/s per rad at the position loop's {hz} Hz is \
+                             {:.2} per period, above 0.3: the outer loop would ring or diverge",
+                            k / hz
+                        )
+                    })?;
+                }
+            }
+        }
+        if let (true, Some(sim)) = (m.use_autopilot_ekf, &self.mavlink_sim) {
+            let observer_hz = self
+                .processes
+                .iter()
+                .any(|p| p.service == ServiceKind::WindObserver)
+                .then(|| 1.0 / self.observer.translational.kalman.dt_s);
+            let need = position_hz
+                .into_iter()
+                .chain(observer_hz)
+                .fold(0.0, f64::max);
+            require(
+                sim.estimate_rate_hz >= need - 1e-9,
+                "mavlink_sim.estimate_rate_hz",
+                || {
+                    format!(
+                        "{} Hz: with use_autopilot_ekf the estimate is the vehicle_state and must \
+                         come at least at {need} Hz (the position loop's rate, and the wind \
+                         observer's translational step)",
+                        sim.estimate_rate_hz
+                    )
+                },
+            )?;
+        }
+        Ok(())
     }
 
     /// What a run in `mode` cannot have (checked for the file's mode and for `--mode`): the

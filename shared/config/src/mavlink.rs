@@ -122,6 +122,10 @@ pub struct MavlinkConfig {
     /// cascade is the attitude PD law near hover (the autopilot's rate gain then stands for
     /// k_d: mavlink-sim's is).
     pub attitude_gain_per_s: [f64; 3],
+    /// `"body_rate"` only: the largest rate asked for per axis (roll, pitch, yaw), rad/s; a
+    /// larger one is scaled down whole, its direction kept, and counted. PX4's MC_*RATE_MAX
+    /// are 3.8 rad/s roll/pitch, 3.5 yaw; lower here, for a vehicle carrying an arm.
+    pub max_body_rate_radps: [f64; 3],
     /// Take the autopilot's own estimate (ATTITUDE_QUATERNION + LOCAL_POSITION_NED) as the
     /// ensemble's `vehicle_state`, instead of running state-estimator on its IMU and poses.
     /// The file then has no state-estimator process.
@@ -151,6 +155,7 @@ impl Default for MavlinkConfig {
             take_control_at_once: false,
             setpoint: SetpointKind::Attitude,
             attitude_gain_per_s: [0.0; 3],
+            max_body_rate_radps: [3.0, 3.0, 1.5],
             use_autopilot_ekf: false,
         }
     }
@@ -244,6 +249,14 @@ impl MavlinkConfig {
                         "axis {i}: 0 (from the gains) or a gain up to 50 rad/s per rad, got {k}"
                     )
                 },
+            )?;
+        }
+        for (i, &w) in self.max_body_rate_radps.iter().enumerate() {
+            // Up to what mavlink-sim (and a sane autopilot) accepts at all.
+            require(
+                w.is_finite() && w > 0.0 && w <= 10.0,
+                "mavlink.max_body_rate_radps",
+                || format!("axis {i}: in (0, 10] rad/s, got {w}"),
             )?;
         }
         require(self.system_id != 0, "mavlink.system_id", || {

@@ -441,3 +441,53 @@ fn a_ground_link_that_could_not_work_is_refused_where_it_is_written() {
     let e = refusal(&text, "zenoh-typo");
     assert!(e.message.contains("alow_swap"), "{e}");
 }
+
+/// The MAVLink loopback file without its state-estimator, flying on the autopilot's estimate.
+fn on_the_autopilots_estimate(estimate_rate_hz: &str) -> String {
+    let base = include_str!("../../../deploy/mavlink-loopback.toml")
+        .replace("use_autopilot_ekf = false", "use_autopilot_ekf = true")
+        .replace(
+            "estimate_rate_hz = 50.0",
+            &format!("estimate_rate_hz = {estimate_rate_hz}"),
+        );
+    let at = base.find("name = \"state-estimator\"").unwrap();
+    let start = base[..at].rfind("[[process]]").unwrap();
+    let end = at + base[at..].find("\n[").unwrap() + 1;
+    format!("{}{}", &base[..start], &base[end..])
+}
+
+#[test]
+fn the_bridges_loops_must_be_able_to_close() {
+    // The autopilot's estimate must come at least as often as the position loop runs.
+    let ok = on_the_autopilots_estimate("100.0");
+    Ensemble::parse(&ok, &dir("ekf-ok").join("e.toml")).expect("valid");
+    let slow = on_the_autopilots_estimate("50.0");
+    let e = refusal(&slow, "ekf-slow");
+    assert_eq!(e.field, "mavlink_sim.estimate_rate_hz", "{e}");
+    assert!(e.message.contains("at least at 100 Hz"), "{e}");
+    // With the estimator still there, the flag names the conflict.
+    let both = include_str!("../../../deploy/mavlink-loopback.toml")
+        .replace("use_autopilot_ekf = false", "use_autopilot_ekf = true");
+    let e = refusal(&both, "ekf-both");
+    assert_eq!(e.field, "mavlink.use_autopilot_ekf", "{e}");
+    // The body-rate outer loop: the gains file's k_p/k_d (about 9 rad/s per rad) at 100 Hz is
+    // fine; 40 rad/s per rad is 0.4 per period, refused, and so is a gain from a file that
+    // would give it.
+    let rates = include_str!("../../../deploy/mavlink-loopback.toml")
+        .replace("setpoint = \"attitude\"", "setpoint = \"body_rate\"");
+    Ensemble::parse(&rates, &dir("rates-ok").join("e.toml")).expect("valid");
+    let fast = rates.replace(
+        "attitude_gain_per_s = [0.0, 0.0, 0.0]",
+        "attitude_gain_per_s = [40.0, 0.0, 0.0]",
+    );
+    let e = refusal(&fast, "rates-fast");
+    assert_eq!(e.field, "mavlink.attitude_gain_per_s", "{e}");
+    assert!(e.message.contains("0.40 per period"), "{e}");
+    let slow_loop = rates.replace(
+        "rate_hz = 100.0\nbudget_us = 1000.0",
+        "rate_hz = 25.0\nbudget_us = 1000.0",
+    );
+    assert_ne!(slow_loop, rates, "the position loop's rate");
+    let e = refusal(&slow_loop, "rates-slow-loop");
+    assert_eq!(e.field, "mavlink.attitude_gain_per_s", "{e}");
+}

@@ -77,6 +77,17 @@ pub fn rate_setpoint_from_attitude(
     w_matrix(euler) * euler_rate_d
 }
 
+/// `rate` within `max` on every axis, its direction kept (the whole vector scaled by the
+/// tightest axis's ratio): a large attitude error asks for a turn, not a different one.
+/// Whether it was scaled.
+pub fn limit_body_rate(rate: &Vector3<f64>, max: &Vector3<f64>) -> (Vector3<f64>, bool) {
+    let scale = (0..3)
+        .filter(|&i| rate[i].abs() > max[i])
+        .map(|i| max[i] / rate[i].abs())
+        .fold(1.0f64, f64::min);
+    (rate * scale, scale < 1.0)
+}
+
 /// The outer loop's gain of the cascade equal to a PD law: k_p/k_d per axis (rad/s per rad).
 pub fn cascade_attitude_gain(gains: &AttitudeGains) -> Vector3<f64> {
     gains.k_p.component_div(&gains.k_d)
@@ -200,6 +211,14 @@ mod tests {
             40.0,
         );
         assert!((a - b).norm() < 1e-12);
+        // Limited rates keep their direction; within the limits they pass unchanged.
+        let max = Vector3::new(3.0, 3.0, 1.5);
+        let (w, limited) = limit_body_rate(&Vector3::new(6.0, -1.0, 1.0), &max);
+        assert!(limited && (w - Vector3::new(3.0, -0.5, 0.5)).norm() < 1e-12);
+        let (w, limited) = limit_body_rate(&Vector3::new(0.3, 0.0, 3.0), &max);
+        assert!(limited && (w - Vector3::new(0.15, 0.0, 1.5)).norm() < 1e-12);
+        let small = Vector3::new(0.1, -0.2, 0.3);
+        assert_eq!(limit_body_rate(&small, &max), (small, false));
     }
 
     #[test]

@@ -17,7 +17,7 @@ pub use trajectory::{Setpoint, TakeoffTrajectory};
 
 pub use attitude::{
     achieved_nu2, attitude_error, attitude_law, cascade_attitude_gain, feedback_linearisation,
-    rate_loop, rate_setpoint_from_attitude, rate_torque, AttitudeGains,
+    limit_body_rate, rate_loop, rate_setpoint_from_attitude, rate_torque, AttitudeGains,
 };
 pub use euler::{
     body_rate_from_euler_rate, euler_from_quaternion, euler_from_rotation,

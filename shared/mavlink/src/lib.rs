@@ -337,8 +337,15 @@ pub enum Target {
 /// What an autopilot takes from a SET_ATTITUDE_TARGET (`None`: refused). The attitude when the
 /// type mask gives it (a unit quaternion); otherwise the body rates when it gives all three
 /// (finite, within [`MAX_RATE_SETPOINT_RADPS`]); the thrust within 0..1 either way. A mask
-/// that gives neither, or only some rates, is refused: half a command is not flown.
+/// that gives neither, only some rates, ignores the throttle or sets the thrust as a body
+/// vector (`thrust_body`, not read here) is refused: half a command is not flown.
 pub fn target_of(m: &SET_ATTITUDE_TARGET_DATA, full_n: f64) -> Option<Target> {
+    if m.type_mask.intersects(
+        AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+            | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET,
+    ) {
+        return None;
+    }
     let thrust = m.thrust as f64;
     if !(0.0..=1.0).contains(&thrust) {
         return None;
@@ -387,6 +394,59 @@ pub fn attitude_of_target(m: &SET_ATTITUDE_TARGET_DATA, full_n: f64) -> Option<(
     }
 }
 
+/// Why an autopilot estimate was not published ([`EstimatePairing`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EstimateRefusal {
+    /// No LOCAL_POSITION_NED yet (the two streams start apart): not a fault.
+    NoPositionYet,
+    /// The newest position is further than the input age from the attitude.
+    PositionTooFar,
+    /// The attitude is not newer than the last one published (reordered or repeated).
+    NotNewer,
+    /// A value not finite, a quaternion not unit, or the Euler singularity.
+    Invalid,
+}
+
+/// The autopilot's two estimate streams paired into one state per attitude
+/// (`use_autopilot_ekf`), every time on our clock, ns.
+#[derive(Debug, Clone, Default)]
+pub struct EstimatePairing {
+    position: Option<(LOCAL_POSITION_NED_DATA, u64)>,
+    last_attitude_ns: Option<u64>,
+}
+
+impl EstimatePairing {
+    /// The newest LOCAL_POSITION_NED, taken at `t_ns`.
+    pub fn position(&mut self, m: LOCAL_POSITION_NED_DATA, t_ns: u64) {
+        self.position = Some((m, t_ns));
+    }
+
+    /// The state of an ATTITUDE_QUATERNION taken at `t_ns`, with the newest position brought
+    /// to its time (at most `max_gap_ns` away), and the specific force given.
+    pub fn attitude(
+        &mut self,
+        m: &ATTITUDE_QUATERNION_DATA,
+        t_ns: u64,
+        max_gap_ns: u64,
+        specific_force_mps2: [f64; 3],
+    ) -> Result<VehicleState, EstimateRefusal> {
+        if self.last_attitude_ns.is_some_and(|last| t_ns <= last) {
+            return Err(EstimateRefusal::NotNewer);
+        }
+        let Some((position, t_position)) = self.position.clone() else {
+            return Err(EstimateRefusal::NoPositionYet);
+        };
+        if t_ns.abs_diff(t_position) > max_gap_ns {
+            return Err(EstimateRefusal::PositionTooFar);
+        }
+        let age_s = (t_ns as i128 - t_position as i128) as f64 * 1e-9;
+        let state = estimate_state(m, &position, age_s, specific_force_mps2)
+            .ok_or(EstimateRefusal::Invalid)?;
+        self.last_attitude_ns = Some(t_ns);
+        Ok(state)
+    }
+}
+
 /// The autopilot's own estimate as the ensemble's [`VehicleState`] (`use_autopilot_ekf`):
 /// attitude and body rates from ATTITUDE_QUATERNION, position and velocity from
 /// LOCAL_POSITION_NED (both local NED, body FRD, as the ensemble's), the specific force from
@@ -404,7 +464,9 @@ pub fn estimate_state(
 ) -> Option<VehicleState> {
     let q = [attitude.q1, attitude.q2, attitude.q3, attitude.q4].map(|v| v as f64);
     let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-    if !q.iter().all(|v| v.is_finite()) || !(0.5..1.5).contains(&norm) {
+    // An autopilot sends unit quaternions (f32): one far from unit is corrupt, not to be
+    // normalised into something that looks right.
+    if !q.iter().all(|v| v.is_finite()) || !(0.99..1.01).contains(&norm) {
         return None;
     }
     let uq = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
@@ -547,9 +609,18 @@ mod tests {
         let mut nan = m.clone();
         nan.body_yaw_rate = f32::NAN;
         assert!(target_of(&nan, full).is_none());
-        let mut over = m;
+        let mut over = m.clone();
         over.thrust = 1.2;
         assert!(target_of(&over, full).is_none());
+        // Throttle ignored, or the thrust as a body vector: half a command.
+        for bit in [
+            AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE,
+            AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET,
+        ] {
+            let mut half = m.clone();
+            half.type_mask |= bit;
+            assert!(target_of(&half, full).is_none(), "{bit:?}");
+        }
         // An attitude target is still an attitude.
         let a = attitude_target(1, (1, 1), [0.1, 0.0, 0.0], 45.0, full);
         assert!(matches!(target_of(&a, full), Some(Target::Attitude { .. })));
@@ -605,6 +676,52 @@ mod tests {
         let mut far = pos;
         far.x = 1e9;
         assert!(estimate_state(&att, &far, 0.0, [0.0; 3]).is_none());
+    }
+
+    #[test]
+    fn the_pairing_brings_the_position_to_the_attitudes_time_and_refuses_what_it_cannot_trust() {
+        #[allow(clippy::needless_update)]
+        let att = ATTITUDE_QUATERNION_DATA {
+            q1: 1.0,
+            ..Default::default()
+        };
+        let pos = LOCAL_POSITION_NED_DATA {
+            x: 1.0,
+            vx: 2.0,
+            ..Default::default()
+        };
+        let ms = 1_000_000u64;
+        let mut p = EstimatePairing::default();
+        let f = [0.0, 0.0, -9.81];
+        assert_eq!(
+            p.attitude(&att, 10 * ms, 50 * ms, f).unwrap_err(),
+            EstimateRefusal::NoPositionYet
+        );
+        p.position(pos.clone(), 10 * ms);
+        // 20 ms after the position: moved on by 2 m/s × 20 ms.
+        let s = p.attitude(&att, 30 * ms, 50 * ms, f).unwrap();
+        assert!((s.position_m[0] - 1.04).abs() < 1e-9, "{:?}", s.position_m);
+        // A position newer than the attitude is brought back.
+        p.position(pos.clone(), 45 * ms);
+        let s = p.attitude(&att, 40 * ms + 1, 50 * ms, f).unwrap();
+        assert!((s.position_m[0] - (1.0 - 2.0 * 0.005)).abs() < 1e-6);
+        // Reordered or repeated attitudes are not published again.
+        assert_eq!(
+            p.attitude(&att, 40 * ms, 50 * ms, f).unwrap_err(),
+            EstimateRefusal::NotNewer
+        );
+        // A position further than the gap is not used.
+        assert_eq!(
+            p.attitude(&att, 100 * ms, 50 * ms, f).unwrap_err(),
+            EstimateRefusal::PositionTooFar
+        );
+        // A quaternion far from unit is corrupt: refused, not normalised.
+        let mut bad = att.clone();
+        bad.q1 = 0.9;
+        assert_eq!(
+            p.attitude(&bad, 60 * ms, 50 * ms, f).unwrap_err(),
+            EstimateRefusal::Invalid
+        );
     }
 
     #[test]

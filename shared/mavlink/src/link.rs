@@ -9,6 +9,12 @@
 //! not datagrams: frames are cut from a fixed receive buffer, a frame whose rest has not arrived
 //! yet waits at its tail, and after garbage or a bad CRC the decoder resynchronises on the next
 //! frame start (0xFD, 0xFE) as the UDP path does within a datagram. The line has one peer.
+//! A frame is not written while the tty's output queue holds more than [`MAX_LINE_BACKLOG_S`]
+//! of the line's time (a line slower than the traffic would deliver every frame late), and a
+//! line that hung up (a USB adapter unplugged) is reported by [`Link::failure`].
+//!
+//! Both: a well-framed frame of a message the common dialect does not know (another dialect's,
+//! e.g. ardupilotmega's) is skipped whole and counted apart from malformed ones.
 
 use std::ffi::CString;
 use std::fmt;
@@ -17,6 +23,7 @@ use std::net::{SocketAddr, UdpSocket};
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 
 use mavlink::dialects::common::MavMessage;
+use mavlink::error::ParserError;
 use mavlink::{MavHeader, MavlinkVersion, Message};
 
 /// How many peers a `udpin` link serves at once (a bridge, a ground station, a CLI).
@@ -30,6 +37,11 @@ const MAX_FRAME: usize = 280;
 const MAX_DATAGRAM: usize = 2048;
 /// Frames decoded per `recv` drain at most, so a flood cannot hold a cycle.
 pub const MAX_FRAMES_PER_DRAIN: usize = 256;
+/// A serial frame is not written while the tty's output queue holds more than the line sends in
+/// this long (at least one largest frame): a frame queued behind more would arrive stale.
+pub const MAX_LINE_BACKLOG_S: f64 = 0.02;
+/// What [`Link::failure`] says of a serial line that hung up.
+const HUNG_UP: &str = "the serial line hung up";
 
 /// The baud rates a serial link opens at: the standard termios ones from 9600 up (the same list
 /// as aerograsp_config's `SERIAL_BAUDS`, which validates ensemble files).
@@ -85,12 +97,21 @@ impl fmt::Display for Peer {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LinkCounters {
     pub received: u64,
-    /// Frames or datagram tails that failed their CRC, did not frame, or did not parse
-    /// (unknown message): skipped, never acted on. On a serial line, a run of garbage counts
-    /// once; what precedes the first good frame (a line joined mid-frame) is not counted.
+    /// Frames or datagram tails that failed their CRC, did not frame, or did not parse:
+    /// skipped, never acted on. On a serial line, a run of garbage counts once; what precedes
+    /// the first good frame (a line joined mid-frame) is not counted. Also a read error other
+    /// than a hang-up (which [`Link::failure`] reports instead).
     pub malformed: u64,
+    /// Well-framed frames of a message this dialect does not know (e.g. ardupilotmega's):
+    /// skipped whole, not acted on. Unverified (their CRC extra is not known), so taken only
+    /// when the header looks right and a frame start or the datagram's end follows.
+    pub unknown: u64,
     pub sent: u64,
     pub send_errors: u64,
+    /// Serial: frames not written because the line had more than 20 ms
+    /// ([`MAX_LINE_BACKLOG_S`]) of output queued: it is slower than the traffic. (Not counted
+    /// when the tty does not report its queue, a pty among them: those frames are written.)
+    pub line_backlog: u64,
     /// Peers not admitted because every slot held a live one.
     pub peers_refused: u64,
 }
@@ -124,6 +145,22 @@ struct SerialLine {
     /// A good frame has been decoded since the line was opened or flushed: until then the
     /// stream may have been joined mid-frame, and what does not decode is not counted.
     synced: bool,
+    /// Output queued in the tty beyond which a frame is dropped ([`backlog_limit`]), bytes.
+    backlog_limit: usize,
+    /// Set once the line hung up ([`HUNG_UP`]); it stays set.
+    failure: Option<&'static str>,
+    /// We put the tty in exclusive mode (TIOCEXCL) and take it out again on drop: the mode
+    /// outlives our descriptor while any other is open on the tty.
+    exclusive: bool,
+}
+
+impl Drop for SerialLine {
+    fn drop(&mut self) {
+        if self.exclusive {
+            // SAFETY: TIOCNXCL on our own descriptor, no argument.
+            unsafe { libc::ioctl(self.fd.as_raw_fd(), libc::TIOCNXCL) };
+        }
+    }
 }
 
 pub struct Link {
@@ -158,8 +195,11 @@ impl Link {
 
     /// The tty at `path` (absolute), raw 8N1 at `baud` (one of the standard rates), no flow
     /// control, non-blocking. Refused if `path` is not a tty, or another process holds the
-    /// line (an advisory `flock`, released when that process ends): two readers would split
-    /// the byte stream between them.
+    /// line: two readers would split the byte stream between them. Two guards, as neither
+    /// covers everything: an advisory `flock` (released when its holder ends), which stops
+    /// every other process that takes it (another bridge, most serial tools), root's included;
+    /// and the tty's exclusive mode (TIOCEXCL, until we close the line), which makes any
+    /// further open(2) of the tty fail with EBUSY whether it locks or not, except root's.
     pub fn open_serial(path: &str, baud: u32, system_id: u8, component_id: u8) -> io::Result<Self> {
         let speed = SERIAL_SPEEDS
             .iter()
@@ -181,7 +221,15 @@ impl Link {
             )
         };
         if raw < 0 {
-            return Err(io::Error::last_os_error());
+            let e = io::Error::last_os_error();
+            return Err(if e.raw_os_error() == Some(libc::EBUSY) {
+                io::Error::new(
+                    io::ErrorKind::ResourceBusy,
+                    format!("{path} is in use by another process (it holds the tty exclusively)"),
+                )
+            } else {
+                e
+            });
         }
         // SAFETY: `raw` is a descriptor just opened and owned by nobody else.
         let fd = unsafe { OwnedFd::from_raw_fd(raw) };
@@ -205,6 +253,29 @@ impl Link {
                 e
             });
         }
+        let mut line = SerialLine {
+            fd,
+            path: path.to_string(),
+            pending: [0; MAX_FRAME],
+            pending_len: 0,
+            synced: false,
+            backlog_limit: backlog_limit(baud),
+            failure: None,
+            exclusive: false,
+        };
+        // Exclusive mode, unless someone (root, who opens past it) set it already: it is then
+        // theirs to clear, not ours on drop. (TIOCGEXCL failing: taken as not set.)
+        let mut was: libc::c_int = 0;
+        // SAFETY: TIOCGEXCL writes one int; TIOCEXCL takes no argument; our own descriptor.
+        unsafe {
+            if libc::ioctl(f, libc::TIOCGEXCL, &mut was) != 0 {
+                was = 0;
+            }
+            if libc::ioctl(f, libc::TIOCEXCL) != 0 {
+                return Err(io::Error::last_os_error());
+            }
+        }
+        line.exclusive = was == 0;
         // SAFETY: termios is plain data; tcgetattr fills it.
         let mut t: libc::termios = unsafe { std::mem::zeroed() };
         // SAFETY: termios calls on our own descriptor and a termios we own.
@@ -217,7 +288,9 @@ impl Link {
             t.c_cflag &= !(libc::CSIZE | libc::PARENB | libc::CSTOPB | libc::CRTSCTS);
             t.c_cflag |= libc::CS8 | libc::CLOCAL | libc::CREAD;
             t.c_iflag &= !(libc::IXON | libc::IXOFF | libc::IXANY);
-            // A read returns what is there at once, nothing included (with O_NONBLOCK: EAGAIN).
+            // A read returns what is there at once. With VMIN = VTIME = 0 Linux returns 0 when
+            // nothing is, O_NONBLOCK or not (not EAGAIN) -- as it does on a line that hung up,
+            // which is why `recv_serial` asks poll(2) when a read brings nothing.
             t.c_cc[libc::VMIN] = 0;
             t.c_cc[libc::VTIME] = 0;
             if libc::cfsetispeed(&mut t, speed) != 0 || libc::cfsetospeed(&mut t, speed) != 0 {
@@ -238,17 +311,7 @@ impl Link {
                 ));
             }
         }
-        Ok(Self::with(
-            Transport::Serial(SerialLine {
-                fd,
-                path: path.to_string(),
-                pending: [0; MAX_FRAME],
-                pending_len: 0,
-                synced: false,
-            }),
-            system_id,
-            component_id,
-        ))
+        Ok(Self::with(Transport::Serial(line), system_id, component_id))
     }
 
     fn with(transport: Transport, system_id: u8, component_id: u8) -> Self {
@@ -322,6 +385,18 @@ impl Link {
         }
     }
 
+    /// Why the link can no longer work, once it cannot: `Some("the serial line hung up")` from
+    /// the first `recv` or `send` that saw a serial line's hang-up (a read or write failing
+    /// with EIO, or poll(2) reporting POLLHUP or POLLERR: a USB adapter unplugged, a pty's
+    /// other end closed). It stays set; the line is not reopened here (the caller ends, and its
+    /// supervisor restarts it, which reopens the line). Always `None` on UDP.
+    pub fn failure(&self) -> Option<&'static str> {
+        match &self.transport {
+            Transport::Udp { .. } => None,
+            Transport::Serial(line) => line.failure,
+        }
+    }
+
     /// Throw away everything waiting (what queued before the first cycle); how much: datagrams
     /// on UDP, bytes on a serial line (its input queue is flushed).
     pub fn discard_waiting(&mut self) -> u64 {
@@ -382,8 +457,9 @@ impl Link {
                 }
             }
             let from = self.from?;
-            match decode_frame(&self.datagram[self.pos..self.len]) {
-                Ok((header, message, used)) => {
+            // The datagram's end bounds its last frame (`more`: false).
+            match scan_frame(&self.datagram[self.pos..self.len], false) {
+                Scan::Frame(header, message, used) => {
                     self.pos += used;
                     self.counters.received += 1;
                     return Some(Frame {
@@ -392,7 +468,11 @@ impl Link {
                         from: Peer::Udp(from),
                     });
                 }
-                Err(()) => {
+                Scan::Unknown(used) => {
+                    self.pos += used;
+                    self.counters.unknown += 1;
+                }
+                Scan::Incomplete | Scan::Bad => {
                     self.counters.malformed += 1;
                     // On to the next frame start in this datagram (a corrupt length byte must
                     // not make us skip a good frame after it; the CRC refuses a false start).
@@ -412,7 +492,7 @@ impl Link {
         let f = line.fd.as_raw_fd();
         loop {
             if self.pos < self.len {
-                match scan_frame(&self.datagram[self.pos..self.len]) {
+                match scan_frame(&self.datagram[self.pos..self.len], true) {
                     Scan::Frame(header, message, used) => {
                         self.pos += used;
                         line.synced = true;
@@ -422,6 +502,11 @@ impl Link {
                             message,
                             from: Peer::Serial,
                         });
+                    }
+                    Scan::Unknown(used) => {
+                        self.pos += used;
+                        self.counters.unknown += 1;
+                        continue;
                     }
                     // Its rest is still on the way: it waits at the tail.
                     Scan::Incomplete => {}
@@ -446,15 +531,26 @@ impl Link {
                 self.len += n as usize;
                 continue;
             }
-            if n < 0 {
+            let quiet = n == 0 || {
                 let e = io::Error::last_os_error();
-                // EIO: the line hung up (a USB adapter unplugged, a pty's other end closed).
-                if !matches!(
+                if e.raw_os_error().is_some_and(hung_up) {
+                    // EIO: the line hung up (a pty whose other end has closed, before the
+                    // kernel hangs the slave's files up: from then on they read 0).
+                    line.failure = Some(HUNG_UP);
+                } else if !matches!(
                     e.kind(),
                     io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted
                 ) {
                     self.counters.malformed += 1;
                 }
+                e.kind() == io::ErrorKind::WouldBlock
+            };
+            // Nothing there: 0 (VMIN = VTIME = 0, see `open_serial`), or EAGAIN should a
+            // driver say so. A tty that hung up (a USB adapter unplugged: the kernel hangs its
+            // open files up) reads 0 too, so ask poll(2), once a drain, at its end: one syscall
+            // a cycle, none while frames are still coming.
+            if quiet && line.failure.is_none() && polls_hung_up(f) {
+                line.failure = Some(HUNG_UP);
             }
             return None;
         }
@@ -561,12 +657,34 @@ fn send_frame(socket: &UdpSocket, counters: &mut LinkCounters, frame: &[u8], to:
 /// of (EAGAIN: the output queue is full): lost as UDP loses a datagram, with the stream still
 /// well framed. Dropping the rest of a short write instead would leave a truncated frame on
 /// the wire, costing the receiver that frame and the next.
+///
+/// Before any of that, the output backlog: a write succeeds while the tty's output queue has
+/// room (kilobytes), so on a line slower than the traffic every frame would go out, counted
+/// sent, and arrive a second late. With more than [`MAX_LINE_BACKLOG_S`] of the line's time
+/// queued (TIOCOUTQ), the frame is dropped whole, before a byte of it is written, and counted
+/// `line_backlog`; a rest pending is still written (it completes a frame already begun).
 fn write_frame(line: &mut SerialLine, counters: &mut LinkCounters, frame: &[u8]) {
+    let queued = output_queued(&line.fd);
+    write_frame_queued(line, counters, frame, queued);
+}
+
+/// [`write_frame`] with the output queue's length read already (`None`: not known).
+fn write_frame_queued(
+    line: &mut SerialLine,
+    counters: &mut LinkCounters,
+    frame: &[u8],
+    queued: Option<usize>,
+) {
+    if queued.is_some_and(|q| q > line.backlog_limit) {
+        counters.line_backlog += 1;
+        flush_pending(line);
+        return;
+    }
     if !flush_pending(line) {
         counters.send_errors += 1;
         return;
     }
-    match write_some(&line.fd, frame) {
+    match write_some(&line.fd, &mut line.failure, frame) {
         Some(n) if n == frame.len() => counters.sent += 1,
         // Short: the frame's first bytes are on the wire; its rest goes first next time.
         Some(n) if n > 0 => {
@@ -580,23 +698,69 @@ fn write_frame(line: &mut SerialLine, counters: &mut LinkCounters, frame: &[u8])
     }
 }
 
+/// Bytes the tty holds to send (TIOCOUTQ: its queue and the driver's buffers, not the UART's
+/// FIFO); `None` if it does not say. Then nothing is dropped for backlog: a frame is better
+/// sent late than never on a line whose backlog is not known. (A pty answers 0, always.)
+fn output_queued(fd: &OwnedFd) -> Option<usize> {
+    let mut queued: libc::c_int = 0;
+    // SAFETY: TIOCOUTQ writes one int into ours.
+    let r = unsafe { libc::ioctl(fd.as_raw_fd(), libc::TIOCOUTQ, &mut queued) };
+    (r == 0 && queued >= 0).then_some(queued as usize)
+}
+
+/// Output queued beyond which a frame is not written at `baud`: what 8N1 (10 bits a byte)
+/// sends in [`MAX_LINE_BACKLOG_S`], at least one largest frame.
+fn backlog_limit(baud: u32) -> usize {
+    ((baud as f64 / 10.0 * MAX_LINE_BACKLOG_S) as usize).max(MAX_FRAME)
+}
+
 /// Write what is pending; whether nothing is left.
 fn flush_pending(line: &mut SerialLine) -> bool {
     if line.pending_len == 0 {
         return true;
     }
-    if let Some(n) = write_some(&line.fd, &line.pending[..line.pending_len]) {
+    if let Some(n) = write_some(
+        &line.fd,
+        &mut line.failure,
+        &line.pending[..line.pending_len],
+    ) {
         line.pending.copy_within(n..line.pending_len, 0);
         line.pending_len -= n;
     }
     line.pending_len == 0
 }
 
-/// One non-blocking write(2): the bytes taken (`None`: an error, EAGAIN among them).
-fn write_some(fd: &OwnedFd, b: &[u8]) -> Option<usize> {
+/// One non-blocking write(2): the bytes taken (`None`: an error, EAGAIN among them). A
+/// hang-up (EIO) is noted in `failure`.
+fn write_some(fd: &OwnedFd, failure: &mut Option<&'static str>, b: &[u8]) -> Option<usize> {
     // SAFETY: write(2) from a slice we own, at most its length.
     let n = unsafe { libc::write(fd.as_raw_fd(), b.as_ptr().cast(), b.len()) };
+    if n < 0
+        && io::Error::last_os_error()
+            .raw_os_error()
+            .is_some_and(hung_up)
+    {
+        *failure = Some(HUNG_UP);
+    }
     (n >= 0).then_some(n as usize)
+}
+
+/// An errno that says the line is gone: EIO (what a tty answers once hung up, and a pty
+/// whose other end closed), ENXIO or ENODEV (the device removed).
+fn hung_up(errno: i32) -> bool {
+    matches!(errno, libc::EIO | libc::ENXIO | libc::ENODEV)
+}
+
+/// Whether poll(2), not waiting, reports the tty hung up (POLLHUP) or in error (POLLERR).
+fn polls_hung_up(f: libc::c_int) -> bool {
+    let mut p = libc::pollfd {
+        fd: f,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    // SAFETY: poll(2) of one pollfd we own, timeout 0.
+    let r = unsafe { libc::poll(&mut p, 1, 0) };
+    r > 0 && p.revents & (libc::POLLHUP | libc::POLLERR) != 0
 }
 
 /// The standard baud rates, for error messages.
@@ -615,85 +779,141 @@ fn next_start(b: &[u8], pos: usize, len: usize) -> usize {
         .map_or(len, |i| pos + 1 + i)
 }
 
-/// What starts a byte stream.
+/// What starts a byte stream, or the rest of a datagram.
 // Returned by value for each frame: boxing the message would allocate per frame.
 #[allow(clippy::large_enum_variant)]
 enum Scan {
     /// A whole frame that passed its CRC and parsed, and the bytes it took.
     Frame(MavHeader, MavMessage, usize),
-    /// The start of a frame whose announced length has not all arrived: wait for more.
+    /// A well-framed frame of a message this dialect does not know, and its bytes: skip them.
+    Unknown(usize),
+    /// The start of a frame whose announced length has not all arrived: wait for more. (A
+    /// stream only: the rest of a datagram is all there is.)
     Incomplete,
     /// Not a frame start, a refused header, or a whole frame that failed its CRC or did not
     /// parse.
     Bad,
 }
 
-/// [`decode_frame`] on a stream: tells a frame still arriving from a bad one.
-fn scan_frame(b: &[u8]) -> Scan {
+/// The frame at the start of `b`: decoded, an unknown message's, still arriving, or bad.
+/// `more`: whether bytes may still come after `b` (a serial stream), or `b` is all there is
+/// (the rest of a datagram: a frame cut short there is bad, and its end bounds a frame).
+fn scan_frame(b: &[u8], more: bool) -> Scan {
+    let short = || if more { Scan::Incomplete } else { Scan::Bad };
     let total = match (b.first(), b.get(1), b.get(2)) {
         (None, _, _) | (Some(0xFD | 0xFE), None, _) | (Some(0xFD), Some(_), None) => {
-            return Scan::Incomplete
+            return short()
         }
-        // Incompatibility flags (a signed frame): refused as decode_frame refuses them.
+        // Incompatibility flags (a signed frame): refused, see decode_frame.
         (Some(0xFD), Some(_), Some(&flags)) if flags != 0 => return Scan::Bad,
         (Some(0xFD), Some(&len), Some(_)) => 10 + len as usize + 2,
         (Some(0xFE), Some(&len), _) => 6 + len as usize + 2,
         (Some(_), _, _) => return Scan::Bad,
     };
     if b.len() < total {
-        return Scan::Incomplete;
+        return short();
     }
     match decode_frame(&b[..total]) {
         Ok((header, message, used)) => Scan::Frame(header, message, used),
-        Err(()) => Scan::Bad,
+        Err(Undecoded::Bad) => Scan::Bad,
+        // An unknown message's frame cannot be verified (its CRC extra is not known), so a
+        // false start (a 0xFD in a payload, in garbage) whose bytes happen to look like one
+        // would have us skip the good frames its announced length covers. So it is taken only
+        // when its header looks right (decode_frame) and what follows is a frame start or the
+        // datagram's end; else it is bad and rescanned byte by byte, as before. On a stream, a
+        // frame ending where the bytes read do waits for the next byte to tell.
+        Err(Undecoded::Unknown) => match b.get(total) {
+            Some(0xFD | 0xFE) => Scan::Unknown(total),
+            Some(_) => Scan::Bad,
+            None if more => Scan::Incomplete,
+            None => Scan::Unknown(total),
+        },
     }
 }
 
-/// Decode the frame at the start of `b` (MAVLink 2, or 1): the header, the message and the
-/// bytes it took; `Err` when `b` does not start with a whole frame that passes its CRC and
-/// parses. Frames with an incompatibility flag are refused, signed ones among them: their
-/// signatures are not verified here, and a signed frame taken unverified would only look
-/// trusted.
-fn decode_frame(b: &[u8]) -> Result<(MavHeader, MavMessage, usize), ()> {
+/// Why [`decode_frame`] took no frame.
+enum Undecoded {
+    /// Not a whole frame that passes its CRC and parses.
+    Bad,
+    /// A whole frame of a message id this dialect does not know, with a header that looks
+    /// right (not verified: without the id's CRC extra its CRC cannot be checked).
+    Unknown,
+}
+
+/// Decode the whole frame `f` (MAVLink 2, or 1; exactly its bytes): the header, the message
+/// and the bytes it took. Frames with an incompatibility flag are refused, signed ones among
+/// them: their signatures are not verified here, and a signed frame taken unverified would
+/// only look trusted.
+fn decode_frame(f: &[u8]) -> Result<(MavHeader, MavMessage, usize), Undecoded> {
     // (version, header length, payload length, system, component, sequence, message id)
-    let (version, header_len, payload_len, system, component, sequence, id) =
-        match *b.first().ok_or(())? {
-            0xFD if b.len() >= 10 && b[2] == 0 => (
-                MavlinkVersion::V2,
-                10,
-                b[1] as usize,
-                b[5],
-                b[6],
-                b[4],
-                u32::from_le_bytes([b[7], b[8], b[9], 0]),
-            ),
-            0xFE if b.len() >= 6 => (
-                MavlinkVersion::V1,
-                6,
-                b[1] as usize,
-                b[3],
-                b[4],
-                b[2],
-                b[5] as u32,
-            ),
-            _ => return Err(()),
-        };
+    let (version, header_len, payload_len, system, component, sequence, id) = match f.first() {
+        Some(0xFD) if f.len() >= 10 && f[2] == 0 => (
+            MavlinkVersion::V2,
+            10,
+            f[1] as usize,
+            f[5],
+            f[6],
+            f[4],
+            u32::from_le_bytes([f[7], f[8], f[9], 0]),
+        ),
+        Some(0xFE) if f.len() >= 6 => (
+            MavlinkVersion::V1,
+            6,
+            f[1] as usize,
+            f[3],
+            f[4],
+            f[2],
+            f[5] as u32,
+        ),
+        _ => return Err(Undecoded::Bad),
+    };
     let crc_at = header_len + payload_len;
     let total = crc_at + 2;
-    if b.len() < total {
-        return Err(());
+    if f.len() != total {
+        return Err(Undecoded::Bad);
     }
-    let expected = u16::from_le_bytes([b[crc_at], b[crc_at + 1]]);
-    if mavlink::calculate_crc(&b[1..crc_at], MavMessage::extra_crc(id)) != expected {
-        return Err(());
+    // Unknown, if its header looks right: a payload (MAVLink 2 never truncates the first
+    // byte), and in MAVLink 2 no compatibility flag (none is defined) and an id below 2^16
+    // (every dialect's are); the incompatibility flags were checked above.
+    let unknown = || {
+        let plausible =
+            payload_len > 0 && (version == MavlinkVersion::V1 || (f[3] == 0 && f[9] == 0));
+        if plausible && !knows(id) {
+            Undecoded::Unknown
+        } else {
+            Undecoded::Bad
+        }
+    };
+    let expected = u16::from_le_bytes([f[crc_at], f[crc_at + 1]]);
+    let extra = MavMessage::extra_crc(id);
+    if mavlink::calculate_crc(&f[1..crc_at], extra) != expected {
+        // The CRC extra of an id the dialect does not know is 0 (and few known ones' are).
+        return Err(if extra == 0 {
+            unknown()
+        } else {
+            Undecoded::Bad
+        });
     }
-    let message = MavMessage::parse(version, id, &b[header_len..crc_at]).map_err(|_| ())?;
+    let message = match MavMessage::parse(version, id, &f[header_len..crc_at]) {
+        Ok(m) => m,
+        Err(ParserError::UnknownMessage { .. }) => return Err(unknown()),
+        Err(_) => return Err(Undecoded::Bad),
+    };
     let header = MavHeader {
         system_id: system as u32,
         component_id: component,
         sequence,
     };
     Ok((header, message, total))
+}
+
+/// Whether the dialect knows message `id`.
+fn knows(id: u32) -> bool {
+    // No allocation, no message built for an unknown id: `parse` matches on the id first.
+    !matches!(
+        MavMessage::parse(MavlinkVersion::V2, id, &[]),
+        Err(ParserError::UnknownMessage { .. })
+    )
 }
 
 fn resolve(url: &str) -> Result<SocketAddr, String> {
@@ -946,12 +1166,12 @@ mod tests {
     fn frames_in(mut b: &[u8]) -> (Vec<(MavHeader, MavMessage)>, usize) {
         let (mut frames, mut bad) = (Vec::new(), 0);
         while !b.is_empty() {
-            match scan_frame(b) {
+            match scan_frame(b, false) {
                 Scan::Frame(h, m, used) => {
                     frames.push((h, m));
                     b = &b[used..];
                 }
-                Scan::Incomplete | Scan::Bad => {
+                Scan::Unknown(_) | Scan::Incomplete | Scan::Bad => {
                     bad += 1;
                     b = &b[1..];
                 }
@@ -1103,6 +1323,8 @@ mod tests {
         let p = pty();
         let mut link = p.link();
         // Nobody reads the master: the line's queues fill, writes come back short, then EAGAIN.
+        // (A pty reports no output queue, TIOCOUTQ 0 however full it is, so the backlog check
+        // never drops here: see the next test for it.)
         let mut k = 0;
         while link.counters.send_errors < 50 && k < 100_000 {
             link.send(&odometry_msg(k), 0);
@@ -1123,7 +1345,215 @@ mod tests {
             link.counters
         );
         assert!(matches!(frames.last().unwrap().1, MavMessage::HEARTBEAT(_)));
+        assert_eq!(link.counters.line_backlog, 0, "a pty reports TIOCOUTQ 0");
         assert_eq!(link.counters.sent + link.counters.send_errors, k + 1);
+    }
+
+    #[test]
+    fn a_line_with_more_than_20_ms_queued_drops_whole_frames_before_writing_a_byte() {
+        // 20 ms of 8N1, at least one largest frame.
+        assert_eq!(backlog_limit(9600), MAX_FRAME);
+        assert_eq!(
+            backlog_limit(57600),
+            MAX_FRAME,
+            "115 bytes: less than a frame"
+        );
+        assert_eq!(backlog_limit(921600), 1843);
+        let p = pty();
+        let mut link = p.link();
+        let Transport::Serial(line) = &mut link.transport else {
+            unreachable!("a serial link")
+        };
+        // A pty keeps no output queue to report: TIOCOUTQ answers 0 however much its master
+        // has not read (the test before), so a pty's sends never count `line_backlog`. The
+        // drop is driven here with the queue's length given, as a serial driver reports it.
+        assert_eq!(output_queued(&line.fd), Some(0));
+        let c = &mut link.counters;
+        let hb = frame_of(1, 0, &heartbeat());
+        write_frame_queued(line, c, &hb, Some(1844));
+        assert_eq!((c.line_backlog, c.sent, c.send_errors), (1, 0, 0));
+        assert!(p.read_all().is_empty(), "not a byte of it written");
+        // At the limit, or with the queue not known (TIOCOUTQ failing): written.
+        write_frame_queued(line, c, &hb, Some(1843));
+        write_frame_queued(line, c, &hb, None);
+        assert_eq!((c.line_backlog, c.sent), (1, 2));
+        let (frames, bad) = frames_in(&p.read_all());
+        assert_eq!((frames.len(), bad), (2, 0));
+        // A short write leaves a rest pending; backlogged frames after it are dropped whole,
+        // and the rest still goes out once the line takes it: the stream stays well framed.
+        let (mut k, sent) = (0, c.sent);
+        while line.pending_len == 0 && k < 100_000 {
+            write_frame_queued(line, c, &frame_of(2, k as u8, &odometry_msg(k)), Some(0));
+            k += 1;
+        }
+        assert!(line.pending_len > 0, "{c:?}");
+        write_frame_queued(line, c, &hb, Some(usize::MAX));
+        assert_eq!(c.line_backlog, 2);
+        let mut bytes = p.read_all();
+        write_frame_queued(line, c, &hb, Some(usize::MAX));
+        assert_eq!(
+            (c.line_backlog, line.pending_len),
+            (3, 0),
+            "the rest written"
+        );
+        write_frame_queued(line, c, &hb, Some(0));
+        bytes.extend(p.read_all());
+        let (frames, bad) = frames_in(&bytes);
+        assert_eq!(bad, 0, "a frame was cut");
+        assert_eq!(frames.len() as u64, c.sent - sent, "{c:?}");
+        assert!(matches!(frames.last().unwrap().1, MavMessage::HEARTBEAT(_)));
+    }
+
+    #[test]
+    fn a_line_that_hung_up_is_a_failure_and_a_quiet_one_is_not() {
+        let udp = Link::from_url("udpin:127.0.0.1:0", 1, 1).unwrap();
+        assert_eq!(udp.failure(), None);
+        let open = |path: &str| Link::from_url(&format!("serial:{path}:921600"), 1, 1).unwrap();
+        // Seen by recv: a pty's master closing hangs its slave up; the slave then reads 0, as
+        // a quiet line does, and poll(2) tells them apart.
+        let Pty {
+            master,
+            _slave,
+            path,
+        } = pty();
+        let mut link = open(&path);
+        assert!(link.recv().is_none());
+        link.send(&heartbeat(), 0);
+        assert_eq!(link.failure(), None, "quiet, not hung up");
+        drop(master);
+        assert!(link.recv().is_none());
+        assert_eq!(link.failure(), Some("the serial line hung up"));
+        assert_eq!(link.counters.malformed, 0);
+        // Seen by send: the write fails with EIO (TIOCOUTQ fails first: nothing dropped for
+        // backlog, the frame is tried).
+        let Pty {
+            master,
+            _slave,
+            path,
+        } = pty();
+        let mut link = open(&path);
+        drop(master);
+        link.send(&heartbeat(), 0);
+        assert_eq!(link.failure(), Some("the serial line hung up"));
+        assert_eq!(link.counters.send_errors, 1);
+        assert_eq!(link.counters.line_backlog, 0);
+    }
+
+    /// A message the common dialect does not know (ardupilotmega's DEVICE_OP_READ, 11000) in a
+    /// well-formed MAVLink 2 frame, its CRC arbitrary. Its payload starts with a false frame
+    /// start announcing 48 bytes: rescanned from inside, it would swallow what follows.
+    fn unknown_frame() -> Vec<u8> {
+        let id = 11000u32;
+        assert!(!knows(id));
+        assert_eq!(MavMessage::extra_crc(id), 0);
+        assert!(knows(0) && knows(331), "HEARTBEAT and ODOMETRY are known");
+        let payload = [0xFD, 48, 0, 0, 7, 1, 0x55];
+        let mut f = vec![0xFD, payload.len() as u8, 0, 0, 3, 2, 1];
+        f.extend(&id.to_le_bytes()[..3]);
+        f.extend(payload);
+        f.extend([0x12, 0x34]);
+        f
+    }
+
+    #[test]
+    fn a_frame_of_an_unknown_message_is_skipped_whole_and_the_good_frame_after_it_is_found() {
+        let unknown = unknown_frame();
+        // UDP: an unknown frame then a good one, in one datagram.
+        let mut server = Link::from_url("udpin:127.0.0.1:0", 1, 1).unwrap();
+        let to = server.local_addr().unwrap();
+        let raw = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut d = unknown.clone();
+        d.extend(frame(9));
+        raw.send_to(&d, to).unwrap();
+        let systems: Vec<u32> = drain(&mut server)
+            .iter()
+            .map(|f| f.header.system_id)
+            .collect();
+        assert_eq!(systems, vec![9]);
+        assert_eq!((server.counters.unknown, server.counters.malformed), (1, 0));
+        // Last in its datagram: the datagram's end bounds it.
+        let mut d = frame(4);
+        d.extend(&unknown);
+        raw.send_to(&d, to).unwrap();
+        assert_eq!(drain(&mut server).len(), 1);
+        assert_eq!((server.counters.unknown, server.counters.malformed), (2, 0));
+        // Followed by neither a frame start nor the end (a corrupt header, perhaps): not
+        // trusted, rescanned; the good frame behind it is still found.
+        let mut d = unknown.clone();
+        d.push(0x00);
+        d.extend(frame(6));
+        raw.send_to(&d, to).unwrap();
+        let got = drain(&mut server);
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].header.system_id, 6);
+        assert_eq!(server.counters.unknown, 2);
+        assert!(server.counters.malformed >= 1);
+
+        // Serial: the same in one write, on a line just opened.
+        let p = pty();
+        let mut link = p.link();
+        let mut bytes = unknown.clone();
+        bytes.extend(frame(9));
+        p.write(&bytes);
+        let systems: Vec<u32> = drain(&mut link)
+            .iter()
+            .map(|f| f.header.system_id)
+            .collect();
+        assert_eq!(
+            systems,
+            vec![9],
+            "not held back by the false start in its payload"
+        );
+        assert_eq!((link.counters.unknown, link.counters.malformed), (1, 0));
+        // At the end of what has arrived, it waits for the next byte to show it bounded.
+        p.write(&unknown);
+        assert_eq!(drain(&mut link).len(), 0);
+        assert_eq!(link.counters.unknown, 1);
+        p.write(&frame(5));
+        let got = drain(&mut link);
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].header.system_id, 5);
+        assert_eq!((link.counters.unknown, link.counters.malformed), (2, 0));
+        assert_eq!(link.counters.received, 2);
+    }
+
+    #[test]
+    fn a_link_holds_its_tty_exclusively_while_open() {
+        let p = pty();
+        let exclusive = || {
+            let mut v: libc::c_int = -1;
+            // SAFETY: TIOCGEXCL writes one int; the test's own descriptor on the tty.
+            assert_eq!(
+                unsafe { libc::ioctl(p._slave.as_raw_fd(), libc::TIOCGEXCL, &mut v) },
+                0
+            );
+            v != 0
+        };
+        assert!(!exclusive());
+        let held = p.link();
+        assert!(exclusive());
+        // Anyone but root gets EBUSY from open(2); root opens past it and meets the flock.
+        let e = Link::from_url(&format!("serial:{}:57600", p.path), 1, 1)
+            .err()
+            .unwrap();
+        assert!(e.contains("in use"), "{e}");
+        drop(held);
+        assert!(
+            !exclusive(),
+            "cleared on drop: the test's descriptor keeps the tty open"
+        );
+        // Set by another before the link opened (only root opens then): left to them.
+        // SAFETY: TIOCEXCL on the test's own descriptor; geteuid has no preconditions.
+        unsafe { libc::ioctl(p._slave.as_raw_fd(), libc::TIOCEXCL) };
+        if unsafe { libc::geteuid() } == 0 {
+            drop(p.link());
+            assert!(exclusive());
+        } else {
+            let e = Link::from_url(&format!("serial:{}:57600", p.path), 1, 1)
+                .err()
+                .unwrap();
+            assert!(e.contains("in use"), "{e}");
+        }
     }
 
     #[test]
