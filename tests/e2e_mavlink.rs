@@ -101,20 +101,21 @@ fn max_abs_error(summary: &serde_json::Value) -> f64 {
         .expect("hover.position_error_m.max")
 }
 
-#[test]
-fn a_hover_flies_through_mavlink_and_pymavlink_decodes_both_sides() {
-    let _one = realtime();
-    let e = Ensemble::new("mavlink-hover");
-    let sim = free_port();
-    let relay_proc = Relay::start(sim, &[]);
-    let cfg = loopback_file(&e, relay_proc.1, sim, |t| t);
+/// Fly `cfg` for `secs` through `relay`: the run must succeed and pymavlink's checks pass;
+/// the relay's report and the summary.
+fn fly_through(
+    e: &Ensemble,
+    relay: Relay,
+    cfg: &std::path::Path,
+    secs: &str,
+) -> (serde_json::Value, serde_json::Value) {
     let out = e.run(
-        &e.up_args(Some(&cfg), "20", &[])
+        &e.up_args(Some(cfg), secs, &[])
             .iter()
             .map(String::as_str)
             .collect::<Vec<_>>(),
     );
-    let (report, relay_ok) = relay_proc.finish();
+    let (report, relay_ok) = relay.finish();
     assert!(
         out.status.success(),
         "{}",
@@ -125,7 +126,17 @@ fn a_hover_flies_through_mavlink_and_pymavlink_decodes_both_sides() {
         "pymavlink's checks failed: {:#}",
         report["failures"]
     );
-    let s = e.summary();
+    (report, e.summary())
+}
+
+#[test]
+fn a_hover_flies_through_mavlink_and_pymavlink_decodes_both_sides() {
+    let _one = realtime();
+    let e = Ensemble::new("mavlink-hover");
+    let sim = free_port();
+    let relay_proc = Relay::start(sim, &[]);
+    let cfg = loopback_file(&e, relay_proc.1, sim, |t| t);
+    let (report, s) = fly_through(&e, relay_proc, &cfg, "20");
     // The hover through the bridge: within 5 cm over the last 10 s.
     let max = max_abs_error(&s);
     assert!(max < 0.05, "hover max |e| {max} m through MAVLink");
@@ -194,24 +205,7 @@ fn body_rate_setpoints_fly_on_the_autopilots_own_estimate_without_a_state_estima
         assert!(t.contains("body_rate\"") && t.contains("use_autopilot_ekf = true"));
         without_process(&t, "state-estimator")
     });
-    let out = e.run(
-        &e.up_args(Some(&cfg), "16", &[])
-            .iter()
-            .map(String::as_str)
-            .collect::<Vec<_>>(),
-    );
-    let (report, relay_ok) = relay_proc.finish();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        relay_ok,
-        "pymavlink's checks failed: {:#}",
-        report["failures"]
-    );
-    let s = e.summary();
+    let (_, s) = fly_through(&e, relay_proc, &cfg, "16");
     assert_eq!(s["flight"]["outcome"], "nominal", "{:#}", s["flight"]);
     let max = max_abs_error(&s);
     assert!(max < 0.05, "hover max |e| {max} m on body rates");
