@@ -99,6 +99,7 @@ described! {
         CreateWaitSet => "creating a WaitSet",
         AttachToWaitSet => "attaching to a WaitSet the listener on",
         ListNodes => "listing the nodes of ensemble",
+        CleanDeadNodes => "cleaning the dead nodes of ensemble",
         ListServices => "listing the services of ensemble",
         ListEnsembles => "listing the running ensembles",
         PrepareRoot => "preparing the iceoryx2 root of ensemble",

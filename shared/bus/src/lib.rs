@@ -729,8 +729,83 @@ pub fn service_holders(prefix: &str) -> Result<Vec<(u32, String)>> {
     Ok(holders)
 }
 
+/// Longest the supervisor waits for iceoryx2's clean-up of dead nodes.
+pub const CLEANUP_TIMEOUT: Duration = Duration::from_secs(3);
+/// A zero-size segment older than this is an orphan: a segment is sized microseconds after it
+/// is created.
+const ORPHAN_AGE: Duration = Duration::from_secs(2);
+
+/// A clean-up thread that never returned: no other is started in this process.
+static CLEANUP_STUCK: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 /// Remove what dead nodes (e.g. SIGKILLed children) left behind. Returns how many were cleaned.
+///
+/// Never blocks its caller (the supervisor) for longer than [`CLEANUP_TIMEOUT`]. Found in CI
+/// (the rogue test, once): a process SIGKILLed between creating a port's shared memory and
+/// sizing it leaves a zero-size segment, and iceoryx2 0.10's open of it
+/// (`posix_shared_memory::Builder::open_impl`, its `MappingSizeIsZero` case) retries every
+/// millisecond with no timeout: the supervisor hung for good in the middle of a flight. Such
+/// orphans of this ensemble are unlinked first; and the removal runs on a thread of its own,
+/// given up after the timeout (the thread is left sleeping; no second one is started).
 pub fn cleanup_dead_nodes(prefix: &str) -> Result<usize> {
+    remove_orphaned_segments(prefix);
+    if CLEANUP_STUCK.load(std::sync::atomic::Ordering::Relaxed) {
+        return Err(BusError::io(
+            Op::CleanDeadNodes,
+            prefix,
+            std::io::Error::other("an earlier clean-up never returned; not retried"),
+        ));
+    }
+    let (tx, rx) = std::sync::mpsc::channel();
+    let owned = prefix.to_string();
+    std::thread::Builder::new()
+        .name("iox-cleanup".into())
+        .spawn(move || {
+            let _ = tx.send(cleanup_dead_nodes_blocking(&owned));
+        })
+        .map_err(|e| BusError::io(Op::CleanDeadNodes, prefix, e))?;
+    match rx.recv_timeout(CLEANUP_TIMEOUT) {
+        Ok(result) => result,
+        Err(_) => {
+            CLEANUP_STUCK.store(true, std::sync::atomic::Ordering::Relaxed);
+            Err(BusError::io(
+                Op::CleanDeadNodes,
+                prefix,
+                std::io::Error::new(
+                    std::io::ErrorKind::TimedOut,
+                    format!("iceoryx2 did not return in {CLEANUP_TIMEOUT:?}; given up"),
+                ),
+            ))
+        }
+    }
+}
+
+/// Unlink this ensemble's zero-size shared-memory segments older than [`ORPHAN_AGE`]; how many.
+fn remove_orphaned_segments(prefix: &str) -> usize {
+    let start = root::shm_prefix(prefix);
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return 0;
+    };
+    let mut removed = 0;
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        if !name.to_string_lossy().starts_with(&start) {
+            continue;
+        }
+        let Ok(meta) = entry.metadata() else { continue };
+        let old = meta
+            .modified()
+            .ok()
+            .and_then(|m| m.elapsed().ok())
+            .is_some_and(|age| age >= ORPHAN_AGE);
+        if meta.is_file() && meta.len() == 0 && old && std::fs::remove_file(entry.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
+}
+
+fn cleanup_dead_nodes_blocking(prefix: &str) -> Result<usize> {
     let mut dead = Vec::new();
     let Some(config) = existing_config(prefix) else {
         return Ok(0);
@@ -894,4 +969,42 @@ pub fn running_ensembles() -> Result<Vec<String>> {
     found.sort();
     found.dedup();
     Ok(found)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_this_ensembles_old_zero_size_segments_are_orphans() {
+        let prefix = format!("orphan-test-{}", std::process::id());
+        let start = root::shm_prefix(&prefix);
+        let at = |name: &str| std::path::PathBuf::from("/dev/shm").join(format!("{start}{name}"));
+        let ago = std::time::SystemTime::now() - Duration::from_secs(10);
+        let make = |path: &std::path::Path, bytes: &[u8], old: bool| {
+            std::fs::write(path, bytes).unwrap();
+            if old {
+                let f = std::fs::File::options().write(true).open(path).unwrap();
+                f.set_modified(ago).unwrap();
+            }
+        };
+        let orphan = at("a.connection");
+        let fresh = at("b.connection");
+        let sized = at("c.connection");
+        make(&orphan, b"", true);
+        make(&fresh, b"", false);
+        make(&sized, b"x", true);
+        // Another ensemble's orphan is not ours to remove.
+        let other = std::path::PathBuf::from("/dev/shm").join(format!(
+            "{}a.connection",
+            root::shm_prefix(&format!("{prefix}-other"))
+        ));
+        make(&other, b"", true);
+        assert_eq!(remove_orphaned_segments(&prefix), 1);
+        assert!(!orphan.exists());
+        assert!(fresh.exists() && sized.exists() && other.exists());
+        for p in [fresh, sized, other] {
+            let _ = std::fs::remove_file(p);
+        }
+    }
 }
