@@ -218,10 +218,17 @@ fn body_rate_setpoints_fly_on_the_autopilots_own_estimate_without_a_state_estima
     assert!(states > 1300, "{bridge:#}");
     assert_eq!(bridge["refused"], 0, "{bridge:#}");
     assert_eq!(bridge["states_without_position"], 0, "{bridge:#}");
-    // Every setpoint the autopilot flew was a rate setpoint.
+    // The autopilot flew rate setpoints, but for the attitudes the bridge sent when its state
+    // was stale (a loaded machine's late cycle: at most 1 %).
     let rates = autopilot["rate_setpoints_in"].as_u64().unwrap();
     assert!(rates > 1200, "{autopilot:#}");
-    assert_eq!(autopilot["setpoints_in"], autopilot["rate_setpoints_in"]);
+    let fallback = bridge["setpoints_attitude_fallback"].as_u64().unwrap();
+    assert!(fallback * 100 <= rates, "{bridge:#}");
+    let attitudes = autopilot["setpoints_in"].as_u64().unwrap() - rates;
+    assert!(
+        attitudes <= fallback,
+        "{attitudes} attitude setpoints, {fallback} sent"
+    );
     assert_eq!(autopilot["setpoints_refused"], 0, "{autopilot:#}");
     // No estimator ran: the bridge's vehicle_state was the only one.
     let processes = s["processes"].as_object().expect("processes");

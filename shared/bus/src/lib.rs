@@ -733,10 +733,12 @@ pub fn service_holders(prefix: &str) -> Result<Vec<(u32, String)>> {
 pub const CLEANUP_TIMEOUT: Duration = Duration::from_secs(3);
 /// A zero-size segment older than this is an orphan: a segment is sized microseconds after it
 /// is created.
-const ORPHAN_AGE: Duration = Duration::from_secs(2);
+const ORPHAN_AGE: Duration = Duration::from_millis(500);
+/// How often a waiting caller looks for orphans again.
+const CLEANUP_SLICE: Duration = Duration::from_millis(50);
 
-/// A clean-up thread that never returned: no other is started in this process.
-static CLEANUP_STUCK: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+/// A clean-up thread is running: no second one is started beside it.
+static CLEANUP_RUNNING: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
 /// Remove what dead nodes (e.g. SIGKILLed children) left behind. Returns how many were cleaned.
 ///
@@ -745,39 +747,61 @@ static CLEANUP_STUCK: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicB
 /// sizing it leaves a zero-size segment, and iceoryx2 0.10's open of it
 /// (`posix_shared_memory::Builder::open_impl`, its `MappingSizeIsZero` case) retries every
 /// millisecond with no timeout: the supervisor hung for good in the middle of a flight. Such
-/// orphans of this ensemble are unlinked first; and the removal runs on a thread of its own,
-/// given up after the timeout (the thread is left sleeping; no second one is started).
+/// orphans of this ensemble are unlinked (before, and again every 50 ms while it waits: an
+/// orphan made by a kill a moment ago is old enough after 0.5 s, and the spinning open then
+/// finds it gone and returns); and the removal runs on a thread of its own, waited for at most
+/// the timeout. While one is still running no second one starts beside it.
 pub fn cleanup_dead_nodes(prefix: &str) -> Result<usize> {
+    use std::sync::atomic::Ordering as O;
     remove_orphaned_segments(prefix);
-    if CLEANUP_STUCK.load(std::sync::atomic::Ordering::Relaxed) {
+    if CLEANUP_RUNNING.swap(true, O::AcqRel) {
         return Err(BusError::io(
             Op::CleanDeadNodes,
             prefix,
-            std::io::Error::other("an earlier clean-up never returned; not retried"),
+            std::io::Error::other("an earlier clean-up is still running"),
         ));
     }
     let (tx, rx) = std::sync::mpsc::channel();
     let owned = prefix.to_string();
-    std::thread::Builder::new()
+    let spawned = std::thread::Builder::new()
         .name("iox-cleanup".into())
         .spawn(move || {
-            let _ = tx.send(cleanup_dead_nodes_blocking(&owned));
-        })
-        .map_err(|e| BusError::io(Op::CleanDeadNodes, prefix, e))?;
-    match rx.recv_timeout(CLEANUP_TIMEOUT) {
-        Ok(result) => result,
-        Err(_) => {
-            CLEANUP_STUCK.store(true, std::sync::atomic::Ordering::Relaxed);
-            Err(BusError::io(
-                Op::CleanDeadNodes,
-                prefix,
-                std::io::Error::new(
-                    std::io::ErrorKind::TimedOut,
-                    format!("iceoryx2 did not return in {CLEANUP_TIMEOUT:?}; given up"),
-                ),
-            ))
-        }
+            let result = cleanup_dead_nodes_blocking(&owned);
+            CLEANUP_RUNNING.store(false, O::Release);
+            let _ = tx.send(result);
+        });
+    if let Err(e) = spawned {
+        CLEANUP_RUNNING.store(false, O::Release);
+        return Err(BusError::io(Op::CleanDeadNodes, prefix, e));
     }
+    let start = std::time::Instant::now();
+    loop {
+        match rx.recv_timeout(CLEANUP_SLICE) {
+            Ok(result) => return result,
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                return Err(BusError::io(
+                    Op::CleanDeadNodes,
+                    prefix,
+                    std::io::Error::other("the clean-up thread died"),
+                ))
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+        }
+        if start.elapsed() >= CLEANUP_TIMEOUT {
+            break;
+        }
+        remove_orphaned_segments(prefix);
+    }
+    // The thread goes on (and clears CLEANUP_RUNNING if it ever returns); the caller does not
+    // wait for it.
+    Err(BusError::io(
+        Op::CleanDeadNodes,
+        prefix,
+        std::io::Error::new(
+            std::io::ErrorKind::TimedOut,
+            format!("iceoryx2 did not return in {CLEANUP_TIMEOUT:?}; given up"),
+        ),
+    ))
 }
 
 /// Unlink this ensemble's zero-size shared-memory segments older than [`ORPHAN_AGE`]; how many.
@@ -981,30 +1005,43 @@ mod tests {
         let start = root::shm_prefix(&prefix);
         let at = |name: &str| std::path::PathBuf::from("/dev/shm").join(format!("{start}{name}"));
         let ago = std::time::SystemTime::now() - Duration::from_secs(10);
+        // A fresh one is stamped ahead of now, so that a slow machine cannot age it past
+        // ORPHAN_AGE before the call.
+        let ahead = std::time::SystemTime::now() + Duration::from_secs(30);
         let make = |path: &std::path::Path, bytes: &[u8], old: bool| {
             std::fs::write(path, bytes).unwrap();
-            if old {
-                let f = std::fs::File::options().write(true).open(path).unwrap();
-                f.set_modified(ago).unwrap();
-            }
+            let f = std::fs::File::options().write(true).open(path).unwrap();
+            f.set_modified(if old { ago } else { ahead }).unwrap();
         };
         let orphan = at("a.connection");
         let fresh = at("b.connection");
         let sized = at("c.connection");
-        make(&orphan, b"", true);
-        make(&fresh, b"", false);
-        make(&sized, b"x", true);
+        // Removed whatever the test's outcome.
+        struct Remove(Vec<std::path::PathBuf>);
+        impl Drop for Remove {
+            fn drop(&mut self) {
+                for p in &self.0 {
+                    let _ = std::fs::remove_file(p);
+                }
+            }
+        }
         // Another ensemble's orphan is not ours to remove.
         let other = std::path::PathBuf::from("/dev/shm").join(format!(
             "{}a.connection",
             root::shm_prefix(&format!("{prefix}-other"))
         ));
+        let _remove = Remove(vec![
+            orphan.clone(),
+            fresh.clone(),
+            sized.clone(),
+            other.clone(),
+        ]);
+        make(&orphan, b"", true);
+        make(&fresh, b"", false);
+        make(&sized, b"x", true);
         make(&other, b"", true);
         assert_eq!(remove_orphaned_segments(&prefix), 1);
         assert!(!orphan.exists());
         assert!(fresh.exists() && sized.exists() && other.exists());
-        for p in [fresh, sized, other] {
-            let _ = std::fs::remove_file(p);
-        }
     }
 }

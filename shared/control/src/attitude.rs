@@ -77,15 +77,21 @@ pub fn rate_setpoint_from_attitude(
     w_matrix(euler) * euler_rate_d
 }
 
-/// `rate` within `max` on every axis, its direction kept (the whole vector scaled by the
-/// tightest axis's ratio): a large attitude error asks for a turn, not a different one.
-/// Whether it was scaled.
+/// `rate` within `max` on every axis: roll and pitch scaled together (the tilt's direction
+/// kept), yaw on its own, so that a large heading change does not slow the tilt the position
+/// loop asks for (PX4 likewise gives roll and pitch priority over yaw). Whether it was scaled.
 pub fn limit_body_rate(rate: &Vector3<f64>, max: &Vector3<f64>) -> (Vector3<f64>, bool) {
-    let scale = (0..3)
-        .filter(|&i| rate[i].abs() > max[i])
-        .map(|i| max[i] / rate[i].abs())
-        .fold(1.0f64, f64::min);
-    (rate * scale, scale < 1.0)
+    let ratio = |i: usize| {
+        if rate[i].abs() > max[i] {
+            max[i] / rate[i].abs()
+        } else {
+            1.0
+        }
+    };
+    let tilt = ratio(0).min(ratio(1));
+    let yaw = ratio(2);
+    let limited = Vector3::new(rate.x * tilt, rate.y * tilt, rate.z * yaw);
+    (limited, tilt < 1.0 || yaw < 1.0)
 }
 
 /// The outer loop's gain of the cascade equal to a PD law: k_p/k_d per axis (rad/s per rad).
@@ -211,12 +217,13 @@ mod tests {
             40.0,
         );
         assert!((a - b).norm() < 1e-12);
-        // Limited rates keep their direction; within the limits they pass unchanged.
+        // Limited tilt rates keep their direction, yaw is limited apart (a heading change does
+        // not slow the tilt); within the limits they pass unchanged.
         let max = Vector3::new(3.0, 3.0, 1.5);
         let (w, limited) = limit_body_rate(&Vector3::new(6.0, -1.0, 1.0), &max);
-        assert!(limited && (w - Vector3::new(3.0, -0.5, 0.5)).norm() < 1e-12);
+        assert!(limited && (w - Vector3::new(3.0, -0.5, 1.0)).norm() < 1e-12);
         let (w, limited) = limit_body_rate(&Vector3::new(0.3, 0.0, 3.0), &max);
-        assert!(limited && (w - Vector3::new(0.15, 0.0, 1.5)).norm() < 1e-12);
+        assert!(limited && (w - Vector3::new(0.3, 0.0, 1.5)).norm() < 1e-12);
         let small = Vector3::new(0.1, -0.2, 0.3);
         assert_eq!(limit_body_rate(&small, &max), (small, false));
     }

@@ -412,7 +412,9 @@ pub enum EstimateRefusal {
 #[derive(Debug, Clone, Default)]
 pub struct EstimatePairing {
     position: Option<(LOCAL_POSITION_NED_DATA, u64)>,
-    last_attitude_ns: Option<u64>,
+    /// The newest attitude's own stamp (`time_boot_ms`): order is judged on the autopilot's
+    /// clock, since two arrivals in one drain can map to the same time on ours.
+    last_attitude_ms: Option<u32>,
 }
 
 impl EstimatePairing {
@@ -430,7 +432,12 @@ impl EstimatePairing {
         max_gap_ns: u64,
         specific_force_mps2: [f64; 3],
     ) -> Result<VehicleState, EstimateRefusal> {
-        if self.last_attitude_ns.is_some_and(|last| t_ns <= last) {
+        // Not newer by its own stamp, unless it went back by more than a second (the
+        // autopilot rebooted: its clock started over).
+        if self
+            .last_attitude_ms
+            .is_some_and(|last| m.time_boot_ms <= last && last - m.time_boot_ms < 1000)
+        {
             return Err(EstimateRefusal::NotNewer);
         }
         let Some((position, t_position)) = self.position.clone() else {
@@ -442,7 +449,7 @@ impl EstimatePairing {
         let age_s = (t_ns as i128 - t_position as i128) as f64 * 1e-9;
         let state = estimate_state(m, &position, age_s, specific_force_mps2)
             .ok_or(EstimateRefusal::Invalid)?;
-        self.last_attitude_ns = Some(t_ns);
+        self.last_attitude_ms = Some(m.time_boot_ms);
         Ok(state)
     }
 }
@@ -680,8 +687,10 @@ mod tests {
 
     #[test]
     fn the_pairing_brings_the_position_to_the_attitudes_time_and_refuses_what_it_cannot_trust() {
+        // An attitude stamped `ms` on the autopilot's clock (here the same as ours).
         #[allow(clippy::needless_update)]
-        let att = ATTITUDE_QUATERNION_DATA {
+        let att = |ms: u32| ATTITUDE_QUATERNION_DATA {
+            time_boot_ms: ms,
             q1: 1.0,
             ..Default::default()
         };
@@ -694,34 +703,44 @@ mod tests {
         let mut p = EstimatePairing::default();
         let f = [0.0, 0.0, -9.81];
         assert_eq!(
-            p.attitude(&att, 10 * ms, 50 * ms, f).unwrap_err(),
+            p.attitude(&att(10), 10 * ms, 50 * ms, f).unwrap_err(),
             EstimateRefusal::NoPositionYet
         );
         p.position(pos.clone(), 10 * ms);
         // 20 ms after the position: moved on by 2 m/s × 20 ms.
-        let s = p.attitude(&att, 30 * ms, 50 * ms, f).unwrap();
+        let s = p.attitude(&att(30), 30 * ms, 50 * ms, f).unwrap();
         assert!((s.position_m[0] - 1.04).abs() < 1e-9, "{:?}", s.position_m);
         // A position newer than the attitude is brought back.
         p.position(pos.clone(), 45 * ms);
-        let s = p.attitude(&att, 40 * ms + 1, 50 * ms, f).unwrap();
+        let s = p.attitude(&att(40), 40 * ms, 50 * ms, f).unwrap();
         assert!((s.position_m[0] - (1.0 - 2.0 * 0.005)).abs() < 1e-6);
-        // Reordered or repeated attitudes are not published again.
+        // Reordered or repeated attitudes are not published again, judged on their own
+        // stamps (two arrivals can map to the same time on ours).
         assert_eq!(
-            p.attitude(&att, 40 * ms, 50 * ms, f).unwrap_err(),
+            p.attitude(&att(40), 41 * ms, 50 * ms, f).unwrap_err(),
+            EstimateRefusal::NotNewer
+        );
+        assert_eq!(
+            p.attitude(&att(35), 42 * ms, 50 * ms, f).unwrap_err(),
             EstimateRefusal::NotNewer
         );
         // A position further than the gap is not used.
         assert_eq!(
-            p.attitude(&att, 100 * ms, 50 * ms, f).unwrap_err(),
+            p.attitude(&att(100), 100 * ms, 50 * ms, f).unwrap_err(),
             EstimateRefusal::PositionTooFar
         );
         // A quaternion far from unit is corrupt: refused, not normalised.
-        let mut bad = att.clone();
+        let mut bad = att(60);
         bad.q1 = 0.9;
         assert_eq!(
             p.attitude(&bad, 60 * ms, 50 * ms, f).unwrap_err(),
             EstimateRefusal::Invalid
         );
+        // An autopilot that rebooted (its stamps back by more than a second) is heard again.
+        p.position(pos.clone(), 2000 * ms);
+        assert!(p.attitude(&att(2000), 2000 * ms, 50 * ms, f).is_ok());
+        p.position(pos, 2010 * ms);
+        assert!(p.attitude(&att(5), 2010 * ms, 50 * ms, f).is_ok());
     }
 
     #[test]

@@ -192,8 +192,11 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
     let stop = stop_flag()?;
     stop.store(false, Ordering::SeqCst);
     aerograsp_runtime::realtime::ignore_hangup();
-    // The dead supervisor's ports still count against every service's limits.
-    aerograsp_bus::cleanup_dead_nodes(&a.prefix).context("cleaning dead iceoryx2 nodes")?;
+    // The dead supervisor's ports still count against every service's limits. A clean-up that
+    // does not return in time is said, not fatal: the children fly on and need a supervisor.
+    if let Err(e) = aerograsp_bus::cleanup_dead_nodes(&a.prefix) {
+        eprintln!("aerograsp: warning: cleaning dead iceoryx2 nodes: {e}");
+    }
 
     let exe = std::env::current_exe().context("locating the aerograsp executable")?;
     let base_args = ServiceArgs {

@@ -239,7 +239,7 @@ impl Ports {
                 && wall.saturating_sub(*killed) <= 2_000_000_000
         });
         if self.evicted.len() < before {
-            let _ = aerograsp_bus::cleanup_dead_nodes(&sup.prefix);
+            warn_cleanup(aerograsp_bus::cleanup_dead_nodes(&sup.prefix));
         }
     }
 
@@ -267,7 +267,7 @@ impl Ports {
             // A fail-over reaches the consumers first; the cleanup (milliseconds) after.
             self.publish_table(sup)?;
             // A killed process's ports count against the services' limits until removed.
-            let _ = aerograsp_bus::cleanup_dead_nodes(&sup.prefix);
+            warn_cleanup(aerograsp_bus::cleanup_dead_nodes(&sup.prefix));
         }
         self.evict_intruders(sup, wall);
         // Trial outputs after the heartbeats: every output published before the plant's
@@ -1346,6 +1346,14 @@ fn terminal_width() -> usize {
         ws.ws_col as usize - 1
     } else {
         79
+    }
+}
+
+/// A clean-up of dead nodes that failed in flight (iceoryx2 did not return in time): said, and
+/// the supervisor goes on; a restart that then finds its ports still counted says so itself.
+fn warn_cleanup(result: aerograsp_bus::Result<usize>) {
+    if let Err(e) = result {
+        eprintln!("aerograsp: warning: {e}");
     }
 }
 
