@@ -185,6 +185,42 @@ fn short_profile_run_writes_a_well_formed_report_and_plots() {
         fo["end_to_end"]["p99"].as_f64().is_some_and(|v| v > 0.0),
         "{fo}"
     );
+    // Each chain process's cycle beside the raw node's empty one, and every service's exec
+    // against its target.
+    for (name, node) in [
+        ("plant-sim", "plant"),
+        ("state-estimator", "estimator"),
+        ("attitude-ctl", "attitude"),
+    ] {
+        let e = &fo["exec"][name];
+        assert_eq!(e["raw_node"], node, "{fo}");
+        for k in ["p50", "p99", "ensemble_p50_us", "raw_p50_us"] {
+            assert!(
+                e[k].as_f64().is_some_and(|v| v > 0.0),
+                "framework_overhead.exec.{name}.{k}: {fo}"
+            );
+        }
+        assert_eq!(
+            raw["exec_us"][node]["count"].as_u64(),
+            Some(published),
+            "{raw}"
+        );
+    }
+    let crit = &report["criteria"]["exec_p50_us"];
+    for name in [
+        "plant-sim",
+        "state-estimator",
+        "attitude-ctl",
+        "position-ctl",
+    ] {
+        assert!(
+            crit[name]["value"].as_f64().is_some_and(|v| v > 0.0),
+            "{crit}"
+        );
+        assert!(crit[name]["met"].is_boolean(), "{crit}");
+    }
+    assert_eq!(crit["plant-sim"]["target"], "<= 15", "{crit}");
+    assert_eq!(crit["attitude-ctl"]["target"], "<= 10", "{crit}");
     assert!(stdout.contains("framework overhead"), "{stdout}");
     let raw_prefix = format!("{prefix}-raw");
     assert!(

@@ -382,6 +382,17 @@ pub struct WakeLatency {
     pub plant: LatencyUs,
 }
 
+/// Each node's cycle with nothing in it, from its wake-up (the timer's return, or the WaitSet's)
+/// to the end of its publish: what a service's `exec` is measured over, without the service.
+/// The plant's counts the ticks that publish; a consumer's, every recorded sample (a second
+/// sample drained in the same wake-up starts where the first one's publish ended).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ExecUs {
+    pub plant: LatencyUs,
+    pub estimator: LatencyUs,
+    pub attitude: LatencyUs,
+}
+
 /// What was left of the chain in iceoryx2 after the run.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Cleanup {
@@ -410,6 +421,9 @@ pub struct ChainReport {
     pub hops: Vec<Hop>,
     pub end_to_end_us: LatencyUs,
     pub wake_latency_us: WakeLatency,
+    /// Absent from reports written before it existed.
+    #[serde(default)]
+    pub exec_us: ExecUs,
     pub cleanup: Cleanup,
 }
 
@@ -456,6 +470,15 @@ impl ChainReport {
             &self.end_to_end_us,
         );
         row("plant timer lateness".into(), &self.wake_latency_us.plant);
+        row("plant cycle (wake → imu sent)".into(), &self.exec_us.plant);
+        row(
+            "estimator cycle (wake → vehicle_state sent)".into(),
+            &self.exec_us.estimator,
+        );
+        row(
+            "attitude cycle (wake → rotor_command sent)".into(),
+            &self.exec_us.attitude,
+        );
         s
     }
 }
@@ -466,7 +489,7 @@ struct NodeReport {
     role: ChainRole,
     /// plant: recorded samples published; consumers: recorded samples received.
     count: u64,
-    /// plant: `wake`; estimator: `imu`; attitude: `vehicle_state`, `end_to_end`.
+    /// plant: `wake`; estimator: `imu`; attitude: `vehicle_state`, `end_to_end`; each `exec`.
     latencies: Vec<(String, LatencyUs)>,
 }
 
@@ -527,6 +550,11 @@ fn assemble(
         end_to_end_us: attitude.latency("end_to_end")?,
         wake_latency_us: WakeLatency {
             plant: plant.latency("wake")?,
+        },
+        exec_us: ExecUs {
+            plant: plant.latency("exec")?,
+            estimator: estimator.latency("exec")?,
+            attitude: attitude.latency("exec")?,
         },
         cleanup,
     })
@@ -1164,6 +1192,7 @@ fn plant_loop(args: &NodeArgs, imu: &Out, parent: &ParentWatch) -> Result<NodeRe
     let warmup_ticks = (args.warmup_s * args.tick_hz).round().max(0.0) as u64;
     let imu_every = u64::from(args.imu_every);
     let mut wake = new_histogram();
+    let mut exec = new_histogram();
     let mut published: u64 = 0;
     let mut sample = ChainSample::default();
 
@@ -1190,6 +1219,7 @@ fn plant_loop(args: &NodeArgs, imu: &Out, parent: &ParentWatch) -> Result<NodeRe
                 );
             }
             if recorded {
+                exec.saturating_record(monotonic_ns().saturating_sub(woke));
                 published += 1;
             }
         }
@@ -1211,7 +1241,10 @@ fn plant_loop(args: &NodeArgs, imu: &Out, parent: &ParentWatch) -> Result<NodeRe
     let report = NodeReport {
         role: ChainRole::Plant,
         count: published,
-        latencies: vec![("wake".into(), LatencyUs::from_histogram_ns(&wake))],
+        latencies: vec![
+            ("wake".into(), LatencyUs::from_histogram_ns(&wake)),
+            ("exec".into(), LatencyUs::from_histogram_ns(&exec)),
+        ],
     };
     finish(&report)?;
     Ok(report)
@@ -1224,11 +1257,13 @@ fn estimator_loop(
     parent: &ParentWatch,
 ) -> Result<NodeReport> {
     let mut hop = new_histogram();
+    let mut exec = new_histogram();
     let mut received: u64 = 0;
     'run: loop {
         if !imu.wait(ws)? {
             parent.check()?;
         }
+        let mut cycle_start = monotonic_ns();
         while let Some((s, now)) = imu.receive()? {
             if s.seq == STOP_SEQ {
                 let (_, delivered) = vehicle_state.send(s)?;
@@ -1251,6 +1286,11 @@ fn estimator_loop(
                 data: s.data,
             };
             let (_, delivered) = vehicle_state.send(out)?;
+            let done = monotonic_ns();
+            if s.flags & RECORDED != 0 {
+                exec.saturating_record(done.saturating_sub(cycle_start));
+            }
+            cycle_start = done;
             if delivered == 0 {
                 bail!(
                     "vehicle_state {} reached no subscriber: the attitude node is gone",
@@ -1262,7 +1302,10 @@ fn estimator_loop(
     let report = NodeReport {
         role: ChainRole::Estimator,
         count: received,
-        latencies: vec![("imu".into(), LatencyUs::from_histogram_ns(&hop))],
+        latencies: vec![
+            ("imu".into(), LatencyUs::from_histogram_ns(&hop)),
+            ("exec".into(), LatencyUs::from_histogram_ns(&exec)),
+        ],
     };
     finish(&report)?;
     Ok(report)
@@ -1276,11 +1319,13 @@ fn attitude_loop(
 ) -> Result<NodeReport> {
     let mut hop = new_histogram();
     let mut end_to_end = new_histogram();
+    let mut exec = new_histogram();
     let mut received: u64 = 0;
     'run: loop {
         if !vehicle_state.wait(ws)? {
             parent.check()?;
         }
+        let mut cycle_start = monotonic_ns();
         while let Some((s, now)) = vehicle_state.receive()? {
             if s.seq == STOP_SEQ {
                 break 'run;
@@ -1296,11 +1341,14 @@ fn attitude_loop(
                 flags: s.flags,
                 data: s.data,
             })?;
+            let done = monotonic_ns();
             if s.flags & RECORDED != 0 {
                 hop.saturating_record(now.saturating_sub(s.t_publish_ns));
                 end_to_end.saturating_record(t_publish.saturating_sub(s.t_sample_ns));
+                exec.saturating_record(done.saturating_sub(cycle_start));
                 received += 1;
             }
+            cycle_start = done;
         }
     }
     let report = NodeReport {
@@ -1312,6 +1360,7 @@ fn attitude_loop(
                 "end_to_end".into(),
                 LatencyUs::from_histogram_ns(&end_to_end),
             ),
+            ("exec".into(), LatencyUs::from_histogram_ns(&exec)),
         ],
     };
     finish(&report)?;
@@ -1345,12 +1394,18 @@ mod tests {
         let plant = NodeReport {
             role: ChainRole::Plant,
             count: 4750,
-            latencies: vec![("wake".into(), lat(50.0, 9500))],
+            latencies: vec![
+                ("wake".into(), lat(50.0, 9500)),
+                ("exec".into(), lat(3.0, 4750)),
+            ],
         };
         let est = NodeReport {
             role: ChainRole::Estimator,
             count: 4750,
-            latencies: vec![("imu".into(), lat(10.0, 4750))],
+            latencies: vec![
+                ("imu".into(), lat(10.0, 4750)),
+                ("exec".into(), lat(4.0, 4750)),
+            ],
         };
         let att = NodeReport {
             role: ChainRole::Attitude,
@@ -1358,6 +1413,7 @@ mod tests {
             latencies: vec![
                 ("vehicle_state".into(), lat(8.0, 4750)),
                 ("end_to_end".into(), lat(20.0, 4750)),
+                ("exec".into(), lat(5.0, 4750)),
             ],
         };
         let cleanup = Cleanup {
@@ -1390,15 +1446,24 @@ mod tests {
             &hops[1]["latency_us"],
             &v["end_to_end_us"],
             &v["wake_latency_us"]["plant"],
+            &v["exec_us"]["plant"],
+            &v["exec_us"]["estimator"],
+            &v["exec_us"]["attitude"],
         ] {
             for k in ["p50", "p90", "p99", "p999", "max", "mean", "count"] {
                 assert!(l[k].is_number(), "{k} missing in {l}");
             }
         }
         assert_eq!(v["end_to_end_us"]["p50"], 20.0);
+        assert_eq!(v["exec_us"]["plant"]["p50"], 3.0);
+        assert_eq!(v["exec_us"]["estimator"]["p50"], 4.0);
+        assert_eq!(v["exec_us"]["attitude"]["p50"], 5.0);
         let back: ChainReport = serde_json::from_value(v).unwrap();
         assert_eq!(back, r);
         assert!(r.table().contains("hop imu (plant → estimator)"));
+        assert!(r
+            .table()
+            .contains("attitude cycle (wake → rotor_command sent)"));
 
         let other = ChainConfig {
             prefix: "t".into(),

@@ -338,6 +338,25 @@ fn criteria(report: &serde_json::Value, ens: &aerograsp_config::Ensemble) -> ser
             serde_json::Value::Object(relative),
         );
     }
+    // Every service's cycle (plant-sim's is a 1 kHz physics tick with its publishing).
+    let mut exec = serde_json::Map::new();
+    for p in &ens.processes {
+        let e = &report["processes"][&p.name]["exec_us"];
+        if let (Some(v), true) = (e["p50"].as_f64(), e["count"].as_u64().unwrap_or(0) > 0) {
+            let limit = if p.service == ServiceKind::PlantSim {
+                15.0
+            } else {
+                10.0
+            };
+            exec.insert(
+                p.name.clone(),
+                json!({"value": v, "target": format!("<= {limit}"), "met": v <= limit}),
+            );
+        }
+    }
+    if !exec.is_empty() {
+        out.insert("exec_p50_us".into(), serde_json::Value::Object(exec));
+    }
     let mut periods = serde_json::Map::new();
     for p in &ens.processes {
         if let Some(err) = report["processes"][&p.name]["mean_period_error_pct"].as_f64() {
@@ -509,9 +528,27 @@ fn framework_overhead(
             hops.insert(topic.to_string(), e);
         }
     }
+    // Each chain process's cycle against the raw node's empty one: what the service does
+    // between its wake-up and the end of its publish, over what waking and publishing cost.
+    let mut exec = serde_json::Map::new();
+    for (name, node, raw_exec) in [
+        (&names[0], "plant", &raw.exec_us.plant),
+        (&names[1], "estimator", &raw.exec_us.estimator),
+        (&names[2], "attitude", &raw.exec_us.attitude),
+    ] {
+        if raw_exec.count == 0 {
+            continue;
+        }
+        let mut e = entry(&report["processes"][name.as_str()]["exec_us"], raw_exec);
+        if let Some(o) = e.as_object_mut() {
+            o.insert("raw_node".into(), json!(node));
+        }
+        exec.insert(name.clone(), e);
+    }
     json!({
         "hops": hops,
         "end_to_end": entry(&report["end_to_end_us"], &raw.end_to_end_us),
+        "exec": exec,
         "raw_chain_sched": raw.sched,
     })
 }
@@ -533,6 +570,16 @@ fn overhead_line(o: &serde_json::Value) -> String {
         f(&o["end_to_end"]["p50"]),
         f(&o["end_to_end"]["p99"])
     ));
+    if let Some(exec) = o["exec"].as_object() {
+        for (name, e) in exec {
+            parts.push(format!(
+                "{name} cycle {} us over the empty {} us ({}x)",
+                f(&e["ensemble_p50_us"]),
+                f(&e["raw_p50_us"]),
+                f(&e["p50"])
+            ));
+        }
+    }
     format!(
         "framework overhead (ensemble / raw iceoryx2 chain, p50 / p99): {}",
         parts.join(", ")

@@ -249,7 +249,7 @@ fn generation_reports(run_dir: &std::path::Path, name: &str) -> Vec<Value> {
 /// run to run, unlike the rest of a lockstep summary). Per process: `exec`, the µs its steps took
 /// (every generation: a standby costs a tick too), and `wait`, the µs it held the tick beyond
 /// that, from the hand-off that woke it to its own hand-on (the wake-up, its per-cycle
-/// bookkeeping). plant-sim's `wait` is the rest of the wall time: the clock master's own
+/// bookkeeping), and `exec_us_per_cycle`, the mean step. plant-sim's `wait` is the rest of the wall time: the clock master's own
 /// overhead (publishing the clock, reading the table, holds) and that of followers which did
 /// not write their counters (killed). The figures add up to `wall_us_per_sim_s`.
 fn lockstep_costs(records: &[(&ProcessRecord, Option<FinalStats>)], sim_s: f64) -> Value {
@@ -257,6 +257,7 @@ fn lockstep_costs(records: &[(&ProcessRecord, Option<FinalStats>)], sim_s: f64) 
         return Value::Null;
     }
     let mut exec: std::collections::BTreeMap<&str, u64> = Default::default();
+    let mut cycles: std::collections::BTreeMap<&str, u64> = Default::default();
     let mut held: std::collections::BTreeMap<&str, u64> = Default::default();
     let mut master: Option<&FinalStats> = None;
     // iceoryx2's own allocations depend on when its connections were made, i.e. on wall time:
@@ -271,6 +272,7 @@ fn lockstep_costs(records: &[(&ProcessRecord, Option<FinalStats>)], sim_s: f64) 
             continue;
         };
         *exec.entry(p.name.as_str()).or_default() += f.sum_exec_ns;
+        *cycles.entry(p.name.as_str()).or_default() += f.cycles;
         *held.entry(p.name.as_str()).or_default() += f.lockstep_held_ns;
         if f.lockstep_wall_ns > 0 {
             master = Some(f);
@@ -288,9 +290,13 @@ fn lockstep_costs(records: &[(&ProcessRecord, Option<FinalStats>)], sim_s: f64) 
         } else {
             held.get(name).copied().unwrap_or(0)
         };
+        // The mean step, every generation's cycles together: the same step as in real time,
+        // run back to back on a CPU that never idles.
+        let n = cycles.get(name).copied().unwrap_or(0);
+        let per_cycle = (n > 0).then(|| ns as f64 * 1e-3 / n as f64);
         per.insert(
             name.to_string(),
-            json!({"exec": us(ns), "wait": us(spent.saturating_sub(ns))}),
+            json!({"exec": us(ns), "wait": us(spent.saturating_sub(ns)), "exec_us_per_cycle": per_cycle}),
         );
     }
     json!({
@@ -399,9 +405,10 @@ pub fn print_table(s: &Value) {
             .flatten()
             .map(|(n, v)| {
                 format!(
-                    "{n} {:.0}+{:.0}",
+                    "{n} {:.0}+{:.0} ({:.1} us a step)",
                     v["exec"].as_f64().unwrap_or(0.0) / 1e3,
-                    v["wait"].as_f64().unwrap_or(0.0) / 1e3
+                    v["wait"].as_f64().unwrap_or(0.0) / 1e3,
+                    v["exec_us_per_cycle"].as_f64().unwrap_or(0.0)
                 )
             })
             .collect();
