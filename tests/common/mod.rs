@@ -358,22 +358,6 @@ pub fn assert_no_cycle_allocations(summary: &serde_json::Value, min_cycles: u64)
                 counted.iter().all(|n| n.as_u64().is_some()),
                 "{name}: iceoryx2's allocations not counted: {counted:?}"
             );
-            // The mean step is the step time per sim second spread over every generation's
-            // cycles.
-            let cost = &summary["lockstep"]["per_process_us_per_sim_s"][name];
-            let per_cycle = cost["exec_us_per_cycle"].as_f64();
-            let cycles: u64 = generations
-                .iter()
-                .map(|g| g["cycles"].as_u64().unwrap_or(0))
-                .sum();
-            let sim_s = summary["sim_seconds"].as_f64().expect("sim_seconds");
-            let exec = cost["exec"].as_f64().expect("lockstep exec");
-            assert!(
-                per_cycle
-                    .is_some_and(|c| c > 0.0
-                        && (c * cycles as f64 / sim_s - exec).abs() <= 1e-6 * exec.max(1.0)),
-                "{name}: exec_us_per_cycle {per_cycle:?} over {cycles} cycles against {cost}"
-            );
         }
         for g in generations {
             let cycles = g["cycles"].as_u64().unwrap_or(0);
@@ -389,6 +373,24 @@ pub fn assert_no_cycle_allocations(summary: &serde_json::Value, min_cycles: u64)
                     "{name}: iceoryx2's allocations not counted: {g}"
                 );
             }
+        }
+        if lockstep {
+            // The mean step is the step time per sim second spread over every generation's
+            // cycles (each wrote its counters: its cycle_allocations are there, above).
+            let cost = &summary["lockstep"]["per_process_us_per_sim_s"][name];
+            let per_cycle = cost["exec_us_per_cycle"].as_f64();
+            let cycles: u64 = generations
+                .iter()
+                .map(|g| g["cycles"].as_u64().unwrap_or(0))
+                .sum();
+            let sim_s = summary["sim_seconds"].as_f64().expect("sim_seconds");
+            let exec = cost["exec"].as_f64().expect("lockstep exec");
+            assert!(
+                per_cycle
+                    .is_some_and(|c| c > 0.0
+                        && (c * cycles as f64 / sim_s - exec).abs() <= 1e-6 * exec.max(1.0)),
+                "{name}: exec_us_per_cycle {per_cycle:?} over {cycles} cycles against {cost}"
+            );
         }
     }
 }

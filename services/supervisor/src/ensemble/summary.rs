@@ -249,9 +249,11 @@ fn generation_reports(run_dir: &std::path::Path, name: &str) -> Vec<Value> {
 /// run to run, unlike the rest of a lockstep summary). Per process: `exec`, the µs its steps took
 /// (every generation: a standby costs a tick too), and `wait`, the µs it held the tick beyond
 /// that, from the hand-off that woke it to its own hand-on (the wake-up, its per-cycle
-/// bookkeeping), and `exec_us_per_cycle`, the mean step. plant-sim's `wait` is the rest of the wall time: the clock master's own
+/// bookkeeping). plant-sim's `wait` is the rest of the wall time: the clock master's own
 /// overhead (publishing the clock, reading the table, holds) and that of followers which did
-/// not write their counters (killed). The figures add up to `wall_us_per_sim_s`.
+/// not write their counters (killed). `exec` and `wait` add up to `wall_us_per_sim_s`. Beside
+/// them, `exec_us_per_cycle` is not per sim second but the mean step in µs, over the cycles of
+/// the generations that wrote their counters.
 fn lockstep_costs(records: &[(&ProcessRecord, Option<FinalStats>)], sim_s: f64) -> Value {
     if sim_s <= 0.0 {
         return Value::Null;
