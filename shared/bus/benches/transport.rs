@@ -43,16 +43,21 @@ fn pair(e: &Ensemble) -> (Bus, Bus, Publisher<VehicleState>, Subscriber<VehicleS
     (producer, consumer, publisher, subscriber)
 }
 
+/// Publish the next state sample, stamped `t`.
+fn publish_next(publisher: &mut Publisher<VehicleState>, t: &mut u64) {
+    *t += 1;
+    publisher
+        .publish(black_box(VehicleState::default()), *t, *t)
+        .expect("publish");
+}
+
 #[divan::bench]
 fn publish_no_listener(bencher: divan::Bencher) {
     let e = Ensemble::new("pub");
     let (_p, _c, mut publisher, mut subscriber) = pair(&e);
     let mut t = 0u64;
     bencher.bench_local(|| {
-        t += 1;
-        publisher
-            .publish(black_box(VehicleState::default()), t, t)
-            .expect("publish");
+        publish_next(&mut publisher, &mut t);
     });
     // The queue overflowed safely (the oldest recycled); nothing is kept.
     subscriber.drain(|_| {}).expect("drain");
@@ -67,10 +72,7 @@ fn publish_with_a_listener_and_take_its_event(bencher: divan::Bencher) {
         .expect("listener");
     let mut t = 0u64;
     bencher.bench_local(|| {
-        t += 1;
-        publisher
-            .publish(black_box(VehicleState::default()), t, t)
-            .expect("publish");
+        publish_next(&mut publisher, &mut t);
         listener.try_wait(|_| {}).expect("events");
     });
     subscriber.drain(|_| {}).expect("drain");
@@ -89,10 +91,7 @@ fn publish_then_receive_it(bencher: divan::Bencher) {
     let (_p, _c, mut publisher, mut subscriber) = pair(&e);
     let mut t = 0u64;
     bencher.bench_local(|| {
-        t += 1;
-        publisher
-            .publish(black_box(VehicleState::default()), t, t)
-            .expect("publish");
+        publish_next(&mut publisher, &mut t);
         black_box(subscriber.drain(|_| {}).expect("drain"))
     });
 }
