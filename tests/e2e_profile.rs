@@ -200,13 +200,12 @@ fn short_profile_run_writes_a_well_formed_report_and_plots() {
                 "framework_overhead.exec.{name}.{k}: {fo}"
             );
         }
-        // A consumer's cycle per sample; the plant's every tick (the IMU on every other).
-        let timed = raw["exec_us"][node]["count"].as_u64().unwrap_or(0);
-        if node == "plant" {
-            assert!(timed >= 2 * published - 1, "{timed} ticks: {raw}");
-        } else {
-            assert_eq!(timed, published, "{raw}");
-        }
+        // A consumer's cycle per sample, the plant's per tick that publishes.
+        assert_eq!(
+            raw["exec_us"][node]["count"].as_u64(),
+            Some(published),
+            "{raw}"
+        );
     }
     let crit = &report["criteria"]["exec_p50_us"];
     for name in [

@@ -384,9 +384,10 @@ pub struct WakeLatency {
 
 /// Each node's cycle with nothing in it, from its wake-up (the timer's return, or the WaitSet's)
 /// to the end of its publish: what a service's `exec` is measured over, without the service.
-/// The plant's counts every recorded tick (publishing the IMU sample on every `imu_every`-th), as
-/// plant-sim's exec counts its every tick; a consumer's, every recorded sample (a second sample
-/// drained in the same wake-up starts where the first one's publish ended).
+/// The plant's counts the ticks that publish (plant-sim publishes on every tick: ground truth and
+/// joints, the IMU on every `imu_every`-th; an empty tick that publishes nothing would only put
+/// the median on the border between two groups); a consumer's, every recorded sample (a second
+/// sample drained in the same wake-up starts where the first one's publish ended).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct ExecUs {
     pub plant: LatencyUs,
@@ -1220,13 +1221,9 @@ fn plant_loop(args: &NodeArgs, imu: &Out, parent: &ParentWatch) -> Result<NodeRe
                 );
             }
             if recorded {
+                exec.saturating_record(monotonic_ns().saturating_sub(woke));
                 published += 1;
             }
-        }
-        // Every tick, as plant-sim's exec counts its every 1 kHz tick (the IMU on every
-        // imu_every-th).
-        if recorded {
-            exec.saturating_record(monotonic_ns().saturating_sub(woke));
         }
         if tick % 128 == 0 {
             parent.check()?;

@@ -573,7 +573,7 @@ fn overhead_line(o: &serde_json::Value) -> String {
     if let Some(exec) = o["exec"].as_object() {
         for (name, e) in exec {
             parts.push(format!(
-                "{name} cycle {} us over the empty {} us ({}x)",
+                "{name} cycle p50 {} us over the empty {} us ({}x)",
                 f(&e["ensemble_p50_us"]),
                 f(&e["raw_p50_us"]),
                 f(&e["p50"])

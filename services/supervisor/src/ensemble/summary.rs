@@ -406,11 +406,13 @@ pub fn print_table(s: &Value) {
             .into_iter()
             .flatten()
             .map(|(n, v)| {
+                let step = v["exec_us_per_cycle"]
+                    .as_f64()
+                    .map_or("?".to_string(), |us| format!("{us:.1}"));
                 format!(
-                    "{n} {:.0}+{:.0} ({:.1} us a step)",
+                    "{n} {:.0}+{:.0} ({step} us a step)",
                     v["exec"].as_f64().unwrap_or(0.0) / 1e3,
                     v["wait"].as_f64().unwrap_or(0.0) / 1e3,
-                    v["exec_us_per_cycle"].as_f64().unwrap_or(0.0)
                 )
             })
             .collect();
