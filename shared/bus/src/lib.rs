@@ -806,23 +806,18 @@ pub fn cleanup_dead_nodes(prefix: &str) -> Result<usize> {
 
 /// Unlink this ensemble's zero-size shared-memory segments older than [`ORPHAN_AGE`]; how many.
 fn remove_orphaned_segments(prefix: &str) -> usize {
-    let start = root::shm_prefix(prefix);
-    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
-        return 0;
-    };
     let mut removed = 0;
-    for entry in entries.flatten() {
-        let name = entry.file_name();
-        if !name.to_string_lossy().starts_with(&start) {
+    for name in root::ensemble_shm_files(prefix) {
+        let path = std::path::Path::new(root::SHM_DIR).join(name);
+        let Ok(meta) = std::fs::symlink_metadata(&path) else {
             continue;
-        }
-        let Ok(meta) = entry.metadata() else { continue };
+        };
         let old = meta
             .modified()
             .ok()
             .and_then(|m| m.elapsed().ok())
             .is_some_and(|age| age >= ORPHAN_AGE);
-        if meta.is_file() && meta.len() == 0 && old && std::fs::remove_file(entry.path()).is_ok() {
+        if meta.is_file() && meta.len() == 0 && old && std::fs::remove_file(&path).is_ok() {
             removed += 1;
         }
     }
@@ -1003,7 +998,8 @@ mod tests {
     fn only_this_ensembles_old_zero_size_segments_are_orphans() {
         let prefix = format!("orphan-test-{}", std::process::id());
         let start = root::shm_prefix(&prefix);
-        let at = |name: &str| std::path::PathBuf::from("/dev/shm").join(format!("{start}{name}"));
+        let at =
+            |name: &str| std::path::PathBuf::from(root::SHM_DIR).join(format!("{start}{name}"));
         let ago = std::time::SystemTime::now() - Duration::from_secs(10);
         // A fresh one is stamped ahead of now, so that a slow machine cannot age it past
         // ORPHAN_AGE before the call.
@@ -1026,7 +1022,7 @@ mod tests {
             }
         }
         // Another ensemble's orphan is not ours to remove.
-        let other = std::path::PathBuf::from("/dev/shm").join(format!(
+        let other = std::path::PathBuf::from(root::SHM_DIR).join(format!(
             "{}a.connection",
             root::shm_prefix(&format!("{prefix}-other"))
         ));

@@ -342,7 +342,8 @@ fn criteria(report: &serde_json::Value, ens: &aerograsp_config::Ensemble) -> ser
     let mut exec = serde_json::Map::new();
     for p in &ens.processes {
         let e = &report["processes"][&p.name]["exec_us"];
-        if let (Some(v), true) = (e["p50"].as_f64(), e["count"].as_u64().unwrap_or(0) > 0) {
+        let counted = e["count"].as_u64().unwrap_or(0) > 0;
+        if let Some(v) = e["p50"].as_f64().filter(|_| counted) {
             let limit = if p.service == ServiceKind::PlantSim {
                 15.0
             } else {

@@ -16,7 +16,7 @@ use anyhow::{Context, Result};
 
 use super::journal::{self, Entry, Journal, MemberImage, Snapshot};
 use super::members::{Exit, Processes};
-use super::run::{fly_and_land, stop_flag, Flight, Outcome, Ports};
+use super::run::{fly_and_land, stop_flag, warn_cleanup, Flight, Outcome, Ports};
 use super::supervisor::Supervisor;
 use super::table::Table;
 
@@ -192,11 +192,9 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
     let stop = stop_flag()?;
     stop.store(false, Ordering::SeqCst);
     aerograsp_runtime::realtime::ignore_hangup();
-    // The dead supervisor's ports still count against every service's limits. A clean-up that
-    // does not return in time is said, not fatal: the children fly on and need a supervisor.
-    if let Err(e) = aerograsp_bus::cleanup_dead_nodes(&a.prefix) {
-        eprintln!("aerograsp: warning: cleaning dead iceoryx2 nodes: {e}");
-    }
+    // The dead supervisor's ports still count against every service's limits; a clean-up that
+    // fails is said, not fatal.
+    warn_cleanup(aerograsp_bus::cleanup_dead_nodes(&a.prefix));
 
     let exe = std::env::current_exe().context("locating the aerograsp executable")?;
     let base_args = ServiceArgs {

@@ -1349,11 +1349,12 @@ fn terminal_width() -> usize {
     }
 }
 
-/// A clean-up of dead nodes that failed in flight (iceoryx2 did not return in time): said, and
-/// the supervisor goes on; a restart that then finds its ports still counted says so itself.
-fn warn_cleanup(result: aerograsp_bus::Result<usize>) {
+/// A clean-up of dead nodes that failed in flight or at adoption (iceoryx2 did not return in
+/// time): said, and the supervisor goes on, since the children fly on and need it; a restart
+/// that then finds its ports still counted says so itself.
+pub(super) fn warn_cleanup(result: aerograsp_bus::Result<usize>) {
     if let Err(e) = result {
-        eprintln!("aerograsp: warning: {e}");
+        eprintln!("aerograsp: warning: cleaning dead iceoryx2 nodes: {e}");
     }
 }
 
