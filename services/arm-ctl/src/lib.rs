@@ -28,6 +28,14 @@ pub fn phase_code(p: GraspPhase) -> u32 {
     }
 }
 
+/// ArmStatus.fail_reason code of a phase (0 unless it failed).
+pub fn fail_code(p: GraspPhase) -> u32 {
+    match p {
+        GraspPhase::Failed(r) => r.code(),
+        _ => arm_fail::NONE,
+    }
+}
+
 pub fn run(args: ServiceArgs) -> Result<()> {
     aerograsp_runtime::run::<ArmCtl>(args)
 }
@@ -85,7 +93,7 @@ impl Service for ArmCtl {
         let q = JointVector::from(js.position_rad);
         let state = ctx.fresh(&mut self.state, now)?;
         let target = ctx.fresh(&mut self.target, now)?;
-        let (velocity, gripper_close, phase, inside, r_oc) = match (state, target) {
+        let (velocity, gripper_close, phase, fail_reason, inside, r_oc) = match (state, target) {
             (Some(st), Some(tp)) if t_s >= self.start_s => {
                 let attitude = quaternion_from_wxyz(&st.attitude_wxyz);
                 let target_world = Vector3::from(tp.position_m);
@@ -112,6 +120,7 @@ impl Service for ArmCtl {
                     cmd.joint_velocity_radps,
                     cmd.gripper_close,
                     phase_code(cmd.phase),
+                    fail_code(cmd.phase),
                     cmd.target_inside,
                     cmd.r_oc_body,
                 )
@@ -121,6 +130,7 @@ impl Service for ArmCtl {
                 [0.0; 7],
                 false,
                 arm_phase::IDLE,
+                arm_fail::NONE,
                 false,
                 com_offset(&q, &self.params),
             ),
@@ -141,11 +151,36 @@ impl Service for ArmCtl {
                 phase,
                 target_in_workspace: inside as u32,
                 workspace_exits: self.controller.grasp().workspace_exits() as u64,
+                fail_reason,
+                grasp_policy: self.controller.grasp().policy().code(),
                 ..Default::default()
             },
             stamp,
             ctx.now_ns(),
         )?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aerograsp_manipulation::FailReason;
+
+    #[test]
+    fn every_fail_reason_has_a_telemetry_name() {
+        for (r, name) in [
+            (FailReason::TargetLeftWorkspace, "target_left_workspace"),
+            (FailReason::ReachTimeout, "reach_timeout"),
+            (FailReason::GraspMissed, "grasp_missed"),
+            (FailReason::GripperTimeout, "gripper_timeout"),
+            (FailReason::ObjectDropped, "object_dropped"),
+            (FailReason::LiftTimeout, "lift_timeout"),
+            (FailReason::RetreatTimeout, "retreat_timeout"),
+        ] {
+            assert_eq!(arm_fail::name(fail_code(GraspPhase::Failed(r))), name);
+        }
+        assert_eq!(fail_code(GraspPhase::Done), arm_fail::NONE);
+        assert_eq!(arm_fail::name(arm_fail::NONE), "");
     }
 }

@@ -37,6 +37,7 @@ struct TracePoint {
     target_body_m: [f64; 3],
     target_in_workspace: bool,
     phase: u32,
+    fail_reason: u32,
     held: bool,
 }
 
@@ -478,10 +479,10 @@ impl PlantSim {
                 }
                 None => (Vector3::zeros(), false, false),
             };
-            let phase = ctx
+            let (phase, fail_reason) = ctx
                 .latest(&mut self.arm_status)?
-                .map(|a| a.phase)
-                .unwrap_or(arm_phase::IDLE);
+                .map(|a| (a.phase, a.fail_reason))
+                .unwrap_or((arm_phase::IDLE, arm_fail::NONE));
             self.trace.push(TracePoint {
                 t_s,
                 position_error_m: e.into(),
@@ -490,6 +491,7 @@ impl PlantSim {
                 target_body_m: target_body.into(),
                 target_in_workspace: inside,
                 phase,
+                fail_reason,
                 held,
             });
         }
@@ -570,6 +572,7 @@ fn write_trace(ctx: &ServiceContext, points: &[TracePoint], fan_cycles: u64) -> 
             target_body_m: p.target_body_m,
             target_in_workspace: p.target_in_workspace,
             grasp_phase: arm_phase::name(p.phase).to_string(),
+            grasp_fail_reason: arm_fail::name(p.fail_reason).to_string(),
             held: p.held,
         })
         .collect();

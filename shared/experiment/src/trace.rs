@@ -30,6 +30,10 @@ pub struct TraceSample {
     pub target_in_workspace: bool,
     /// Grasp state machine phase (e.g. "approach", "close", "hold").
     pub grasp_phase: String,
+    /// Why the grasp failed (e.g. "target_left_workspace"), "" while it has not (and in traces
+    /// written before the field existed).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub grasp_fail_reason: String,
     /// Whether the gripper holds the target.
     pub held: bool,
 }

@@ -58,6 +58,7 @@ fn trace(af: bool, n: usize, f: impl Fn(usize, f64, &mut TraceSample)) -> Trace 
                 target_body_m: GRASP_POSE,
                 target_in_workspace: true,
                 grasp_phase: "approach".to_owned(),
+                grasp_fail_reason: String::new(),
                 held: false,
             };
             f(k, t, &mut s);

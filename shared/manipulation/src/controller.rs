@@ -12,7 +12,9 @@
 //! and rate. Nothing in `step` allocates.
 
 use crate::error::{inconsistent, non_negative, positive, ConfigError};
-use crate::grasp::{GraspConfig, GraspInput, GraspPhase, GraspSequence, GripperState, Setpoint};
+use crate::grasp::{
+    GraspConfig, GraspInput, GraspPhase, GraspPolicy, GraspSequence, GripperState, Setpoint,
+};
 use crate::ik::{
     inverse_velocity_kinematics, limit_joint_velocity, BodyMotion, IkConfig, IkSolution, TaskMode,
     WorldTwist,
@@ -32,6 +34,9 @@ pub struct ArmControllerConfig {
     pub ik: IkConfig,
     pub pid: PidConfig,
     pub grasp: GraspConfig,
+    /// When the reach starts: `"opportunistic"` (the target has stayed inside Ω for
+    /// `grasp.dwell_inside_s`) or `"scheduled"` (at `scenario.grasp_start_s`, the paper's trial).
+    pub grasp_policy: GraspPolicy,
     /// Posture held in Approach (MODEL.md §6's grasp posture q_g by default); also the orientation reference.
     pub pregrasp_posture_rad: [f64; ARM_DOF],
     /// Posture for carrying the object: folded, tool ≈ (0.15, 0, 0.34) m, under the front of the body.
@@ -56,6 +61,7 @@ impl Default for ArmControllerConfig {
             ik: IkConfig::default(),
             pid: PidConfig::default(),
             grasp: GraspConfig::default(),
+            grasp_policy: GraspPolicy::Opportunistic,
             pregrasp_posture_rad: [0.0, -0.3, 0.0, 1.5, 0.0, -0.6, 0.0],
             carry_posture_rad: [0.0, 0.4, 0.0, 1.6, 0.0, 0.9, 0.0],
             posture_gain_per_s: 2.0,
@@ -195,7 +201,8 @@ impl ArmController {
                 config.workspace,
                 pre_tool.position_body_m,
                 carry_tool.position_body_m,
-            ),
+            )
+            .with_policy(config.grasp_policy),
             pid: EndEffectorPid::new(config.pid),
             pregrasp,
             carry,

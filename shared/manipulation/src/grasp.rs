@@ -81,6 +81,39 @@ impl GraspConfig {
     }
 }
 
+/// When the reach starts (`arm_ctl.grasp_policy`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GraspPolicy {
+    /// Wait (up to `approach_timeout_s`) for the target to stay inside Ω for `dwell_inside_s`,
+    /// then reach; a target leaving Ω aborts the reach back to Approach, at most
+    /// `max_workspace_exits` times.
+    #[default]
+    Opportunistic,
+    /// The paper's trial: the reach starts when the sequence starts (`scenario.grasp_start_s`),
+    /// wherever the target is, and the grasp fails the first time the target is outside Ω during
+    /// Reach or Close.
+    Scheduled,
+}
+
+impl GraspPolicy {
+    /// The name as written in a file (`"opportunistic"`, `"scheduled"`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            GraspPolicy::Opportunistic => "opportunistic",
+            GraspPolicy::Scheduled => "scheduled",
+        }
+    }
+
+    /// A small stable code for telemetry (ArmStatus.grasp_policy).
+    pub fn code(&self) -> u32 {
+        match self {
+            GraspPolicy::Opportunistic => 0,
+            GraspPolicy::Scheduled => 1,
+        }
+    }
+}
+
 /// Why a grasp failed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum FailReason {
@@ -94,6 +127,21 @@ pub enum FailReason {
     ObjectDropped,
     LiftTimeout,
     RetreatTimeout,
+}
+
+impl FailReason {
+    /// A small stable code for telemetry (ArmStatus.fail_reason; 0 means no failure).
+    pub fn code(&self) -> u32 {
+        match self {
+            FailReason::TargetLeftWorkspace => 1,
+            FailReason::ReachTimeout => 2,
+            FailReason::GraspMissed => 3,
+            FailReason::GripperTimeout => 4,
+            FailReason::ObjectDropped => 5,
+            FailReason::LiftTimeout => 6,
+            FailReason::RetreatTimeout => 7,
+        }
+    }
 }
 
 /// Phase of the sequence.
@@ -180,6 +228,7 @@ pub struct GraspOutput {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GraspSequence {
     config: GraspConfig,
+    policy: GraspPolicy,
     omega: OperationalSpace,
     pregrasp_tool_body_m: Vector3<f64>,
     carry_tool_body_m: Vector3<f64>,
@@ -207,6 +256,7 @@ impl GraspSequence {
     ) -> Self {
         Self {
             config,
+            policy: GraspPolicy::Opportunistic,
             omega,
             pregrasp_tool_body_m,
             carry_tool_body_m,
@@ -228,6 +278,16 @@ impl GraspSequence {
                 phase_changed: false,
             },
         }
+    }
+
+    /// The same sequence under `policy` (opportunistic unless told).
+    pub fn with_policy(mut self, policy: GraspPolicy) -> Self {
+        self.policy = policy;
+        self
+    }
+
+    pub fn policy(&self) -> GraspPolicy {
+        self.policy
     }
 
     pub fn phase(&self) -> GraspPhase {
@@ -259,10 +319,13 @@ impl GraspSequence {
         self.held_since_s = None;
     }
 
-    /// Abort a reach/close because the target left Ω.
+    /// Abort a reach/close because the target left Ω: back to Approach, or failed (scheduled:
+    /// at once; opportunistic: after `max_workspace_exits` retries).
     fn workspace_exit(&mut self, t: f64) {
         self.workspace_exits += 1;
-        if self.workspace_exits > self.config.max_workspace_exits {
+        if self.policy == GraspPolicy::Scheduled
+            || self.workspace_exits > self.config.max_workspace_exits
+        {
             self.enter(GraspPhase::Failed(FailReason::TargetLeftWorkspace), t);
         } else {
             self.enter(GraspPhase::Approach, t);
@@ -303,6 +366,10 @@ impl GraspSequence {
         let in_phase = t - self.phase_start_s;
         let to_target = (input.target_body_m - input.ee_body_m).norm();
         match self.phase {
+            GraspPhase::Approach if self.policy == GraspPolicy::Scheduled => {
+                // The trial's reach starts at its scheduled time, wherever the target is.
+                self.enter(GraspPhase::Reach, t);
+            }
             GraspPhase::Approach => {
                 let settled = t - start >= c.hover_settle_s
                     && (input.ee_body_m - self.pregrasp_tool_body_m).norm()
@@ -525,6 +592,71 @@ mod tests {
         assert_eq!(s.seq.workspace_exits(), 0);
         assert!((s.seq.time_inside_s() - s.seq.time_total_s()).abs() < 1e-9);
         assert!(s.held);
+    }
+
+    #[test]
+    fn scheduled_reaches_at_once_and_completes_with_the_target_inside() {
+        let mut s = Script::new(GraspConfig::default());
+        s.seq = s.seq.with_policy(GraspPolicy::Scheduled);
+        let target = Vector3::new(0.56, 0.04, 0.25);
+        let first = s.step(target);
+        // No hover settle, no dwell: the trial's reach starts at its scheduled time.
+        assert_eq!(first.phase, GraspPhase::Reach);
+        while !s.seq.phase().is_terminal() && s.t < 60.0 {
+            s.step(target);
+        }
+        assert_eq!(s.seq.phase(), GraspPhase::Done, "{:?}", s.phases);
+        assert_eq!(s.seq.policy(), GraspPolicy::Scheduled);
+    }
+
+    #[test]
+    fn scheduled_fails_the_first_time_the_target_leaves_mid_reach() {
+        let mut s = Script::new(GraspConfig::default());
+        s.seq = s.seq.with_policy(GraspPolicy::Scheduled);
+        let inside = Vector3::new(0.60, 0.10, 0.20);
+        let outside = OperationalSpace::point_at(0.58, 40f64.to_radians(), 0.4);
+        for _ in 0..20 {
+            s.step(inside);
+        }
+        assert_eq!(s.seq.phase(), GraspPhase::Reach);
+        let out = s.step(outside);
+        // Opportunistic retracts and waits (the test above); the trial has failed.
+        assert_eq!(
+            out.phase,
+            GraspPhase::Failed(FailReason::TargetLeftWorkspace)
+        );
+        assert_eq!(s.seq.workspace_exits(), 1);
+        for _ in 0..500 {
+            assert!(s.step(inside).phase.is_terminal(), "no second chance");
+        }
+        // A target outside Ω at the scheduled time fails at the next step.
+        let mut late = Script::new(GraspConfig::default());
+        late.seq = late.seq.with_policy(GraspPolicy::Scheduled);
+        late.step(outside);
+        assert_eq!(
+            late.step(outside).phase,
+            GraspPhase::Failed(FailReason::TargetLeftWorkspace)
+        );
+    }
+
+    #[test]
+    fn policies_read_as_written_in_a_file() {
+        #[derive(Deserialize)]
+        struct F {
+            p: GraspPolicy,
+        }
+        let read = |t: &str| serde_json::from_str::<F>(t).map(|f| f.p);
+        assert_eq!(
+            read(r#"{"p": "scheduled"}"#).unwrap(),
+            GraspPolicy::Scheduled
+        );
+        assert_eq!(
+            read(r#"{"p": "opportunistic"}"#).unwrap(),
+            GraspPolicy::Opportunistic
+        );
+        assert!(read(r#"{"p": "sometimes"}"#).is_err());
+        assert_eq!(GraspPolicy::default(), GraspPolicy::Opportunistic);
+        assert_eq!(GraspPolicy::Scheduled.name(), "scheduled");
     }
 
     #[test]

@@ -16,8 +16,8 @@ pub mod workspace;
 pub use controller::{ArmCommand, ArmController, ArmControllerConfig, ArmInput};
 pub use error::ConfigError;
 pub use grasp::{
-    FailReason, GraspConfig, GraspInput, GraspOutput, GraspPhase, GraspSequence, GripperState,
-    Setpoint,
+    FailReason, GraspConfig, GraspInput, GraspOutput, GraspPhase, GraspPolicy, GraspSequence,
+    GripperState, Setpoint,
 };
 pub use ik::{
     body_twist_from_world, inverse_velocity_kinematics, joint_limit_cost, joint_limit_gradient,

@@ -318,6 +318,10 @@ pub struct ArmStatus {
     pub phase: u32,
     pub target_in_workspace: u32,
     pub workspace_exits: u64,
+    /// Why the grasp failed (`arm_fail` codes; 0 while it has not).
+    pub fail_reason: u32,
+    /// The grasp policy arm-ctl runs (0 opportunistic, 1 scheduled).
+    pub grasp_policy: u32,
 }
 
 /// ArmStatus.phase codes, in grasp-sequence order.
@@ -345,6 +349,32 @@ pub mod arm_phase {
             FAILED => "failed",
             REFUSED => "refused",
             _ => "idle",
+        }
+    }
+}
+
+/// ArmStatus.fail_reason codes.
+pub mod arm_fail {
+    pub const NONE: u32 = 0;
+    pub const TARGET_LEFT_WORKSPACE: u32 = 1;
+    pub const REACH_TIMEOUT: u32 = 2;
+    pub const GRASP_MISSED: u32 = 3;
+    pub const GRIPPER_TIMEOUT: u32 = 4;
+    pub const OBJECT_DROPPED: u32 = 5;
+    pub const LIFT_TIMEOUT: u32 = 6;
+    pub const RETREAT_TIMEOUT: u32 = 7;
+
+    /// Name of a failure code (traces, reports); "" for none.
+    pub fn name(code: u32) -> &'static str {
+        match code {
+            TARGET_LEFT_WORKSPACE => "target_left_workspace",
+            REACH_TIMEOUT => "reach_timeout",
+            GRASP_MISSED => "grasp_missed",
+            GRIPPER_TIMEOUT => "gripper_timeout",
+            OBJECT_DROPPED => "object_dropped",
+            LIFT_TIMEOUT => "lift_timeout",
+            RETREAT_TIMEOUT => "retreat_timeout",
+            _ => "",
         }
     }
 }
@@ -433,7 +463,7 @@ const _: () = {
     assert!(size_of::<RotorCommand>() == 32 + 8 * 13 + 8);
     assert!(size_of::<JointCommand>() == 32 + 56 + 8);
     assert!(size_of::<TargetPose>() == 32 + 24 + 8);
-    assert!(size_of::<ArmStatus>() == 32 + 24 + 8 + 8);
+    assert!(size_of::<ArmStatus>() == 32 + 24 + 8 + 8 + 8);
     assert!(size_of::<DisturbanceEstimate>() == 32 + 48);
     assert!(size_of::<ControllerHandover>() == 32 + 16 + 48 + 48 + 16);
     assert!(align_of::<ImuSample>() == 8);

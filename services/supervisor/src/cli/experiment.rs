@@ -422,8 +422,53 @@ fn arm_summary(
         );
         let phase = trace.samples.last().map(|s| s.grasp_phase.clone());
         o.insert("final_grasp_phase".into(), serde_json::json!(phase));
+        o.insert(
+            "grasp_policy".into(),
+            serde_json::json!(ens.arm_ctl.grasp_policy.name()),
+        );
+        let reason = trace
+            .samples
+            .last()
+            .map(|s| s.grasp_fail_reason.clone())
+            .filter(|r| !r.is_empty());
+        o.insert("grasp_fail_reason".into(), serde_json::json!(reason));
+        let time_to_grasp = (caught <= duration).then_some(caught - grasp_start);
+        o.insert("time_to_grasp_s".into(), serde_json::json!(time_to_grasp));
+        // Position and Ω over one window (grasp start → catch, or the end): what the rate
+        // experiment compares, so that an arm is not judged on two different stretches.
+        o.insert(
+            "grasp_window".into(),
+            serde_json::json!({
+                "window_s": [grasp_start, caught.min(duration)],
+                "along_wind_mean_abs_m": omega.along_wind.map(|a| a.mean_abs),
+                "along_wind_std_abs_m": omega.along_wind.map(|a| a.std_abs),
+                "yaw_mean_abs_rad": omega.yaw_error_rad.mean_abs,
+                "target_in_workspace_fraction": omega.target_in_workspace_fraction,
+            }),
+        );
+        o.insert("lift".into(), lift_figures(trace));
     }
     Ok(v)
+}
+
+/// The position error while the arm lifts the caught object (`null` if it never lifted): its
+/// mass is the step the flight controllers do not know of.
+fn lift_figures(trace: &Trace) -> Value {
+    let e: Vec<f64> = trace
+        .samples
+        .iter()
+        .filter(|s| s.grasp_phase == "lift" || s.grasp_phase == "retreat")
+        .map(|s| {
+            let [x, y, z] = s.position_error_m;
+            (x * x + y * y + z * z).sqrt()
+        })
+        .collect();
+    if e.is_empty() {
+        return Value::Null;
+    }
+    let rms = (e.iter().map(|v| v * v).sum::<f64>() / e.len() as f64).sqrt();
+    let max = e.iter().copied().fold(0.0, f64::max);
+    serde_json::json!({ "samples": e.len(), "position_error_rms_m": rms, "position_error_max_m": max })
 }
 
 #[cfg(test)]

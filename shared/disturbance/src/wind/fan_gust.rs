@@ -14,7 +14,7 @@
 //! stationary from t = 0 and needs no warm-up.
 
 use nalgebra::Vector3;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 
@@ -41,13 +41,20 @@ pub struct FanGustConfig {
     pub turbulence_fraction: f64,
     /// Correlation time of the Gauss–Markov turbulence.
     pub turbulence_tau_s: f64,
-    /// Direction the wind blows towards, from north towards east (0 = along +x north).
+    /// Direction the wind blows towards, from north towards east (0 = along +x north). Also
+    /// read as `azimuth_deg`: at the hover yaw 0 it is the fan's azimuth from the body x-axis,
+    /// the arm's plane (MODEL.md §8: 30° gives the arm's drag a yaw moment).
+    #[serde(alias = "azimuth_deg")]
     pub axis_deg: f64,
     /// Cross-axis turbulence RMS as a fraction of `mean_mps` (a fan jet's lateral turbulence
     /// intensity, 0.1–0.2 typical); zero-mean, independent of the along-axis gust, same τ. 0 disables it.
     pub cross_fraction: f64,
     /// Where in the on/off cycle t = 0 falls, in [0, period): 0 = the fan is just switched on.
     pub start_phase_s: f64,
+    /// Draw the start phase from the seed instead (uniform over the period, its own random
+    /// stream): flights of different seeds then meet the gust cycle at different moments, as
+    /// trials do when the fan runs on its own clock. `start_phase_s` is then not used.
+    pub seeded_start_phase: bool,
 }
 
 impl Default for FanGustConfig {
@@ -64,6 +71,7 @@ impl Default for FanGustConfig {
             axis_deg: 0.0,
             cross_fraction: 0.0,
             start_phase_s: 0.0,
+            seeded_start_phase: false,
         }
     }
 }
@@ -212,8 +220,15 @@ impl FanGust {
         // A Gauss–Markov step from 0 over an infinite interval is a draw from the stationary law.
         let turbulence = gauss_markov_step(0.0, f64::INFINITY, 1.0, &mut rng_along);
         let cross = gauss_markov_step(0.0, f64::INFINITY, 1.0, &mut rng_cross);
+        let start_phase_s = if cfg.seeded_start_phase {
+            let mut rng_phase = ChaCha8Rng::seed_from_u64(seed);
+            rng_phase.set_stream(2);
+            rng_phase.random_range(0.0..cfg.period_s)
+        } else {
+            cfg.start_phase_s
+        };
         let fan = norm.fan_at(
-            cfg.start_phase_s,
+            start_phase_s,
             t_on_s,
             cfg.spin_up_tau_s,
             cfg.spin_down_tau_s,
@@ -231,7 +246,7 @@ impl FanGust {
             along,
             across,
             norm,
-            phase_s: cfg.start_phase_s,
+            phase_s: start_phase_s,
             fan,
             turbulence,
             cross,
@@ -320,6 +335,11 @@ impl FanGust {
     pub fn normalisation(&self) -> FanNormalisation {
         self.norm
     }
+
+    /// Where in the on/off cycle the fan is now, s in [0, period).
+    pub fn phase_s(&self) -> f64 {
+        self.phase_s
+    }
 }
 
 #[cfg(test)]
@@ -327,6 +347,39 @@ mod tests {
     use super::*;
 
     const DT_S: f64 = 0.01;
+
+    #[test]
+    fn a_seeded_start_phase_spreads_over_the_period_and_repeats_for_a_seed() {
+        let cfg = FanGustConfig {
+            seeded_start_phase: true,
+            ..FanGustConfig::default()
+        };
+        let phases: Vec<f64> = (1..=200)
+            .map(|seed| FanGust::new(&cfg, seed).unwrap().phase_s())
+            .collect();
+        assert!(phases.iter().all(|p| (0.0..cfg.period_s).contains(p)));
+        // Uniform over 10 s: every 2.5 s quarter is hit by roughly a quarter of 200 seeds.
+        for q in 0..4 {
+            let n = phases
+                .iter()
+                .filter(|p| (**p / 2.5).floor() as usize == q)
+                .count();
+            assert!((30..=70).contains(&n), "quarter {q}: {n} of 200");
+        }
+        assert_eq!(FanGust::new(&cfg, 7).unwrap().phase_s(), phases[6]);
+        // Off (the default), the file's phase is the phase.
+        let fixed = FanGustConfig {
+            start_phase_s: 3.0,
+            ..FanGustConfig::default()
+        };
+        assert_eq!(FanGust::new(&fixed, 7).unwrap().phase_s(), 3.0);
+        // The turbulence streams do not move: the same seed's series differ only by the phase.
+        let seeded_at = FanGustConfig {
+            start_phase_s: phases[6],
+            ..FanGustConfig::default()
+        };
+        assert_eq!(series(&cfg, 7, 5.0), series(&seeded_at, 7, 5.0));
+    }
 
     fn series(cfg: &FanGustConfig, seed: u64, duration_s: f64) -> Vec<f64> {
         let mut gust = FanGust::new(cfg, seed).expect("valid config");
