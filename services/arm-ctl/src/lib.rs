@@ -7,7 +7,7 @@
 use aerograsp_bus::Publisher;
 use aerograsp_control::quaternion_from_wxyz;
 use aerograsp_manipulation::{ArmController, ArmInput, GraspPhase, GripperState};
-use aerograsp_models::arm::{com_offset, JointVector};
+use aerograsp_models::arm::{com_offset, tool_pose_body, JointVector};
 use aerograsp_models::VehicleParams;
 use aerograsp_runtime::{Counting, Cycle, Input, Service, ServiceArgs, ServiceContext};
 use aerograsp_samples::*;
@@ -51,6 +51,8 @@ pub struct ArmCtl {
     status_pub: Publisher<ArmStatus>,
     controller: ArmController,
     params: VehicleParams,
+    /// `target.sensed`: the hold is judged from what arm-ctl senses, not the plant's flag.
+    sensed_target: bool,
     dt_s: f64,
     /// Mission time at which the grasp sequence starts.
     start_s: f64,
@@ -76,6 +78,7 @@ impl Service for ArmCtl {
             cmd_pub: ctx.bus.publisher()?,
             status_pub: ctx.bus.publisher()?,
             controller,
+            sensed_target: ens.target.sensed,
             params: ens.vehicle,
             dt_s: 1.0 / ctx.process.timing.rate_hz,
             start_s,
@@ -99,6 +102,16 @@ impl Service for ArmCtl {
                 let target_world = Vector3::from(tp.position_m);
                 let target_body = attitude
                     .inverse_transform_vector(&(target_world - Vector3::from(st.position_m)));
+                let held = if self.sensed_target {
+                    let ee = tool_pose_body(&q, &self.params.arm).position_body_m;
+                    self.controller.config().grasp.sensed_hold(
+                        js.gripper_opening_m,
+                        &target_body,
+                        &ee,
+                    )
+                } else {
+                    tp.held != 0
+                };
                 let cmd = self.controller.step(
                     self.dt_s,
                     &ArmInput {
@@ -113,7 +126,7 @@ impl Service for ArmCtl {
                             opening_m: js.gripper_opening_m,
                             closed: js.gripper_opening_m < 0.002,
                         },
-                        held: tp.held != 0,
+                        held,
                     },
                 );
                 (

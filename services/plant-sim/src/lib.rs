@@ -82,6 +82,8 @@ pub struct PlantSim {
     rotor_cmd: Input<RotorCommand>,
     joint_cmd: Input<JointCommand>,
     target: Publisher<TargetPose>,
+    /// `target.sensed`: the target's pose goes through a motion-capture delay line.
+    target_mocap: Option<aerograsp_models::MocapModel>,
     /// Read for the evaluation only (the estimate against ground truth, the grasp phase).
     /// Read for the evaluation only (never for control), but through the same identity checks:
     /// an impostor's estimate must not make the record look better or worse.
@@ -197,6 +199,13 @@ impl Service for PlantSim {
             rotor_cmd: Input::new(ctx, max_cmd_age)?,
             joint_cmd: Input::new(ctx, max_cmd_age)?,
             target: ctx.bus.publisher()?,
+            target_mocap: ens.target.sensed.then(|| {
+                aerograsp_models::MocapModel::new(
+                    ens.sensors.mocap_position_noise_std_m,
+                    0.0,
+                    (ens.sensors.mocap_latency_ms * 1e6).round() as u64,
+                )
+            }),
             state: Input::new(ctx, u64::MAX)?.counting(Counting::Never),
             arm_status: Input::new(ctx, u64::MAX)?.counting(Counting::Never),
             rng: ChaCha8Rng::seed_from_u64(ctx.args.seed),
@@ -417,12 +426,30 @@ impl PlantSim {
         }
         self.joints.publish(js, now, ctx.now_ns())?;
         if let Some(target) = self.plant.target() {
-            let tp = TargetPose {
-                position_m: target.position_m.into(),
-                held: target.held as u32,
-                ..Default::default()
-            };
-            self.target.publish(tp, now, ctx.now_ns())?;
+            match self.target_mocap.as_mut() {
+                // Sensed: seen as the vehicle is, late and noisy, stamped when it was seen.
+                Some(seen) => {
+                    let n = noise6(&mut self.rng, self.noise_on);
+                    seen.take(now, &target.position_m, &UnitQuaternion::identity(), &n);
+                    while let Some(r) = seen.deliver(now) {
+                        let tp = TargetPose {
+                            position_m: r.position_m.into(),
+                            // The plant's flag, for recordings; a sensing arm-ctl ignores it.
+                            held: target.held as u32,
+                            ..Default::default()
+                        };
+                        self.target.publish(tp, r.t_sample_ns, ctx.now_ns())?;
+                    }
+                }
+                None => {
+                    let tp = TargetPose {
+                        position_m: target.position_m.into(),
+                        held: target.held as u32,
+                        ..Default::default()
+                    };
+                    self.target.publish(tp, now, ctx.now_ns())?;
+                }
+            }
         }
         Ok(())
     }
@@ -522,6 +549,7 @@ impl PlantSim {
         if let Some(face) = &self.face {
             eval["mavlink_sim"] = face.report();
         }
+        eval["plant"] = plant_report(&ctx.ensemble, &self.plant);
         if let Some(tx) = &self.mocap_tx {
             eval["mocap_udp_sim"] = serde_json::json!({
                 "send_to": tx.to.to_string(),
@@ -537,6 +565,33 @@ impl PlantSim {
         }
         Ok(())
     }
+}
+
+/// The vehicle that flew against the controllers' model: the drawn mismatch (`null` when the
+/// plant is the model) and the carried object's mass.
+fn plant_report(ens: &aerograsp_config::Ensemble, plant: &Plant) -> serde_json::Value {
+    let d = plant.drawn();
+    let nominal = &ens.vehicle;
+    let mismatch = ens.plant_mismatch.enabled.then(|| {
+        let inertia_ratio: [f64; 3] =
+            std::array::from_fn(|i| d.params.hex_inertia_kgm2[i] / nominal.hex_inertia_kgm2[i]);
+        serde_json::json!({
+            "hex_mass_kg": d.params.hex_mass_kg,
+            "hex_mass_ratio": d.params.hex_mass_kg / nominal.hex_mass_kg,
+            "hex_inertia_kgm2": d.params.hex_inertia_kgm2,
+            "hex_inertia_ratio": inertia_ratio,
+            "hex_com_offset_m": d.params.hex_com_offset_m,
+            "motor_time_constant_s": d.params.motor_time_constant_s,
+            "thrust_scale": d.thrust_scale,
+            "torque_scale": d.torque_scale,
+            "bounds": ens.plant_mismatch,
+        })
+    });
+    serde_json::json!({
+        "mismatch": mismatch,
+        "object_mass_kg": ens.target.mass_kg,
+        "payload_at_end_kg": plant.payload_kg(),
+    })
 }
 
 /// Six standard-normal draws (zeros, drawing nothing, when noise is off).

@@ -1,18 +1,23 @@
 //! The plant's state and one physics step: rotor lag, mixer wrench, rigid body about the CoM with
 //! the arm's mass, ground contact, and the sensor models. Pure computation, no IPC.
 
-use aerograsp_config::{Ensemble, MultibodyConfig, TargetConfig, WindConfig, WindModel};
+use aerograsp_config::{
+    Ensemble, MultibodyConfig, PlantMismatchConfig, TargetConfig, WindConfig, WindModel,
+};
 use aerograsp_disturbance::{ArmSegment, Drag, DragConfig, Dryden, FanGust};
 use aerograsp_models::arm::{tool_pose_body, JointVector};
 use aerograsp_models::multibody::{
     BaseAccelerations, BaseState, BaseWrench, FloatingBase, GripperCommand, JointDrive,
 };
+use aerograsp_models::DrawnPlant;
 use aerograsp_models::{
-    ImuModel, ImuReading, Mixer, MocapModel, PoseReading, RotorLag, RotorSet, VehicleParams,
-    ARM_DOF, ROTOR_COUNT,
+    ImuModel, ImuReading, Mixer, MocapModel, PoseReading, RotorLag, RotorSet, RotorVibration,
+    VehicleParams, ARM_DOF, ROTOR_COUNT,
 };
 use anyhow::{anyhow, Result};
 use nalgebra::{UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 /// Everything the plant needs from the ensemble file.
 #[derive(Debug, Clone)]
@@ -21,6 +26,8 @@ pub struct PlantConfig {
     pub posture: JointVector,
     pub start_position_m: Vector3<f64>,
     pub imu: ImuModel,
+    /// Rotor vibration on the IMU: (accel RMS, gyro RMS, fundamental share) at hover.
+    pub vibration: Option<(f64, f64, f64)>,
     pub mocap_position_noise_std_m: f64,
     pub mocap_attitude_noise_std_rad: f64,
     pub mocap_latency_ns: u64,
@@ -32,6 +39,8 @@ pub struct PlantConfig {
     pub wind: WindConfig,
     pub drag: DragConfig,
     pub target: TargetConfig,
+    /// How far the simulated vehicle is drawn off `params` (the controllers' model).
+    pub mismatch: PlantMismatchConfig,
     pub seed: u64,
 }
 
@@ -48,6 +57,11 @@ impl PlantConfig {
                 accel_noise_std: s.accel_noise_std_mps2,
                 gyro_noise_std: s.gyro_noise_std_radps,
             },
+            vibration: s.rotor_vibration.then_some((
+                s.vibration_accel_rms_mps2,
+                s.vibration_gyro_rms_radps,
+                s.vibration_fundamental_share,
+            )),
             mocap_position_noise_std_m: s.mocap_position_noise_std_m,
             mocap_attitude_noise_std_rad: s.mocap_attitude_noise_std_rad,
             mocap_latency_ns: (s.mocap_latency_ms * 1e6).round() as u64,
@@ -58,6 +72,7 @@ impl PlantConfig {
             wind: e.wind.clone(),
             drag: e.drag.clone(),
             target: e.target.clone(),
+            mismatch: e.plant_mismatch,
             seed: 0,
         })
     }
@@ -107,7 +122,10 @@ pub struct Target {
 
 /// The simulated vehicle.
 pub struct Plant {
+    /// Its `params` are the simulated vehicle's (drawn off the file's when mismatched).
     cfg: PlantConfig,
+    drawn: DrawnPlant,
+    vibration: Option<RotorVibration>,
     body: FloatingBase,
     rotors: RotorSet,
     mixer: Mixer,
@@ -134,9 +152,24 @@ fn still() -> BaseAccelerations {
 }
 
 impl Plant {
-    pub fn new(cfg: PlantConfig) -> Result<Self> {
+    pub fn new(mut cfg: PlantConfig) -> Result<Self> {
+        // The vehicle that flies: the file's, or one drawn off it from the seed's own stream
+        // (the controllers keep the file's).
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x4D49_534D_4154_4348);
+        let drawn = cfg
+            .mismatch
+            .draw(&cfg.params, || rng.random_range(-1.0..=1.0))
+            .map_err(|e| anyhow!("plant_mismatch: {e}"))?;
+        cfg.params = drawn.params.clone();
+        let mut phase_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5649_4252);
+        let hover = cfg.params.hover_rotor_speed_radps();
+        let vibration = cfg.vibration.map(|(accel, gyro, share)| {
+            RotorVibration::new(accel, gyro, share, hover, || phase_rng.random::<f64>())
+        });
         let p = &cfg.params;
-        let mixer = Mixer::new(p).map_err(|e| anyhow!("vehicle parameters: {e}"))?;
+        let mixer = drawn
+            .mixer()
+            .map_err(|e| anyhow!("vehicle parameters: {e}"))?;
         let lag = RotorLag::new(p).map_err(|e| anyhow!("vehicle parameters: {e}"))?;
         let base = BaseState {
             position_o_m: cfg.start_position_m,
@@ -182,8 +215,20 @@ impl Plant {
             drag,
             target,
             body,
+            drawn,
+            vibration,
             cfg,
         })
+    }
+
+    /// The simulated vehicle against the controllers' model (nominal without a mismatch).
+    pub fn drawn(&self) -> &DrawnPlant {
+        &self.drawn
+    }
+
+    /// The mass the multibody carries at the tool now.
+    pub fn payload_kg(&self) -> f64 {
+        self.body.payload_kg()
     }
 
     /// Accept validated joint velocity and gripper commands.
@@ -230,6 +275,9 @@ impl Plant {
     fn step(&mut self, dt: f64) -> Result<()> {
         let cmd = self.effective_command();
         self.rotors.step(&cmd, dt);
+        if let Some(v) = self.vibration.as_mut() {
+            v.step(&self.rotors.speeds_radps, dt);
+        }
         let w = self.mixer.wrench(&self.rotors.omega_sq());
         let mut wrench = BaseWrench {
             force_body_n: Vector3::new(0.0, 0.0, -w[0]),
@@ -292,16 +340,25 @@ impl Plant {
         let closing =
             self.body.gripper().target_opening_m() < self.body.gripper().opening_m() || closed;
         let radius = self.cfg.target.capture_radius_m;
-        if let Some(t) = self.target.as_mut() {
-            if t.held {
-                if self.body.gripper().target_opening_m() > self.cfg.target.width_m {
-                    t.held = false;
-                } else {
-                    t.position_m = tool;
-                }
-            } else if closing && closed && (tool - t.position_m).norm() <= radius {
-                t.held = true;
+        let Some(t) = self.target.as_mut() else {
+            return;
+        };
+        let was_held = t.held;
+        if t.held {
+            if self.body.gripper().target_opening_m() > self.cfg.target.width_m {
+                t.held = false;
+            } else {
                 t.position_m = tool;
+            }
+        } else if closing && closed && (tool - t.position_m).norm() <= radius {
+            t.held = true;
+            t.position_m = tool;
+        }
+        if t.held != was_held {
+            // The object's mass rides at the tool while it is held (checked at load time).
+            let kg = if t.held { self.cfg.target.mass_kg } else { 0.0 };
+            if self.body.set_payload_kg(kg).is_ok() {
+                self.mass_kg = self.body.params().total_mass_kg();
             }
         }
     }
@@ -325,13 +382,18 @@ impl Plant {
     }
 
     pub fn imu(&self, noise: &[f64; 6]) -> ImuReading {
-        self.cfg.imu.read(
+        let mut r = self.cfg.imu.read(
             &self.body.attitude(),
             &self.accel.linear_o_world_mps2,
             &self.gravity,
             &self.body.body_rate(),
             noise,
-        )
+        );
+        if let Some(v) = &self.vibration {
+            r.specific_force_mps2 += v.accel();
+            r.body_rate_radps += v.gyro();
+        }
+        r
     }
 
     pub fn take_mocap(&mut self, now_ns: u64, noise: &[f64; 6]) {

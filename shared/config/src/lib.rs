@@ -39,7 +39,7 @@ pub use aerograsp_estimation::EskfConfig;
 pub use aerograsp_hinf::GainsFile;
 pub use aerograsp_manipulation::ArmControllerConfig;
 pub use aerograsp_models::multibody::MultibodyConfig;
-pub use aerograsp_models::VehicleParams;
+pub use aerograsp_models::{PlantMismatchConfig, VehicleParams};
 /// The upper bound of every timeout, delay and ready/shutdown time of an ensemble file, s.
 pub use check::MAX_TIMEOUT_S;
 pub use control::ControlConfig;
@@ -130,6 +130,9 @@ pub struct Ensemble {
     pub drag: DragConfig,
     #[serde(default)]
     pub target: TargetConfig,
+    /// The simulated vehicle drawn off the controllers' model (plant-sim only).
+    #[serde(default)]
+    pub plant_mismatch: PlantMismatchConfig,
     /// Arm joint servos and gripper (plant-sim).
     #[serde(default)]
     pub arm_dynamics: MultibodyConfig,
@@ -285,6 +288,9 @@ impl Ensemble {
             .validate(&self.vehicle)
             .map_err(|e| FieldError::new(format!("arm_ctl.{}", e.field()), e.to_string()))?;
         self.target.validate()?;
+        self.plant_mismatch
+            .validate()
+            .map_err(|e| FieldError::new(format!("plant_mismatch.{}", e.field()), e.to_string()))?;
         if let Some(z) = &self.zenoh {
             z.validate()?;
         }

@@ -95,6 +95,13 @@ pub struct TargetConfig {
     pub capture_radius_m: f64,
     /// Object width; a gripper closing on it stops at this opening, m (≤ 0.12).
     pub width_m: f64,
+    /// The object's mass, carried at the tool from the catch on (the flight controllers do not
+    /// know it); 0 = massless, as before (MODEL.md §8 assumes 0.3 kg).
+    pub mass_kg: f64,
+    /// arm-ctl sees the target through the motion-capture path (the sensors' latency and
+    /// position noise) and decides the hold from what it senses (gripper closed to the object's
+    /// width with the target at the tool), not from the plant's flag, which stays the judge.
+    pub sensed: bool,
 }
 
 impl Default for TargetConfig {
@@ -105,6 +112,8 @@ impl Default for TargetConfig {
             position_m: [0.52, 0.0, -1.22],
             capture_radius_m: 0.02,
             width_m: 0.05,
+            mass_kg: 0.0,
+            sensed: false,
         }
     }
 }
@@ -118,6 +127,12 @@ impl TargetConfig {
             self.width_m,
             Upper::Closed(0.12),
             " m (the gripper's opening)",
+        )?;
+        check::non_negative_at_most(
+            "target.mass_kg",
+            self.mass_kg,
+            1.0,
+            " kg (what the arm can lift)",
         )
     }
 }

@@ -19,6 +19,14 @@ pub struct SensorConfig {
     pub mocap_position_noise_std_m: f64,
     pub mocap_attitude_noise_std_rad: f64,
     pub joint_noise_std_rad: f64,
+    /// Rotor vibration on the IMU (MODEL.md §8): off by default.
+    pub rotor_vibration: bool,
+    /// Its accelerometer RMS per axis at hover, m/s².
+    pub vibration_accel_rms_mps2: f64,
+    /// Its gyroscope RMS per axis at hover, rad/s.
+    pub vibration_gyro_rms_radps: f64,
+    /// The share of its power at the shaft frequency (the rest at blade pass, twice it).
+    pub vibration_fundamental_share: f64,
 }
 
 impl Default for SensorConfig {
@@ -35,6 +43,10 @@ impl Default for SensorConfig {
             mocap_position_noise_std_m: 0.002,
             mocap_attitude_noise_std_rad: 0.005,
             joint_noise_std_rad: 0.001,
+            rotor_vibration: false,
+            vibration_accel_rms_mps2: 2.0,
+            vibration_gyro_rms_radps: 0.05,
+            vibration_fundamental_share: 0.6,
         }
     }
 }
@@ -72,6 +84,24 @@ impl SensorConfig {
         ] {
             check::non_negative(k, v)?;
         }
+        check::non_negative_at_most(
+            "sensors.vibration_accel_rms_mps2",
+            self.vibration_accel_rms_mps2,
+            50.0,
+            " m/s²",
+        )?;
+        check::non_negative_at_most(
+            "sensors.vibration_gyro_rms_radps",
+            self.vibration_gyro_rms_radps,
+            5.0,
+            " rad/s",
+        )?;
+        check::non_negative_at_most(
+            "sensors.vibration_fundamental_share",
+            self.vibration_fundamental_share,
+            1.0,
+            "",
+        )?;
         Ok(())
     }
 }

@@ -49,6 +49,9 @@ pub struct ObserverConfig {
     /// Q(s) damping.
     pub zeta: f64,
     pub form: DeltaForm,
+    /// Feed Δ̂ back through Q(s) (true, the paper's (29)); false feeds Δ̂ itself, to show what
+    /// Q(s) is for (vibration and noise go straight into ν).
+    pub low_pass: bool,
 }
 
 impl Default for ObserverConfig {
@@ -59,6 +62,7 @@ impl Default for ObserverConfig {
             cutoff_hz: 0.9,
             zeta: std::f64::consts::FRAC_1_SQRT_2,
             form: DeltaForm::LatencyMatched,
+            low_pass: true,
         }
     }
 }
@@ -107,6 +111,7 @@ pub struct DisturbanceObserver {
     pseudo_velocity: Vector3<f64>,
     delay: DelayLine,
     q: LowPassQ,
+    low_pass: bool,
     delta: Vector3<f64>,
     af: Vector3<f64>,
 }
@@ -134,6 +139,7 @@ impl DisturbanceObserver {
             pseudo_velocity: Vector3::zeros(),
             delay: DelayLine::new(steps_f as usize),
             q: LowPassQ::with_design(cfg.cutoff_hz, cfg.zeta, dt_s)?,
+            low_pass: cfg.low_pass,
             delta: Vector3::zeros(),
             af: Vector3::zeros(),
         })
@@ -156,7 +162,9 @@ impl DisturbanceObserver {
             DeltaForm::LatencyMatched => nu_filtered - a_hat,
             DeltaForm::Naive => nu_applied - a_hat,
         };
-        self.af = self.q.step(self.delta);
+        // Q(s) runs either way, so that switching it on mid-flight finds it settled.
+        let filtered = self.q.step(self.delta);
+        self.af = if self.low_pass { filtered } else { self.delta };
         self.af
     }
 
@@ -240,6 +248,32 @@ mod tests {
             obs.step(v, nu);
         }
         assert!(obs.model.velocity().norm() < 1.0 && obs.delta().norm() < 1e-6);
+    }
+
+    #[test]
+    fn without_q_the_af_term_is_delta_itself() {
+        let raw = ObserverConfig {
+            low_pass: false,
+            ..ObserverConfig::default()
+        };
+        let mut a = DisturbanceObserver::new(&ObserverConfig::default()).unwrap();
+        let mut b = DisturbanceObserver::new(&raw).unwrap();
+        let mut v = Vector3::zeros();
+        for k in 0..200 {
+            // A 20 Hz wobble: Q(s) at 0.9 Hz takes it out, the raw Δ̂ passes it.
+            let nu = Vector3::new(
+                (k as f64 * 0.01 * 40.0 * std::f64::consts::PI).sin(),
+                0.0,
+                0.0,
+            );
+            v += nu * 0.01;
+            let (fa, fb) = (a.step(v, Vector3::zeros()), b.step(v, Vector3::zeros()));
+            assert_eq!(fb, b.delta());
+            assert_eq!(a.delta(), b.delta(), "the same estimate either way");
+            if k > 100 {
+                assert!(fa.norm() < fb.norm().max(1e-9) || fb.norm() < 1e-6);
+            }
+        }
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //! No IPC: traces come from files ([`Trace::load`]) or from memory.
 
 mod plots;
+pub mod rate;
 mod spectrum;
 mod stats;
 pub mod sweep;
@@ -14,7 +15,10 @@ mod workspace;
 
 use std::path::PathBuf;
 
-pub use plots::{plot_position, plot_wind, plot_workspace, FIG10_FILE, FIG7_FILE, FIG8_FILE};
+pub use plots::{
+    plot_position, plot_rate, plot_wind, plot_workspace, FIG10_FILE, FIG7_FILE, FIG8_FILE,
+    RATE_FILE,
+};
 pub use spectrum::{dft, power_spectrum, Complex, Spectrum};
 pub use stats::{
     fan_rising_crossings, horizontal_wind_direction, summarise, wind_speed, ArmSummary,

@@ -16,6 +16,7 @@ use crate::{ExperimentError, Result};
 pub const FIG8_FILE: &str = "fig8_position.png";
 pub const FIG10_FILE: &str = "fig10_workspace.png";
 pub const FIG7_FILE: &str = "fig7_wind.png";
+pub const RATE_FILE: &str = "rate.png";
 
 /// Points kept per series: min and max of this many time buckets, far more than the panel is wide,
 /// so decimation never hides a peak.
@@ -490,5 +491,96 @@ pub fn plot_wind(dir: impl AsRef<Path>, trace: &Trace) -> Result<PathBuf> {
         "Gusty wind from the switched axial fan",
         &panels,
     )?;
+    Ok(path)
+}
+
+/// The grasp success rate per AF arm and policy, a bar each with its Wilson 95 % interval,
+/// written to `dir/rate.png`.
+pub fn plot_rate(
+    dir: impl AsRef<Path>,
+    entries: &[crate::rate::RateEntry],
+    title: &str,
+) -> Result<PathBuf> {
+    let path = prepare(dir.as_ref(), RATE_FILE)?;
+    if entries.is_empty() {
+        return Err(no_samples(&path));
+    }
+    let draw = || -> DrawResult {
+        let root = BitMapBackend::new(&path, (1000, 600)).into_drawing_area();
+        root.fill(&WHITE).map_err(e2s)?;
+        let n = entries.len();
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(15)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..n as f64, -0.1..1.08)
+            .map_err(e2s)?;
+        let names: Vec<String> = entries
+            .iter()
+            .map(|e| format!("{}, AF {}", e.policy, if e.af { "on" } else { "off" }))
+            .collect();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(0)
+            .y_desc("grasp success rate")
+            .y_label_formatter(&|v| format!("{v:.1}"))
+            .label_style(("sans-serif", 14))
+            .axis_desc_style(("sans-serif", 15))
+            .draw()
+            .map_err(e2s)?;
+        for (i, e) in entries.iter().enumerate() {
+            let x = i as f64;
+            let color = if e.af { WITH_AF } else { WITHOUT_AF };
+            let rate = if e.success_rate.is_finite() {
+                e.success_rate
+            } else {
+                0.0
+            };
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(x + 0.2, 0.0), (x + 0.8, rate)],
+                    color.mix(0.8).filled(),
+                )))
+                .map_err(e2s)?;
+            let [lo, hi] = e.wilson95;
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    [(x + 0.5, lo), (x + 0.5, hi)],
+                    GUIDE.stroke_width(2),
+                )))
+                .map_err(e2s)?;
+            for y in [lo, hi] {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        [(x + 0.42, y), (x + 0.58, y)],
+                        GUIDE.stroke_width(2),
+                    )))
+                    .map_err(e2s)?;
+            }
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    names[i].clone(),
+                    (x + 0.12, -0.05),
+                    ("sans-serif", 15),
+                )))
+                .map_err(e2s)?;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    format!("{}/{}", e.successes, e.runs),
+                    (x + 0.22, rate + 0.05),
+                    ("sans-serif", 15),
+                )))
+                .map_err(e2s)?;
+        }
+        root.present().map_err(e2s)
+    };
+    ensure_font()
+        .and_then(|()| draw())
+        .map_err(|message| ExperimentError::Plot {
+            path: path.clone(),
+            message,
+        })?;
     Ok(path)
 }

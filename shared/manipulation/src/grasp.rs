@@ -41,6 +41,11 @@ pub struct GraspConfig {
     pub retreat_timeout_s: f64,
     /// More workspace exits than this fails the grasp.
     pub max_workspace_exits: u32,
+    /// A sensed target (`target.sensed`) counts as held when the gripper has closed to this
+    /// opening or less (the object's width, which the arm knows)...
+    pub held_opening_m: f64,
+    /// ...with the sensed target this close to the end-effector.
+    pub held_distance_m: f64,
 }
 
 impl Default for GraspConfig {
@@ -59,6 +64,8 @@ impl Default for GraspConfig {
             lift_timeout_s: 5.0,
             retreat_timeout_s: 8.0,
             max_workspace_exits: 3,
+            held_opening_m: 0.05,
+            held_distance_m: 0.03,
         }
     }
 }
@@ -77,7 +84,22 @@ impl GraspConfig {
         positive("lift_tolerance_m", self.lift_tolerance_m)?;
         positive("lift_timeout_s", self.lift_timeout_s)?;
         positive("retreat_timeout_s", self.retreat_timeout_s)?;
+        positive("held_opening_m", self.held_opening_m)?;
+        positive("held_distance_m", self.held_distance_m)?;
         Ok(())
+    }
+
+    /// Whether what the arm senses is a hold: the gripper closed to the object's width or
+    /// less, and the sensed target (body frame, from motion capture and the state estimate) at
+    /// the end-effector. A non-finite target is no hold.
+    pub fn sensed_hold(
+        &self,
+        gripper_opening_m: f64,
+        target_body_m: &Vector3<f64>,
+        ee_body_m: &Vector3<f64>,
+    ) -> bool {
+        gripper_opening_m <= self.held_opening_m
+            && (target_body_m - ee_body_m).norm() <= self.held_distance_m
     }
 }
 
@@ -637,6 +659,20 @@ mod tests {
             late.step(outside).phase,
             GraspPhase::Failed(FailReason::TargetLeftWorkspace)
         );
+    }
+
+    #[test]
+    fn a_sensed_hold_needs_a_closed_gripper_with_the_target_in_it() {
+        let c = GraspConfig::default();
+        let ee = Vector3::new(0.5, 0.0, 0.3);
+        let near = ee + Vector3::new(0.01, -0.01, 0.005);
+        assert!(c.sensed_hold(0.04, &near, &ee));
+        assert!(!c.sensed_hold(0.08, &near, &ee), "still open");
+        assert!(
+            !c.sensed_hold(0.0, &(ee + Vector3::new(0.05, 0.0, 0.0)), &ee),
+            "missed"
+        );
+        assert!(!c.sensed_hold(0.0, &Vector3::new(f64::NAN, 0.0, 0.0), &ee));
     }
 
     #[test]

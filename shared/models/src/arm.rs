@@ -118,10 +118,10 @@ pub fn link_coms_body(q: &JointVector, arm: &ArmParams) -> [Vector3<f64>; ARM_DO
 /// r_oc(q) = Σ m_i(ᴮp_A + R_BA c_i(q)) / m_s (the hex's own CoM is at O).
 pub fn com_offset(q: &JointVector, params: &VehicleParams) -> Vector3<f64> {
     let coms = link_coms_body(q, &params.arm);
-    let moment = coms
-        .iter()
-        .zip(params.arm.link_mass_kg.iter())
-        .fold(Vector3::zeros(), |acc, (c, m)| acc + c * *m);
+    let moment = coms.iter().zip(params.arm.link_mass_kg.iter()).fold(
+        params.hex_com_offset() * params.hex_mass_kg,
+        |acc, (c, m)| acc + c * *m,
+    );
     moment / params.total_mass_kg()
 }
 
@@ -146,14 +146,15 @@ pub fn mass_properties(q: &JointVector, params: &VehicleParams) -> MassPropertie
     let frames = forward_kinematics(q, arm).to_body(arm);
     let coms = link_coms_from_frames(&frames, arm);
     let m_s = params.total_mass_kg();
+    let hex_com = params.hex_com_offset();
     let r_oc = coms
         .iter()
         .zip(arm.link_mass_kg.iter())
-        .fold(Vector3::zeros(), |acc, (c, m)| acc + c * *m)
+        .fold(hex_com * params.hex_mass_kg, |acc, (c, m)| acc + c * *m)
         / m_s;
 
-    // The hex's CoM (at O) sits at −r_oc from C.
-    let mut inertia = params.hex_inertia() + parallel_axis(params.hex_mass_kg, &(-r_oc));
+    // The hex's CoM (at O by design) sits at hex_com − r_oc from C.
+    let mut inertia = params.hex_inertia() + parallel_axis(params.hex_mass_kg, &(hex_com - r_oc));
     for ((c, &m), o) in coms
         .iter()
         .zip(arm.link_mass_kg.iter())

@@ -7,6 +7,7 @@
 
 pub mod arm;
 pub mod bounds;
+pub mod mismatch;
 pub mod mixer;
 pub mod multibody;
 pub mod params;
@@ -17,6 +18,7 @@ pub mod sensors;
 pub use arm::{
     com_offset, mass_properties, ArmFrames, ArmJacobian, JointVector, MassProperties, ToolPose,
 };
+pub use mismatch::{DrawnPlant, PlantMismatchConfig};
 pub use mixer::{AllocationResult, Mixer, Spin};
 pub use multibody::{
     ArmServo, BaseAccelerations, BaseState, BaseWrench, FloatingBase, Gripper, GripperCommand,
@@ -27,4 +29,4 @@ pub use rigid_body::{
     thrust_torque_about_c, Accelerations, BodyWrench, DynamicsError, RigidBodyState,
 };
 pub use rotor::{RotorLag, RotorSet};
-pub use sensors::{ImuModel, ImuReading, MocapModel, PoseReading};
+pub use sensors::{ImuModel, ImuReading, MocapModel, PoseReading, RotorVibration};

@@ -97,6 +97,42 @@ impl Mixer {
         })
     }
 
+    /// The same layout with rotor i's thrust constant × `thrust[i]` (its column's thrust and
+    /// roll/pitch rows) and its torque constant × `torque[i]` (its yaw row): a plant whose
+    /// rotors differ from the nominal model. M⁺ is rebuilt from the new M.
+    pub fn with_rotor_scales(
+        &self,
+        thrust: &[f64; ROTOR_COUNT],
+        torque: &[f64; ROTOR_COUNT],
+    ) -> Result<Self, ParamsError> {
+        let mut m = self.m;
+        for i in 0..ROTOR_COUNT {
+            for (field, s) in [("thrust_scale", thrust[i]), ("torque_scale", torque[i])] {
+                if !(s.is_finite() && s > 0.0) {
+                    return Err(ParamsError::NotPositive {
+                        field: format!("{field}[{i}]"),
+                        value: s,
+                    });
+                }
+            }
+            for row in 0..3 {
+                m[(row, i)] *= thrust[i];
+            }
+            m[(3, i)] *= torque[i];
+        }
+        let inv = (m * m.transpose())
+            .try_inverse()
+            .ok_or_else(|| ParamsError::Inconsistent {
+                field: "thrust_scale".into(),
+                reason: "mixer matrix is rank deficient".into(),
+            })?;
+        Ok(Self {
+            m,
+            m_pinv: m.transpose() * inv,
+            ..self.clone()
+        })
+    }
+
     /// M (4×6).
     pub fn matrix(&self) -> &SMatrix<f64, 4, ROTOR_COUNT> {
         &self.m

@@ -50,8 +50,11 @@ pub struct VehicleParams {
     pub hex_mass_kg: f64,
     /// Distance d from O to each rotor centre.
     pub rotor_distance_m: f64,
-    /// Diagonal of the hex-only inertia about O, body FRD (*assumed*).
+    /// Diagonal of the hex-only inertia about its own CoM, body FRD (*assumed*).
     pub hex_inertia_kgm2: [f64; 3],
+    /// The hex's own CoM relative to O, body FRD: zero by design (the controllers' model); the
+    /// plant's `[plant_mismatch]` moves it (MODEL.md §8: ±2 cm per axis).
+    pub hex_com_offset_m: [f64; 3],
     /// Thrust coefficient c_T: T_i = c_T ω_i².
     pub c_t: f64,
     /// Drag-torque coefficient c_τ: Q_i = c_τ ω_i².
@@ -72,6 +75,7 @@ impl Default for VehicleParams {
             hex_mass_kg: 3.0,
             rotor_distance_m: 0.40,
             hex_inertia_kgm2: [0.09, 0.09, 0.17],
+            hex_com_offset_m: [0.0; 3],
             c_t: 3.7e-5,
             c_tau: 8.8e-7,
             motor_time_constant_s: 0.04,
@@ -203,9 +207,14 @@ impl VehicleParams {
         self.hex_mass_kg + self.arm_mass_kg()
     }
 
-    /// Hex-only inertia about O (diagonal).
+    /// Hex-only inertia about its own CoM (diagonal).
     pub fn hex_inertia(&self) -> Matrix3<f64> {
         Matrix3::from_diagonal(&Vector3::from(self.hex_inertia_kgm2))
+    }
+
+    /// The hex's own CoM relative to O, body frame.
+    pub fn hex_com_offset(&self) -> Vector3<f64> {
+        Vector3::from(self.hex_com_offset_m)
     }
 
     /// Largest thrust of one rotor, c_T ω_max².
@@ -232,6 +241,17 @@ impl VehicleParams {
                 field: "hex_inertia_kgm2".into(),
                 reason: "principal moments violate the triangle inequality".into(),
             });
+        }
+        for (i, v) in self.hex_com_offset_m.iter().enumerate() {
+            let field = format!("hex_com_offset_m[{i}]");
+            finite(&field, *v)?;
+            if v.abs() > 0.1 {
+                return Err(ParamsError::OutOfRange {
+                    field,
+                    value: *v,
+                    expected: "|offset| ≤ 0.1 m",
+                });
+            }
         }
         positive("c_t", self.c_t)?;
         positive("c_tau", self.c_tau)?;

@@ -155,3 +155,143 @@ mod tests {
         assert_eq!(m.deliver(40_000_000).expect("due").position_m.x, 2.0);
     }
 }
+
+/// Rotor vibration on the IMU (MODEL.md §8): at each rotor's shaft frequency ω_i/2π and at twice
+/// it (blade pass, two-blade propellers), summed over the six rotors, each harmonic of each rotor
+/// on each axis with its own random phase. The amplitudes are set so that at the hover speed the
+/// sum has `accel_rms_mps2` / `gyro_rms_radps` RMS per axis, `fundamental_share` of its power at
+/// the shaft frequency; away from hover each rotor's part scales with (ω_i/ω_hover)² (an
+/// imbalance force grows with the square of the speed).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RotorVibration {
+    /// Sinusoid amplitude per rotor and axis at hover: [fundamental, blade pass].
+    accel_amplitude: [f64; 2],
+    gyro_amplitude: [f64; 2],
+    hover_radps: f64,
+    /// Shaft angle of each rotor, rad (the integral of its speed).
+    angle: [f64; crate::ROTOR_COUNT],
+    speed: [f64; crate::ROTOR_COUNT],
+    /// Phases [rotor][harmonic][axis]: accelerometer, then gyroscope.
+    accel_phase: [[[f64; 3]; 2]; crate::ROTOR_COUNT],
+    gyro_phase: [[[f64; 3]; 2]; crate::ROTOR_COUNT],
+}
+
+impl RotorVibration {
+    /// `phase01()` gives independent U(0, 1) draws (the caller's seeded stream) for the phases.
+    pub fn new(
+        accel_rms_mps2: f64,
+        gyro_rms_radps: f64,
+        fundamental_share: f64,
+        hover_radps: f64,
+        mut phase01: impl FnMut() -> f64,
+    ) -> Self {
+        let n = crate::ROTOR_COUNT as f64;
+        // n sinusoids of amplitude A have power n·A²/2.
+        let amp = |rms: f64| {
+            [fundamental_share, 1.0 - fundamental_share].map(|s| (2.0 * s * rms * rms / n).sqrt())
+        };
+        let mut phases = || {
+            [(); crate::ROTOR_COUNT]
+                .map(|_| [(); 2].map(|_| [(); 3].map(|_| std::f64::consts::TAU * phase01())))
+        };
+        Self {
+            accel_amplitude: amp(accel_rms_mps2),
+            gyro_amplitude: amp(gyro_rms_radps),
+            hover_radps,
+            angle: [0.0; crate::ROTOR_COUNT],
+            speed: [0.0; crate::ROTOR_COUNT],
+            accel_phase: phases(),
+            gyro_phase: phases(),
+        }
+    }
+
+    /// Turn each shaft by its speed over `dt_s` (one physics step).
+    pub fn step(&mut self, rotor_speed_radps: &[f64; crate::ROTOR_COUNT], dt_s: f64) {
+        for (i, w) in rotor_speed_radps.iter().enumerate() {
+            self.angle[i] = (self.angle[i] + w * dt_s) % std::f64::consts::TAU;
+            self.speed[i] = *w;
+        }
+    }
+
+    fn sum(
+        &self,
+        amplitude: &[f64; 2],
+        phase: &[[[f64; 3]; 2]; crate::ROTOR_COUNT],
+    ) -> Vector3<f64> {
+        let mut v = Vector3::zeros();
+        for i in 0..crate::ROTOR_COUNT {
+            let scale = (self.speed[i] / self.hover_radps).powi(2);
+            for (h, a) in amplitude.iter().enumerate() {
+                let angle = (h + 1) as f64 * self.angle[i];
+                for axis in 0..3 {
+                    v[axis] += scale * a * (angle + phase[i][h][axis]).sin();
+                }
+            }
+        }
+        v
+    }
+
+    /// The vibration's part of the specific force now, body frame.
+    pub fn accel(&self) -> Vector3<f64> {
+        self.sum(&self.accel_amplitude, &self.accel_phase)
+    }
+
+    /// The vibration's part of the body rate now.
+    pub fn gyro(&self) -> Vector3<f64> {
+        self.sum(&self.gyro_amplitude, &self.gyro_phase)
+    }
+}
+
+#[cfg(test)]
+mod vibration_tests {
+    use super::*;
+
+    #[test]
+    fn at_hover_the_vibration_has_the_stated_rms_and_frequencies() {
+        let mut k = 0u64;
+        let mut draws = || {
+            k += 1;
+            ((k * 2654435761) % 1000) as f64 / 1000.0
+        };
+        let hover = 446.0;
+        let mut v = RotorVibration::new(2.0, 0.05, 0.6, hover, &mut draws);
+        // Slightly different speeds, as a hovering vehicle's rotors are.
+        let speeds = [440.0, 452.0, 446.0, 443.0, 449.0, 447.0];
+        let dt = 1e-4;
+        let n = 200_000; // 20 s
+        let (mut sa, mut sg) = (Vector3::zeros(), Vector3::zeros());
+        let mut x = Vec::with_capacity(n);
+        for _ in 0..n {
+            v.step(&speeds, dt);
+            let (a, g) = (v.accel(), v.gyro());
+            sa += a.component_mul(&a);
+            sg += g.component_mul(&g);
+            x.push(a.x);
+        }
+        // RMS per axis: the speeds' (ω/ω_hover)² moves it by under 2 %.
+        for axis in 0..3 {
+            let ra = (sa[axis] / n as f64).sqrt();
+            let rg = (sg[axis] / n as f64).sqrt();
+            assert!((ra - 2.0).abs() < 0.15, "accel axis {axis}: {ra}");
+            assert!((rg - 0.05).abs() < 0.004, "gyro axis {axis}: {rg}");
+        }
+        // The power sits at the shaft (≈ 71 Hz) and blade-pass (≈ 142 Hz) frequencies:
+        // projections onto a 71 Hz and a 142 Hz band hold nearly all of it, a 30 Hz one none.
+        let band = |f: f64| {
+            let w = std::f64::consts::TAU * f;
+            let (mut c, mut s) = (0.0, 0.0);
+            for (j, xi) in x.iter().enumerate() {
+                let t = j as f64 * dt;
+                c += xi * (w * t).cos();
+                s += xi * (w * t).sin();
+            }
+            2.0 * (c * c + s * s).sqrt() / n as f64
+        };
+        let f_shaft = 446.0 / std::f64::consts::TAU;
+        assert!(band(f_shaft) > 0.1 && band(2.0 * f_shaft) > 0.1);
+        assert!(band(30.0) < 0.02, "{}", band(30.0));
+        // Rotors at rest do not vibrate.
+        v.step(&[0.0; 6], dt);
+        assert_eq!(v.accel(), Vector3::zeros());
+    }
+}

@@ -26,6 +26,10 @@ pub enum AfChoice {
 pub enum ExperimentName {
     /// The paper's comparison with and without AF in gusty fan wind (Figures 7-11).
     WindGrasp,
+    /// The paper's claim as a rate: wind-grasp over many seeds, AF off and on, both grasp
+    /// policies, MODEL.md §8's imperfect vehicle and seeded fan phases; writes rate.json,
+    /// the table and rate.png.
+    WindGraspRate,
 }
 
 #[derive(Args, Debug)]
@@ -39,15 +43,21 @@ pub struct ExperimentArgs {
     pub af: AfChoice,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// wind-grasp-rate: fly seeds 1..=N.
+    #[arg(long, value_name = "N", default_value_t = 100)]
+    pub seeds: u64,
+    /// wind-grasp-rate: flights at once (default: the CPUs this process may use).
+    #[arg(long)]
+    pub jobs: Option<usize>,
     /// Sim seconds per arm.
     #[arg(long, default_value_t = 60.0)]
     pub duration: f64,
     /// Motion-capture latency, ms.
     #[arg(long = "latency-ms", default_value_t = 10.0)]
     pub latency_ms: f64,
-    /// Output directory.
-    #[arg(long, default_value = "experiment")]
-    pub out: PathBuf,
+    /// Output directory (default: `experiment`; `rate` for wind-grasp-rate).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
     /// Ensemble file to use instead of the embedded deploy/wind-grasp.toml.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -64,10 +74,57 @@ pub struct ExperimentArgs {
     /// Write no plots (the summary and traces only): what `aerograsp sweep` runs.
     #[arg(long)]
     pub no_plots: bool,
+    /// Fly MODEL.md §8's imperfect vehicle: a plant drawn off the controllers' model, rotor
+    /// vibration on the IMU, a 0.3 kg object, the fan 30° off the arm's plane, the target
+    /// sensed through motion capture (the `--set` edits in IMPERFECTIONS, before yours).
+    #[arg(long)]
+    pub imperfect: bool,
+    /// Feed the observers' Δ̂ back without Q(s) (`observer.*.low_pass = false`), to show what
+    /// the low-pass is for.
+    #[arg(long)]
+    pub without_q: bool,
     /// Record each arm's flight into MCAP: FILE `wg.mcap` gives `wg-af-off.mcap` and
     /// `wg-af-on.mcap` (as `up --record`).
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
+}
+
+/// MODEL.md §8's imperfections as `--set` edits of the experiment's file: what `--imperfect`
+/// and `experiment wind-grasp-rate` fly.
+pub const IMPERFECTIONS: [(&str, &str); 5] = [
+    ("plant_mismatch.enabled", "true"),
+    ("sensors.rotor_vibration", "true"),
+    ("target.mass_kg", "0.3"),
+    ("wind.fan.azimuth_deg", "30"),
+    ("target.sensed", "true"),
+];
+
+/// The edits of `--without-q`.
+pub const WITHOUT_Q: [(&str, &str); 2] = [
+    ("observer.translational.low_pass", "false"),
+    ("observer.rotational.low_pass", "false"),
+];
+
+/// The `--set` edits a run applies: `--imperfect`'s, `--without-q`'s, then the user's own.
+pub fn run_sets(
+    imperfect: bool,
+    without_q: bool,
+    user: &[(String, String)],
+) -> Vec<(String, String)> {
+    let own = |list: &[(&str, &str)]| -> Vec<(String, String)> {
+        list.iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect()
+    };
+    let mut sets = Vec::new();
+    if imperfect {
+        sets.extend(own(&IMPERFECTIONS));
+    }
+    if without_q {
+        sets.extend(own(&WITHOUT_Q));
+    }
+    sets.extend(user.iter().cloned());
+    sets
 }
 
 /// The recording of arm `tag` for `--record FILE`: FILE's stem, `-TAG`, FILE's extension.
@@ -202,6 +259,10 @@ fn arm_ensemble(base: &str, af: bool, latency_ms: f64) -> Result<String> {
 }
 
 fn experiment(a: ExperimentArgs) -> Result<i32> {
+    if a.name == ExperimentName::WindGraspRate {
+        return super::rate::rate(&a);
+    }
+    let out = a.out.clone().unwrap_or_else(|| PathBuf::from("experiment"));
     if !(a.duration.is_finite() && a.duration > 0.0) {
         eprintln!("error: --duration must be positive");
         return Ok(2);
@@ -212,12 +273,13 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
         eprintln!("error: --duration {} s: {why} {max_s} s", a.duration);
         return Ok(2);
     }
-    if let Err(e) = crate::ensemble::paths::probe_dir("--out", &a.out) {
+    if let Err(e) = crate::ensemble::paths::probe_dir("--out", &out) {
         eprintln!("error: {e}");
         return Ok(2);
     }
     let (base, base_dir) = base_text(a.config.as_deref())?;
-    let base = match apply_sets(&base, &a.set) {
+    let sets = run_sets(a.imperfect, a.without_q, &a.set);
+    let base = match apply_sets(&base, &sets) {
         Ok(t) => t,
         Err(e) => {
             eprintln!("error: {e:#}");
@@ -234,7 +296,7 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
     let mut workspace = aerograsp_manipulation::OperationalSpace::default();
     for af in arms {
         let tag = if af { "af-on" } else { "af-off" };
-        let dir = a.out.join(tag);
+        let dir = out.join(tag);
         std::fs::create_dir_all(&dir)?;
         // The arm's ensemble file, beside a copy of its gains file.
         let text = arm_ensemble(&base, af, a.latency_ms)?;
@@ -243,7 +305,7 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
             Ok(e) => e,
             Err(e) => {
                 eprintln!("error: {e}");
-                if !a.set.is_empty() {
+                if !sets.is_empty() {
                     eprintln!("(the file is the experiment's with --set applied)");
                 }
                 return Ok(2);
@@ -304,6 +366,10 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
         let mut s = arm_summary(&trace, &ens, a.duration, fan_cycles)?;
         if let Some(o) = s.as_object_mut() {
             o.insert("flight".into(), flight);
+            let plant = outcome.summary.as_ref().map(|s| s["plant"].clone());
+            o.insert("plant".into(), plant.unwrap_or(Value::Null));
+            o.insert("imperfect".into(), a.imperfect.into());
+            o.insert("low_pass_q".into(), (!a.without_q).into());
         }
         workspace = ens.arm_ctl.workspace;
         std::fs::copy(run_dir.join("trace.jsonl"), dir.join("trace.jsonl"))?;
@@ -312,7 +378,7 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
     }
     let json = Value::Array(summaries.clone());
     std::fs::write(
-        a.out.join("summary.json"),
+        out.join("summary.json"),
         serde_json::to_string_pretty(&json)? + "\n",
     )?;
     if summaries.len() == 2 {
@@ -326,18 +392,18 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
     if a.no_plots {
         eprintln!(
             "aerograsp experiment: wrote summary.json in {}",
-            a.out.display()
+            out.display()
         );
         return Ok(0);
     }
     let refs: Vec<&Trace> = traces.iter().collect();
     let omega = omega_bounds(&workspace);
-    plot_position(&a.out, &refs).map_err(|e| anyhow::anyhow!("{e}"))?;
-    plot_workspace(&a.out, &refs, omega).map_err(|e| anyhow::anyhow!("{e}"))?;
-    plot_wind(&a.out, &traces[0]).map_err(|e| anyhow::anyhow!("{e}"))?;
+    plot_position(&out, &refs).map_err(|e| anyhow::anyhow!("{e}"))?;
+    plot_workspace(&out, &refs, omega).map_err(|e| anyhow::anyhow!("{e}"))?;
+    plot_wind(&out, &traces[0]).map_err(|e| anyhow::anyhow!("{e}"))?;
     eprintln!(
         "aerograsp experiment: wrote summary.json, fig7_wind.png, fig8_position.png, fig10_workspace.png in {}",
-        a.out.display()
+        out.display()
     );
     Ok(0)
 }

@@ -5,6 +5,7 @@ pub mod chaos;
 pub mod control_client;
 pub mod experiment;
 pub mod profile;
+pub mod rate;
 pub mod record;
 pub mod replay;
 pub mod resources;

@@ -59,6 +59,12 @@ pub struct SweepArgs {
     /// recorded in each entry of sweep.json. Repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_set)]
     pub set: Vec<(String, String)>,
+    /// Every run flies MODEL.md §8's imperfect vehicle (`experiment --imperfect`).
+    #[arg(long)]
+    pub imperfect: bool,
+    /// Every run feeds Δ̂ back without Q(s) (`experiment --without-q`).
+    #[arg(long)]
+    pub without_q: bool,
     /// Runs at once. Default: the CPUs this process may use.
     #[arg(long)]
     pub jobs: Option<usize>,
@@ -126,6 +132,11 @@ pub struct Plan {
     /// Absolute path of the ensemble file, if not the experiment's own.
     pub config: Option<PathBuf>,
     pub set: Vec<(String, String)>,
+    /// `--imperfect` and `--without-q` of every run (false in plans written before them).
+    #[serde(default)]
+    pub imperfect: bool,
+    #[serde(default)]
+    pub without_q: bool,
     /// The aerograsp executable the jobs run.
     pub exe: PathBuf,
     /// Stem of each run's iceoryx2 prefix (`STEM-SEED`).
@@ -161,6 +172,12 @@ impl Plan {
         }
         if let Some(c) = &self.config {
             v.extend(["--config".into(), c.display().to_string()]);
+        }
+        if self.imperfect {
+            v.push("--imperfect".into());
+        }
+        if self.without_q {
+            v.push("--without-q".into());
         }
         for (k, val) in &self.set {
             v.extend(["--set".into(), format!("{k}={val}")]);
@@ -220,13 +237,18 @@ fn refuse(msg: impl std::fmt::Display) -> Result<i32> {
     Ok(2)
 }
 
-fn sweep(a: SweepArgs) -> Result<i32> {
+pub(crate) fn sweep(a: SweepArgs) -> Result<i32> {
     if let Some(dir) = &a.collect {
         return collect_and_report(dir);
     }
     let (Some(experiment), Some(Seeds(seeds))) = (a.experiment, a.seeds.clone()) else {
         return refuse("--experiment and --seeds are needed (or --collect DIR)");
     };
+    if experiment == ExperimentName::WindGraspRate {
+        return refuse(
+            "wind-grasp-rate is itself a sweep: run `aerograsp experiment wind-grasp-rate`",
+        );
+    }
     if !(a.duration.is_finite() && a.duration > 0.0) {
         return refuse("--duration must be positive");
     }
@@ -251,6 +273,8 @@ fn sweep(a: SweepArgs) -> Result<i32> {
         latency_ms: a.latency_ms,
         config,
         set: a.set.clone(),
+        imperfect: a.imperfect,
+        without_q: a.without_q,
         exe,
         prefix_stem: format!("sw{}", std::process::id()),
     };
@@ -310,7 +334,8 @@ fn value_name(v: impl clap::ValueEnum) -> String {
 /// and field if not), so a typo costs nothing.
 fn check_runs_would_start(plan: &Plan, dir: &Path) -> Result<()> {
     let (base, base_dir) = super::experiment::base_text(plan.config.as_deref())?;
-    let text = super::experiment::apply_sets(&base, &plan.set)?;
+    let sets = super::experiment::run_sets(plan.imperfect, plan.without_q, &plan.set);
+    let text = super::experiment::apply_sets(&base, &sets)?;
     let check_dir = dir.join("runs").join(".check");
     std::fs::create_dir_all(&check_dir)?;
     let path = super::write_ensemble_copy(&text, base_dir.as_deref(), &check_dir)?;
@@ -522,6 +547,8 @@ pub fn collect(plan: &Plan, dir: &Path) -> Result<Value> {
         "latency_ms": plan.latency_ms,
         "config": plan.config,
         "set": set,
+        "imperfect": plan.imperfect,
+        "without_q": plan.without_q,
         "seeds": plan.seeds,
         "runs": runs,
         "failed_runs": failed,
@@ -753,6 +780,8 @@ mod tests {
             latency_ms: None,
             config: None,
             set: vec![("wind.fan.label".into(), "a b".into())],
+            imperfect: false,
+            without_q: false,
             exe: "/x/aerograsp".into(),
             prefix_stem: "sw1".into(),
         };
@@ -792,6 +821,8 @@ mod tests {
             latency_ms: None,
             config: None,
             set: vec![("wind.fan.mean_mps".into(), "4".into())],
+            imperfect: false,
+            without_q: false,
             exe: "aerograsp".into(),
             prefix_stem: "t".into(),
         };

@@ -200,6 +200,9 @@ pub fn build(
     if !lockstep.is_null() {
         s["lockstep"] = lockstep;
     }
+    if !eval["plant"].is_null() {
+        s["plant"] = eval["plant"].clone();
+    }
     if let Some(m) = mavlink_section(run_dir, &eval) {
         s["mavlink"] = m;
     }

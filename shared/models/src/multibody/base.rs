@@ -84,6 +84,11 @@ impl State {
 #[derive(Debug, Clone, PartialEq)]
 pub struct FloatingBase {
     params: VehicleParams,
+    /// A carried object at the tool, lumped into the last link (see [`Self::set_payload_kg`]).
+    payload_kg: f64,
+    /// The last link's own mass and CoM fraction, without the payload.
+    last_link_mass_kg: f64,
+    last_link_com_fraction: f64,
     servo: ArmServo,
     state: State,
     q_ddot: JointVector,
@@ -112,8 +117,48 @@ impl FloatingBase {
         base: &BaseState,
         q0: &JointVector,
     ) -> Result<(), ParamsError> {
+        let (payload, mass, fraction) = (
+            self.payload_kg,
+            self.last_link_mass_kg,
+            self.last_link_com_fraction,
+        );
         *self = Self::assemble(self.params.clone(), config, base, q0)?;
+        (
+            self.payload_kg,
+            self.last_link_mass_kg,
+            self.last_link_com_fraction,
+        ) = (payload, mass, fraction);
         Ok(())
+    }
+
+    /// Carry an object of `kg` at the tool (0 puts it down): a point mass at the last link's
+    /// end, lumped into that link (its mass, and its CoM moved towards the tool: the system's
+    /// mass and CoM are exact; the link's own inertia is the combined mass's rod, within 0.5 %
+    /// of the system's for a 0.3 kg object). The object takes the tool's velocity: right for a
+    /// catch of a resting object by a slow gripper, where the tool is nearly still. A negative
+    /// or non-finite mass is refused and nothing changes.
+    pub fn set_payload_kg(&mut self, kg: f64) -> Result<(), ParamsError> {
+        if !(kg.is_finite() && kg >= 0.0) {
+            return Err(ParamsError::Negative {
+                field: "payload_kg".into(),
+                value: kg,
+            });
+        }
+        let (m, f) = (self.last_link_mass_kg, self.last_link_com_fraction);
+        let last = ARM_DOF - 1;
+        self.params.arm.link_mass_kg[last] = m + kg;
+        self.params.arm.link_com_fraction[last] = if m + kg > 0.0 {
+            (m * f + kg) / (m + kg)
+        } else {
+            f
+        };
+        self.payload_kg = kg;
+        Ok(())
+    }
+
+    /// The carried object's mass (0 when none).
+    pub fn payload_kg(&self) -> f64 {
+        self.payload_kg
     }
 
     fn assemble(
@@ -134,6 +179,9 @@ impl FloatingBase {
             });
         }
         let mut s = Self {
+            payload_kg: 0.0,
+            last_link_mass_kg: params.arm.link_mass_kg[ARM_DOF - 1],
+            last_link_com_fraction: params.arm.link_com_fraction[ARM_DOF - 1],
             servo: ArmServo::new(config, &params.arm),
             state: State {
                 p: base.position_o_m,
@@ -363,9 +411,10 @@ impl FloatingBase {
     pub fn mass_properties(&self) -> MassProperties {
         let links = self.links();
         let m_s = self.params.total_mass_kg();
-        let r_oc = com_offset(&links, m_s);
+        let r_oc = com_offset(&self.params, &links);
+        let c_h = self.params.hex_com_offset();
         let inertia = links.iter().fold(
-            self.params.hex_inertia() + parallel_axis(self.params.hex_mass_kg, &(-r_oc)),
+            self.params.hex_inertia() + parallel_axis(self.params.hex_mass_kg, &(c_h - r_oc)),
             |acc, l| acc + l.inertia + parallel_axis(l.mass, &(l.com - r_oc)),
         );
         MassProperties {
@@ -427,14 +476,16 @@ impl FloatingBase {
         let rot = self.rotation();
         let w = self.state.w;
         let v_o = rot.transpose() * self.state.v;
-        let mut linear = v_o * self.params.hex_mass_kg;
-        let mut angular_o = self.params.hex_inertia() * w;
+        let c_h = self.params.hex_com_offset();
+        let p_hex = (v_o + w.cross(&c_h)) * self.params.hex_mass_kg;
+        let mut linear = p_hex;
+        let mut angular_o = self.params.hex_inertia() * w + c_h.cross(&p_hex);
         for l in &links {
             let p = (v_o + w.cross(&l.com) + l.v_rel) * l.mass;
             linear += p;
             angular_o += l.com.cross(&p) + l.inertia * l.omega;
         }
-        let r_oc = com_offset(&links, self.params.total_mass_kg());
+        let r_oc = com_offset(&self.params, &links);
         SystemMomentum {
             linear_world_kgmps: rot * linear,
             angular_about_com_world_kgm2ps: rot * (angular_o - r_oc.cross(&linear)),

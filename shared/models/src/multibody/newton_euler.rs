@@ -92,9 +92,14 @@ pub(super) fn base_accelerations(
     let m_s = params.total_mass_kg();
     let g_body = rot.transpose() * inputs.gravity_world;
 
-    let mut force = inputs.wrench.force_body_n + g_body * params.hex_mass_kg;
-    let mut torque = inputs.wrench.torque_about_o_nm - w.cross(&(hex_inertia * w));
-    let mut inertia_o = hex_inertia;
+    // The hex as a body whose CoM sits at c_h from O (zero by design; the plant's mismatch
+    // moves it): weight less the centripetal bias at c_h, its moment about O.
+    let c_h = params.hex_com_offset();
+    let hex_net = (g_body - w.cross(&w.cross(&c_h))) * params.hex_mass_kg;
+    let mut force = inputs.wrench.force_body_n + hex_net;
+    let mut torque =
+        inputs.wrench.torque_about_o_nm + c_h.cross(&hex_net) - w.cross(&(hex_inertia * w));
+    let mut inertia_o = hex_inertia + parallel_axis(params.hex_mass_kg, &c_h);
     for (l, f_world) in links.iter().zip(inputs.link_forces_world.iter()) {
         let f_ext = g_body * l.mass + rot.transpose() * f_world;
         let f_bias = l.acc_bias * l.mass;
@@ -104,7 +109,7 @@ pub(super) fn base_accelerations(
             l.com.cross(&f_net) - l.inertia * l.alpha_bias - l.omega.cross(&(l.inertia * l.omega));
         inertia_o += l.inertia + parallel_axis(l.mass, &l.com);
     }
-    let r_oc = com_offset(&links, m_s);
+    let r_oc = com_offset(params, &links);
     let inertia_c = inertia_o - parallel_axis(m_s, &r_oc);
     let chol = inertia_c.cholesky().ok_or(DynamicsError::SingularInertia)?;
     let w_dot = chol.solve(&(torque - r_oc.cross(&force)));
@@ -112,10 +117,12 @@ pub(super) fn base_accelerations(
     Ok((a_o, w_dot))
 }
 
-/// r_oc, O to the system CoM (the hex's own CoM is at O), from the links' first moments.
-pub(super) fn com_offset(links: &[LinkState; ARM_DOF], total_mass_kg: f64) -> Vector3<f64> {
+/// r_oc, O to the system CoM, from the hex's and the links' first moments.
+pub(super) fn com_offset(params: &VehicleParams, links: &[LinkState; ARM_DOF]) -> Vector3<f64> {
     links
         .iter()
-        .fold(Vector3::zeros(), |acc, l| acc + l.com * l.mass)
-        / total_mass_kg
+        .fold(params.hex_com_offset() * params.hex_mass_kg, |acc, l| {
+            acc + l.com * l.mass
+        })
+        / params.total_mass_kg()
 }

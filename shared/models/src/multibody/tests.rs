@@ -138,6 +138,115 @@ fn spinning_drifting_free_body_with_moving_arm_conserves_momentum() {
     assert!(rp < 1e-9 && rl < 1e-6 && dc < 1e-9);
 }
 
+/// The plant's imperfections: the hex's CoM off O (MODEL.md §8's ±2 cm) and a carried object.
+fn offset_params() -> VehicleParams {
+    VehicleParams {
+        hex_com_offset_m: [0.02, -0.015, 0.01],
+        ..VehicleParams::default()
+    }
+}
+
+#[test]
+fn an_offset_hex_com_and_a_carried_object_still_conserve_momentum() {
+    let base = BaseState {
+        velocity_o_mps: Vector3::new(0.4, -0.2, 0.1),
+        body_rate_radps: Vector3::new(0.8, -1.1, 0.6),
+        ..BaseState::default()
+    };
+    let mut fb = FloatingBase::new(
+        &offset_params(),
+        &MultibodyConfig::default(),
+        &base,
+        &q_grasp(),
+    )
+    .unwrap();
+    fb.set_payload_kg(0.3).unwrap();
+    assert!((fb.params().total_mass_kg() - 4.8).abs() < 1e-12);
+    let m0 = fb.total_momentum();
+    let c0 = fb.com_position_world();
+    let v_c0 = fb.com_velocity_world();
+    let (mut dp, mut dl) = (0.0_f64, 0.0_f64);
+    for k in 0..3000 {
+        step_without_loads(&mut fb, &JointDrive::Velocity(swing_command(k as f64 * DT)));
+        let m = fb.total_momentum();
+        dp = dp.max((m.linear_world_kgmps - m0.linear_world_kgmps).norm());
+        dl = dl.max((m.angular_about_com_world_kgm2ps - m0.angular_about_com_world_kgm2ps).norm());
+    }
+    let dc = (fb.com_position_world() - (c0 + v_c0 * 3.0)).norm();
+    assert!(dp / m0.linear_world_kgmps.norm() < 1e-9, "{dp}");
+    assert!(dl / m0.angular_about_com_world_kgm2ps.norm() < 1e-6, "{dl}");
+    assert!(dc < 1e-9, "{dc}");
+}
+
+#[test]
+fn the_hex_com_offset_and_the_object_move_the_system_com_exactly() {
+    let q = q_grasp();
+    let plain = system(&BaseState::default(), &q);
+    let mut fb = FloatingBase::new(
+        &offset_params(),
+        &MultibodyConfig::default(),
+        &BaseState::default(),
+        &q,
+    )
+    .unwrap();
+    let m_hex = fb.params().hex_mass_kg;
+    let m_s = fb.params().total_mass_kg();
+    let c_h = Vector3::from(offset_params().hex_com_offset_m);
+    // r_oc = (Σ m_i c_i + m_h c_h) / m_s, the same in the multibody and the arm model.
+    let expected = plain.com_offset() + c_h * (m_hex / m_s);
+    assert!((fb.com_offset() - expected).norm() < 1e-15);
+    assert!((fb.com_offset() - crate::arm::com_offset(&q, fb.params())).norm() < 1e-15);
+    let a = fb.mass_properties();
+    let b = mass_properties(&q, fb.params());
+    assert!(
+        (a.inertia_about_c_kgm2 - b.inertia_about_c_kgm2)
+            .abs()
+            .max()
+            < 1e-14
+    );
+    // A 0.3 kg object at the tool: the CoM moves by its first moment.
+    let tool = tool_pose_body(&q, &fb.params().arm).position_body_m;
+    let before = fb.com_offset();
+    fb.set_payload_kg(0.3).unwrap();
+    let moved = (before * m_s + tool * 0.3) / (m_s + 0.3);
+    assert!((fb.com_offset() - moved).norm() < 1e-12);
+    assert_eq!(fb.payload_kg(), 0.3);
+    // Putting it down gives the body back, and a ground restart keeps what is carried.
+    fb.set_payload_kg(0.3).unwrap();
+    fb.restart_at(&MultibodyConfig::default(), &BaseState::default(), &q)
+        .unwrap();
+    assert_eq!(fb.payload_kg(), 0.3);
+    assert!((fb.com_offset() - moved).norm() < 1e-12);
+    fb.set_payload_kg(0.0).unwrap();
+    assert!((fb.com_offset() - before).norm() < 1e-15);
+    assert!(fb.set_payload_kg(-1.0).is_err() && fb.set_payload_kg(f64::NAN).is_err());
+    // Hovering with the thrust through O, the hex's weight 2 cm forward pitches the nose down.
+    let fwd = VehicleParams {
+        hex_com_offset_m: [0.02, 0.0, 0.0],
+        ..VehicleParams::default()
+    };
+    let level =
+        FloatingBase::new(&fwd, &MultibodyConfig::default(), &BaseState::default(), &q).unwrap();
+    let nominal = system(&BaseState::default(), &q);
+    let thrust = BaseWrench {
+        force_body_n: Vector3::new(0.0, 0.0, -fwd.total_mass_kg() * fwd.gravity_mps2),
+        torque_about_o_nm: Vector3::zeros(),
+    };
+    let hold = JointVector::zeros();
+    let pitch = |b: &FloatingBase| {
+        b.evaluate_accelerations(&thrust, &hold, true, &NO_FORCES)
+            .unwrap()
+            .angular_body_radps2
+            .y
+    };
+    assert!(
+        pitch(&level) < pitch(&nominal) - 0.5,
+        "{} vs {}",
+        pitch(&level),
+        pitch(&nominal)
+    );
+}
+
 #[test]
 fn external_forces_change_momentum_as_newton_says() {
     // Gravity on, a world force on link 7: dP/dt = m_s g + f, and the CoM follows exactly.
