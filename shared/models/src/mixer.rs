@@ -60,12 +60,29 @@ pub struct AllocationResult {
 pub struct Mixer {
     m: SMatrix<f64, 4, ROTOR_COUNT>,
     m_pinv: SMatrix<f64, ROTOR_COUNT, 4>,
+    /// An orthonormal basis of M's null space (six rotors, four wrench components: two
+    /// directions that change no force or torque), used to keep a wrench inside the limits.
+    null: SMatrix<f64, ROTOR_COUNT, 2>,
     omega_sq_min: f64,
     omega_sq_max: f64,
     positions: [Vector3<f64>; ROTOR_COUNT],
 }
 
 type RotorVec = SVector<f64, ROTOR_COUNT>;
+
+/// Two orthonormal rotor-space directions with M·n = 0: the right singular vectors of the two
+/// zero singular values (M has rank 4).
+fn null_space(m: &SMatrix<f64, 4, ROTOR_COUNT>) -> SMatrix<f64, ROTOR_COUNT, 2> {
+    // The eigenvectors of MᵀM (6×6, symmetric) with the two smallest eigenvalues.
+    let eig = (m.transpose() * m).symmetric_eigen();
+    let mut order: [usize; ROTOR_COUNT] = core::array::from_fn(|i| i);
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    let mut n = SMatrix::<f64, ROTOR_COUNT, 2>::zeros();
+    for (k, &i) in order[..2].iter().enumerate() {
+        n.set_column(k, &eig.eigenvectors.column(i));
+    }
+    n
+}
 
 impl Mixer {
     /// Builds M from validated parameters and M⁺ = Mᵀ(M Mᵀ)⁻¹.
@@ -91,6 +108,7 @@ impl Mixer {
         Ok(Self {
             m,
             m_pinv: m.transpose() * inv,
+            null: null_space(&m),
             omega_sq_min: params.rotor_speed_min_radps.powi(2),
             omega_sq_max: params.rotor_speed_max_radps.powi(2),
             positions,
@@ -129,6 +147,7 @@ impl Mixer {
         Ok(Self {
             m,
             m_pinv: m.transpose() * inv,
+            null: null_space(&m),
             ..self.clone()
         })
     }
@@ -177,27 +196,118 @@ impl Mixer {
         if self.feasible(&full) {
             return self.result(full, sanitised, 0.0);
         }
+        // The same wrench exactly, moved along the null space into the limits: a rotor at its
+        // bound costs nothing while the other five can still make the wrench (a loaded
+        // hex-rotor holding its arm's moment keeps ~3x the yaw authority M⁺ alone leaves it).
+        if let Some(u) = self.within_limits(&w) {
+            return self.result(u, sanitised, 0.0);
+        }
 
-        // Stage 1: give up yaw.
+        // Stage 1: give up yaw, as little as the limits need.
         let yaw_part = self.m_pinv * Vector4::new(0.0, 0.0, 0.0, w[3]);
         let no_yaw = full - yaw_part;
-        if let Some(s) = self.max_scale(&no_yaw, &yaw_part) {
+        let with_yaw = |s: f64| Vector4::new(w[0], w[1], w[2], s * w[3]);
+        if let Some(s0) = self.max_scale(&no_yaw, &yaw_part) {
+            let (s, u) = self.largest_scale(s0, self.m_pinv * with_yaw(s0), &with_yaw);
             let dropped = if w[3] != 0.0 { 1.0 - s } else { 0.0 };
-            return self.result(no_yaw + yaw_part * s, true, dropped);
+            return self.result(u, true, dropped);
+        }
+        if let Some(u) = self.within_limits(&with_yaw(0.0)) {
+            let (s, u) = self.largest_scale(0.0, u, &with_yaw);
+            let dropped = if w[3] != 0.0 { 1.0 - s } else { 0.0 };
+            return self.result(u, true, dropped);
         }
         let yaw_dropped = if w[3] != 0.0 { 1.0 } else { 0.0 };
 
         // Stage 2: scale roll and pitch together.
         let thrust_only = self.m_pinv * Vector4::new(w[0], 0.0, 0.0, 0.0);
         let roll_pitch = no_yaw - thrust_only;
-        if let Some(r) = self.max_scale(&thrust_only, &roll_pitch) {
-            return self.result(thrust_only + roll_pitch * r, true, yaw_dropped);
+        let with_roll_pitch = |r: f64| Vector4::new(w[0], r * w[1], r * w[2], 0.0);
+        if let Some(r0) = self.max_scale(&thrust_only, &roll_pitch) {
+            let (_, u) = self.largest_scale(r0, thrust_only + roll_pitch * r0, &with_roll_pitch);
+            return self.result(u, true, yaw_dropped);
         }
 
         // Stage 3: clamp collective thrust; every rotor gets the same speed.
         let n = ROTOR_COUNT as f64;
         let per_rotor = (w[0] / (n * self.m[(0, 0)])).clamp(self.omega_sq_min, self.omega_sq_max);
         self.result(RotorVec::repeat(per_rotor), true, yaw_dropped)
+    }
+
+    /// Rotor speeds² giving exactly `w` inside the limits, if any: M⁺w + N·z with the
+    /// smallest |z| (so the command moves continuously off M⁺w as a limit is reached). The
+    /// limits are 12 half-planes in the 2-D z; the nearest feasible point to z = 0 lies on one
+    /// of their lines or at a corner of two, so those candidates are enough. Allocates nothing.
+    fn within_limits(&self, w: &Vector4<f64>) -> Option<RotorVec> {
+        let u0 = self.m_pinv * w;
+        let (lo, hi) = (self.omega_sq_min, self.omega_sq_max);
+        let tol = self.tolerance();
+        // Constraint k: a_k·z ≤ b_k (rotor i ≤ hi, then rotor i ≥ lo).
+        let constraint = |k: usize| {
+            let i = k % ROTOR_COUNT;
+            let a = nalgebra::Vector2::new(self.null[(i, 0)], self.null[(i, 1)]);
+            if k < ROTOR_COUNT {
+                (a, hi - u0[i])
+            } else {
+                (-a, u0[i] - lo)
+            }
+        };
+        let inside = |z: &nalgebra::Vector2<f64>| {
+            (0..2 * ROTOR_COUNT).all(|k| {
+                let (a, b) = constraint(k);
+                a.dot(z) <= b + tol
+            })
+        };
+        let mut best: Option<nalgebra::Vector2<f64>> = None;
+        let mut consider = |z: nalgebra::Vector2<f64>| {
+            if z.iter().all(|v| v.is_finite())
+                && inside(&z)
+                && best.is_none_or(|b| z.norm_squared() < b.norm_squared())
+            {
+                best = Some(z);
+            }
+        };
+        for k in 0..2 * ROTOR_COUNT {
+            let (a, b) = constraint(k);
+            let a2 = a.norm_squared();
+            if a2 > 1e-24 {
+                consider(a * (b / a2));
+            }
+            for j in k + 1..2 * ROTOR_COUNT {
+                let (c, d) = constraint(j);
+                let det = a.x * c.y - a.y * c.x;
+                if det.abs() > 1e-12 {
+                    consider(nalgebra::Vector2::new(
+                        (b * c.y - d * a.y) / det,
+                        (a.x * d - c.x * b) / det,
+                    ));
+                }
+            }
+        }
+        best.map(|z| u0 + self.null * z)
+    }
+
+    /// The largest scale in [s0, 1] at which `wrench_at(scale)` still fits the limits through
+    /// the null space, by bisection from `s0` (known to fit, with `u0`), and its rotor speeds².
+    fn largest_scale(
+        &self,
+        s0: f64,
+        u0: RotorVec,
+        wrench_at: &dyn Fn(f64) -> Vector4<f64>,
+    ) -> (f64, RotorVec) {
+        let (mut fits, mut u, mut misses) = (s0, u0, 1.0);
+        if let Some(v) = self.within_limits(&wrench_at(1.0)) {
+            return (1.0, v);
+        }
+        // 24 halvings: the scale to 6e-8 of the step, in bounded time.
+        for _ in 0..24 {
+            let mid = 0.5 * (fits + misses);
+            match self.within_limits(&wrench_at(mid)) {
+                Some(v) => (fits, u) = (mid, v),
+                None => misses = mid,
+            }
+        }
+        (fits, u)
     }
 
     fn tolerance(&self) -> f64 {
@@ -350,6 +460,47 @@ mod tests {
             .omega_sq
             .iter()
             .any(|&x| close(x, lo, 1e-3) || close(x, hi, 1e-3)));
+    }
+
+    #[test]
+    fn the_null_space_keeps_a_loaded_hex_rotor_s_yaw() {
+        // Holding an arm's pitch moment (8.35 N m, a 4.8 kg vehicle): M⁺ alone pins a rear
+        // rotor at ω_min and has to drop yaw beyond ±0.2 N m; the same wrench moved along
+        // M's null space is exact up to ±0.55 N m.
+        let (mx, _) = mixer();
+        let f = 4.8 * 9.80665;
+        let (lo, hi) = mx.omega_sq_limits();
+        let pinv_fits = |w: &Vector4<f64>| {
+            (mx.pseudo_inverse() * w)
+                .iter()
+                .all(|&x| x >= lo && x <= hi)
+        };
+        for yaw in [0.4, -0.5, 0.55] {
+            let w = Vector4::new(f, -0.5, 8.35, yaw);
+            assert!(!pinv_fits(&w), "M⁺ alone leaves the limits at yaw {yaw}");
+            let a = mx.allocate(&w);
+            assert!(!a.saturated, "exact at yaw {yaw}");
+            assert_eq!(a.yaw_dropped_fraction, 0.0);
+            assert!((mx.wrench(&a.omega_sq) - w).abs().max() < 1e-9 * f);
+            assert!(a.omega_sq.iter().all(|&x| x >= lo && x <= hi));
+        }
+        // Beyond what any allocation can give, yaw is still the first to go, and the rest is exact.
+        let w = Vector4::new(f, -0.5, 8.35, 2.0);
+        let a = mx.allocate(&w);
+        let got = mx.wrench(&a.omega_sq);
+        assert!(a.saturated && a.yaw_dropped_fraction > 0.0 && a.yaw_dropped_fraction < 1.0);
+        assert!((got.fixed_rows::<3>(0) - w.fixed_rows::<3>(0)).abs().max() < 1e-9 * f);
+        assert!(got[3] > 0.55 && got[3] < 0.7, "kept {}", got[3]);
+        // Continuous: a small change of the wrench near the limit moves the rotors a little.
+        let a1 = mx.allocate(&Vector4::new(f, -0.5, 8.35, 0.3));
+        let a2 = mx.allocate(&Vector4::new(f, -0.5, 8.35, 0.3001));
+        let step = a1
+            .omega_sq
+            .iter()
+            .zip(a2.omega_sq.iter())
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(step < 1e-3 * hi, "{step}");
     }
 
     #[test]

@@ -291,6 +291,9 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
         AfChoice::Off => vec![false],
         AfChoice::Both => vec![false, true],
     };
+    // A summary left by an earlier run in this folder must not pass for this one's.
+    let _ = std::fs::remove_file(out.join("summary.json"));
+    let mut lost = false;
     let mut summaries = Vec::new();
     let mut traces = Vec::new();
     let mut workspace = aerograsp_manipulation::OperationalSpace::default();
@@ -349,7 +352,10 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
             .unwrap_or("not judged")
             .to_string();
         eprintln!("aerograsp experiment: AF {tag}: flight {verdict}");
-        if outcome.code != 0 {
+        // A lost flight (exit 3) is a result: its arm is judged like the other (its grasp
+        // failed with it) and the experiment exits 3 at the end. Anything else stops it.
+        lost |= outcome.code == 3;
+        if outcome.code != 0 && outcome.code != 3 {
             bail!(
                 "the AF-{} flight failed (exit {}, flight {verdict})",
                 if af { "on" } else { "off" },
@@ -364,6 +370,12 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
             .and_then(|v| v["fan_cycles"].as_u64())
             .map(|n| n as u32);
         let mut s = arm_summary(&trace, &ens, a.duration, fan_cycles)?;
+        if outcome.code == 3 {
+            s["grasp_succeeded"] = false.into();
+            if s["grasp_fail_reason"].is_null() {
+                s["grasp_fail_reason"] = format!("flight_{verdict}").into();
+            }
+        }
         if let Some(o) = s.as_object_mut() {
             o.insert("flight".into(), flight);
             let plant = outcome.summary.as_ref().map(|s| s["plant"].clone());
@@ -394,7 +406,7 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
             "aerograsp experiment: wrote summary.json in {}",
             out.display()
         );
-        return Ok(0);
+        return Ok(if lost { 3 } else { 0 });
     }
     let refs: Vec<&Trace> = traces.iter().collect();
     let omega = omega_bounds(&workspace);
@@ -405,6 +417,10 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
         "aerograsp experiment: wrote summary.json, fig7_wind.png, fig8_position.png, fig10_workspace.png in {}",
         out.display()
     );
+    if lost {
+        eprintln!("aerograsp experiment: a flight was lost (exit 3); its arm is in summary.json");
+        return Ok(3);
+    }
     Ok(0)
 }
 

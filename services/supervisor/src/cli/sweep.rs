@@ -28,7 +28,8 @@ use super::experiment::{parse_set, AfChoice, ExperimentName};
 #[command(
     after_help = "Exit codes: 0 every run flew and was collected, 1 some run failed \
 (it is kept in sweep.json with ok = false, its exit code and the end of its log), \
-2 the arguments were refused (nothing ran).
+2 the arguments were refused (nothing ran), 3 every run was collected but some flight was lost \
+(its arms are in sweep.json; runs_with_a_lost_flight counts them).
 
 Examples:
   aerograsp sweep --experiment wind-grasp --seeds 1-100 --out sweep
@@ -482,12 +483,19 @@ fn collect_and_report(dir: &Path) -> Result<i32> {
     )?;
     print_table(&sweep);
     let failed = sweep["failed_runs"].as_u64().unwrap_or(0);
+    let lost = sweep["runs_with_a_lost_flight"].as_u64().unwrap_or(0);
     eprintln!(
-        "aerograsp sweep: wrote sweep.json and sweep.csv in {} ({} entries, {failed} failed run(s))",
+        "aerograsp sweep: wrote sweep.json and sweep.csv in {} ({} entries, {failed} failed run(s), {lost} with a lost flight)",
         dir.display(),
         sweep["runs"].as_array().map_or(0, Vec::len)
     );
-    Ok(if failed > 0 { 1 } else { 0 })
+    Ok(if failed > 0 {
+        1
+    } else if lost > 0 {
+        3
+    } else {
+        0
+    })
 }
 
 /// The sweep's JSON: `{experiment, af, duration_s, latency_ms, set, seeds, runs: [...],
@@ -502,6 +510,7 @@ pub fn collect(plan: &Plan, dir: &Path) -> Result<Value> {
         .collect();
     let mut runs = Vec::new();
     let mut failed = 0u64;
+    let mut lost = 0u64;
     for &seed in &plan.seeds {
         let summary_path = Plan::run_dir(dir, seed).join("summary.json");
         let exit: Option<i64> = std::fs::read_to_string(Plan::exit_path(dir, seed))
@@ -512,7 +521,11 @@ pub fn collect(plan: &Plan, dir: &Path) -> Result<Value> {
             .and_then(|t| serde_json::from_str::<Value>(&t).ok())
             .and_then(|v| v.as_array().cloned());
         match (arms, exit) {
-            (Some(arms), None | Some(0)) => {
+            // Exit 3: a flight was lost; the experiment judged both arms all the same.
+            (Some(arms), None | Some(0) | Some(3)) => {
+                if exit == Some(3) {
+                    lost += 1;
+                }
                 for arm in arms {
                     let mut e = arm.as_object().cloned().unwrap_or_default();
                     e.insert("seed".into(), json!(seed));
@@ -552,6 +565,7 @@ pub fn collect(plan: &Plan, dir: &Path) -> Result<Value> {
         "seeds": plan.seeds,
         "runs": runs,
         "failed_runs": failed,
+        "runs_with_a_lost_flight": lost,
         "stats": stats,
     }))
 }
