@@ -39,6 +39,8 @@ struct TracePoint {
     phase: u32,
     fail_reason: u32,
     held: bool,
+    attitude_euler_rad: [f64; 3],
+    joints_rad: [f64; 7],
 }
 
 /// Ground truth kept briefly so an estimate can be compared at its own sample time.
@@ -520,6 +522,8 @@ impl PlantSim {
                 phase,
                 fail_reason,
                 held,
+                attitude_euler_rad: euler_from_quaternion(&truth.attitude).into(),
+                joints_rad: self.plant.joint_angles(),
             });
         }
         Ok(())
@@ -629,6 +633,8 @@ fn write_trace(ctx: &ServiceContext, points: &[TracePoint], fan_cycles: u64) -> 
             grasp_phase: arm_phase::name(p.phase).to_string(),
             grasp_fail_reason: arm_fail::name(p.fail_reason).to_string(),
             held: p.held,
+            attitude_euler_rad: Some(p.attitude_euler_rad),
+            joints_rad: Some(p.joints_rad),
         })
         .collect();
     let path = ctx.args.run_dir.join("trace.jsonl");

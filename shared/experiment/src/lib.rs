@@ -16,8 +16,8 @@ mod workspace;
 use std::path::PathBuf;
 
 pub use plots::{
-    plot_position, plot_rate, plot_wind, plot_workspace, FIG10_FILE, FIG7_FILE, FIG8_FILE,
-    RATE_FILE,
+    grasp_moment, plot_grasp_moment, plot_position, plot_rate, plot_wind, plot_workspace,
+    VehicleOutline, FIG10_FILE, FIG11_FILE, FIG7_FILE, FIG8_FILE, RATE_FILE,
 };
 pub use spectrum::{dft, power_spectrum, Complex, Spectrum};
 pub use stats::{

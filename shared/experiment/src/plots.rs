@@ -584,3 +584,227 @@ pub fn plot_rate(
         })?;
     Ok(path)
 }
+
+pub const FIG11_FILE: &str = "fig11_grasp_moment.png";
+
+/// What the grasp-moment picture needs to draw the vehicle: the arm's joint origins (base to
+/// tool, body frame) for joint angles q, the rotor centres (body frame), and Ω's bounds.
+pub struct VehicleOutline<'a> {
+    pub arm_points: &'a dyn Fn(&[f64; 7]) -> Vec<[f64; 3]>,
+    pub rotors_body: Vec<[f64; 3]>,
+    pub omega: OmegaBounds,
+}
+
+/// The moment Figure 11 shows for a trace: the catch (first sample holding the object), else
+/// the first sample after `grasp_start_s` with the target outside Ω, else the last sample.
+/// Returns the sample's index and what it is.
+pub fn grasp_moment(trace: &Trace, grasp_start_s: f64) -> Option<(usize, &'static str)> {
+    let s = &trace.samples;
+    s.iter()
+        .position(|x| x.held)
+        .map(|i| (i, "the catch"))
+        .or_else(|| {
+            s.iter()
+                .position(|x| x.t_s >= grasp_start_s && !x.target_in_workspace)
+                .map(|i| (i, "the target leaves Ω"))
+        })
+        .or_else(|| s.len().checked_sub(1).map(|i| (i, "the end of the flight")))
+}
+
+/// Body → hover-frame (NED, relative to the hover setpoint) for a sample: O at the position
+/// error, rotated by roll, pitch, yaw (Z-Y-X).
+fn to_hover_frame(euler: [f64; 3], origin: [f64; 3], p: [f64; 3]) -> [f64; 3] {
+    let [r, pch, y] = euler;
+    let (sr, cr, sp, cp, sy, cy) = (r.sin(), r.cos(), pch.sin(), pch.cos(), y.sin(), y.cos());
+    let m = [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ];
+    core::array::from_fn(|i| origin[i] + m[i][0] * p[0] + m[i][1] * p[1] + m[i][2] * p[2])
+}
+
+/// Figure 11's analogue: the vehicle, its arm and the target at each trace's grasp moment
+/// ([`grasp_moment`]), seen from the side (x, up) and from above (x, y), in the hover frame
+/// (m from the hover setpoint), with Ω's outline in the body frame; `dir/fig11_grasp_moment.png`.
+pub fn plot_grasp_moment(
+    dir: impl AsRef<Path>,
+    traces: &[&Trace],
+    grasp_start_s: f64,
+    outline: &VehicleOutline,
+) -> Result<PathBuf> {
+    let path = prepare(dir.as_ref(), FIG11_FILE)?;
+    let moments: Vec<(usize, &str)> = traces
+        .iter()
+        .map(|t| grasp_moment(t, grasp_start_s).ok_or_else(|| no_samples(&path)))
+        .collect::<Result<_>>()?;
+    let names = labels(traces);
+    let colours = colors(traces);
+    let draw = || -> DrawResult {
+        let root = BitMapBackend::new(&path, (600 * traces.len() as u32, 1000)).into_drawing_area();
+        root.fill(&WHITE).map_err(e2s)?;
+        let body = root
+            .titled(
+                "Vehicle, arm and target at the grasp moment",
+                ("sans-serif", 24),
+            )
+            .map_err(e2s)?;
+        let columns = body.split_evenly((1, traces.len()));
+        for (k, col) in columns.iter().enumerate() {
+            let t = traces[k];
+            let (i, what) = moments[k];
+            let s = &t.samples[i];
+            let euler = s.attitude_euler_rad.unwrap_or([0.0, 0.0, s.yaw_error_rad]);
+            let e = s.position_error_m;
+            let at = |p: [f64; 3]| to_hover_frame(euler, e, p);
+            let arm: Vec<[f64; 3]> = s
+                .joints_rad
+                .map(|q| (outline.arm_points)(&q).into_iter().map(at).collect())
+                .unwrap_or_default();
+            let rotors: Vec<[f64; 3]> = outline.rotors_body.iter().map(|r| at(*r)).collect();
+            let target = at(s.target_body_m);
+            let w = &outline.omega;
+            // Ω's outline in the body x-z plane (pitch below body x) and x-y plane (yaw).
+            let arc = |l: f64, from: f64, to: f64, side: bool| -> Vec<[f64; 3]> {
+                (0..=24)
+                    .map(|j| {
+                        let a = from + (to - from) * j as f64 / 24.0;
+                        if side {
+                            [l * a.cos(), 0.0, l * a.sin()]
+                        } else {
+                            [l * a.cos(), l * a.sin(), 0.0]
+                        }
+                    })
+                    .collect()
+            };
+            let mut side_omega = arc(w.l_min, w.pitch_min, w.pitch_max, true);
+            side_omega.extend(arc(w.l_max, w.pitch_max, w.pitch_min, true));
+            side_omega.push(side_omega[0]);
+            let (r_in, r_out) = (w.l_min * w.pitch_max.cos(), w.l_max * w.pitch_min.cos());
+            let mut top_omega = arc(r_in, -w.yaw_half_range, w.yaw_half_range, false);
+            top_omega.extend(arc(r_out, w.yaw_half_range, -w.yaw_half_range, false));
+            top_omega.push(top_omega[0]);
+            let inside = s.target_in_workspace;
+            let target_colour = if inside {
+                RGBColor(44, 160, 44)
+            } else {
+                WITHOUT_AF
+            };
+            let caption = format!(
+                "{}: {what}, t = {:.2} s, target {} Ω",
+                names[k],
+                s.t_s,
+                if inside { "inside" } else { "outside" }
+            );
+            let panels = col.split_evenly((2, 1));
+            for (p, area) in panels.iter().enumerate() {
+                let side = p == 0;
+                // Side: x against up (−z); top: x against y (east).
+                let proj = |v: [f64; 3]| if side { (v[0], -v[2]) } else { (v[1], v[0]) };
+                let (x_desc, y_desc) = if side {
+                    ("x north (m)", "up (m)")
+                } else {
+                    ("y east (m)", "x north (m)")
+                };
+                let centre = proj(e);
+                let (hx, hy) = (0.75, 0.75);
+                let mut chart = ChartBuilder::on(area)
+                    .caption(
+                        if side {
+                            caption.clone()
+                        } else {
+                            "seen from above".into()
+                        },
+                        ("sans-serif", 16),
+                    )
+                    .margin(10)
+                    .x_label_area_size(35)
+                    .y_label_area_size(50)
+                    .build_cartesian_2d(
+                        (centre.0 - hx)..(centre.0 + hx),
+                        (centre.1 - hy)..(centre.1 + hy),
+                    )
+                    .map_err(e2s)?;
+                chart
+                    .configure_mesh()
+                    .x_desc(x_desc)
+                    .y_desc(y_desc)
+                    .label_style(("sans-serif", 12))
+                    .draw()
+                    .map_err(e2s)?;
+                let omega_pts: Vec<(f64, f64)> = if side { &side_omega } else { &top_omega }
+                    .iter()
+                    .map(|b| proj(at(*b)))
+                    .collect();
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        omega_pts,
+                        GUIDE.stroke_width(1),
+                    )))
+                    .map_err(e2s)?
+                    .label("Ω (32)")
+                    .legend(|(x, y)| {
+                        PathElement::new([(x, y), (x + 18, y)], GUIDE.stroke_width(1))
+                    });
+                let c = colours[k];
+                for r in &rotors {
+                    chart
+                        .draw_series(std::iter::once(PathElement::new(
+                            [proj(e), proj(*r)],
+                            c.stroke_width(3),
+                        )))
+                        .map_err(e2s)?;
+                    chart
+                        .draw_series(std::iter::once(Circle::new(proj(*r), 6, c.stroke_width(2))))
+                        .map_err(e2s)?;
+                }
+                if !arm.is_empty() {
+                    chart
+                        .draw_series(std::iter::once(PathElement::new(
+                            arm.iter().map(|a| proj(*a)).collect::<Vec<_>>(),
+                            BLACK.stroke_width(3),
+                        )))
+                        .map_err(e2s)?
+                        .label("arm")
+                        .legend(|(x, y)| {
+                            PathElement::new([(x, y), (x + 18, y)], BLACK.stroke_width(3))
+                        });
+                }
+                chart
+                    .draw_series(std::iter::once(Circle::new(
+                        proj(target),
+                        7,
+                        target_colour.filled(),
+                    )))
+                    .map_err(e2s)?
+                    .label("target")
+                    .legend(move |(x, y)| Circle::new((x + 9, y), 5, target_colour.filled()));
+                chart
+                    .draw_series(std::iter::once(Cross::new(
+                        (0.0, 0.0),
+                        6,
+                        GUIDE.stroke_width(1),
+                    )))
+                    .map_err(e2s)?
+                    .label("hover setpoint")
+                    .legend(|(x, y)| Cross::new((x + 9, y), 5, GUIDE.stroke_width(1)));
+                chart
+                    .configure_series_labels()
+                    .position(SeriesLabelPosition::UpperRight)
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .label_font(("sans-serif", 12))
+                    .draw()
+                    .map_err(e2s)?;
+            }
+        }
+        root.present().map_err(e2s)
+    };
+    ensure_font()
+        .and_then(|()| draw())
+        .map_err(|message| ExperimentError::Plot {
+            path: path.clone(),
+            message,
+        })?;
+    Ok(path)
+}

@@ -36,6 +36,12 @@ pub struct TraceSample {
     pub grasp_fail_reason: String,
     /// Whether the gripper holds the target.
     pub held: bool,
+    /// Ground-truth roll, pitch, yaw, rad (Z-Y-X); absent in traces written before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub attitude_euler_rad: Option<[f64; 3]>,
+    /// The arm's joint angles, rad; absent in traces written before them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joints_rad: Option<[f64; 7]>,
 }
 
 /// A run's description and samples.

@@ -60,6 +60,8 @@ fn trace(af: bool, n: usize, f: impl Fn(usize, f64, &mut TraceSample)) -> Trace 
                 grasp_phase: "approach".to_owned(),
                 grasp_fail_reason: String::new(),
                 held: false,
+                attitude_euler_rad: None,
+                joints_rad: None,
             };
             f(k, t, &mut s);
             s

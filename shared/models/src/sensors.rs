@@ -219,12 +219,12 @@ impl RotorVibration {
         phase: &[[[f64; 3]; 2]; crate::ROTOR_COUNT],
     ) -> Vector3<f64> {
         let mut v = Vector3::zeros();
-        for i in 0..crate::ROTOR_COUNT {
-            let scale = (self.speed[i] / self.hover_radps).powi(2);
-            for (h, a) in amplitude.iter().enumerate() {
-                let angle = (h + 1) as f64 * self.angle[i];
-                for axis in 0..3 {
-                    v[axis] += scale * a * (angle + phase[i][h][axis]).sin();
+        for ((speed, shaft), rotor_phase) in self.speed.iter().zip(&self.angle).zip(phase) {
+            let scale = (speed / self.hover_radps).powi(2);
+            for (h, (a, harmonic_phase)) in amplitude.iter().zip(rotor_phase).enumerate() {
+                let angle = (h + 1) as f64 * shaft;
+                for (axis, p) in harmonic_phase.iter().enumerate() {
+                    v[axis] += scale * a * (angle + p).sin();
                 }
             }
         }

@@ -297,6 +297,8 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
     let mut summaries = Vec::new();
     let mut traces = Vec::new();
     let mut workspace = aerograsp_manipulation::OperationalSpace::default();
+    let mut grasp_start_s = 0.0;
+    let mut last_vehicle: Option<aerograsp_config::VehicleParams> = None;
     for af in arms {
         let tag = if af { "af-on" } else { "af-off" };
         let dir = out.join(tag);
@@ -384,6 +386,11 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
             o.insert("low_pass_q".into(), (!a.without_q).into());
         }
         workspace = ens.arm_ctl.workspace;
+        grasp_start_s = ens
+            .scenario
+            .grasp_start_s
+            .unwrap_or(ens.scenario.takeoff_start_s + ens.scenario.takeoff_duration_s + 2.0);
+        last_vehicle = Some(ens.vehicle.clone());
         std::fs::copy(run_dir.join("trace.jsonl"), dir.join("trace.jsonl"))?;
         summaries.push(s);
         traces.push(trace);
@@ -413,8 +420,28 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
     plot_position(&out, &refs).map_err(|e| anyhow::anyhow!("{e}"))?;
     plot_workspace(&out, &refs, omega).map_err(|e| anyhow::anyhow!("{e}"))?;
     plot_wind(&out, &traces[0]).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let params = last_vehicle.unwrap_or_default();
+    let arm_points = |q: &[f64; 7]| -> Vec<[f64; 3]> {
+        let q = aerograsp_models::JointVector::from(*q);
+        aerograsp_models::arm::forward_kinematics(&q, &params.arm)
+            .to_body(&params.arm)
+            .origins
+            .iter()
+            .map(|o| [o.x, o.y, o.z])
+            .collect()
+    };
+    let outline = aerograsp_experiment::VehicleOutline {
+        arm_points: &arm_points,
+        rotors_body: aerograsp_models::mixer::rotor_positions(params.rotor_distance_m)
+            .iter()
+            .map(|r| [r.x, r.y, r.z])
+            .collect(),
+        omega,
+    };
+    aerograsp_experiment::plot_grasp_moment(&out, &refs, grasp_start_s, &outline)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     eprintln!(
-        "aerograsp experiment: wrote summary.json, fig7_wind.png, fig8_position.png, fig10_workspace.png in {}",
+        "aerograsp experiment: wrote summary.json, fig7_wind.png, fig8_position.png, fig10_workspace.png, fig11_grasp_moment.png in {}",
         out.display()
     );
     if lost {
