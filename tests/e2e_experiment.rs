@@ -14,21 +14,7 @@ const MASS_KG: f64 = 4.5;
 const K_P: f64 = 5.656854249492381;
 
 fn run(out: &Path, prefix: &str, extra: &[&str]) -> Vec<Value> {
-    let o = Command::new(common::exe())
-        .args([
-            "experiment",
-            "wind-grasp",
-            "--quiet",
-            "--prefix",
-            prefix,
-            "--out",
-        ])
-        .arg(out)
-        .args(extra)
-        .output()
-        .expect("spawn");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let table = String::from_utf8_lossy(&o.stdout);
+    let (arms, table) = common::wind_grasp(out, prefix, extra, 0);
     if extra.iter().all(|a| *a != "on" && *a != "off") {
         assert!(
             table.contains("x (mm)") && table.contains("ψ"),
@@ -39,13 +25,7 @@ fn run(out: &Path, prefix: &str, extra: &[&str]) -> Vec<Value> {
         let b = std::fs::read(out.join(png)).expect(png);
         assert!(b.starts_with(b"\x89PNG"), "{png}");
     }
-    for p in [format!("{prefix}-af-on"), format!("{prefix}-af-off")] {
-        assert!(live_processes_with_arg(&p).is_empty(), "{p} left processes");
-    }
-    let s: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
-            .expect("JSON");
-    s.as_array().expect("one entry per arm").clone()
+    arms
 }
 
 fn f(v: &Value) -> f64 {

@@ -7,7 +7,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{live_processes_with_arg, unique_prefix};
+use common::unique_prefix;
 use serde_json::Value;
 
 /// A fresh output folder for a test, removed when the test ends (also when it fails).
@@ -29,28 +29,7 @@ impl Drop for Out {
 
 /// `experiment wind-grasp ARGS` into `out`; its arms' summaries.
 fn experiment(out: &Path, prefix: &str, args: &[&str], code: i32) -> Vec<Value> {
-    let o = Command::new(common::exe())
-        .args([
-            "experiment",
-            "wind-grasp",
-            "--quiet",
-            "--prefix",
-            prefix,
-            "--out",
-        ])
-        .arg(out)
-        .args(args)
-        .output()
-        .expect("spawn");
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(code), "{stderr}");
-    for p in [format!("{prefix}-af-on"), format!("{prefix}-af-off")] {
-        assert!(live_processes_with_arg(&p).is_empty(), "{p} left processes");
-    }
-    let s: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
-            .expect("JSON");
-    s.as_array().expect("one entry per arm").clone()
+    common::wind_grasp(out, prefix, args, code).0
 }
 
 fn f(v: &Value) -> f64 {
@@ -268,6 +247,8 @@ fn wind_grasp_rate_is_what_its_sweeps_say() {
         String::from_utf8_lossy(&check.stderr)
     );
     assert!(report.contains("\"problems\": []"), "{report}");
-    let png = std::fs::read(out.0.join("rate.png")).expect("rate.png");
-    assert!(png.starts_with(b"\x89PNG"));
+    for file in ["rate.png", "fig11_grasp_moment.png"] {
+        let png = std::fs::read(out.0.join(file)).expect(file);
+        assert!(png.starts_with(b"\x89PNG"), "{file}");
+    }
 }

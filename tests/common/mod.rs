@@ -438,3 +438,41 @@ pub fn active_pid(s: &serde_json::Value, role: &str) -> u32 {
         .and_then(|p| p["pid"].as_u64())
         .expect("active process") as u32
 }
+
+/// `aerograsp experiment wind-grasp --quiet --prefix PREFIX --out OUT ARGS`, which must exit
+/// with `code` and leave no process of either arm behind; its arms' summaries (summary.json)
+/// and its standard output (the table).
+pub fn wind_grasp(
+    out: &Path,
+    prefix: &str,
+    args: &[&str],
+    code: i32,
+) -> (Vec<serde_json::Value>, String) {
+    let o = Command::new(exe())
+        .args([
+            "experiment",
+            "wind-grasp",
+            "--quiet",
+            "--prefix",
+            prefix,
+            "--out",
+        ])
+        .arg(out)
+        .args(args)
+        .output()
+        .expect("spawn");
+    assert_eq!(
+        o.status.code(),
+        Some(code),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for p in [format!("{prefix}-af-on"), format!("{prefix}-af-off")] {
+        assert!(live_processes_with_arg(&p).is_empty(), "{p} left processes");
+    }
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("JSON");
+    let arms = s.as_array().expect("one entry per arm").clone();
+    (arms, String::from_utf8_lossy(&o.stdout).into_owned())
+}

@@ -189,23 +189,32 @@ fn draw_panel(area: &Area, p: &Panel) -> DrawResult {
         .map_err(e2s)
 }
 
-/// Draws `panels` stacked under `title` into `path`.
-fn stacked_png(path: &Path, size: (u32, u32), title: &str, panels: &[Panel]) -> Result<()> {
-    let draw = || -> DrawResult {
+/// A white `size` PNG at `path`, drawn by `draw` (the bundled font registered first); a drawing
+/// error names the file.
+fn render_png(path: &Path, size: (u32, u32), draw: impl FnOnce(&Area) -> DrawResult) -> Result<()> {
+    let run = || -> DrawResult {
         let root = BitMapBackend::new(path, size).into_drawing_area();
         root.fill(&WHITE).map_err(e2s)?;
-        let body = root.titled(title, ("sans-serif", 24)).map_err(e2s)?;
-        for (area, panel) in body.split_evenly((panels.len(), 1)).iter().zip(panels) {
-            draw_panel(area, panel)?;
-        }
+        draw(&root)?;
         root.present().map_err(e2s)
     };
     ensure_font()
-        .and_then(|()| draw())
+        .and_then(|()| run())
         .map_err(|message| ExperimentError::Plot {
             path: path.to_owned(),
             message,
         })
+}
+
+/// Draws `panels` stacked under `title` into `path`.
+fn stacked_png(path: &Path, size: (u32, u32), title: &str, panels: &[Panel]) -> Result<()> {
+    render_png(path, size, |root| {
+        let body = root.titled(title, ("sans-serif", 24)).map_err(e2s)?;
+        for (area, panel) in body.split_evenly((panels.len(), 1)).iter().zip(panels) {
+            draw_panel(area, panel)?;
+        }
+        Ok(())
+    })
 }
 
 fn prepare(dir: &Path, file: &str) -> Result<PathBuf> {
@@ -505,11 +514,9 @@ pub fn plot_rate(
     if entries.is_empty() {
         return Err(no_samples(&path));
     }
-    let draw = || -> DrawResult {
-        let root = BitMapBackend::new(&path, (1000, 600)).into_drawing_area();
-        root.fill(&WHITE).map_err(e2s)?;
+    render_png(&path, (1000, 600), |root| {
         let n = entries.len();
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(title, ("sans-serif", 20))
             .margin(15)
             .x_label_area_size(50)
@@ -574,14 +581,8 @@ pub fn plot_rate(
                 )))
                 .map_err(e2s)?;
         }
-        root.present().map_err(e2s)
-    };
-    ensure_font()
-        .and_then(|()| draw())
-        .map_err(|message| ExperimentError::Plot {
-            path: path.clone(),
-            message,
-        })?;
+        Ok(())
+    })?;
     Ok(path)
 }
 
@@ -640,9 +641,7 @@ pub fn plot_grasp_moment(
         .collect::<Result<_>>()?;
     let names = labels(traces);
     let colours = colors(traces);
-    let draw = || -> DrawResult {
-        let root = BitMapBackend::new(&path, (600 * traces.len() as u32, 1000)).into_drawing_area();
-        root.fill(&WHITE).map_err(e2s)?;
+    render_png(&path, (600 * traces.len() as u32, 1000), |root| {
         let body = root
             .titled(
                 "Vehicle, arm and target at the grasp moment",
@@ -798,13 +797,7 @@ pub fn plot_grasp_moment(
                     .map_err(e2s)?;
             }
         }
-        root.present().map_err(e2s)
-    };
-    ensure_font()
-        .and_then(|()| draw())
-        .map_err(|message| ExperimentError::Plot {
-            path: path.clone(),
-            message,
-        })?;
+        Ok(())
+    })?;
     Ok(path)
 }

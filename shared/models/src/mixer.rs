@@ -100,17 +100,35 @@ impl Mixer {
                 Spin::Cw => -params.c_tau,
             };
         }
+        Self::with_matrix(
+            m,
+            params.rotor_speed_min_radps.powi(2),
+            params.rotor_speed_max_radps.powi(2),
+            positions,
+            "rotor_distance_m",
+        )
+    }
+
+    /// M, its pseudo-inverse Mᵀ(M Mᵀ)⁻¹ and its null space; `field` is named if M is rank
+    /// deficient.
+    fn with_matrix(
+        m: SMatrix<f64, 4, ROTOR_COUNT>,
+        omega_sq_min: f64,
+        omega_sq_max: f64,
+        positions: [Vector3<f64>; ROTOR_COUNT],
+        field: &str,
+    ) -> Result<Self, ParamsError> {
         let mmt: Matrix4<f64> = m * m.transpose();
         let inv = mmt.try_inverse().ok_or_else(|| ParamsError::Inconsistent {
-            field: "rotor_distance_m".into(),
+            field: field.into(),
             reason: "mixer matrix is rank deficient".into(),
         })?;
         Ok(Self {
             m,
             m_pinv: m.transpose() * inv,
             null: null_space(&m),
-            omega_sq_min: params.rotor_speed_min_radps.powi(2),
-            omega_sq_max: params.rotor_speed_max_radps.powi(2),
+            omega_sq_min,
+            omega_sq_max,
             positions,
         })
     }
@@ -138,18 +156,13 @@ impl Mixer {
             }
             m[(3, i)] *= torque[i];
         }
-        let inv = (m * m.transpose())
-            .try_inverse()
-            .ok_or_else(|| ParamsError::Inconsistent {
-                field: "thrust_scale".into(),
-                reason: "mixer matrix is rank deficient".into(),
-            })?;
-        Ok(Self {
+        Self::with_matrix(
             m,
-            m_pinv: m.transpose() * inv,
-            null: null_space(&m),
-            ..self.clone()
-        })
+            self.omega_sq_min,
+            self.omega_sq_max,
+            self.positions,
+            "thrust_scale",
+        )
     }
 
     /// M (4×6).

@@ -297,8 +297,7 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
     let mut summaries = Vec::new();
     let mut traces = Vec::new();
     let mut workspace = aerograsp_manipulation::OperationalSpace::default();
-    let mut grasp_start_s = 0.0;
-    let mut last_vehicle: Option<aerograsp_config::VehicleParams> = None;
+    let mut last_ensemble: Option<Ensemble> = None;
     for af in arms {
         let tag = if af { "af-on" } else { "af-off" };
         let dir = out.join(tag);
@@ -386,11 +385,7 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
             o.insert("low_pass_q".into(), (!a.without_q).into());
         }
         workspace = ens.arm_ctl.workspace;
-        grasp_start_s = ens
-            .scenario
-            .grasp_start_s
-            .unwrap_or(ens.scenario.takeoff_start_s + ens.scenario.takeoff_duration_s + 2.0);
-        last_vehicle = Some(ens.vehicle.clone());
+        last_ensemble = Some(ens.clone());
         std::fs::copy(run_dir.join("trace.jsonl"), dir.join("trace.jsonl"))?;
         summaries.push(s);
         traces.push(trace);
@@ -420,7 +415,31 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
     plot_position(&out, &refs).map_err(|e| anyhow::anyhow!("{e}"))?;
     plot_workspace(&out, &refs, omega).map_err(|e| anyhow::anyhow!("{e}"))?;
     plot_wind(&out, &traces[0]).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let params = last_vehicle.unwrap_or_default();
+    let ens_of_last = last_ensemble.context("no arm flew")?;
+    draw_grasp_moment(&out, &refs, &ens_of_last)?;
+    eprintln!(
+        "aerograsp experiment: wrote summary.json, fig7_wind.png, fig8_position.png, fig10_workspace.png, fig11_grasp_moment.png in {}",
+        out.display()
+    );
+    if lost {
+        eprintln!("aerograsp experiment: a flight was lost (exit 3); its arm is in summary.json");
+        return Ok(3);
+    }
+    Ok(0)
+}
+
+/// When the grasp sequence starts in a flight of `ens` (`scenario.grasp_start_s`, else two
+/// seconds after the take-off), as arm-ctl decides it.
+fn grasp_start_s(ens: &Ensemble) -> f64 {
+    let sc = &ens.scenario;
+    sc.grasp_start_s
+        .unwrap_or(sc.takeoff_start_s + sc.takeoff_duration_s + 2.0)
+}
+
+/// Figure 11's analogue for `traces` (flown with `ens`'s vehicle, arm and Ω) into
+/// `dir/fig11_grasp_moment.png`.
+pub fn draw_grasp_moment(dir: &Path, traces: &[&Trace], ens: &Ensemble) -> Result<PathBuf> {
+    let params = &ens.vehicle;
     let arm_points = |q: &[f64; 7]| -> Vec<[f64; 3]> {
         let q = aerograsp_models::JointVector::from(*q);
         aerograsp_models::arm::forward_kinematics(&q, &params.arm)
@@ -436,19 +455,10 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
             .iter()
             .map(|r| [r.x, r.y, r.z])
             .collect(),
-        omega,
+        omega: omega_bounds(&ens.arm_ctl.workspace),
     };
-    aerograsp_experiment::plot_grasp_moment(&out, &refs, grasp_start_s, &outline)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    eprintln!(
-        "aerograsp experiment: wrote summary.json, fig7_wind.png, fig8_position.png, fig10_workspace.png, fig11_grasp_moment.png in {}",
-        out.display()
-    );
-    if lost {
-        eprintln!("aerograsp experiment: a flight was lost (exit 3); its arm is in summary.json");
-        return Ok(3);
-    }
-    Ok(0)
+    aerograsp_experiment::plot_grasp_moment(dir, traces, grasp_start_s(ens), &outline)
+        .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 fn omega_bounds(w: &aerograsp_manipulation::OperationalSpace) -> OmegaBounds {

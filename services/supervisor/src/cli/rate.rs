@@ -9,7 +9,9 @@
 
 use std::path::PathBuf;
 
+use aerograsp_config::Ensemble;
 use aerograsp_experiment::rate::{rate_entries, rate_table, RateEntry};
+use aerograsp_experiment::Trace;
 use anyhow::{Context, Result};
 use serde_json::{json, Value};
 
@@ -121,9 +123,33 @@ pub fn rate(a: &ExperimentArgs) -> Result<i32> {
         seeds.len()
     );
     aerograsp_experiment::plot_rate(&out, &entries, &title).map_err(|e| anyhow::anyhow!("{e}"))?;
-    eprintln!(
-        "aerograsp experiment wind-grasp-rate: wrote rate.json and rate.png in {}",
-        out.display()
-    );
+    // Figure 11's analogue for the first seed's scheduled trial, both arms.
+    let seed_dir = out
+        .join("scheduled/runs")
+        .join(format!("seed-{}", seeds[0]));
+    let picture = (|| -> Result<PathBuf> {
+        let traces =
+            ["af-off", "af-on"].map(|arm| Trace::load(seed_dir.join(arm).join("trace.jsonl")));
+        let traces: Vec<Trace> = traces
+            .into_iter()
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let ens = Ensemble::load(&seed_dir.join("af-on").join("ensemble.toml"))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let refs: Vec<&Trace> = traces.iter().collect();
+        super::experiment::draw_grasp_moment(&out, &refs, &ens)
+    })();
+    match picture {
+        Ok(_) => eprintln!(
+            "aerograsp experiment wind-grasp-rate: wrote rate.json, rate.png and fig11_grasp_moment.png (seed {}, scheduled) in {}",
+            seeds[0],
+            out.display()
+        ),
+        // The rate stands without the picture (a seed that did not fly leaves no trace).
+        Err(e) => eprintln!(
+            "aerograsp experiment wind-grasp-rate: wrote rate.json and rate.png in {}; no fig11_grasp_moment.png: {e:#}",
+            out.display()
+        ),
+    }
     Ok(worst)
 }
