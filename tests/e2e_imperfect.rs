@@ -78,12 +78,21 @@ fn a_scheduled_trial_fails_without_af_and_succeeds_with_it_on_the_imperfect_vehi
     let t = f(&on["time_to_grasp_s"]);
     assert!(t > 0.0 && t < 2.0, "time to grasp {t}");
     assert_eq!(f(&on["grasp_window"]["target_in_workspace_fraction"]), 1.0);
-    // Position and Ω over the same window of each arm.
-    for a in [off, on] {
-        let w = &a["grasp_window"]["window_s"];
-        assert_eq!(f(&w[0]), 20.0);
-        assert_eq!(a["workspace_window_s"], *w);
-    }
+    // Position and Ω over one window per arm: grasp start → catch (with AF), → the end of the
+    // flight (the failed trial without it).
+    let window = |a: &Value| {
+        [
+            f(&a["grasp_window"]["window_s"][0]),
+            f(&a["grasp_window"]["window_s"][1]),
+        ]
+    };
+    assert_eq!(window(off), [20.0, 30.0]);
+    let [start, end] = window(on);
+    assert_eq!(start, 20.0);
+    assert!(
+        (end - (20.0 + t)).abs() < 1e-9,
+        "window ends at the catch: {end}"
+    );
     // The drawn plant: inside the bounds, the same for both arms of the seed.
     let m = &off["plant"]["mismatch"];
     assert_eq!(*m, on["plant"]["mismatch"]);

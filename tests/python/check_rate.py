@@ -49,6 +49,9 @@ def main(d):
                 problems.append(f"seed {r['seed']} flew {r.get('grasp_policy')}, not {e['policy']}")
         k = sum(1 for r in runs if r["grasp_succeeded"])
         tag = f"{e['policy']}, AF {'on' if e['af'] else 'off'}"
+        if not runs:
+            problems.append(f"{tag}: no run of this arm flew")
+            continue
         if (e["runs"], e["successes"]) != (len(runs), k):
             problems.append(f"{tag}: {e['successes']}/{e['runs']} against {k}/{len(runs)}")
             continue
@@ -63,9 +66,19 @@ def main(d):
             if not close(e["time_to_grasp_s"][key], want):
                 problems.append(f"{tag}: time_to_grasp_s.{key} {e['time_to_grasp_s'][key]} against {want}")
         for key in WINDOW:
-            want = float(np.mean([r["grasp_window"][key] for r in runs])) if runs else None
+            vals = [r["grasp_window"][key] for r in runs if r["grasp_window"][key] is not None]
+            want = float(np.mean(vals)) if vals else None
             if not close(e[key], want):
                 problems.append(f"{tag}: {key} {e[key]} against {want}")
+        failures = {}
+        for r in runs:
+            if not r["grasp_succeeded"]:
+                why = r.get("grasp_fail_reason") or r.get("final_grasp_phase") or "unknown"
+                failures[why] = failures.get(why, 0) + 1
+        if e.get("failures") != failures:
+            problems.append(f"{tag}: failures {e.get('failures')} against {failures}")
+        if e.get("runs_not_completed") != sweep["failed_runs"]:
+            problems.append(f"{tag}: runs_not_completed {e.get('runs_not_completed')} against the sweep's {sweep['failed_runs']}")
     print(json.dumps({"entries": len(entries), "problems": problems}))
     return 1 if problems else 0
 

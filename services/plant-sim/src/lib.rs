@@ -84,8 +84,9 @@ pub struct PlantSim {
     rotor_cmd: Input<RotorCommand>,
     joint_cmd: Input<JointCommand>,
     target: Publisher<TargetPose>,
-    /// `target.sensed`: the target's pose goes through a motion-capture delay line.
-    target_mocap: Option<aerograsp_models::MocapModel>,
+    /// `target.sensed`: the target's pose goes through a motion-capture delay line, its noise
+    /// from a stream of its own (switching it on leaves the vehicle's noise as it was).
+    target_mocap: Option<(aerograsp_models::MocapModel, ChaCha8Rng)>,
     /// Read for the evaluation only (the estimate against ground truth, the grasp phase).
     /// Read for the evaluation only (never for control), but through the same identity checks:
     /// an impostor's estimate must not make the record look better or worse.
@@ -202,11 +203,14 @@ impl Service for PlantSim {
             joint_cmd: Input::new(ctx, max_cmd_age)?,
             target: ctx.bus.publisher()?,
             target_mocap: ens.target.sensed.then(|| {
-                aerograsp_models::MocapModel::new(
+                let mut rng = ChaCha8Rng::seed_from_u64(ctx.args.seed);
+                rng.set_stream(0x5441_5247);
+                let seen = aerograsp_models::MocapModel::new(
                     ens.sensors.mocap_position_noise_std_m,
                     0.0,
                     (ens.sensors.mocap_latency_ms * 1e6).round() as u64,
-                )
+                );
+                (seen, rng)
             }),
             state: Input::new(ctx, u64::MAX)?.counting(Counting::Never),
             arm_status: Input::new(ctx, u64::MAX)?.counting(Counting::Never),
@@ -430,8 +434,8 @@ impl PlantSim {
         if let Some(target) = self.plant.target() {
             match self.target_mocap.as_mut() {
                 // Sensed: seen as the vehicle is, late and noisy, stamped when it was seen.
-                Some(seen) => {
-                    let n = noise6(&mut self.rng, self.noise_on);
+                Some((seen, rng)) => {
+                    let n = noise6(rng, self.noise_on);
                     seen.take(now, &target.position_m, &UnitQuaternion::identity(), &n);
                     while let Some(r) = seen.deliver(now) {
                         let tp = TargetPose {

@@ -354,7 +354,7 @@ impl Plant {
             t.held = true;
             t.position_m = tool;
         }
-        if t.held != was_held {
+        if t.held != was_held && self.cfg.target.mass_kg > 0.0 {
             // The object's mass rides at the tool while it is held (checked at load time).
             let kg = if t.held { self.cfg.target.mass_kg } else { 0.0 };
             if self.body.set_payload_kg(kg).is_ok() {

@@ -288,6 +288,17 @@ impl Ensemble {
             .validate(&self.vehicle)
             .map_err(|e| FieldError::new(format!("arm_ctl.{}", e.field()), e.to_string()))?;
         self.target.validate()?;
+        let held = self.arm_ctl.grasp.held_opening_m;
+        require(
+            !self.target.sensed || held <= self.target.width_m,
+            "arm_ctl.grasp.held_opening_m",
+            || {
+                format!(
+                    "{held} m is wider than the object (target.width_m = {} m): a sensing arm-ctl would believe it holds the object before the gripper has closed on it",
+                    self.target.width_m
+                )
+            },
+        )?;
         self.plant_mismatch
             .validate()
             .map_err(|e| FieldError::new(format!("plant_mismatch.{}", e.field()), e.to_string()))?;

@@ -300,8 +300,9 @@ impl Mixer {
         best.map(|z| u0 + self.null * z)
     }
 
-    /// The largest scale in [s0, 1] at which `wrench_at(scale)` still fits the limits through
-    /// the null space, by bisection from `s0` (known to fit, with `u0`), and its rotor speeds².
+    /// The largest scale in [s0, 1) at which `wrench_at(scale)` still fits the limits through
+    /// the null space, by bisection from `s0` (known to fit, with `u0`; every caller has found
+    /// that scale 1 does not), and its rotor speeds².
     fn largest_scale(
         &self,
         s0: f64,
@@ -309,10 +310,9 @@ impl Mixer {
         wrench_at: &dyn Fn(f64) -> Vector4<f64>,
     ) -> (f64, RotorVec) {
         let (mut fits, mut u, mut misses) = (s0, u0, 1.0);
-        if let Some(v) = self.within_limits(&wrench_at(1.0)) {
-            return (1.0, v);
-        }
-        // 24 halvings: the scale to 6e-8 of the step, in bounded time.
+        // 24 halvings: the scale to 6e-8 of the step, in bounded time: ≈ 14 µs
+        // (`cargo bench -p aerograsp-models --bench allocation`), only in a cycle asking for
+        // more than any allocation gives.
         for _ in 0..24 {
             let mid = 0.5 * (fits + misses);
             match self.within_limits(&wrench_at(mid)) {
@@ -362,7 +362,12 @@ impl Mixer {
     fn result(&self, u: RotorVec, saturated: bool, yaw_dropped_fraction: f64) -> AllocationResult {
         let mut omega_sq = [0.0; ROTOR_COUNT];
         for (o, x) in omega_sq.iter_mut().zip(u.iter()) {
-            *o = x.clamp(self.omega_sq_min, self.omega_sq_max);
+            // A non-finite speed (an overflowing wrench) idles the rotor: NaN never leaves here.
+            *o = if x.is_finite() {
+                x.clamp(self.omega_sq_min, self.omega_sq_max)
+            } else {
+                self.omega_sq_min
+            };
         }
         AllocationResult {
             omega_sq,

@@ -95,7 +95,8 @@ pub const IMPERFECTIONS: [(&str, &str); 5] = [
     ("plant_mismatch.enabled", "true"),
     ("sensors.rotor_vibration", "true"),
     ("target.mass_kg", "0.3"),
-    ("wind.fan.azimuth_deg", "30"),
+    // axis_deg, the canonical name of azimuth_deg (a file may use either, not both).
+    ("wind.fan.axis_deg", "30"),
     ("target.sensed", "true"),
 ];
 
@@ -355,8 +356,10 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
         eprintln!("aerograsp experiment: AF {tag}: flight {verdict}");
         // A lost flight (exit 3) is a result: its arm is judged like the other (its grasp
         // failed with it) and the experiment exits 3 at the end. Anything else stops it.
-        lost |= outcome.code == 3;
-        if outcome.code != 0 && outcome.code != 3 {
+        // A flight lost because a process failed is a software failure, not a result.
+        let judged = outcome.code == 0 || (outcome.code == 3 && !outcome.software_failed);
+        lost |= judged && outcome.code == 3;
+        if !judged {
             bail!(
                 "the AF-{} flight failed (exit {}, flight {verdict})",
                 if af { "on" } else { "off" },

@@ -84,7 +84,12 @@ pub fn rate(a: &ExperimentArgs) -> Result<i32> {
             // Refused before anything flew (a typo in --set, an unusable --out).
             return Ok(2);
         }
-        worst = worst.max(code);
+        // A failed run (1) outranks a lost flight (3), as in sweep itself.
+        worst = match (worst, code) {
+            (1, _) | (_, 1) => 1,
+            (3, _) | (_, 3) => 3,
+            _ => 0,
+        };
         let path = dir.join("sweep.json");
         let sweep: Value = serde_json::from_str(
             &std::fs::read_to_string(&path)

@@ -417,13 +417,16 @@ fn run_locally(plan: &Plan, dir: &Path, jobs: usize, quiet: bool) -> Result<bool
                 let code = status.code().unwrap_or(128 + 9);
                 std::fs::write(Plan::exit_path(dir, seed), format!("{code}\n"))?;
                 done += 1;
-                if code != 0 {
+                // Exit 3 (a flight lost) is a result the collection keeps, not a failed run.
+                if code != 0 && code != 3 {
                     failed += 1;
                 }
                 let line = format!(
                     "seed {seed} {} in {:.1} s",
                     if code == 0 {
                         "ok".to_string()
+                    } else if code == 3 {
+                        "ok (a flight was lost)".to_string()
                     } else {
                         format!(
                             "FAILED (exit {code}, {})",
@@ -436,7 +439,7 @@ fn run_locally(plan: &Plan, dir: &Path, jobs: usize, quiet: bool) -> Result<bool
                     Some(b) => {
                         b.inc(1);
                         b.set_message(format!("({failed} failed)"));
-                        if code != 0 {
+                        if code != 0 && code != 3 {
                             b.println(line);
                         }
                     }

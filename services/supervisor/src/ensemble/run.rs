@@ -74,6 +74,9 @@ pub struct Outcome {
     /// 0 clean, 1 a process failed, 2 configuration refused (nothing started), 3 the flight was
     /// lost (`verdict::EXIT_FLIGHT_LOST`).
     pub code: i32,
+    /// A process failed with nothing to stand in for it, a swap was aborted or the run could
+    /// not start (exit 1), whatever the flight did: a lost flight's exit 3 hides it.
+    pub software_failed: bool,
     pub summary: Option<serde_json::Value>,
     pub run_dir: Option<PathBuf>,
     pub ensemble: Option<Ensemble>,
@@ -83,6 +86,7 @@ impl Outcome {
     pub(crate) fn early(code: i32) -> Self {
         Self {
             code,
+            software_failed: code == 1,
             summary: None,
             run_dir: None,
             ensemble: None,
@@ -887,6 +891,7 @@ pub(crate) fn fly_and_land(
         "rejects": supervisor_rejects,
         "intruders": intruders,
     });
+    let software_failed = exit_code == 1;
     let flight = verdict::attach(&mut s, &run_dir, exit_code != 0);
     summary::print_table(&s);
     eprintln!(
@@ -952,6 +957,7 @@ pub(crate) fn fly_and_land(
     }
     Ok(Outcome {
         code: exit_code,
+        software_failed,
         summary: Some(s),
         run_dir: Some(run_dir),
         ensemble: Some(ens),

@@ -146,11 +146,15 @@ impl FloatingBase {
         }
         let (m, f) = (self.last_link_mass_kg, self.last_link_com_fraction);
         let last = ARM_DOF - 1;
-        self.params.arm.link_mass_kg[last] = m + kg;
-        self.params.arm.link_com_fraction[last] = if m + kg > 0.0 {
-            (m * f + kg) / (m + kg)
+        // Nothing carried is the link exactly as it was (not (m·f)/m, which can differ in the
+        // last bit).
+        (
+            self.params.arm.link_mass_kg[last],
+            self.params.arm.link_com_fraction[last],
+        ) = if kg > 0.0 {
+            (m + kg, (m * f + kg) / (m + kg))
         } else {
-            f
+            (m, f)
         };
         self.payload_kg = kg;
         Ok(())

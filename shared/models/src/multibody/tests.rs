@@ -211,14 +211,17 @@ fn the_hex_com_offset_and_the_object_move_the_system_com_exactly() {
     let moved = (before * m_s + tool * 0.3) / (m_s + 0.3);
     assert!((fb.com_offset() - moved).norm() < 1e-12);
     assert_eq!(fb.payload_kg(), 0.3);
-    // Putting it down gives the body back, and a ground restart keeps what is carried.
-    fb.set_payload_kg(0.3).unwrap();
+    // A ground restart keeps what is carried; putting it down gives the body back.
     fb.restart_at(&MultibodyConfig::default(), &BaseState::default(), &q)
         .unwrap();
     assert_eq!(fb.payload_kg(), 0.3);
     assert!((fb.com_offset() - moved).norm() < 1e-12);
     fb.set_payload_kg(0.0).unwrap();
-    assert!((fb.com_offset() - before).norm() < 1e-15);
+    assert_eq!(
+        fb.com_offset(),
+        before,
+        "exactly the body without the object"
+    );
     assert!(fb.set_payload_kg(-1.0).is_err() && fb.set_payload_kg(f64::NAN).is_err());
     // Hovering with the thrust through O, the hex's weight 2 cm forward pitches the nose down.
     let fwd = VehicleParams {
