@@ -84,6 +84,13 @@ pub fn rate(a: &ExperimentArgs) -> Result<i32> {
             // Refused before anything flew (a typo in --set, an unusable --out).
             return Ok(2);
         }
+        if super::sweep::interrupted_flag().load(std::sync::atomic::Ordering::SeqCst) {
+            eprintln!(
+                "aerograsp experiment wind-grasp-rate: interrupted in the {policy} sweep; no rate.json (what flew is in {})",
+                dir.display()
+            );
+            return Ok(1);
+        }
         // A failed run (1) outranks a lost flight (3), as in sweep itself.
         worst = match (worst, code) {
             (1, _) | (_, 1) => 1,

@@ -348,15 +348,24 @@ fn check_runs_would_start(plan: &Plan, dir: &Path) -> Result<()> {
     }
 }
 
+/// Whether Ctrl-C was pressed, for every sweep of this process: a handler can be set once per
+/// process, and `experiment wind-grasp-rate` runs two sweeps (its second must stop too).
+pub(crate) fn interrupted_flag() -> Arc<AtomicBool> {
+    static STOP: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
+    STOP.get_or_init(|| {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        // Ctrl-C reaches the runs too (same process group): they stop their ensembles.
+        let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+        stop
+    })
+    .clone()
+}
+
 /// Run every seed's command, `jobs` at a time, with a progress bar (or a line per run).
 /// Returns whether Ctrl-C cut the sweep short (the running ones are stopped cleanly).
 fn run_locally(plan: &Plan, dir: &Path, jobs: usize, quiet: bool) -> Result<bool> {
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        // Ctrl-C reaches the runs too (same process group): they stop their ensembles.
-        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
-    }
+    let stop = interrupted_flag();
     let tty = std::io::stderr().is_terminal() && !quiet;
     let bar = if tty {
         let b = indicatif::ProgressBar::new(plan.seeds.len() as u64);
