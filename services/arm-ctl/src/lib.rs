@@ -65,11 +65,7 @@ impl Service for ArmCtl {
         let controller = ArmController::new(ens.arm_ctl, ens.vehicle.clone())
             .map_err(|e| anyhow!("arm_ctl: {e}"))?;
         let max_age = ctx.max_input_age_ns();
-        // The grasp sequence starts once the take-off trajectory has ended.
-        let start_s = ens
-            .scenario
-            .grasp_start_s
-            .unwrap_or(ens.scenario.takeoff_start_s + ens.scenario.takeoff_duration_s + 2.0);
+        let start_s = ens.scenario.grasp_start_s();
         Ok(Self {
             state: Input::new(ctx, max_age)?.counting(Counting::Never),
             joints: Input::new(ctx, max_age)?,

@@ -432,29 +432,26 @@ impl PlantSim {
         }
         self.joints.publish(js, now, ctx.now_ns())?;
         if let Some(target) = self.plant.target() {
+            // The plant's flag goes with every pose, for recordings; a sensing arm-ctl ignores it.
+            let publisher = &mut self.target;
+            let mut publish = |position: Vector3<f64>, t_sample_ns: u64| {
+                let tp = TargetPose {
+                    position_m: position.into(),
+                    held: target.held as u32,
+                    ..Default::default()
+                };
+                publisher.publish(tp, t_sample_ns, ctx.now_ns())
+            };
             match self.target_mocap.as_mut() {
                 // Sensed: seen as the vehicle is, late and noisy, stamped when it was seen.
                 Some((seen, rng)) => {
                     let n = noise6(rng, self.noise_on);
                     seen.take(now, &target.position_m, &UnitQuaternion::identity(), &n);
                     while let Some(r) = seen.deliver(now) {
-                        let tp = TargetPose {
-                            position_m: r.position_m.into(),
-                            // The plant's flag, for recordings; a sensing arm-ctl ignores it.
-                            held: target.held as u32,
-                            ..Default::default()
-                        };
-                        self.target.publish(tp, r.t_sample_ns, ctx.now_ns())?;
+                        publish(r.position_m, r.t_sample_ns)?;
                     }
                 }
-                None => {
-                    let tp = TargetPose {
-                        position_m: target.position_m.into(),
-                        held: target.held as u32,
-                        ..Default::default()
-                    };
-                    self.target.publish(tp, now, ctx.now_ns())?;
-                }
+                None => publish(target.position_m, now)?,
             }
         }
         Ok(())

@@ -42,6 +42,13 @@ impl ScenarioConfig {
             duration_s: self.takeoff_duration_s,
         }
     }
+
+    /// When arm-ctl's grasp sequence starts, mission time: `grasp_start_s`, else two seconds
+    /// after the take-off trajectory has ended.
+    pub fn grasp_start_s(&self) -> f64 {
+        self.grasp_start_s
+            .unwrap_or(self.takeoff_start_s + self.takeoff_duration_s + 2.0)
+    }
 }
 
 impl Default for ScenarioConfig {

@@ -431,14 +431,6 @@ fn experiment(a: ExperimentArgs) -> Result<i32> {
     Ok(0)
 }
 
-/// When the grasp sequence starts in a flight of `ens` (`scenario.grasp_start_s`, else two
-/// seconds after the take-off), as arm-ctl decides it.
-fn grasp_start_s(ens: &Ensemble) -> f64 {
-    let sc = &ens.scenario;
-    sc.grasp_start_s
-        .unwrap_or(sc.takeoff_start_s + sc.takeoff_duration_s + 2.0)
-}
-
 /// Figure 11's analogue for `traces` (flown with `ens`'s vehicle, arm and Ω) into
 /// `dir/fig11_grasp_moment.png`.
 pub fn draw_grasp_moment(dir: &Path, traces: &[&Trace], ens: &Ensemble) -> Result<PathBuf> {
@@ -460,7 +452,7 @@ pub fn draw_grasp_moment(dir: &Path, traces: &[&Trace], ens: &Ensemble) -> Resul
             .collect(),
         omega: omega_bounds(&ens.arm_ctl.workspace),
     };
-    aerograsp_experiment::plot_grasp_moment(dir, traces, grasp_start_s(ens), &outline)
+    aerograsp_experiment::plot_grasp_moment(dir, traces, ens.scenario.grasp_start_s(), &outline)
         .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
@@ -494,10 +486,7 @@ fn arm_summary(
         .unwrap_or(false);
     let err = |e: aerograsp_experiment::ExperimentError| anyhow::anyhow!("{e}");
     let full = summarise(trace, Window::new(t0, end), fan_cycles, succeeded).map_err(err)?;
-    let grasp_start = sc
-        .grasp_start_s
-        .unwrap_or(airborne + 2.0)
-        .min(duration - 0.05);
+    let grasp_start = sc.grasp_start_s().min(duration - 0.05);
     let caught = trace
         .samples
         .iter()
