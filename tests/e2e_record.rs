@@ -111,6 +111,15 @@ fn a_lockstep_recording_holds_every_published_sample_and_leaves_the_flight_uncha
         ])
     );
     assert_eq!(back["attached_summary_equal"], true);
+    // The file's timeline is the flight's, 0-30 s of sim time, on every channel: a viewer's
+    // time bar shows the flight. The supervisor stamps its table and commands with
+    // CLOCK_MONOTONIC; logged at that, the file spanned the machine's uptime (Lichtblick showed
+    // the flight in the first pixel of its time bar).
+    for (topic, span) in back["log_time_span_s"].as_object().unwrap() {
+        let (lo, hi) = (span[0].as_f64().unwrap(), span[1].as_f64().unwrap());
+        assert!(lo >= 0.0 && hi <= 30.0 + 1e-9, "{topic}: {lo}..{hi} s");
+    }
+    assert!(back["log_time_span_s"]["/active_generations"].is_array());
     assert_eq!(back["metadata"]["aerograsp.run"]["mode"], "lockstep");
     assert_eq!(back["metadata"]["aerograsp.run"]["planned_faults"], "0");
 

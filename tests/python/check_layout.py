@@ -6,7 +6,8 @@ Every message path a Plot panel draws (`/topic.field[i].sub`) must name a channe
 recording whose messages have that field, a number, in the recording's last message of the
 channel; every topic the 3D panel shows must be a channel whose schema is one of Foxglove's
 well-known ones (foxglove.*), and the frame it follows must be a child frame of the recorded
-transforms. Prints {"plots": N, "paths": N, "problems": [...]} and exits 1 on a problem.
+transforms whose z axis points up in `world` (the panel draws the scene in that frame: following
+the vehicle's FRD base_link drew it upside down). Prints {"plots": N, "paths": N, "problems": [...]} and exits 1 on a problem.
 """
 
 import json
@@ -25,6 +26,30 @@ def resolve(msg, path):
         else:
             v = v[part]
     return v
+
+
+def qmul(a, b):
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+def z_up(transforms, frame):
+    """World's z component of `frame`'s z axis, composing the transforms up to `world`."""
+    parent = {t["child_frame_id"]: t for t in transforms}
+    q = (0.0, 0.0, 0.0, 1.0)
+    while frame != "world":
+        t = parent[frame]
+        r = t["rotation"]
+        q = qmul((r["x"], r["y"], r["z"], r["w"]), q)
+        frame = t["parent_frame_id"]
+    x, y, z, w = q
+    return 1.0 - 2.0 * (x * x + y * y)
 
 
 def main() -> int:
@@ -62,6 +87,10 @@ def main() -> int:
             }
             if cfg.get("followTf") not in frames:
                 problems.append(f"{pid}: follows {cfg.get('followTf')}, not in {frames}")
+            else:
+                up = z_up(last["/view/tf"]["transforms"], cfg["followTf"])
+                if up < 0.99:
+                    problems.append(f"{pid}: follows {cfg['followTf']}, whose z is {up:+.2f} up")
     # Every panel the layout places is configured, and every configured one placed.
     placed = set(re.findall(r'"((?:Plot|3D)![^"]+)"', json.dumps(layout["layout"])))
     if placed != set(layout["configById"]):

@@ -3,7 +3,7 @@
 usage: check_recording.py FILE.mcap SUMMARY.json
 
 Prints one JSON object: the schema encoding and name of each channel, the message count per
-channel, the attachments and metadata, and the hover position-error RMS recomputed from the
+channel, each channel's log-time span (s), the attachments and metadata, and the hover position-error RMS recomputed from the
 recorded /ground_truth over the summary's hover window against the hover point of the attached
 ensemble file. Exits 1 with a message on stderr when the file cannot be read.
 """
@@ -22,6 +22,7 @@ def main() -> int:
     counts = {}
     schemas = {}
     truth = []
+    spans = {}
     with open(path, "rb") as f:
         reader = make_reader(f)
         header = reader.get_header()
@@ -37,6 +38,8 @@ def main() -> int:
             counts.setdefault(ch.topic, 0)
         for sc, ch, msg in reader.iter_messages():
             counts[ch.topic] += 1
+            lo, hi = spans.get(ch.topic, (msg.log_time, msg.log_time))
+            spans[ch.topic] = (min(lo, msg.log_time), max(hi, msg.log_time))
             if ch.topic == "/ground_truth":
                 m = json.loads(msg.data)
                 assert m["header"]["t_sample_ns"] == msg.publish_time
@@ -60,6 +63,7 @@ def main() -> int:
                 "library": header.library,
                 "channels": schemas,
                 "counts": counts,
+                "log_time_span_s": {t: [lo / 1e9, hi / 1e9] for t, (lo, hi) in spans.items()},
                 "attachments": sorted(attachments),
                 "attached_summary_equal": (
                     json.loads(attachments["summary.json"]) == summary

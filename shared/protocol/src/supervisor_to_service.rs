@@ -69,6 +69,8 @@ pub struct ActiveGenerations {
     pub effective_ns: [u64; MAX_SLOTS],
     /// Live generations per slot, 0 = empty; in file order within a tick they are woken in
     /// this order (lockstep).
+    #[serde(with = "per_slot::members")]
+    #[schemars(with = "[per_slot::SlotMembers; MAX_SLOTS]")]
     pub members: [[u32; MAX_MEMBERS]; MAX_SLOTS],
     /// Lockstep: scheduled swaps whose new process has joined (or was aborted), and those
     /// settled (committed or aborted). The clock master waits on these at the swap's ticks.
@@ -84,7 +86,66 @@ pub struct ActiveGenerations {
     /// Who each generation is: the process id iceoryx2 stamps on its samples. A consumer uses
     /// a sample only if its publisher is the process listed for the producer and generation
     /// its header claims; an empty entry has generation 0.
+    #[serde(with = "per_slot::identities")]
+    #[schemars(with = "[per_slot::SlotIdentities; MAX_SLOTS]")]
     pub identities: [[Identity; MAX_IDENTITIES]; MAX_SLOTS],
+}
+
+/// The JSON form of the table's per-slot rows (recordings, replay): one object per slot, not an
+/// array of arrays, because the JSON Schema readers of Foxglove-type viewers take arrays of
+/// numbers or of objects only (Lichtblick refused the whole `/active_generations` channel,
+/// "Unsupported type \"array\" for array item"). The shared-memory layout is unchanged.
+pub mod per_slot {
+    use super::{Identity, MAX_IDENTITIES, MAX_MEMBERS, MAX_SLOTS};
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    /// One slot's live generations, `members[slot].generations[k]`.
+    #[derive(Serialize, Deserialize, schemars::JsonSchema)]
+    pub struct SlotMembers {
+        pub generations: [u32; MAX_MEMBERS],
+    }
+
+    /// One slot's identities, `identities[slot].identities[k]`.
+    #[derive(Serialize, Deserialize, schemars::JsonSchema)]
+    pub struct SlotIdentities {
+        pub identities: [Identity; MAX_IDENTITIES],
+    }
+
+    pub mod members {
+        use super::*;
+
+        pub fn serialize<S: Serializer>(
+            rows: &[[u32; MAX_MEMBERS]; MAX_SLOTS],
+            s: S,
+        ) -> Result<S::Ok, S::Error> {
+            rows.map(|generations| SlotMembers { generations })
+                .serialize(s)
+        }
+
+        pub fn deserialize<'de, D: Deserializer<'de>>(
+            d: D,
+        ) -> Result<[[u32; MAX_MEMBERS]; MAX_SLOTS], D::Error> {
+            Ok(<[SlotMembers; MAX_SLOTS]>::deserialize(d)?.map(|row| row.generations))
+        }
+    }
+
+    pub mod identities {
+        use super::*;
+
+        pub fn serialize<S: Serializer>(
+            rows: &[[Identity; MAX_IDENTITIES]; MAX_SLOTS],
+            s: S,
+        ) -> Result<S::Ok, S::Error> {
+            rows.map(|identities| SlotIdentities { identities })
+                .serialize(s)
+        }
+
+        pub fn deserialize<'de, D: Deserializer<'de>>(
+            d: D,
+        ) -> Result<[[Identity; MAX_IDENTITIES]; MAX_SLOTS], D::Error> {
+            Ok(<[SlotIdentities; MAX_SLOTS]>::deserialize(d)?.map(|row| row.identities))
+        }
+    }
 }
 
 /// Generation `generation` of a slot runs as process `pid` (as iceoryx2 records it).

@@ -98,6 +98,12 @@ struct Sink {
     buf: Vec<u8>,
     views: views::Views,
     view_out: Vec<(usize, u64, views::ViewMessage)>,
+    /// Lockstep: the sim time of the newest clock tick written (0 before the first). The
+    /// supervisor stamps its table and commands with CLOCK_MONOTONIC in every mode; written at
+    /// that log time, a lockstep file would span hours of uptime and a viewer's timeline would
+    /// squeeze the flight into its first pixel. So they are logged at this sim time instead
+    /// (their headers keep the supervisor's own stamps). `None`: real time, or not known yet.
+    sim_now_ns: Option<u64>,
 }
 
 impl Sink {
@@ -136,12 +142,19 @@ impl Sink {
             write!(self.buf, ",\"publisher_pid\":{}}}", origin.pid)?;
         }
         let h = sample.header();
+        if T::NAME == <SimClock as Topic>::NAME {
+            self.sim_now_ns = Some(h.t_publish_ns);
+        }
+        let log_time = match self.sim_now_ns {
+            Some(sim_now) if compare::SUPERVISOR_TOPICS.contains(&T::NAME) => sim_now,
+            _ => h.t_publish_ns,
+        };
         self.writer.write_to_known_channel(
             &mcap::records::MessageHeader {
                 channel_id: channel,
                 // MCAP sequences are 32 bits; the full one is in the message.
                 sequence: h.sequence as u32,
-                log_time: h.t_publish_ns,
+                log_time,
                 publish_time: h.t_sample_ns,
             },
             &self.buf,
@@ -254,6 +267,11 @@ macro_rules! recorded_topics {
         /// The topic names a recording has a channel for (each as `/NAME`).
         pub const RECORDED_TOPICS: &[&str] = &[$(<$t as Topic>::NAME),+];
 
+        /// Each recorded topic's name and the JSON Schema its channel carries.
+        pub fn recorded_schemas() -> Result<Vec<(&'static str, Vec<u8>)>> {
+            Ok(vec![$((<$t as Topic>::NAME, schema_of::<$t>()?)),+])
+        }
+
         /// Call `v` once with each recorded sample type (a reader that decodes the JSON back
         /// into samples, as playback does, needs the type behind each channel).
         pub fn visit_recorded_types(v: &mut impl TopicVisitor) -> Result<()> {
@@ -319,7 +337,10 @@ pub struct Attachment {
 impl Recorder {
     /// Start recording every topic of `bus`'s ensemble into `path` (LZ4-compressed chunks:
     /// zstd made the recorder too slow to keep up with lockstep, README "Recordings").
-    pub fn create(bus: &Bus, path: &Path) -> Result<Self> {
+    /// `lockstep`: the run is known to be a lockstep one, so the supervisor's samples are
+    /// logged on the sim clock from the first (a recorder attached without knowing finds out
+    /// at the first clock tick it reads).
+    pub fn create(bus: &Bus, path: &Path, lockstep: bool) -> Result<Self> {
         let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Lz4))
@@ -339,6 +360,7 @@ impl Recorder {
             buf: Vec::with_capacity(4096),
             views,
             view_out: Vec::with_capacity(8),
+            sim_now_ns: lockstep.then_some(0),
         };
         let (jobs, queue) = crossbeam::channel::bounded::<Job>(WRITE_QUEUE);
         let writer = std::thread::Builder::new()
@@ -489,6 +511,79 @@ mod tests {
                 out_of_order: 1
             }
         );
+    }
+
+    /// What the JSON Schema reader of a Foxglove-type viewer takes (Lichtblick's
+    /// `parseJsonSchema`, run on our recordings, refused anything else): an object whose
+    /// properties each have one `type` (boolean, string, number, integer, object, or an array of
+    /// booleans, strings, numbers, integers or objects; never an array of arrays, a `null`, a
+    /// list of types or an `anyOf`), or a `oneOf` of numeric constants.
+    fn viewer_readable(schema: &serde_json::Value, path: &str) -> std::result::Result<(), String> {
+        if schema["type"] != "object" {
+            return Err(format!("{path}: not an object ({})", schema["type"]));
+        }
+        let empty = serde_json::Map::new();
+        let props = schema["properties"].as_object().unwrap_or(&empty);
+        for (name, field) in props {
+            let at = format!("{path}.{name}");
+            if let Some(alternatives) = field["oneOf"].as_array() {
+                if alternatives.iter().all(|a| a["const"].is_number()) {
+                    continue;
+                }
+                return Err(format!(
+                    "{at}: oneOf alternatives must be numeric constants"
+                ));
+            }
+            match field["type"].as_str() {
+                Some("boolean" | "number" | "integer") => {}
+                Some("string") if field.get("contentEncoding").is_none() => {}
+                Some("object") => viewer_readable(field, &at)?,
+                Some("array") => match field["items"]["type"].as_str() {
+                    Some("boolean" | "number" | "integer" | "string") => {}
+                    Some("object") => viewer_readable(&field["items"], &format!("{at}[]"))?,
+                    other => return Err(format!("{at}: an array of {other:?}")),
+                },
+                _ => return Err(format!("{at}: type {}", field["type"])),
+            }
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn every_channel_schema_is_one_a_viewer_reads() {
+        let mut checked = 0;
+        for (topic, schema) in recorded_schemas().unwrap() {
+            let schema: serde_json::Value = serde_json::from_slice(&schema).unwrap();
+            viewer_readable(&schema, topic).unwrap();
+            checked += 1;
+        }
+        for (topic, (_, schema)) in views::VIEW_TOPICS.iter().zip(views::schemas()) {
+            viewer_readable(&schema, topic).unwrap();
+            checked += 1;
+        }
+        assert_eq!(checked, RECORDED_TOPICS.len() + views::VIEW_TOPICS.len());
+        // The rule bites: the table's per-slot rows as arrays of arrays were refused.
+        let nested = serde_json::json!({"type": "object", "properties": {
+            "members": {"type": "array", "items": {"type": "array", "items": {"type": "integer"}}}}});
+        assert!(viewer_readable(&nested, "t").is_err());
+    }
+
+    #[test]
+    fn the_table_rows_round_trip_through_their_json_form() {
+        let mut t = ActiveGenerations::default();
+        t.members[3] = [7, 8, 0, 0];
+        t.identities[2][1] = aerograsp_protocol::Identity {
+            generation: 5,
+            pid: 4242,
+        };
+        let v = serde_json::to_value(t).unwrap();
+        assert_eq!(
+            v["members"][3]["generations"],
+            serde_json::json!([7, 8, 0, 0])
+        );
+        assert_eq!(v["identities"][2]["identities"][1]["pid"], 4242);
+        let back: ActiveGenerations = serde_json::from_value(v).unwrap();
+        assert_eq!(back, t);
     }
 
     #[test]

@@ -19,6 +19,12 @@ pub const VIEW_TOPICS: &[&str] = &[
     "/view/omega",
 ];
 
+/// A point in NED as world (z up) sees it: [`NED_IN_WORLD_XYZW`] applied, x and y swapped and z
+/// flipped.
+fn ned_to_world(p: &[f64; 3]) -> [f64; 3] {
+    [p[1], p[0], -p[2]]
+}
+
 /// NED (the ensemble's world, z down) as seen from Foxglove's z-up "world": a half turn about
 /// the axis (1, 1, 0)/√2, which swaps x and y and flips z.
 const NED_IN_WORLD_XYZW: [f64; 4] = [
@@ -107,7 +113,8 @@ fn pose_in_ned(t_ns: u64, position: &[f64; 3], attitude_wxyz: &[f64; 4]) -> View
 #[serde(untagged)]
 pub enum ViewMessage {
     Transforms {
-        transforms: [Transform; 2],
+        // Boxed: the other messages are a third its size (the writer thread's, not a loop's).
+        transforms: Box<[Transform; 3]>,
     },
     Pose {
         timestamp: Stamp,
@@ -233,7 +240,7 @@ impl Views {
                 0,
                 t_ns,
                 ViewMessage::Transforms {
-                    transforms: [
+                    transforms: Box::new([
                         Transform {
                             timestamp: stamp(t_ns),
                             parent_frame_id: "world",
@@ -248,7 +255,22 @@ impl Views {
                             translation: vec3(&g.position_m),
                             rotation: quat(&g.attitude_wxyz),
                         },
-                    ],
+                        // The vehicle's position with world's axes (z up): the frame a 3-D view
+                        // follows. Following base_link (FRD, z down) itself drew the scene
+                        // upside down in Lichtblick, the ground above the vehicle.
+                        Transform {
+                            timestamp: stamp(t_ns),
+                            parent_frame_id: "world",
+                            child_frame_id: "base_level",
+                            translation: vec3(&ned_to_world(&g.position_m)),
+                            rotation: Q {
+                                x: 0.0,
+                                y: 0.0,
+                                z: 0.0,
+                                w: 1.0,
+                            },
+                        },
+                    ]),
                 },
             ));
             out.push((1, t_ns, pose_in_ned(t_ns, &g.position_m, &g.attitude_wxyz)));
@@ -300,6 +322,24 @@ impl Views {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_level_frame_sits_where_the_frame_chain_puts_the_vehicle() {
+        // world → ned rotates by NED_IN_WORLD_XYZW; base_link's origin in world is that
+        // rotation of its NED position, which base_level must equal.
+        let [x, y, z, w] = NED_IN_WORLD_XYZW;
+        let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+        let p = [0.21, -0.4, -1.5];
+        let rotated = q * nalgebra::Vector3::from(p);
+        let level = ned_to_world(&p);
+        for k in 0..3 {
+            assert!(
+                (rotated[k] - level[k]).abs() < 1e-12,
+                "{rotated} vs {level:?}"
+            );
+        }
+        assert!(level[2] > 0.0, "1.5 m up in NED is z = +1.5 in world");
+    }
 
     #[test]
     fn a_target_ahead_and_below_is_seen_at_its_pitch_whatever_the_yaw() {

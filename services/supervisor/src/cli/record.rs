@@ -148,12 +148,13 @@ fn record(a: RecordArgs) -> Result<()> {
         u32::MAX,
         0,
     )?;
-    let mut rec = Recorder::create(&bus, &a.out)?;
+    // The supervisor creates the gate for a lockstep run only.
     let gate = if a.supervised {
         RecordGate::open_if_recorded(&run_dir)?
     } else {
         None
     };
+    let mut rec = Recorder::create(&bus, &a.out, gate.is_some())?;
     if let Some(g) = &gate {
         g.attach(std::process::id());
     }
