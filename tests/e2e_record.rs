@@ -160,6 +160,21 @@ fn a_real_time_recording_counts_what_it_lost() {
     }
     assert_eq!(s["recording"]["complete"], missing == 0);
     assert!(back["counts"]["/imu"].as_u64().unwrap() > 1000);
+    // One clock, CLOCK_MONOTONIC, on every channel: the file spans the run (start-up included),
+    // not the machine's uptime. The processes' first heartbeats were stamped 0 before.
+    let spans = back["log_time_span_s"].as_object().unwrap();
+    let first = spans
+        .values()
+        .map(|s| s[0].as_f64().unwrap())
+        .fold(f64::MAX, f64::min);
+    let last = spans
+        .values()
+        .map(|s| s[1].as_f64().unwrap())
+        .fold(0.0, f64::max);
+    assert!(
+        last - first < 120.0,
+        "the file spans {first}..{last} s: {spans:?}"
+    );
 }
 
 #[test]

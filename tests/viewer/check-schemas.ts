@@ -25,8 +25,8 @@ async function main() {
     try {
       const parsed = parseChannel({ messageEncoding: ch.messageEncoding, schema });
       const data = firsts.get(id);
-      const decoded = data ? parsed.deserialize(data) : undefined;
-      console.log(`ok   ${ch.topic} (${schema?.name}): ${parsed.datatypes.size} types; first: ${JSON.stringify(decoded).slice(0, 70)}`);
+      const first = data ? JSON.stringify(parsed.deserialize(data)).slice(0, 70) : "(no message)";
+      console.log(`ok   ${ch.topic} (${schema?.name}): ${parsed.datatypes.size} types; first: ${first}`);
     } catch (e) {
       bad++;
       console.log(`FAIL ${ch.topic} (${schema?.name}): ${(e as Error).message}`);
