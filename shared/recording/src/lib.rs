@@ -5,7 +5,9 @@
 //! itself (schemars), so schema and layout cannot drift apart. Every message carries the
 //! sample's header (sequence, generation, producer, `t_sample_ns`, `t_publish_ns`) and
 //! `publisher_pid`, the process iceoryx2 says published it. MCAP log time is `t_publish_ns`,
-//! publish time `t_sample_ns` (CLOCK_MONOTONIC in real time, sim time in lockstep).
+//! publish time `t_sample_ns` (CLOCK_MONOTONIC in real time, sim time in lockstep; in lockstep
+//! the supervisor's table and commands, stamped CLOCK_MONOTONIC, are logged on the sim clock:
+//! see `Sink::sim_now_ns`).
 //!
 //! JSON has no NaN: a non-finite value (a faulty sample, which consumers refuse) is written as
 //! `null`. Integers above 2^53 (clock stamps in ns) are exact in the file and in Python, but a

@@ -497,9 +497,10 @@ impl ServiceContext {
             window_ns: s.window.length_ns,
             ..Default::default()
         };
-        // Before its loop runs a process has no run time (`clock_ns` 0, "no time" to the
-        // watchdog); in real time its header still says when the beat went out, on the run's
-        // clock, instead of a 0 that put real-time recordings' timelines at the epoch.
+        // Before its loop runs a process has no run time (`clock_ns` 0); in real time its header
+        // still says when the beat went out, on the run's clock, instead of a 0 that put
+        // real-time recordings' timelines at the epoch. (The watchdog judges the stamps of
+        // Running beats only.)
         let stamp = match self.args.mode {
             Mode::Realtime if clock_ns == 0 => monotonic_ns(),
             _ => clock_ns,
