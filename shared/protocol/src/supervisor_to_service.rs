@@ -99,53 +99,43 @@ pub mod per_slot {
     use super::{Identity, MAX_IDENTITIES, MAX_MEMBERS, MAX_SLOTS};
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-    /// One slot's live generations, `members[slot].generations[k]`.
-    #[derive(Serialize, Deserialize, schemars::JsonSchema)]
-    pub struct SlotMembers {
-        pub generations: [u32; MAX_MEMBERS],
+    /// A per-slot table field `[[T; N]; MAX_SLOTS]` written as one `Row` object per slot,
+    /// `{inner: [T; N]}`: the row type, and the `serde(with)` module of the field.
+    macro_rules! rows_as_objects {
+        ($(#[$doc:meta])* $module:ident, $row:ident, $inner:ident: [$t:ty; $n:expr]) => {
+            $(#[$doc])*
+            #[derive(Serialize, Deserialize, schemars::JsonSchema)]
+            pub struct $row {
+                pub $inner: [$t; $n],
+            }
+
+            pub mod $module {
+                use super::*;
+
+                pub fn serialize<S: Serializer>(
+                    rows: &[[$t; $n]; MAX_SLOTS],
+                    s: S,
+                ) -> Result<S::Ok, S::Error> {
+                    rows.map(|$inner| $row { $inner }).serialize(s)
+                }
+
+                pub fn deserialize<'de, D: Deserializer<'de>>(
+                    d: D,
+                ) -> Result<[[$t; $n]; MAX_SLOTS], D::Error> {
+                    Ok(<[$row; MAX_SLOTS]>::deserialize(d)?.map(|row| row.$inner))
+                }
+            }
+        };
     }
 
-    /// One slot's identities, `identities[slot].identities[k]`.
-    #[derive(Serialize, Deserialize, schemars::JsonSchema)]
-    pub struct SlotIdentities {
-        pub identities: [Identity; MAX_IDENTITIES],
-    }
-
-    pub mod members {
-        use super::*;
-
-        pub fn serialize<S: Serializer>(
-            rows: &[[u32; MAX_MEMBERS]; MAX_SLOTS],
-            s: S,
-        ) -> Result<S::Ok, S::Error> {
-            rows.map(|generations| SlotMembers { generations })
-                .serialize(s)
-        }
-
-        pub fn deserialize<'de, D: Deserializer<'de>>(
-            d: D,
-        ) -> Result<[[u32; MAX_MEMBERS]; MAX_SLOTS], D::Error> {
-            Ok(<[SlotMembers; MAX_SLOTS]>::deserialize(d)?.map(|row| row.generations))
-        }
-    }
-
-    pub mod identities {
-        use super::*;
-
-        pub fn serialize<S: Serializer>(
-            rows: &[[Identity; MAX_IDENTITIES]; MAX_SLOTS],
-            s: S,
-        ) -> Result<S::Ok, S::Error> {
-            rows.map(|identities| SlotIdentities { identities })
-                .serialize(s)
-        }
-
-        pub fn deserialize<'de, D: Deserializer<'de>>(
-            d: D,
-        ) -> Result<[[Identity; MAX_IDENTITIES]; MAX_SLOTS], D::Error> {
-            Ok(<[SlotIdentities; MAX_SLOTS]>::deserialize(d)?.map(|row| row.identities))
-        }
-    }
+    rows_as_objects!(
+        /// One slot's live generations, `members[slot].generations[k]`.
+        members, SlotMembers, generations: [u32; MAX_MEMBERS]
+    );
+    rows_as_objects!(
+        /// One slot's identities, `identities[slot].identities[k]`.
+        identities, SlotIdentities, identities: [Identity; MAX_IDENTITIES]
+    );
 }
 
 /// Generation `generation` of a slot runs as process `pid` (as iceoryx2 records it).

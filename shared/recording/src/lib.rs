@@ -270,7 +270,8 @@ macro_rules! recorded_topics {
         pub const RECORDED_TOPICS: &[&str] = &[$(<$t as Topic>::NAME),+];
 
         /// Each recorded topic's name and the JSON Schema its channel carries.
-        pub fn recorded_schemas() -> Result<Vec<(&'static str, Vec<u8>)>> {
+        #[cfg(test)]
+        fn recorded_schemas() -> Result<Vec<(&'static str, Vec<u8>)>> {
             Ok(vec![$((<$t as Topic>::NAME, schema_of::<$t>()?)),+])
         }
 
