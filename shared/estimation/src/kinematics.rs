@@ -152,23 +152,13 @@ pub(crate) fn propagate(
     let r_mid = r_mid.matrix();
     let f_mid = (f0 + f1) * 0.5;
     let w_mid = (w0 + w1) * 0.5;
-    let mut a_dt = Cov15::zeros();
-    let eye3 = Matrix3::identity();
-    a_dt.fixed_view_mut::<3, 3>(IP, IV)
-        .copy_from(&(eye3 * dt_s));
-    a_dt.fixed_view_mut::<3, 3>(IV, ITH)
-        .copy_from(&(-(r_mid * f_mid.cross_matrix()) * dt_s));
-    a_dt.fixed_view_mut::<3, 3>(IV, IBA)
-        .copy_from(&(-r_mid * dt_s));
-    a_dt.fixed_view_mut::<3, 3>(ITH, ITH)
-        .copy_from(&(-w_mid.cross_matrix() * dt_s));
-    a_dt.fixed_view_mut::<3, 3>(ITH, IBG)
-        .copy_from(&(-eye3 * dt_s));
-    // Second-order transition, F = I + A dt + (A dt)²/2: keeps the δp–δθ and δp–δb_a couplings
-    // that a first-order F drops entirely.
-    let f = Cov15::identity() + a_dt + a_dt * a_dt * 0.5;
-
-    let mut next_cov = f * cov * f.transpose();
+    let transition = Transition::second_order(
+        &(-(r_mid * f_mid.cross_matrix()) * dt_s),
+        &(-r_mid * dt_s),
+        &(-w_mid.cross_matrix() * dt_s),
+        dt_s,
+    );
+    let mut next_cov = transition.sandwich(cov);
     let share = dt_s * sample_dt_s;
     for i in 0..3 {
         next_cov[(IV + i, IV + i)] += noise.accel_var * share;
@@ -177,6 +167,92 @@ pub(crate) fn propagate(
         next_cov[(IBG + i, IBG + i)] += noise.gyro_walk_var * dt_s;
     }
     (next, symmetrise(&next_cov))
+}
+
+/// Blocks of the error state, in order: δp, δv, δθ, δb_a, δb_g.
+const BLOCKS: usize = 5;
+const BP: usize = IP / 3;
+const BV: usize = IV / 3;
+const BTH: usize = ITH / 3;
+const BBA: usize = IBA / 3;
+const BBG: usize = IBG / 3;
+
+/// The error state's transition over a step, F = I + A dt + (A dt)²/2, kept as its 3×3 blocks.
+///
+/// A dt has five non-zero blocks (δp←δv, δv←δθ, δv←δb_a, δθ←δθ, δθ←δb_g), so F has twelve
+/// of twenty-five, five of them identities. `sandwich` forms F P Fᵀ from those blocks alone:
+/// 2 × 12 block products instead of three dense 15 × 15 products (A², F P and (F P) Fᵀ). The
+/// covariance step was most of the estimator's cycle, twice over in a cycle that fuses a late
+/// pose and re-propagates the history.
+pub(crate) struct Transition {
+    /// `blocks[i][j]`: F's block (row block i, column block j); `None` where it is zero.
+    blocks: [[Option<Matrix3<f64>>; BLOCKS]; BLOCKS],
+}
+
+impl Transition {
+    /// F = I + A dt + (A dt)²/2 from A dt's non-identity blocks: `v_th` = −R[f]× dt,
+    /// `v_ba` = −R dt, `th_th` = −[ω]× dt (δp←δv is I dt, δθ←δb_g is −I dt).
+    pub(crate) fn second_order(
+        v_th: &Matrix3<f64>,
+        v_ba: &Matrix3<f64>,
+        th_th: &Matrix3<f64>,
+        dt_s: f64,
+    ) -> Self {
+        let eye = Matrix3::identity();
+        let mut blocks = [[None; BLOCKS]; BLOCKS];
+        for (i, row) in blocks.iter_mut().enumerate() {
+            row[i] = Some(eye);
+        }
+        // (A dt)²'s blocks: Σ_k (A dt)[i][k] (A dt)[k][j], over the non-zero ones.
+        blocks[BP][BV] = Some(eye * dt_s);
+        blocks[BP][BTH] = Some(v_th * (dt_s * 0.5));
+        blocks[BP][BBA] = Some(v_ba * (dt_s * 0.5));
+        blocks[BV][BTH] = Some(v_th + v_th * th_th * 0.5);
+        blocks[BV][BBA] = Some(*v_ba);
+        blocks[BV][BBG] = Some(v_th * (-dt_s * 0.5));
+        blocks[BTH][BTH] = Some(eye + th_th + th_th * th_th * 0.5);
+        blocks[BTH][BBG] = Some(-eye * dt_s - th_th * (dt_s * 0.5));
+        Self { blocks }
+    }
+
+    /// F as a dense 15 × 15 matrix.
+    #[cfg(test)]
+    pub(crate) fn dense(&self) -> Cov15 {
+        let mut f = Cov15::zeros();
+        for (i, row) in self.blocks.iter().enumerate() {
+            for (j, block) in row.iter().enumerate() {
+                if let Some(b) = block {
+                    f.fixed_view_mut::<3, 3>(3 * i, 3 * j).copy_from(b);
+                }
+            }
+        }
+        f
+    }
+
+    /// F P Fᵀ.
+    pub(crate) fn sandwich(&self, p: &Cov15) -> Cov15 {
+        // M = F P, block row by block row.
+        let mut m = Cov15::zeros();
+        for (i, row) in self.blocks.iter().enumerate() {
+            let mut m_row = m.fixed_rows_mut::<3>(3 * i);
+            for (k, block) in row.iter().enumerate() {
+                if let Some(f_ik) = block {
+                    m_row += f_ik * p.fixed_rows::<3>(3 * k);
+                }
+            }
+        }
+        // F P Fᵀ = M Fᵀ, block column by block column: column block j is Σ_k M[:, k] F[j][k]ᵀ.
+        let mut out = Cov15::zeros();
+        for (j, row) in self.blocks.iter().enumerate() {
+            let mut out_col = out.fixed_columns_mut::<3>(3 * j);
+            for (k, block) in row.iter().enumerate() {
+                if let Some(f_jk) = block {
+                    out_col += m.fixed_columns::<3>(3 * k) * f_jk.transpose();
+                }
+            }
+        }
+        out
+    }
 }
 
 fn symmetrise(p: &Cov15) -> Cov15 {
@@ -329,4 +405,77 @@ pub(crate) fn reinflate_pose(cov: &Cov15, config: &EskfConfig) -> Cov15 {
         }
     }
     p
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The transition as the dense formula F = I + A dt + (A dt)²/2 builds it.
+    fn dense_second_order(
+        v_th: &Matrix3<f64>,
+        v_ba: &Matrix3<f64>,
+        th_th: &Matrix3<f64>,
+        dt_s: f64,
+    ) -> Cov15 {
+        let eye3 = Matrix3::identity();
+        let mut a_dt = Cov15::zeros();
+        a_dt.fixed_view_mut::<3, 3>(IP, IV)
+            .copy_from(&(eye3 * dt_s));
+        a_dt.fixed_view_mut::<3, 3>(IV, ITH).copy_from(v_th);
+        a_dt.fixed_view_mut::<3, 3>(IV, IBA).copy_from(v_ba);
+        a_dt.fixed_view_mut::<3, 3>(ITH, ITH).copy_from(th_th);
+        a_dt.fixed_view_mut::<3, 3>(ITH, IBG)
+            .copy_from(&(-eye3 * dt_s));
+        Cov15::identity() + a_dt + a_dt * a_dt * 0.5
+    }
+
+    /// A tilted, spinning, accelerating step's blocks, larger than any flight's so that every
+    /// block of (A dt)² matters.
+    fn blocks(dt_s: f64) -> (Matrix3<f64>, Matrix3<f64>, Matrix3<f64>) {
+        let r = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1);
+        let r = r.to_rotation_matrix();
+        let f = Vector3::new(1.5, -2.0, -9.0);
+        let w = Vector3::new(0.8, -1.3, 2.1);
+        (
+            -(r.matrix() * f.cross_matrix()) * dt_s,
+            -r.matrix() * dt_s,
+            -w.cross_matrix() * dt_s,
+        )
+    }
+
+    #[test]
+    fn the_block_transition_is_the_dense_second_order_one() {
+        for dt_s in [0.002, 0.05] {
+            let (v_th, v_ba, th_th) = blocks(dt_s);
+            let dense = dense_second_order(&v_th, &v_ba, &th_th, dt_s);
+            let blockwise = Transition::second_order(&v_th, &v_ba, &th_th, dt_s).dense();
+            let err = (dense - blockwise).abs().max();
+            assert!(
+                err < 1e-15,
+                "dt {dt_s}: blocks differ from I + A dt + (A dt)²/2 by {err}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_block_sandwich_is_f_p_f_transposed() {
+        // A full covariance (every block coupled), symmetric positive definite.
+        let l = Cov15::from_fn(|i, j| {
+            if j <= i {
+                0.1 + ((i * 7 + j * 3) % 11) as f64 * 0.05
+            } else {
+                0.0
+            }
+        });
+        let p = l * l.transpose() + Cov15::identity();
+        for dt_s in [0.002, 0.05] {
+            let (v_th, v_ba, th_th) = blocks(dt_s);
+            let f = dense_second_order(&v_th, &v_ba, &th_th, dt_s);
+            let dense = f * p * f.transpose();
+            let blockwise = Transition::second_order(&v_th, &v_ba, &th_th, dt_s).sandwich(&p);
+            let rel = (dense - blockwise).abs().max() / dense.abs().max();
+            assert!(rel < 1e-14, "dt {dt_s}: F P Fᵀ differs by {rel} (relative)");
+        }
+    }
 }

@@ -15,13 +15,13 @@
 //! within about 1.2 s, the refresh plus a period and the listing).
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver};
-use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
+
+use super::stop_signal::StopSignal;
 
 /// How often the services' nodes are listed.
 pub const CENSUS_PERIOD: Duration = Duration::from_millis(200);
@@ -69,7 +69,7 @@ impl LookPlan {
 /// The census thread and the newest list it made.
 pub struct Census {
     rx: Receiver<Vec<(u32, String)>>,
-    stop: Arc<AtomicBool>,
+    stop: StopSignal,
     thread: Option<JoinHandle<()>>,
 }
 
@@ -77,7 +77,7 @@ impl Census {
     /// List `prefix`'s service holders every `period` until dropped.
     pub fn start(prefix: &str, period: Duration) -> Self {
         let (tx, rx) = sync_channel(1);
-        let stop = Arc::new(AtomicBool::new(false));
+        let stop = StopSignal::new();
         let thread = {
             let stop = stop.clone();
             let prefix = prefix.to_string();
@@ -91,7 +91,7 @@ impl Census {
                     // for) off its CPU: nice 10, still about a tenth of a CPU when contended.
                     aerograsp_runtime::realtime::set_background_thread();
                     let mut plan = LookPlan::default();
-                    while !stop.load(Ordering::Relaxed) {
+                    loop {
                         let nodes = aerograsp_bus::node_fingerprint(&prefix).ok();
                         let now = Instant::now();
                         // A failed list (a service being removed meanwhile) is tried again
@@ -102,7 +102,9 @@ impl Census {
                                 let _ = tx.try_send(holders);
                             }
                         }
-                        std::thread::sleep(period);
+                        if stop.wait(period) {
+                            break;
+                        }
                     }
                 })
                 .ok()
@@ -118,7 +120,7 @@ impl Census {
 
 impl Drop for Census {
     fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
+        self.stop.stop();
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }

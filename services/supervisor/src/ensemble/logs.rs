@@ -11,10 +11,10 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{IsTerminal, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
+
+use super::stop_signal::StopSignal;
 
 /// The logs folder of a run.
 pub fn logs_dir(run_dir: &Path) -> PathBuf {
@@ -40,7 +40,7 @@ const MAX_PARTIAL: usize = 64 * 1024;
 
 /// The thread that copies new lines of every log file to stderr, prefixed.
 pub struct LogTail {
-    stop: Arc<AtomicBool>,
+    stop: StopSignal,
     thread: Option<JoinHandle<()>>,
 }
 
@@ -119,7 +119,7 @@ impl LogTail {
     /// Tail `RUN_DIR/logs` until dropped (then once more: nothing written before is left out).
     pub fn start(run_dir: &Path, from_end: bool) -> Self {
         let dir = logs_dir(run_dir);
-        let stop = Arc::new(AtomicBool::new(false));
+        let stop = StopSignal::new();
         let thread = {
             let stop = stop.clone();
             std::thread::Builder::new()
@@ -136,7 +136,7 @@ impl LogTail {
                     let mut tail = Tail::default();
                     let mut first = true;
                     loop {
-                        let last = stop.load(Ordering::SeqCst);
+                        let last = stop.is_stopped();
                         let lines = tail.poll(&dir, from_end && first, last);
                         first = false;
                         if !lines.is_empty() {
@@ -149,7 +149,8 @@ impl LogTail {
                         if last {
                             return;
                         }
-                        std::thread::sleep(TAIL_PERIOD);
+                        // Woken early by the stop: the last pass runs at once.
+                        stop.wait(TAIL_PERIOD);
                     }
                 })
                 .ok()
@@ -160,7 +161,7 @@ impl LogTail {
 
 impl Drop for LogTail {
     fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
+        self.stop.stop();
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }

@@ -34,6 +34,7 @@ pub mod recording;
 pub mod recovery;
 pub mod run;
 pub mod sd_notify;
+pub mod stop_signal;
 pub mod summary;
 pub mod supervisor;
 pub mod swap;

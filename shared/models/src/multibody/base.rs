@@ -1,6 +1,8 @@
 //! The floating base: state, RK4 step and what can be read off the system (momentum, CoM, link motion).
 
-use super::newton_euler::{base_accelerations, com_offset, link_pass, Inputs, LinkState};
+use super::newton_euler::{
+    base_accelerations, com_offset, link_pass, Inputs, LinkState, Posture, PostureCache,
+};
 use super::servo::{ArmServo, Gripper, JointDrive, MultibodyConfig};
 use crate::arm::{parallel_axis, tool_pose_body, JointVector, MassProperties};
 use crate::params::{ParamsError, VehicleParams, ARM_DOF};
@@ -210,7 +212,7 @@ impl FloatingBase {
             link_forces_world: &zero_forces,
             q_ddot: JointVector::zeros(),
         };
-        if let Ok(d) = s.derivative(&s.state, &inputs) {
+        if let Ok(d) = s.derivative(&s.state, &inputs, &mut PostureCache::default()) {
             s.accelerations = BaseAccelerations {
                 linear_o_world_mps2: d.v,
                 angular_body_radps2: d.w,
@@ -219,11 +221,17 @@ impl FloatingBase {
         Ok(s)
     }
 
-    fn derivative(&self, s: &State, inputs: &Inputs) -> Result<State, DynamicsError> {
+    fn derivative(
+        &self,
+        s: &State,
+        inputs: &Inputs,
+        postures: &mut PostureCache,
+    ) -> Result<State, DynamicsError> {
         let rot = UnitQuaternion::new_normalize(s.quat)
             .to_rotation_matrix()
             .into_inner();
-        let (a_body, w_dot) = base_accelerations(&self.params, &rot, &s.w, &s.q, &s.qd, inputs)?;
+        let posture = postures.get(&self.params.arm, &s.q);
+        let (a_body, w_dot) = base_accelerations(&self.params, &rot, &s.w, posture, &s.qd, inputs)?;
         Ok(State {
             p: s.v,
             v: rot * a_body,
@@ -274,7 +282,7 @@ impl FloatingBase {
             link_forces_world,
             q_ddot: *q_ddot,
         };
-        let d = self.derivative(&self.state, &inputs)?;
+        let d = self.derivative(&self.state, &inputs, &mut PostureCache::default())?;
         Ok(BaseAccelerations {
             linear_o_world_mps2: d.v,
             angular_body_radps2: d.w,
@@ -311,17 +319,18 @@ impl FloatingBase {
             q_ddot,
         };
         let s0 = self.state;
-        let k1 = self.derivative(&s0, &inputs)?;
-        let k2 = self.derivative(&s0.plus(&k1, 0.5 * dt), &inputs)?;
-        let k3 = self.derivative(&s0.plus(&k2, 0.5 * dt), &inputs)?;
-        let k4 = self.derivative(&s0.plus(&k3, dt), &inputs)?;
+        let pc = &mut PostureCache::default();
+        let k1 = self.derivative(&s0, &inputs, pc)?;
+        let k2 = self.derivative(&s0.plus(&k1, 0.5 * dt), &inputs, pc)?;
+        let k3 = self.derivative(&s0.plus(&k2, 0.5 * dt), &inputs, pc)?;
+        let k4 = self.derivative(&s0.plus(&k3, dt), &inputs, pc)?;
         let mut s1 = s0
             .plus(&k1, dt / 6.0)
             .plus(&k2, dt / 3.0)
             .plus(&k3, dt / 3.0)
             .plus(&k4, dt / 6.0);
         s1.quat = *UnitQuaternion::new_normalize(s1.quat).quaternion();
-        let d1 = self.derivative(&s1, &inputs)?;
+        let d1 = self.derivative(&s1, &inputs, pc)?;
         self.state = s1;
         self.q_ddot = q_ddot;
         self.accelerations = BaseAccelerations {
@@ -404,7 +413,7 @@ impl FloatingBase {
     fn links(&self) -> [LinkState; ARM_DOF] {
         link_pass(
             &self.params.arm,
-            &self.state.q,
+            &Posture::of(&self.params.arm, &self.state.q),
             &self.state.qd,
             &JointVector::zeros(),
             &self.state.w,

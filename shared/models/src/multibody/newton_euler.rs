@@ -2,7 +2,7 @@
 //! accelerations from the bias wrench and the composite inertia.
 
 use super::BaseWrench;
-use crate::arm::{forward_kinematics, parallel_axis, rod_inertia, JointVector};
+use crate::arm::{forward_kinematics, parallel_axis, rod_inertia, ArmFrames, JointVector};
 use crate::params::{ArmParams, VehicleParams, ARM_DOF};
 use crate::rigid_body::DynamicsError;
 use nalgebra::{Matrix3, Vector3};
@@ -27,15 +27,59 @@ pub(super) struct LinkState {
     pub(super) omega_rel: Vector3<f64>,
 }
 
+/// What the link pass needs of the arm's posture alone: the frames in the body frame and each
+/// link's inertia about its CoM. Both are pure functions of q.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Posture {
+    frames: ArmFrames,
+    inertias: [Matrix3<f64>; ARM_DOF],
+}
+
+impl Posture {
+    pub(super) fn of(arm: &ArmParams, q: &JointVector) -> Self {
+        let frames = forward_kinematics(q, arm).to_body(arm);
+        let inertias = core::array::from_fn(|i| {
+            rod_inertia(
+                arm.link_mass_kg[i],
+                &(frames.origins[i + 1] - frames.origins[i]),
+            )
+        });
+        Self { frames, inertias }
+    }
+}
+
+/// The newest posture, kept while q is the same bit for bit: a step's five evaluations (RK4's
+/// four stages and the accelerations at its end) share one posture whenever the arm is still,
+/// as it is through a hover, and the 14 sines and cosines and 7 frame products of the forward
+/// kinematics were the largest part of plant-sim's tick. Keyed on the bits, a hit is exactly
+/// what computing it again would give.
+#[derive(Debug, Default)]
+pub(super) struct PostureCache {
+    newest: Option<([u64; ARM_DOF], Posture)>,
+}
+
+impl PostureCache {
+    pub(super) fn get(&mut self, arm: &ArmParams, q: &JointVector) -> &Posture {
+        let bits: [u64; ARM_DOF] = core::array::from_fn(|i| q[i].to_bits());
+        if !matches!(&self.newest, Some((cached, _)) if *cached == bits) {
+            self.newest = Some((bits, Posture::of(arm, q)));
+        }
+        match &self.newest {
+            Some((_, posture)) => posture,
+            None => unreachable!("set just above"),
+        }
+    }
+}
+
 /// RNEA outward pass (module doc, step 1).
 pub(super) fn link_pass(
     arm: &ArmParams,
-    q: &JointVector,
+    posture: &Posture,
     q_dot: &JointVector,
     q_ddot: &JointVector,
     w_base: &Vector3<f64>,
 ) -> [LinkState; ARM_DOF] {
-    let frames = forward_kinematics(q, arm).to_body(arm);
+    let frames = &posture.frames;
     let mut w_prev = *w_base;
     let mut alpha_prev = Vector3::zeros();
     let mut acc_prev = w_base.cross(&w_base.cross(&frames.origins[0]));
@@ -53,7 +97,7 @@ pub(super) fn link_pass(
         let link = LinkState {
             mass: arm.link_mass_kg[i],
             com: o + to_com,
-            inertia: rod_inertia(arm.link_mass_kg[i], &seg),
+            inertia: posture.inertias[i],
             omega: w,
             alpha_bias: alpha,
             acc_bias: point_acc(&to_com),
@@ -83,11 +127,11 @@ pub(super) fn base_accelerations(
     params: &VehicleParams,
     rot: &Matrix3<f64>,
     w: &Vector3<f64>,
-    q: &JointVector,
+    posture: &Posture,
     qd: &JointVector,
     inputs: &Inputs,
 ) -> Result<(Vector3<f64>, Vector3<f64>), DynamicsError> {
-    let links = link_pass(&params.arm, q, qd, &inputs.q_ddot, w);
+    let links = link_pass(&params.arm, posture, qd, &inputs.q_ddot, w);
     let hex_inertia = params.hex_inertia();
     let m_s = params.total_mass_kg();
     let g_body = rot.transpose() * inputs.gravity_world;

@@ -614,3 +614,18 @@ fn a_restart_in_place_equals_a_new_body_at_that_state() {
         .restart_at(&MultibodyConfig::default(), &bad, &q)
         .is_err());
 }
+
+#[test]
+fn a_cached_posture_is_the_posture_of_the_newest_q_bit_for_bit() {
+    use super::newton_euler::{Posture, PostureCache};
+    let arm = crate::params::VehicleParams::default().arm;
+    let q1 = JointVector::from_fn(|i, _| 0.1 * i as f64);
+    let mut q2 = q1;
+    q2[3] += 1e-9;
+    let mut cache = PostureCache::default();
+    for q in [q1, q1, q2, q1] {
+        let fresh = Posture::of(&arm, &q);
+        let cached = *cache.get(&arm, &q);
+        assert_eq!(format!("{fresh:?}"), format!("{cached:?}"), "q {q:?}");
+    }
+}
