@@ -296,6 +296,7 @@ impl PoseNoise {
 }
 
 /// H selects δp and δθ: the residual is (p_meas − p̂, Log(q̂⁻¹ ⊗ q_meas)).
+#[cfg(test)]
 fn pose_jacobian() -> Mat6x15 {
     let mut h = Mat6x15::zeros();
     for i in 0..3 {
@@ -318,9 +319,14 @@ pub(crate) fn pose_innovation(
     let dtheta = (nominal.attitude.inverse() * attitude).scaled_axis();
     let residual = Vec6::new(dp.x, dp.y, dp.z, dtheta.x, dtheta.y, dtheta.z);
 
-    let h = pose_jacobian();
-    let pht: Mat15x6 = cov * h.transpose();
-    let s = h * pht + noise.matrix();
+    // P Hᵀ and H P Hᵀ by selection (H picks δp and δθ), not by multiplying with H.
+    let pht: Mat15x6 = pose_columns(cov);
+    let mut hpht = SMatrix::<f64, 6, 6>::zeros();
+    hpht.fixed_rows_mut::<3>(0)
+        .copy_from(&pht.fixed_rows::<3>(IP));
+    hpht.fixed_rows_mut::<3>(3)
+        .copy_from(&pht.fixed_rows::<3>(ITH));
+    let s = hpht + noise.matrix();
     let chol = s.cholesky()?;
     let s_inv_r = chol.solve(&residual);
     let nis = residual.dot(&s_inv_r);
@@ -341,10 +347,8 @@ pub(crate) fn apply_pose_update(
     innovation: &PoseInnovation,
     noise: &PoseNoise,
 ) -> (Nominal, Cov15) {
-    let h = pose_jacobian();
     let k = innovation.gain;
-    let i_kh = Cov15::identity() - k * h;
-    let joseph = i_kh * cov * i_kh.transpose() + k * noise.matrix() * k.transpose();
+    let joseph = joseph_update(cov, &k, &noise.matrix());
 
     let dx: Vec15 = k * innovation.residual;
     let dtheta = dx.fixed_rows::<3>(ITH).into_owned();
@@ -358,11 +362,43 @@ pub(crate) fn apply_pose_update(
 
     // After injection the attitude error is re-centred on the new nominal: G = I − ½[δθ]× on the
     // attitude block (Solà, "Quaternion kinematics for the error-state KF", §7.2).
-    let mut g = Cov15::identity();
-    g.fixed_view_mut::<3, 3>(ITH, ITH)
-        .copy_from(&(Matrix3::identity() - dtheta.cross_matrix() * 0.5));
-    let reset = g * joseph * g.transpose();
+    let g_th = Matrix3::identity() - dtheta.cross_matrix() * 0.5;
+    let reset = attitude_reset(&joseph, &g_th);
     (next, symmetrise(&reset))
+}
+
+/// The pose measurement's columns of a 15-wide matrix, (δp, δθ): M Hᵀ, since H = [I 0 0 0 0; 0 0 I 0 0].
+fn pose_columns(m: &Cov15) -> Mat15x6 {
+    let mut out = Mat15x6::zeros();
+    out.fixed_columns_mut::<3>(0)
+        .copy_from(&m.fixed_columns::<3>(IP));
+    out.fixed_columns_mut::<3>(3)
+        .copy_from(&m.fixed_columns::<3>(ITH));
+    out
+}
+
+/// Joseph form (I − K H) P (I − K H)ᵀ + K R Kᵀ, from H's structure (it selects δp and δθ):
+/// (I − K H) P = P − K (H P) and M (I − K H)ᵀ = M − (M Hᵀ) Kᵀ, two 15 × 6 × 15 products
+/// instead of two dense 15 × 15 × 15 ones and K H. Still the Joseph form, term for term.
+fn joseph_update(p: &Cov15, k: &Mat15x6, r: &SMatrix<f64, 6, 6>) -> Cov15 {
+    // H P is the transpose of P Hᵀ (P symmetric up to rounding; the dense form used P as it is,
+    // so take H P's rows from P itself).
+    let mut hp = Mat6x15::zeros();
+    hp.fixed_rows_mut::<3>(0).copy_from(&p.fixed_rows::<3>(IP));
+    hp.fixed_rows_mut::<3>(3).copy_from(&p.fixed_rows::<3>(ITH));
+    let m = p - k * hp;
+    m - pose_columns(&m) * k.transpose() + k * r * k.transpose()
+}
+
+/// G P Gᵀ with G the identity but for its attitude block `g_th`: only the δθ rows and columns
+/// change.
+fn attitude_reset(p: &Cov15, g_th: &Matrix3<f64>) -> Cov15 {
+    let mut out = *p;
+    let rows = g_th * p.fixed_rows::<3>(ITH);
+    out.fixed_rows_mut::<3>(ITH).copy_from(&rows);
+    let cols = out.fixed_columns::<3>(ITH) * g_th.transpose();
+    out.fixed_columns_mut::<3>(ITH).copy_from(&cols);
+    out
 }
 
 /// Initial covariance from the configured standard deviations.
@@ -458,9 +494,7 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_block_sandwich_is_f_p_f_transposed() {
-        // A full covariance (every block coupled), symmetric positive definite.
+    fn full_covariance() -> Cov15 {
         let l = Cov15::from_fn(|i, j| {
             if j <= i {
                 0.1 + ((i * 7 + j * 3) % 11) as f64 * 0.05
@@ -468,7 +502,39 @@ mod tests {
                 0.0
             }
         });
-        let p = l * l.transpose() + Cov15::identity();
+        l * l.transpose() + Cov15::identity()
+    }
+
+    #[test]
+    fn the_structured_joseph_update_and_reset_are_the_dense_ones() {
+        let p = full_covariance();
+        let k = Mat15x6::from_fn(|i, j| 0.01 * (1 + (i * 5 + j * 7) % 13) as f64);
+        let r = SMatrix::<f64, 6, 6>::from_diagonal(&Vec6::new(1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3));
+        let h = pose_jacobian();
+        let i_kh = Cov15::identity() - k * h;
+        let dense = i_kh * p * i_kh.transpose() + k * r * k.transpose();
+        let structured = joseph_update(&p, &k, &r);
+        let rel = (dense - structured).abs().max() / dense.abs().max();
+        assert!(rel < 1e-14, "Joseph form differs by {rel} (relative)");
+        assert_eq!(
+            pose_columns(&p),
+            p * h.transpose(),
+            "selection is P Hᵀ exactly"
+        );
+
+        let g_th = Matrix3::identity() - Vector3::new(0.02, -0.05, 0.03).cross_matrix() * 0.5;
+        let mut g = Cov15::identity();
+        g.fixed_view_mut::<3, 3>(ITH, ITH).copy_from(&g_th);
+        let dense = g * p * g.transpose();
+        let structured = attitude_reset(&p, &g_th);
+        let rel = (dense - structured).abs().max() / dense.abs().max();
+        assert!(rel < 1e-14, "reset differs by {rel} (relative)");
+    }
+
+    #[test]
+    fn the_block_sandwich_is_f_p_f_transposed() {
+        // A full covariance (every block coupled), symmetric positive definite.
+        let p = full_covariance();
         for dt_s in [0.002, 0.05] {
             let (v_th, v_ba, th_th) = blocks(dt_s);
             let f = dense_second_order(&v_th, &v_ba, &th_th, dt_s);

@@ -2,7 +2,9 @@
 //! accelerations from the bias wrench and the composite inertia.
 
 use super::BaseWrench;
-use crate::arm::{forward_kinematics, parallel_axis, rod_inertia, ArmFrames, JointVector};
+use crate::arm::{
+    forward_kinematics_sc, parallel_axis, rod_inertia, twist_sin_cos, ArmFrames, JointVector,
+};
 use crate::params::{ArmParams, VehicleParams, ARM_DOF};
 use crate::rigid_body::DynamicsError;
 use nalgebra::{Matrix3, Vector3};
@@ -37,14 +39,29 @@ pub(super) struct Posture {
 
 impl Posture {
     pub(super) fn of(arm: &ArmParams, q: &JointVector) -> Self {
-        let frames = forward_kinematics(q, arm).to_body(arm);
-        let inertias = core::array::from_fn(|i| {
-            rod_inertia(
-                arm.link_mass_kg[i],
-                &(frames.origins[i + 1] - frames.origins[i]),
-            )
-        });
-        Self { frames, inertias }
+        let mut posture = Self::unset();
+        posture.fill(arm, q, &twist_sin_cos(arm));
+        posture
+    }
+
+    /// Placeholder contents, never read before a `fill`.
+    fn unset() -> Self {
+        Self {
+            frames: ArmFrames {
+                origins: [Vector3::zeros(); ARM_DOF + 1],
+                rotations: [Matrix3::identity(); ARM_DOF + 1],
+            },
+            inertias: [Matrix3::zeros(); ARM_DOF],
+        }
+    }
+
+    /// Become the posture at q, in place.
+    fn fill(&mut self, arm: &ArmParams, q: &JointVector, twists: &[(f64, f64); ARM_DOF]) {
+        self.frames = forward_kinematics_sc(q, arm, twists).to_body(arm);
+        for (i, inertia) in self.inertias.iter_mut().enumerate() {
+            let seg = self.frames.origins[i + 1] - self.frames.origins[i];
+            *inertia = rod_inertia(arm.link_mass_kg[i], &seg);
+        }
     }
 }
 
@@ -53,21 +70,35 @@ impl Posture {
 /// as it is through a hover, and the 14 sines and cosines and 7 frame products of the forward
 /// kinematics were the largest part of plant-sim's tick. Keyed on the bits, a hit is exactly
 /// what computing it again would give.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub(super) struct PostureCache {
-    newest: Option<([u64; ARM_DOF], Posture)>,
+    /// q's bits the posture is of; `None` until the first `get`.
+    key: Option<[u64; ARM_DOF]>,
+    posture: Posture,
+    /// The arm's twist sines and cosines (constants), from the first `get` on: a moving arm's
+    /// step misses four or five times.
+    twists: Option<[(f64, f64); ARM_DOF]>,
+}
+
+impl Default for PostureCache {
+    fn default() -> Self {
+        Self {
+            key: None,
+            posture: Posture::unset(),
+            twists: None,
+        }
+    }
 }
 
 impl PostureCache {
     pub(super) fn get(&mut self, arm: &ArmParams, q: &JointVector) -> &Posture {
         let bits: [u64; ARM_DOF] = core::array::from_fn(|i| q[i].to_bits());
-        if !matches!(&self.newest, Some((cached, _)) if *cached == bits) {
-            self.newest = Some((bits, Posture::of(arm, q)));
+        if self.key != Some(bits) {
+            let twists = self.twists.get_or_insert_with(|| twist_sin_cos(arm));
+            self.posture.fill(arm, q, twists);
+            self.key = Some(bits);
         }
-        match &self.newest {
-            Some((_, posture)) => posture,
-            None => unreachable!("set just above"),
-        }
+        &self.posture
     }
 }
 
