@@ -180,7 +180,7 @@ const BBG: usize = IBG / 3;
 /// The error state's transition over a step, F = I + A dt + (A dt)²/2, kept as its 3×3 blocks.
 ///
 /// A dt has five non-zero blocks (δp←δv, δv←δθ, δv←δb_a, δθ←δθ, δθ←δb_g), so F has twelve
-/// of twenty-five, five of them identities. `sandwich` forms F P Fᵀ from those blocks alone:
+/// of twenty-five, four of them identities. `sandwich` forms F P Fᵀ from those blocks alone:
 /// 2 × 12 block products instead of three dense 15 × 15 products (A², F P and (F P) Fᵀ). The
 /// covariance step was most of the estimator's cycle, twice over in a cycle that fuses a late
 /// pose and re-propagates the history.

@@ -70,6 +70,11 @@ impl Posture {
 /// as it is through a hover, and the 14 sines and cosines and 7 frame products of the forward
 /// kinematics were the largest part of plant-sim's tick. Keyed on the bits, a hit is exactly
 /// what computing it again would give.
+///
+/// The key is q alone: the posture also depends on the arm's parameters (the payload changes the
+/// last link's mass, hence its inertia), so a cache must live no longer than one step of one
+/// `FloatingBase`, whose parameters cannot change while it borrows them (`step` and the
+/// evaluations make a fresh one each time).
 #[derive(Debug)]
 pub(super) struct PostureCache {
     /// q's bits the posture is of; `None` until the first `get`.
