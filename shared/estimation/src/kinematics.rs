@@ -19,6 +19,7 @@ pub(crate) const IBG: usize = 12;
 pub type ErrorCovariance = SMatrix<f64, ERROR_STATE_DIM, ERROR_STATE_DIM>;
 pub(crate) type Cov15 = ErrorCovariance;
 type Mat15x6 = SMatrix<f64, ERROR_STATE_DIM, 6>;
+#[cfg(test)]
 type Mat6x15 = SMatrix<f64, 6, ERROR_STATE_DIM>;
 type Vec6 = SVector<f64, 6>;
 type Vec15 = SVector<f64, ERROR_STATE_DIM>;
@@ -321,12 +322,7 @@ pub(crate) fn pose_innovation(
 
     // P Hᵀ and H P Hᵀ by selection (H picks δp and δθ), not by multiplying with H.
     let pht: Mat15x6 = pose_columns(cov);
-    let mut hpht = SMatrix::<f64, 6, 6>::zeros();
-    hpht.fixed_rows_mut::<3>(0)
-        .copy_from(&pht.fixed_rows::<3>(IP));
-    hpht.fixed_rows_mut::<3>(3)
-        .copy_from(&pht.fixed_rows::<3>(ITH));
-    let s = hpht + noise.matrix();
+    let s = pose_rows(&pht) + noise.matrix();
     let chol = s.cholesky()?;
     let s_inv_r = chol.solve(&residual);
     let nis = residual.dot(&s_inv_r);
@@ -367,6 +363,15 @@ pub(crate) fn apply_pose_update(
     (next, symmetrise(&reset))
 }
 
+/// The pose measurement's rows of a 15-tall matrix, (δp, δθ): H M, since H = [I 0 0 0 0; 0 0 I 0 0].
+fn pose_rows<const C: usize>(m: &SMatrix<f64, ERROR_STATE_DIM, C>) -> SMatrix<f64, 6, C> {
+    let mut out = SMatrix::<f64, 6, C>::zeros();
+    out.fixed_rows_mut::<3>(0).copy_from(&m.fixed_rows::<3>(IP));
+    out.fixed_rows_mut::<3>(3)
+        .copy_from(&m.fixed_rows::<3>(ITH));
+    out
+}
+
 /// The pose measurement's columns of a 15-wide matrix, (δp, δθ): M Hᵀ, since H = [I 0 0 0 0; 0 0 I 0 0].
 fn pose_columns(m: &Cov15) -> Mat15x6 {
     let mut out = Mat15x6::zeros();
@@ -381,12 +386,9 @@ fn pose_columns(m: &Cov15) -> Mat15x6 {
 /// (I − K H) P = P − K (H P) and M (I − K H)ᵀ = M − (M Hᵀ) Kᵀ, two 15 × 6 × 15 products
 /// instead of two dense 15 × 15 × 15 ones and K H. Still the Joseph form, term for term.
 fn joseph_update(p: &Cov15, k: &Mat15x6, r: &SMatrix<f64, 6, 6>) -> Cov15 {
-    // H P is the transpose of P Hᵀ (P symmetric up to rounding; the dense form used P as it is,
-    // so take H P's rows from P itself).
-    let mut hp = Mat6x15::zeros();
-    hp.fixed_rows_mut::<3>(0).copy_from(&p.fixed_rows::<3>(IP));
-    hp.fixed_rows_mut::<3>(3).copy_from(&p.fixed_rows::<3>(ITH));
-    let m = p - k * hp;
+    // H P is the transpose of P Hᵀ only up to rounding (P is symmetric up to rounding); the
+    // dense form used P as it is, so take H P's rows from P itself.
+    let m = p - k * pose_rows(p);
     m - pose_columns(&m) * k.transpose() + k * r * k.transpose()
 }
 
@@ -521,6 +523,7 @@ mod tests {
             p * h.transpose(),
             "selection is P Hᵀ exactly"
         );
+        assert_eq!(pose_rows(&p), h * p, "selection is H P exactly");
 
         let g_th = Matrix3::identity() - Vector3::new(0.02, -0.05, 0.03).cross_matrix() * 0.5;
         let mut g = Cov15::identity();

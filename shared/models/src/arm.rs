@@ -69,35 +69,26 @@ pub struct MassProperties {
 }
 
 /// One standard-DH step: rotation and translation of frame i in frame i−1.
-pub fn dh_transform(theta: f64, d: f64, a: f64, alpha: f64) -> (Matrix3<f64>, Vector3<f64>) {
-    dh_transform_sc(theta, d, a, alpha.sin_cos())
-}
-
-/// [`dh_transform`] with sin α and cos α given (they are constants of the arm).
-fn dh_transform_sc(
-    theta: f64,
-    d: f64,
-    a: f64,
-    (sa, ca): (f64, f64),
-) -> (Matrix3<f64>, Vector3<f64>) {
+/// The twist α enters as (sin α, cos α), a constant of the arm ([`twist_sin_cos`]).
+fn dh_transform(theta: f64, d: f64, a: f64, (sa, ca): (f64, f64)) -> (Matrix3<f64>, Vector3<f64>) {
     let (st, ct) = theta.sin_cos();
     let r = Matrix3::new(ct, -st * ca, st * sa, st, ct * ca, -ct * sa, 0.0, sa, ca);
     (r, Vector3::new(a * ct, a * st, d))
 }
 
-/// sin α and cos α of each joint's DH twist, for [`forward_kinematics_sc`].
+/// sin α and cos α of each joint's DH twist, for [`forward_kinematics_with_twists`].
 pub fn twist_sin_cos(arm: &ArmParams) -> [(f64, f64); ARM_DOF] {
     core::array::from_fn(|i| arm.link_alpha_rad[i].sin_cos())
 }
 
 /// All frames 0..=7 in the arm frame.
 pub fn forward_kinematics(q: &JointVector, arm: &ArmParams) -> ArmFrames {
-    forward_kinematics_sc(q, arm, &twist_sin_cos(arm))
+    forward_kinematics_with_twists(q, arm, &twist_sin_cos(arm))
 }
 
 /// [`forward_kinematics`] with the twists' sines and cosines computed once beforehand
 /// ([`twist_sin_cos`]); the same frames bit for bit.
-pub fn forward_kinematics_sc(
+pub fn forward_kinematics_with_twists(
     q: &JointVector,
     arm: &ArmParams,
     twists: &[(f64, f64); ARM_DOF],
@@ -105,7 +96,7 @@ pub fn forward_kinematics_sc(
     let mut origins = [Vector3::zeros(); ARM_DOF + 1];
     let mut rotations = [Matrix3::identity(); ARM_DOF + 1];
     for i in 0..ARM_DOF {
-        let (r, p) = dh_transform_sc(q[i], arm.link_d_m[i], arm.link_a_m[i], twists[i]);
+        let (r, p) = dh_transform(q[i], arm.link_d_m[i], arm.link_a_m[i], twists[i]);
         origins[i + 1] = origins[i] + rotations[i] * p;
         rotations[i + 1] = rotations[i] * r;
     }

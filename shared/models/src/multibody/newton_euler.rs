@@ -3,7 +3,8 @@
 
 use super::BaseWrench;
 use crate::arm::{
-    forward_kinematics_sc, parallel_axis, rod_inertia, twist_sin_cos, ArmFrames, JointVector,
+    forward_kinematics_with_twists, parallel_axis, rod_inertia, twist_sin_cos, ArmFrames,
+    JointVector,
 };
 use crate::params::{ArmParams, VehicleParams, ARM_DOF};
 use crate::rigid_body::DynamicsError;
@@ -57,7 +58,7 @@ impl Posture {
 
     /// Become the posture at q, in place.
     fn fill(&mut self, arm: &ArmParams, q: &JointVector, twists: &[(f64, f64); ARM_DOF]) {
-        self.frames = forward_kinematics_sc(q, arm, twists).to_body(arm);
+        self.frames = forward_kinematics_with_twists(q, arm, twists).to_body(arm);
         for (i, inertia) in self.inertias.iter_mut().enumerate() {
             let seg = self.frames.origins[i + 1] - self.frames.origins[i];
             *inertia = rod_inertia(arm.link_mass_kg[i], &seg);
