@@ -5,7 +5,7 @@ use aerograsp_config::{
     Ensemble, MultibodyConfig, PlantMismatchConfig, TargetConfig, WindConfig, WindModel,
 };
 use aerograsp_disturbance::{ArmSegment, Drag, DragConfig, Dryden, FanGust};
-use aerograsp_models::arm::{tool_pose_body, JointVector};
+use aerograsp_models::arm::JointVector;
 use aerograsp_models::multibody::{
     BaseAccelerations, BaseState, BaseWrench, FloatingBase, GripperCommand, JointDrive,
 };
@@ -324,10 +324,9 @@ impl Plant {
 
     /// The arm as a segment from its mount to the tool, for its drag.
     fn arm_segment(&self) -> ArmSegment {
-        let q = self.body.joint_positions();
         ArmSegment {
             base_m: self.cfg.params.arm.mount_position(),
-            tip_m: tool_pose_body(&q, &self.cfg.params.arm).position_body_m,
+            tip_m: self.body.tool_position_body(),
         }
     }
 

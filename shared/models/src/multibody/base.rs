@@ -4,7 +4,7 @@ use super::newton_euler::{
     base_accelerations, com_offset, link_pass, Inputs, LinkState, Posture, PostureCache,
 };
 use super::servo::{ArmServo, Gripper, JointDrive, MultibodyConfig};
-use crate::arm::{parallel_axis, tool_pose_body, JointVector, MassProperties};
+use crate::arm::{parallel_axis, ArmFrames, JointVector, MassProperties};
 use crate::params::{ParamsError, VehicleParams, ARM_DOF};
 use crate::rigid_body::DynamicsError;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
@@ -93,6 +93,10 @@ pub struct FloatingBase {
     last_link_com_fraction: f64,
     servo: ArmServo,
     state: State,
+    /// The arm's frames at `state.q`, in the body frame: kept with the state (set wherever
+    /// `state` is), so that the tool, the CoM and the arm's drag segment, asked for at every
+    /// physics tick, need no forward kinematics of their own.
+    frames: ArmFrames,
     q_ddot: JointVector,
     accelerations: BaseAccelerations,
 }
@@ -197,6 +201,10 @@ impl FloatingBase {
                 q: crate::arm::clamp_to_limits(q0, &params.arm),
                 qd: JointVector::zeros(),
             },
+            frames: ArmFrames {
+                origins: [Vector3::zeros(); ARM_DOF + 1],
+                rotations: [Matrix3::identity(); ARM_DOF + 1],
+            },
             q_ddot: JointVector::zeros(),
             accelerations: BaseAccelerations {
                 linear_o_world_mps2: Vector3::zeros(),
@@ -204,6 +212,8 @@ impl FloatingBase {
             },
             params,
         };
+        let mut postures = PostureCache::default();
+        s.frames = *postures.get(&s.params.arm, &s.state.q).frames();
         // Free fall with the arm still until the first step says otherwise.
         let zero_forces = [Vector3::zeros(); ARM_DOF];
         let inputs = Inputs {
@@ -212,7 +222,7 @@ impl FloatingBase {
             link_forces_world: &zero_forces,
             q_ddot: JointVector::zeros(),
         };
-        if let Ok(d) = s.derivative(&s.state, &inputs, &mut PostureCache::default()) {
+        if let Ok(d) = s.derivative(&s.state, &inputs, &mut postures) {
             s.accelerations = BaseAccelerations {
                 linear_o_world_mps2: d.v,
                 angular_body_radps2: d.w,
@@ -331,6 +341,8 @@ impl FloatingBase {
             .plus(&k4, dt / 6.0);
         s1.quat = *UnitQuaternion::new_normalize(s1.quat).quaternion();
         let d1 = self.derivative(&s1, &inputs, pc)?;
+        // The last evaluation's posture is s1's (the cache holds q's bits).
+        self.frames = *pc.get(&self.params.arm, &s1.q).frames();
         self.state = s1;
         self.q_ddot = q_ddot;
         self.accelerations = BaseAccelerations {
@@ -437,9 +449,20 @@ impl FloatingBase {
         }
     }
 
-    /// r_oc: from O to the system CoM, body frame.
+    /// r_oc: from O to the system CoM, body frame. The same bits as
+    /// `mass_properties().r_oc_body_m`, from the frames kept with the state (the link CoMs
+    /// as the link pass places them, summed in the same order).
     pub fn com_offset(&self) -> Vector3<f64> {
-        self.mass_properties().r_oc_body_m
+        let (arm, f) = (&self.params.arm, &self.frames);
+        let moment = (0..ARM_DOF).fold(
+            self.params.hex_com_offset() * self.params.hex_mass_kg,
+            |acc, i| {
+                let o = f.origins[i];
+                let to_com = (f.origins[i + 1] - o) * arm.link_com_fraction[i];
+                acc + (o + to_com) * arm.link_mass_kg[i]
+            },
+        );
+        moment / self.params.total_mass_kg()
     }
 
     /// System CoM, world NED.
@@ -468,8 +491,12 @@ impl FloatingBase {
 
     /// Tool (frame 7) origin, world NED.
     pub fn tool_position_world(&self) -> Vector3<f64> {
-        let tool = tool_pose_body(&self.state.q, &self.params.arm);
-        self.state.p + self.rotation() * tool.position_body_m
+        self.state.p + self.rotation() * self.tool_position_body()
+    }
+
+    /// Tool (frame 7) origin, body frame (`tool_pose_body(q).position_body_m`, the same bits).
+    pub fn tool_position_body(&self) -> Vector3<f64> {
+        self.frames.tool_position()
     }
 
     /// Momentum of the arm's motion relative to the base, body frame: (linear, angular about O). This is the

@@ -30,6 +30,21 @@ pub(super) struct LinkState {
     pub(super) omega_rel: Vector3<f64>,
 }
 
+impl LinkState {
+    fn zero() -> Self {
+        Self {
+            mass: 0.0,
+            com: Vector3::zeros(),
+            inertia: Matrix3::zeros(),
+            omega: Vector3::zeros(),
+            alpha_bias: Vector3::zeros(),
+            acc_bias: Vector3::zeros(),
+            v_rel: Vector3::zeros(),
+            omega_rel: Vector3::zeros(),
+        }
+    }
+}
+
 /// What the link pass needs of the arm's posture alone: the frames in the body frame and each
 /// link's inertia about its CoM. Both are pure functions of q.
 #[derive(Debug, Clone, Copy)]
@@ -43,6 +58,11 @@ impl Posture {
         let mut posture = Self::unset();
         posture.fill(arm, q, &twist_sin_cos(arm));
         posture
+    }
+
+    /// The arm's frames 0..=7 in the body frame.
+    pub(super) fn frames(&self) -> &ArmFrames {
+        &self.frames
     }
 
     /// Placeholder contents, never read before a `fill`.
@@ -108,7 +128,7 @@ impl PostureCache {
     }
 }
 
-/// RNEA outward pass (module doc, step 1).
+/// RNEA outward pass (module doc, step 1), as an array.
 pub(super) fn link_pass(
     arm: &ArmParams,
     posture: &Posture,
@@ -116,13 +136,34 @@ pub(super) fn link_pass(
     q_ddot: &JointVector,
     w_base: &Vector3<f64>,
 ) -> [LinkState; ARM_DOF] {
+    let mut links = [LinkState::zero(); ARM_DOF];
+    let mut out = links.iter_mut();
+    link_pass_each(arm, posture, q_dot, q_ddot, w_base, |link| {
+        if let Some(slot) = out.next() {
+            *slot = *link;
+        }
+    });
+    links
+}
+
+/// RNEA outward pass (module doc, step 1): `visit` gets each link in turn, base outward. The
+/// model's evaluation consumes the links as they come, without an array of them (building
+/// one copied 1.5 kB per evaluation, five evaluations a physics step).
+pub(super) fn link_pass_each(
+    arm: &ArmParams,
+    posture: &Posture,
+    q_dot: &JointVector,
+    q_ddot: &JointVector,
+    w_base: &Vector3<f64>,
+    mut visit: impl FnMut(&LinkState),
+) {
     let frames = &posture.frames;
     let mut w_prev = *w_base;
     let mut alpha_prev = Vector3::zeros();
     let mut acc_prev = w_base.cross(&w_base.cross(&frames.origins[0]));
     let mut w_rel_prev = Vector3::zeros();
     let mut v_rel_prev = Vector3::zeros();
-    core::array::from_fn(|i| {
+    for i in 0..ARM_DOF {
         let z = frames.z_axis(i);
         let o = frames.origins[i];
         let seg = frames.origins[i + 1] - o;
@@ -131,7 +172,7 @@ pub(super) fn link_pass(
         let alpha = alpha_prev + z * q_ddot[i] + w_prev.cross(&z) * q_dot[i];
         let w_rel = w_rel_prev + z * q_dot[i];
         let point_acc = |d: &Vector3<f64>| acc_prev + alpha.cross(d) + w.cross(&w.cross(d));
-        let link = LinkState {
+        visit(&LinkState {
             mass: arm.link_mass_kg[i],
             com: o + to_com,
             inertia: posture.inertias[i],
@@ -140,14 +181,13 @@ pub(super) fn link_pass(
             acc_bias: point_acc(&to_com),
             v_rel: v_rel_prev + w_rel.cross(&to_com),
             omega_rel: w_rel,
-        };
+        });
         acc_prev = point_acc(&seg);
         v_rel_prev += w_rel.cross(&seg);
         w_prev = w;
         alpha_prev = alpha;
         w_rel_prev = w_rel;
-        link
-    })
+    }
 }
 
 /// Inputs held over a step.
@@ -168,7 +208,6 @@ pub(super) fn base_accelerations(
     qd: &JointVector,
     inputs: &Inputs,
 ) -> Result<(Vector3<f64>, Vector3<f64>), DynamicsError> {
-    let links = link_pass(&params.arm, posture, qd, &inputs.q_ddot, w);
     let hex_inertia = params.hex_inertia();
     let m_s = params.total_mass_kg();
     let g_body = rot.transpose() * inputs.gravity_world;
@@ -181,7 +220,11 @@ pub(super) fn base_accelerations(
     let mut torque =
         inputs.wrench.torque_about_o_nm + c_h.cross(&hex_net) - w.cross(&(hex_inertia * w));
     let mut inertia_o = hex_inertia + parallel_axis(params.hex_mass_kg, &c_h);
-    for (l, f_world) in links.iter().zip(inputs.link_forces_world.iter()) {
+    // The first moment of mass about O, summed as `com_offset` sums it (the same bits).
+    let mut moment = params.hex_com_offset() * params.hex_mass_kg;
+    let mut link_forces = inputs.link_forces_world.iter();
+    link_pass_each(&params.arm, posture, qd, &inputs.q_ddot, w, |l| {
+        let f_world = link_forces.next().expect("one force per link");
         let f_ext = g_body * l.mass + rot.transpose() * f_world;
         let f_bias = l.acc_bias * l.mass;
         let f_net = f_ext - f_bias;
@@ -189,8 +232,9 @@ pub(super) fn base_accelerations(
         torque +=
             l.com.cross(&f_net) - l.inertia * l.alpha_bias - l.omega.cross(&(l.inertia * l.omega));
         inertia_o += l.inertia + parallel_axis(l.mass, &l.com);
-    }
-    let r_oc = com_offset(params, &links);
+        moment += l.com * l.mass;
+    });
+    let r_oc = moment / params.total_mass_kg();
     let inertia_c = inertia_o - parallel_axis(m_s, &r_oc);
     let chol = inertia_c.cholesky().ok_or(DynamicsError::SingularInertia)?;
     let w_dot = chol.solve(&(torque - r_oc.cross(&force)));

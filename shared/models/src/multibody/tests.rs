@@ -629,3 +629,65 @@ fn a_cached_posture_is_the_posture_of_the_newest_q_bit_for_bit() {
         assert_eq!(format!("{fresh:?}"), format!("{cached:?}"), "q {q:?}");
     }
 }
+
+/// The tool and the CoM come from the frames the body keeps with its state: they must be what
+/// the forward kinematics and the link pass give at the state's q, bit for bit, after steps of a
+/// moving arm, a payload picked up and put down, and a restart in place.
+#[test]
+fn the_frames_kept_with_the_state_give_the_tool_and_the_com_bit_for_bit() {
+    fn check(fb: &FloatingBase, when: &str) {
+        let q = fb.joint_positions();
+        let tool = tool_pose_body(&q, &fb.params().arm).position_body_m;
+        assert_eq!(fb.tool_position_body(), tool, "tool, {when}");
+        assert_eq!(
+            fb.com_offset(),
+            fb.mass_properties().r_oc_body_m,
+            "r_oc, {when}"
+        );
+        let world =
+            fb.reference_point_position() + fb.attitude().to_rotation_matrix().into_inner() * tool;
+        assert_eq!(fb.tool_position_world(), world, "tool in the world, {when}");
+    }
+    let start = BaseState {
+        position_o_m: Vector3::new(0.1, -0.2, 1.0),
+        attitude: UnitQuaternion::from_euler_angles(0.05, -0.02, 0.4),
+        ..BaseState::default()
+    };
+    let mut fb = FloatingBase::new(
+        &offset_params(),
+        &MultibodyConfig::default(),
+        &start,
+        &q_grasp(),
+    )
+    .expect("valid");
+    check(&fb, "at the start");
+    for k in 0..200 {
+        let drive = JointDrive::Velocity(swing_command(k as f64 * DT));
+        step_without_loads(&mut fb, &drive);
+        if k == 80 {
+            fb.set_payload_kg(0.3).expect("a mass");
+            check(&fb, "with the payload");
+        }
+        if k == 150 {
+            fb.set_payload_kg(0.0).expect("none");
+        }
+    }
+    check(&fb, "after 200 steps of a moving arm");
+    let q = fb.joint_positions();
+    fb.restart_at(&MultibodyConfig::default(), &start, &q)
+        .expect("finite");
+    check(&fb, "after a restart");
+    // A refused step leaves the state, and with it the frames, as they were.
+    let before = fb.tool_position_body();
+    assert!(fb
+        .step(
+            f64::NAN,
+            &BaseWrench::default(),
+            &JointDrive::Velocity(JointVector::zeros()),
+            false,
+            &NO_FORCES
+        )
+        .is_err());
+    assert_eq!(fb.tool_position_body(), before);
+    check(&fb, "after a refused step");
+}
