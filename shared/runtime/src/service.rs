@@ -26,7 +26,7 @@ use aerograsp_protocol::*;
 use aerograsp_samples::*;
 use anyhow::{bail, Context, Result};
 
-use crate::baton::{Batons, MAX_ROUTE};
+use crate::baton::{Batons, MAX_ROUTE, MEMBER_POLL};
 use crate::clock::{monotonic_ns, Cycle, PeriodicTimer};
 use crate::input::{receive, Receipt, SequenceGuard};
 use crate::liveness::{SupervisorChange, SupervisorLiveness};
@@ -75,8 +75,6 @@ pub fn stalled_periods(gap_ns: u64, period_ns: u64) -> u64 {
 }
 /// How long a blocking wait lasts before the stop flag is checked again.
 const POLL: Duration = Duration::from_millis(50);
-/// Lockstep master: how often it re-reads the member table while waiting for a follower.
-const MEMBER_POLL: Duration = Duration::from_millis(2);
 
 /// The baton id of one generation of a slot: its slot and generation modulo 16 (256 ids). The
 /// supervisor never gives two live generations of a slot the same residue.

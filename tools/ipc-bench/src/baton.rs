@@ -52,6 +52,9 @@ pub struct RingConfig {
     /// The one CPU of every process; `None`: not pinned.
     pub cpu: Option<usize>,
     pub sched: RingSched,
+    /// How long the master sleeps on the cursor before it looks again (the ensemble's own
+    /// `aerograsp_runtime::baton::MEMBER_POLL` unless told).
+    pub master_poll: Duration,
 }
 
 /// The hidden `baton-node` subcommand's arguments.
@@ -168,7 +171,7 @@ fn run_in(cfg: &RingConfig, exe: &Path, dir: &Path) -> Result<Value> {
             if at == end {
                 break;
             }
-            Batons::wait(cursor, at, Duration::from_millis(100));
+            Batons::wait(cursor, at, cfg.master_poll);
             if cursor.load(Ordering::Acquire) == at && monotonic_ns() - t0 > 5_000_000_000 {
                 bail!("the ring stalled at position {}", at.wrapping_sub(base));
             }
@@ -186,6 +189,7 @@ fn run_in(cfg: &RingConfig, exe: &Path, dir: &Path) -> Result<Value> {
         "followers": cfg.processes,
         "cpu": cfg.cpu,
         "sched": cfg.sched.as_str(),
+        "master_poll_ms": cfg.master_poll.as_secs_f64() * 1e3,
         "ticks": cfg.ticks,
         "warmup_ticks": cfg.warmup_ticks,
         "wall_s": wall_s,

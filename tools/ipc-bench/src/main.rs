@@ -19,7 +19,7 @@ mod report;
 mod uds;
 
 use std::ffi::CStr;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use aerograsp_samples::ImuSample;
 use anyhow::{bail, Context, Result};
@@ -78,6 +78,12 @@ struct BatonArgs {
     /// Baton: scheduling class of the ring.
     #[arg(long, requires = "baton", value_enum, default_value = "batch")]
     baton_sched: baton::RingSched,
+    /// Baton: how long the master's timed wait on the ring lasts before it looks again, in ms
+    /// (default: the ensemble's lockstep clock master's). A wait due before the kernel's next
+    /// tick reprograms the timer device when armed and when cancelled: compare 2 with 20.
+    #[arg(long, requires = "baton",
+          value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    baton_master_poll_ms: Option<u64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -342,6 +348,10 @@ fn run_baton(args: &BatonArgs) -> Result<()> {
         warmup_ticks: 1000,
         cpu: args.baton_cpu.0,
         sched: args.baton_sched,
+        master_poll: args
+            .baton_master_poll_ms
+            .map(Duration::from_millis)
+            .unwrap_or(aerograsp_runtime::baton::MEMBER_POLL),
     };
     let report = baton::run(&cfg, &exe)?;
     eprintln!(
