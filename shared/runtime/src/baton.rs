@@ -255,8 +255,8 @@ pub(crate) fn futex_wake(word: &AtomicU32) {
 }
 
 /// Lockstep master: how long it sleeps on the tick's cursor before it looks again at the member
-/// table (a follower that died or was retired holding the baton is handed on for, after one
-/// to two of these without progress) and at the stop. Longer than the kernel's tick (4 ms at
+/// table (a follower that died or was retired holding the baton is handed on for after two
+/// of these without progress, about 40 ms, once the table says it is gone) and at the stop. Longer than the kernel's tick (4 ms at
 /// 250 Hz) on purpose: a timed wait arms a timer, and one due before the tick is the CPU's
 /// next event, so arming and cancelling it reprograms the timer device, which in a VM is a
 /// trap to the hypervisor each time, twice per busy tick (`ipc-bench --baton

@@ -673,9 +673,16 @@ fn the_frames_kept_with_the_state_give_the_tool_and_the_com_bit_for_bit() {
         }
     }
     check(&fb, "after 200 steps of a moving arm");
-    let q = fb.joint_positions();
-    fb.restart_at(&MultibodyConfig::default(), &start, &q)
+    // Restart at another posture than the one the swing left: frames kept from before would
+    // give the wrong tool.
+    let swung_tool = fb.tool_position_body();
+    fb.restart_at(&MultibodyConfig::default(), &start, &q_grasp())
         .expect("finite");
+    assert_ne!(
+        fb.tool_position_body(),
+        swung_tool,
+        "the restart moved the arm"
+    );
     check(&fb, "after a restart");
     // A refused step leaves the state, and with it the frames, as they were.
     let before = fb.tool_position_body();
