@@ -141,8 +141,16 @@ impl Batons {
     }
 
     /// Clock master: hand on from `position` of the tick that started at `base`, for a process
-    /// that holds the baton and is no longer a member. False if it handed on meanwhile.
-    pub fn take_over(&self, base: u32, position: u32, now_ns: u64) -> bool {
+    /// that holds the baton and is no longer a member, saying that the rest of the tick runs on
+    /// table `revision` (the one that dropped it). False if it handed on meanwhile.
+    ///
+    /// The table changed while the tick waited, at a wall-time instant: the followers still to
+    /// run must all read it, not only those whose idle timeout happened to fall between the
+    /// change and the hand-on (a hung estimator's last states were used by position-ctl or
+    /// not, 31 or 34 actuator cycles missed in two campaigns of one seed).
+    pub fn take_over(&self, base: u32, position: u32, revision: u32, now_ns: u64) -> bool {
+        // Released by the hand-on's compare-exchange, acquired by whoever it wakes.
+        self.word(REVISION).store(revision, Ordering::Relaxed);
         self.hand_on_at(base.wrapping_add(position), now_ns)
     }
 
@@ -383,7 +391,12 @@ mod tests {
         let stale = b.ticket(1);
         // Id 1 holds the baton and stalls: the master hands on for it, to id 2.
         let go2 = b.go(2).load(Ordering::Acquire);
-        assert!(b.take_over(base, 0, 0));
+        assert!(b.take_over(base, 0, 7, 0));
+        assert_eq!(
+            b.revision(),
+            7,
+            "the rest of the tick runs on the new table"
+        );
         assert_eq!(b.go(2).load(Ordering::Acquire), go2.wrapping_add(1));
         // Id 1 comes back in the same tick: refused, id 2 is not woken again.
         assert!(!b.hand_on(stale, 0));
@@ -395,7 +408,7 @@ mod tests {
         assert!(!b.hand_on(stale, 0));
         assert_eq!(b.cursor().load(Ordering::Acquire), base);
         assert!(b.hand_on(b.ticket(2), 0) && b.hand_on(b.ticket(5), 0));
-        assert!(!b.take_over(base, 1, 0), "already handed on");
+        assert!(!b.take_over(base, 1, 2, 0), "already handed on");
         let _ = std::fs::remove_dir_all(&dir);
     }
 
@@ -410,7 +423,7 @@ mod tests {
         assert!(b.hand_on(b.ticket(1), 0) && b.hand_on(b.ticket(2), 0));
         let stale = b.ticket(3);
         assert_eq!(stale, base.wrapping_add(2));
-        assert!(b.take_over(base, 2, 0));
+        assert!(b.take_over(base, 2, 2, 0));
         assert!(b.hand_on(b.ticket(4), 0));
         // Tick T+1: [1, 2]; after both, the cursor stands at its end, two past its base — as
         // far as id 3's old position.

@@ -964,8 +964,8 @@ impl ServiceContext {
             };
             // A member that died or was retired is not waited for: hand on for it.
             self.refresh_roster()?;
-            if self.roster.is_some_and(|r| !r.is_member(slot, generation)) {
-                batons.take_over(base, position, t);
+            if let Some(r) = self.roster.filter(|r| !r.is_member(slot, generation)) {
+                batons.take_over(base, position, r.revision as u32, t);
                 continue;
             }
             // Say where the clock stands while it waits (as `wait_swap` does): the supervisor
