@@ -69,7 +69,9 @@ fn the_supervisor_notifies_systemd_ready_watchdog_and_stopping_in_order() {
     socket
         .set_read_timeout(Some(Duration::from_millis(200)))
         .unwrap();
-    let mut cmd = e.command(&["--mode", "lockstep", "--duration", "3"]);
+    // Long enough in wall time for several pings however fast lockstep runs: 30 s at the
+    // issue's x50 target would still be 0.6 s (3 s at x40 was 75 ms: two pings, and a failure).
+    let mut cmd = e.command(&["--mode", "lockstep", "--duration", "30"]);
     cmd.env("NOTIFY_SOCKET", &socket_path)
         .env("WATCHDOG_USEC", "100000")
         .stdout(std::process::Stdio::piped())
@@ -108,8 +110,7 @@ fn the_supervisor_notifies_systemd_ready_watchdog_and_stopping_in_order() {
         .position(|m| m.starts_with("STOPPING=1"))
         .expect("STOPPING=1");
     assert!(ready < stopping, "{got:?}");
-    // Pings at half of WATCHDOG_USEC (50 ms) all through the flight, not only once: the
-    // 3 s lockstep flight takes at least 0.3 s of wall time here.
+    // Pings at half of WATCHDOG_USEC (50 ms) all through the flight, not only once.
     let pings = got[ready..stopping]
         .iter()
         .filter(|m| *m == "WATCHDOG=1")
