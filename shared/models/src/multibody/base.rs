@@ -188,6 +188,9 @@ impl FloatingBase {
                 reason: "initial base state must be finite".into(),
             });
         }
+        let q = crate::arm::clamp_to_limits(q0, &params.arm);
+        let mut postures = PostureCache::default();
+        let frames = *postures.get(&params.arm, &q).frames();
         let mut s = Self {
             payload_kg: 0.0,
             last_link_mass_kg: params.arm.link_mass_kg[ARM_DOF - 1],
@@ -198,13 +201,10 @@ impl FloatingBase {
                 v: base.velocity_o_mps,
                 quat: *base.attitude.quaternion(),
                 w: base.body_rate_radps,
-                q: crate::arm::clamp_to_limits(q0, &params.arm),
+                q,
                 qd: JointVector::zeros(),
             },
-            frames: ArmFrames {
-                origins: [Vector3::zeros(); ARM_DOF + 1],
-                rotations: [Matrix3::identity(); ARM_DOF + 1],
-            },
+            frames,
             q_ddot: JointVector::zeros(),
             accelerations: BaseAccelerations {
                 linear_o_world_mps2: Vector3::zeros(),
@@ -212,8 +212,6 @@ impl FloatingBase {
             },
             params,
         };
-        let mut postures = PostureCache::default();
-        s.frames = *postures.get(&s.params.arm, &s.state.q).frames();
         // Free fall with the arm still until the first step says otherwise.
         let zero_forces = [Vector3::zeros(); ARM_DOF];
         let inputs = Inputs {
@@ -436,7 +434,7 @@ impl FloatingBase {
     pub fn mass_properties(&self) -> MassProperties {
         let links = self.links();
         let m_s = self.params.total_mass_kg();
-        let r_oc = com_offset(&self.params, &links);
+        let r_oc = com_offset(&self.params, links.iter().map(|l| l.com * l.mass));
         let c_h = self.params.hex_com_offset();
         let inertia = links.iter().fold(
             self.params.hex_inertia() + parallel_axis(self.params.hex_mass_kg, &(c_h - r_oc)),
@@ -454,15 +452,12 @@ impl FloatingBase {
     /// as the link pass places them, summed in the same order).
     pub fn com_offset(&self) -> Vector3<f64> {
         let (arm, f) = (&self.params.arm, &self.frames);
-        let moment = (0..ARM_DOF).fold(
-            self.params.hex_com_offset() * self.params.hex_mass_kg,
-            |acc, i| {
-                let o = f.origins[i];
-                let to_com = (f.origins[i + 1] - o) * arm.link_com_fraction[i];
-                acc + (o + to_com) * arm.link_mass_kg[i]
-            },
-        );
-        moment / self.params.total_mass_kg()
+        let link_moments = (0..ARM_DOF).map(|i| {
+            let o = f.origins[i];
+            let to_com = (f.origins[i + 1] - o) * arm.link_com_fraction[i];
+            (o + to_com) * arm.link_mass_kg[i]
+        });
+        com_offset(&self.params, link_moments)
     }
 
     /// System CoM, world NED.
@@ -525,7 +520,7 @@ impl FloatingBase {
             linear += p;
             angular_o += l.com.cross(&p) + l.inertia * l.omega;
         }
-        let r_oc = com_offset(&self.params, &links);
+        let r_oc = com_offset(&self.params, links.iter().map(|l| l.com * l.mass));
         SystemMomentum {
             linear_world_kgmps: rot * linear,
             angular_about_com_world_kgm2ps: rot * (angular_o - r_oc.cross(&linear)),

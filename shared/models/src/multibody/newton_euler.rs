@@ -220,11 +220,11 @@ pub(super) fn base_accelerations(
     let mut torque =
         inputs.wrench.torque_about_o_nm + c_h.cross(&hex_net) - w.cross(&(hex_inertia * w));
     let mut inertia_o = hex_inertia + parallel_axis(params.hex_mass_kg, &c_h);
-    // The first moment of mass about O, summed as `com_offset` sums it (the same bits).
-    let mut moment = params.hex_com_offset() * params.hex_mass_kg;
-    let mut link_forces = inputs.link_forces_world.iter();
+    // Each link's first moment of mass about O, for `com_offset`.
+    let mut moments = [Vector3::zeros(); ARM_DOF];
+    let mut per_link = inputs.link_forces_world.iter().zip(moments.iter_mut());
     link_pass_each(&params.arm, posture, qd, &inputs.q_ddot, w, |l| {
-        let f_world = link_forces.next().expect("one force per link");
+        let (f_world, moment) = per_link.next().expect("one force per link");
         let f_ext = g_body * l.mass + rot.transpose() * f_world;
         let f_bias = l.acc_bias * l.mass;
         let f_net = f_ext - f_bias;
@@ -232,9 +232,9 @@ pub(super) fn base_accelerations(
         torque +=
             l.com.cross(&f_net) - l.inertia * l.alpha_bias - l.omega.cross(&(l.inertia * l.omega));
         inertia_o += l.inertia + parallel_axis(l.mass, &l.com);
-        moment += l.com * l.mass;
+        *moment = l.com * l.mass;
     });
-    let r_oc = moment / params.total_mass_kg();
+    let r_oc = com_offset(params, moments);
     let inertia_c = inertia_o - parallel_axis(m_s, &r_oc);
     let chol = inertia_c.cholesky().ok_or(DynamicsError::SingularInertia)?;
     let w_dot = chol.solve(&(torque - r_oc.cross(&force)));
@@ -243,11 +243,14 @@ pub(super) fn base_accelerations(
 }
 
 /// r_oc, O to the system CoM, from the hex's and the links' first moments.
-pub(super) fn com_offset(params: &VehicleParams, links: &[LinkState; ARM_DOF]) -> Vector3<f64> {
-    links
-        .iter()
-        .fold(params.hex_com_offset() * params.hex_mass_kg, |acc, l| {
-            acc + l.com * l.mass
+pub(super) fn com_offset(
+    params: &VehicleParams,
+    link_moments: impl IntoIterator<Item = Vector3<f64>>,
+) -> Vector3<f64> {
+    link_moments
+        .into_iter()
+        .fold(params.hex_com_offset() * params.hex_mass_kg, |acc, m| {
+            acc + m
         })
         / params.total_mass_kg()
 }
