@@ -110,6 +110,12 @@ fn short_profile_run_writes_a_well_formed_report_and_plots() {
         );
     }
     assert!(report["deadlines"]["attitude-ctl"]["deadline_misses"].is_u64());
+    // The default ensemble leaves the idle CPUs to the machine, and says so.
+    assert!(
+        report["cpu_dma_latency_us"].is_null(),
+        "{}",
+        report["cpu_dma_latency_us"]
+    );
 
     // cyclictest ran beside the ensemble, at the attitude loop's rate: at the top FIFO
     // priority and at the attitude loop's own scheduling (SCHED_OTHER in the default file).

@@ -15,7 +15,16 @@ static SERIAL: Mutex<()> = Mutex::new(());
 fn sigint_stops_everything_cleanly() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut e = Ensemble::new("sigint");
-    let (mut log, rx) = spawn_until_ready(&mut e, &[], Duration::from_secs(60));
+    // The default ensemble asking the kernel to keep idle CPUs within 100 us of waking
+    // (`realtime.cpu_dma_latency_us`): the supervisor holds the request while it runs.
+    let text = common::deploy("default.toml").replacen(
+        "lock_memory = false",
+        "lock_memory = false\ncpu_dma_latency_us = 100",
+        1,
+    );
+    let cfg = common::ensemble_file(&e.run_dir.join("cfg"), "idle.toml", &text);
+    let cfg = cfg.to_str().expect("utf-8").to_string();
+    let (mut log, rx) = spawn_until_ready(&mut e, &["--config", &cfg], Duration::from_secs(60));
     let pid = e.child.as_ref().expect("child").id();
     let deadline = Instant::now() + Duration::from_secs(60);
     std::thread::sleep(Duration::from_secs(2));
@@ -23,6 +32,19 @@ fn sigint_stops_everything_cleanly() {
         e.live_children().len() >= 4,
         "children: {:?}",
         e.live_children()
+    );
+    // Root (CI) may write the PM QoS device; elsewhere the supervisor warns and flies on.
+    let may_write = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .is_ok();
+    let holds = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .expect("supervisor's fds")
+        .filter_map(|f| std::fs::read_link(f.ok()?.path()).ok())
+        .any(|target| target == std::path::Path::new("/dev/cpu_dma_latency"));
+    assert_eq!(
+        holds, may_write,
+        "the supervisor holds /dev/cpu_dma_latency open while it runs (where writable)"
     );
     // SAFETY: SIGINT to the supervisor we spawned.
     unsafe {

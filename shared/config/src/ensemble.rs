@@ -137,4 +137,28 @@ pub struct RealtimeConfig {
     pub sched: Sched,
     #[serde(default)]
     pub lock_memory: bool,
+    /// Real time: the supervisor holds `/dev/cpu_dma_latency` at this many µs while the
+    /// ensemble runs (and `profile` while it measures), so idle CPUs do not sleep deeper than a
+    /// wake-up can afford. Unset: the machine's own idle policy. 0 keeps idle CPUs polling —
+    /// the fastest wake-ups, at the price of a busy CPU (power, a host's shared cores).
+    #[serde(default)]
+    pub cpu_dma_latency_us: Option<u32>,
+}
+
+/// The largest `cpu_dma_latency_us` accepted: a second; past that the request means nothing.
+pub const MAX_CPU_DMA_LATENCY_US: u32 = 1_000_000;
+
+impl RealtimeConfig {
+    pub(crate) fn validate(&self) -> Result<(), FieldError> {
+        if let Some(us) = self.cpu_dma_latency_us {
+            check::require(
+                us <= MAX_CPU_DMA_LATENCY_US,
+                "realtime.cpu_dma_latency_us",
+                || {
+                    format!("{us} µs is above the {MAX_CPU_DMA_LATENCY_US} µs accepted (0 keeps idle CPUs polling)")
+                },
+            )?;
+        }
+        Ok(())
+    }
 }

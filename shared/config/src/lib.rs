@@ -253,6 +253,7 @@ impl Ensemble {
     /// Semantic checks, section by section, then what spans sections; the first failure.
     fn validate(&self) -> Result<(), FieldError> {
         self.ensemble.validate()?;
+        self.realtime.validate()?;
         require(!self.processes.is_empty(), "process", || {
             "no [[process]] entries".into()
         })?;

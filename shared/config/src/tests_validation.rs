@@ -491,3 +491,44 @@ fn the_bridges_loops_must_be_able_to_close() {
     let e = refusal(&slow_loop, "rates-slow-loop");
     assert_eq!(e.field, "mavlink.attitude_gain_per_s", "{e}");
 }
+
+#[test]
+fn the_idle_state_request_is_bounded_and_the_realtime_files_hold_it_at_zero() {
+    refused_at(
+        "lock_memory = false",
+        "lock_memory = false\ncpu_dma_latency_us = 1000001",
+        "realtime.cpu_dma_latency_us",
+        "above the 1000000",
+    );
+    // Not a number of µs at all: the parser's refusal, on its line.
+    let text = DEFAULT_ENSEMBLE.replacen(
+        "lock_memory = false",
+        "lock_memory = false\ncpu_dma_latency_us = -1",
+        1,
+    );
+    let e = refusal(&text, "dma-negative");
+    assert_eq!(e.line, Some(line_of(&text, "cpu_dma_latency_us")), "{e}");
+    let text = DEFAULT_ENSEMBLE.replacen(
+        "lock_memory = false",
+        "lock_memory = false\ncpu_dma_latency_us = 1000000",
+        1,
+    );
+    let ens = Ensemble::parse(&text, &dir("dma-bound").join("e.toml")).expect("at the bound");
+    assert_eq!(ens.realtime.cpu_dma_latency_us, Some(1_000_000));
+    // The default ensemble leaves the machine's idle policy alone; the SCHED_FIFO files ask
+    // for polling idle CPUs.
+    assert_eq!(
+        Ensemble::parse(DEFAULT_ENSEMBLE, &dir("dma-default").join("e.toml"))
+            .unwrap()
+            .realtime
+            .cpu_dma_latency_us,
+        None
+    );
+    for file in ["realtime-fifo.toml", "realtime-chain.toml"] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../deploy")
+            .join(file);
+        let ens = Ensemble::load(&path).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(ens.realtime.cpu_dma_latency_us, Some(0), "{file}");
+    }
+}

@@ -221,3 +221,66 @@ mod affinity_tests {
         assert_eq!(nice_of_this_thread(), before);
     }
 }
+
+/// A held `/dev/cpu_dma_latency` request (PM QoS): while the file stays open the kernel keeps
+/// every idle CPU in states it can leave within `requested_us`; closing the file (also the
+/// holder's death, however it dies) drops the request, so no setting outlives the ensemble.
+#[derive(Debug)]
+pub struct CpuDmaLatency {
+    _file: std::fs::File,
+    /// What was asked for, µs.
+    pub requested_us: u32,
+    /// What the kernel holds now (the least of every open request), µs.
+    pub effective_us: u32,
+}
+
+/// The PM QoS device; a path so a test can point elsewhere.
+pub const CPU_DMA_LATENCY: &str = "/dev/cpu_dma_latency";
+
+/// Ask the kernel to hold idle CPUs within `us` µs of waking for as long as the returned
+/// guard lives. Fails where the device is absent or not writable (not root).
+pub fn hold_cpu_dma_latency(us: u32) -> std::io::Result<CpuDmaLatency> {
+    hold_latency_at(std::path::Path::new(CPU_DMA_LATENCY), us)
+}
+
+fn hold_latency_at(path: &std::path::Path, us: u32) -> std::io::Result<CpuDmaLatency> {
+    use std::io::{Read, Write};
+    let value = i32::try_from(us).map_err(|_| std::io::Error::other("latency above i32::MAX"))?;
+    let mut file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(path)?;
+    // The device takes a binary s32 (an ASCII hex form exists too; binary is the documented one).
+    file.write_all(&value.to_ne_bytes())?;
+    let mut effective = [0u8; 4];
+    let effective_us = match file.read_exact(&mut effective) {
+        Ok(()) => i32::from_ne_bytes(effective).max(0) as u32,
+        // A plain file (tests) reads nothing back: what was written is what holds.
+        Err(_) => us,
+    };
+    Ok(CpuDmaLatency {
+        _file: file,
+        requested_us: us,
+        effective_us,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_request_is_written_as_a_binary_s32() {
+        let dir = std::env::temp_dir().join(format!("aerograsp-dma-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("cpu_dma_latency");
+        std::fs::write(&path, b"").unwrap();
+        let held = hold_latency_at(&path, 7).unwrap();
+        assert_eq!(held.requested_us, 7);
+        assert_eq!(std::fs::read(&path).unwrap(), 7i32.to_ne_bytes());
+        drop(held);
+        let missing = hold_latency_at(&dir.join("absent"), 0).unwrap_err();
+        assert_eq!(missing.kind(), std::io::ErrorKind::NotFound);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -135,6 +135,12 @@ fn profile(a: ProfileArgs) -> Result<i32> {
     let mut json = serde_json::to_value(&report)?;
     if let Some(obj) = json.as_object_mut() {
         obj.insert("cyclictest".into(), cyclictest::report(&run_dir));
+        // What the idle CPUs were asked for (null: the machine's own policy): it moves every
+        // wake-up figure here (README "Profiling").
+        obj.insert(
+            "cpu_dma_latency_us".into(),
+            serde_json::json!(ens.realtime.cpu_dma_latency_us),
+        );
     }
     // Right after the ensemble, on the same CPUs at the same priorities: what the transport
     // alone costs on this machine now.
@@ -144,6 +150,9 @@ fn profile(a: ProfileArgs) -> Result<i32> {
             .prefix
             .clone()
             .unwrap_or_else(|| ens.ensemble.name.clone());
+        // The same idle-state request the ensemble ran under (its hold ended with the run).
+        let _cpu_dma_latency =
+            crate::ensemble::run::hold_cpu_dma_latency(&ens, "aerograsp profile");
         match raw_chain(&ens, &run_dir, &prefix, raw_chain_s, &stop) {
             Ok(raw) => {
                 let overhead = framework_overhead(&json, &ens, &raw);

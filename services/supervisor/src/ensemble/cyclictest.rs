@@ -132,8 +132,9 @@ fn command_line(
         "-h".into(),
         HISTOGRAM_US.to_string(),
         format!("--histfile={}", hist.display()),
-        // Leave power management as the ensemble has it: cyclictest would otherwise hold
-        // /dev/cpu_dma_latency at 0 while it runs and flatter the ensemble beside it.
+        // Leave power management as the ensemble has it (`realtime.cpu_dma_latency_us`, held
+        // by the supervisor or not at all): cyclictest would otherwise hold
+        // /dev/cpu_dma_latency at 0 while it runs and flatter an ensemble that asked for none.
         "--default-system".into(),
     ];
     // At the attitude loop's priority, the probe's phase on the whole-second grid

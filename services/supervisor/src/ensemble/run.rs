@@ -373,6 +373,9 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     };
     if a.print_placement {
         print!("{}", placement.table());
+        if mode == Mode::Realtime {
+            println!("{}", cpu_dma_latency_line(&ens));
+        }
         return Ok(Outcome::early(0));
     }
     let duration_s = a.duration.unwrap_or(ens.ensemble.duration_s);
@@ -482,6 +485,10 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
             }
         }
     }
+    // Held for the whole run: the kernel drops the request when the supervisor exits.
+    let _cpu_dma_latency = (mode == Mode::Realtime)
+        .then(|| hold_cpu_dma_latency(&ens, "aerograsp"))
+        .flatten();
     let stop = stop_flag()?;
     // A new run starts un-stopped (experiments run several ensembles one after another).
     stop.store(false, Ordering::SeqCst);
@@ -966,6 +973,41 @@ pub(crate) fn fly_and_land(
 
 /// How long the monitor loop may sleep between passes: half the shortest period of a role with
 /// a standby (a hang is acted on within 3 periods of being detectable), else 5 ms.
+/// `[realtime] cpu_dma_latency_us`'s request, held while the guard lives; `None` (with a
+/// warning under `lead`) where the file asks for none or the kernel refuses it: the flight
+/// goes on under the machine's own idle policy, as a refused SCHED_FIFO does.
+pub(crate) fn hold_cpu_dma_latency(
+    ens: &Ensemble,
+    lead: &str,
+) -> Option<aerograsp_runtime::realtime::CpuDmaLatency> {
+    let us = ens.realtime.cpu_dma_latency_us?;
+    match aerograsp_runtime::realtime::hold_cpu_dma_latency(us) {
+        Ok(held) => Some(held),
+        Err(e) => {
+            eprintln!(
+                "{lead}: warning: realtime.cpu_dma_latency_us = {us}: {} refused: {e} (idle CPUs may sleep deeper; wake-ups slower)",
+                aerograsp_runtime::realtime::CPU_DMA_LATENCY
+            );
+            None
+        }
+    }
+}
+
+/// What `--print-placement` says of the idle-state request.
+fn cpu_dma_latency_line(ens: &Ensemble) -> String {
+    match ens.realtime.cpu_dma_latency_us {
+        Some(0) => format!(
+            "idle CPUs: {} held at 0 us while the ensemble runs (idle CPUs poll: fastest wake-ups, busy CPUs)",
+            aerograsp_runtime::realtime::CPU_DMA_LATENCY
+        ),
+        Some(us) => format!(
+            "idle CPUs: {} held at {us} us while the ensemble runs",
+            aerograsp_runtime::realtime::CPU_DMA_LATENCY
+        ),
+        None => "idle CPUs: the machine's own idle policy (realtime.cpu_dma_latency_us unset)".into(),
+    }
+}
+
 fn watch_pass_interval(ens: &Ensemble, mode: Mode) -> Duration {
     let shortest = ens
         .processes
