@@ -113,6 +113,9 @@ pub struct ChainConfig {
     pub sched: ChainSched,
     /// `mlockall(MCL_CURRENT | MCL_FUTURE)` in every node (an error if refused).
     pub lock_memory: bool,
+    /// Hold `/dev/cpu_dma_latency` at this many µs while the chain runs (an error if
+    /// refused), as the supervisor does for an ensemble's `realtime.cpu_dma_latency_us`.
+    pub cpu_dma_latency_us: Option<u32>,
     pub plant: ChainNode,
     pub estimator: ChainNode,
     pub attitude: ChainNode,
@@ -132,6 +135,7 @@ impl Default for ChainConfig {
             imu_every: 2,
             sched: ChainSched::Other,
             lock_memory: false,
+            cpu_dma_latency_us: None,
             plant: ChainNode {
                 cpus: vec![0],
                 priority: 90,
@@ -413,6 +417,9 @@ pub struct ChainReport {
     pub imu_rate_hz: f64,
     pub sched: ChainSched,
     pub lock_memory: bool,
+    /// The idle-state request held while it ran (`null`: none; absent from older reports).
+    #[serde(default)]
+    pub cpu_dma_latency_us: Option<u32>,
     pub warmup_s: f64,
     pub prefix: String,
     pub placement: Placement,
@@ -438,7 +445,7 @@ impl ChainReport {
     /// A short human-readable table (for stderr).
     pub fn table(&self) -> String {
         let mut s = format!(
-            "raw iceoryx2 chain ({}, sched {}, {} s incl. {} s warm-up, {} Hz ticks, imu {} Hz{}): \
+            "raw iceoryx2 chain ({}, sched {}, {} s incl. {} s warm-up, {} Hz ticks, imu {} Hz{}{}): \
              published {}, received estimator {} / attitude {}\n",
             self.transport,
             self.sched.name(),
@@ -447,6 +454,9 @@ impl ChainReport {
             self.tick_hz,
             self.imu_rate_hz,
             if self.lock_memory { ", mlockall" } else { "" },
+            self.cpu_dma_latency_us
+                .map(|us| format!(", cpu_dma_latency {us} us"))
+                .unwrap_or_default(),
             self.published,
             self.received.estimator,
             self.received.attitude
@@ -523,6 +533,7 @@ fn assemble(
         imu_rate_hz: cfg.imu_rate_hz(),
         sched: cfg.sched,
         lock_memory: cfg.lock_memory,
+        cpu_dma_latency_us: cfg.cpu_dma_latency_us,
         warmup_s: cfg.warmup_s,
         prefix: cfg.prefix.clone(),
         placement: Placement {
@@ -628,6 +639,18 @@ pub fn run_until(
         );
     }
 
+    // Held until the nodes are done (dropped with this function's frame).
+    let _cpu_dma_latency = cfg
+        .cpu_dma_latency_us
+        .map(|us| {
+            aerograsp_runtime::realtime::hold_cpu_dma_latency(us).with_context(|| {
+                format!(
+                    "holding {} at {us} us",
+                    aerograsp_runtime::realtime::CPU_DMA_LATENCY
+                )
+            })
+        })
+        .transpose()?;
     let (tx, rx) = mpsc::channel::<Line>();
     let mut children = Children {
         procs: Vec::new(),

@@ -128,6 +128,12 @@ struct ChainArgs {
     /// Chain: mlockall(MCL_CURRENT | MCL_FUTURE) in every process.
     #[arg(long, requires = "chain")]
     lock_memory: bool,
+    /// Chain: hold /dev/cpu_dma_latency at this many µs while it runs (0: idle CPUs poll), as
+    /// an ensemble's `realtime.cpu_dma_latency_us` does; needs root. Default: the machine's own
+    /// idle policy.
+    #[arg(long, requires = "chain",
+          value_parser = clap::value_parser!(u32).range(0..=1_000_000))]
+    cpu_dma_latency_us: Option<u32>,
     /// Chain: rate of the plant's timed loop, Hz.
     #[arg(long, requires = "chain", default_value_t = 1000.0, value_parser = parse_hz)]
     tick_hz: f64,
@@ -533,6 +539,7 @@ fn run_chain(args: &ChainArgs) -> Result<()> {
         imu_every: args.imu_every,
         sched: args.sched,
         lock_memory: args.lock_memory,
+        cpu_dma_latency_us: args.cpu_dma_latency_us,
         plant: ChainNode {
             cpus: p_cpus,
             priority: p_prio,
@@ -719,6 +726,11 @@ mod tests {
         assert_eq!(cli.chain.cpus, Cpus([vec![1], vec![], vec![0]]));
         assert_eq!(cli.chain.priorities, Priorities([50, 40, 30]));
         assert!(cli.chain.lock_memory);
+        assert_eq!(cli.chain.cpu_dma_latency_us, None);
+
+        let cli =
+            Cli::try_parse_from(["ipc-bench", "--chain", "--cpu-dma-latency-us", "0"]).unwrap();
+        assert_eq!(cli.chain.cpu_dma_latency_us, Some(0));
 
         let cli = Cli::try_parse_from(["ipc-bench", "--chain", "--cpus", "any"]).unwrap();
         assert_eq!(cli.chain.cpus, Cpus([vec![], vec![], vec![]]));
@@ -731,6 +743,8 @@ mod tests {
             &["ipc-bench", "--chain", "--priorities", "90,85,0"],
             &["ipc-bench", "--chain", "--imu-every", "0"],
             &["ipc-bench", "--chain", "--duration", "-1"],
+            &["ipc-bench", "--chain", "--cpu-dma-latency-us", "1000001"],
+            &["ipc-bench", "--cpu-dma-latency-us", "0"],
         ] {
             assert!(Cli::try_parse_from(bad).is_err(), "{bad:?}");
         }

@@ -150,9 +150,6 @@ fn profile(a: ProfileArgs) -> Result<i32> {
             .prefix
             .clone()
             .unwrap_or_else(|| ens.ensemble.name.clone());
-        // The same idle-state request the ensemble ran under (its hold ended with the run).
-        let _cpu_dma_latency =
-            crate::ensemble::run::hold_cpu_dma_latency(&ens, "aerograsp profile");
         match raw_chain(&ens, &run_dir, &prefix, raw_chain_s, &stop) {
             Ok(raw) => {
                 let overhead = framework_overhead(&json, &ens, &raw);
@@ -477,6 +474,8 @@ fn raw_chain(
             ChainSched::Other
         },
         lock_memory,
+        // The same idle-state request the ensemble ran under (its hold ended with the run).
+        cpu_dma_latency_us: ens.realtime.cpu_dma_latency_us,
         plant,
         estimator,
         attitude,
