@@ -51,9 +51,26 @@ fn short_profile_run_writes_a_well_formed_report_and_plots() {
         let p = &report["processes"][name];
         assert_eq!(p["rate_hz"].as_f64(), Some(rate), "{name}: {p}");
         assert!(p["cycles"].as_u64().is_some_and(|c| c > 0), "{name}");
-        for k in ["wake_latency_us", "exec_us", "period_us"] {
+        for k in ["wake_latency_us", "exec_us", "exec_cpu_us", "period_us"] {
             assert!(is_distribution(&p[k]), "{name}.{k}: {}", p[k]);
         }
+        // The thread's CPU time on one cycle in CPU_TIME_EVERY (17), read inside the cycle's
+        // wall-time span: never more than the longest cycle.
+        let cycles = p["cycles"].as_u64().unwrap();
+        assert_eq!(
+            p["exec_cpu_us"]["count"].as_u64(),
+            Some(cycles.div_ceil(17)),
+            "{name}: {}",
+            p["exec_cpu_us"]
+        );
+        let (cpu_max, wall_max) = (
+            p["exec_cpu_us"]["max"].as_f64().unwrap(),
+            p["exec_us"]["max"].as_f64().unwrap(),
+        );
+        assert!(
+            cpu_max > 0.0 && cpu_max <= wall_max * 1.002,
+            "{name}: CPU time max {cpu_max} us, wall max {wall_max} us"
+        );
     }
     // The same histograms in the HdrHistogram log format, read by the Python `hdrhistogram`
     // package (a reader we did not write): counts equal, percentiles within the buckets' 0.1 %.
@@ -213,21 +230,23 @@ fn short_profile_run_writes_a_well_formed_report_and_plots() {
             "{raw}"
         );
     }
-    let crit = &report["criteria"]["exec_p50_us"];
-    for name in [
-        "plant-sim",
-        "state-estimator",
-        "attitude-ctl",
-        "position-ctl",
-    ] {
-        assert!(
-            crit[name]["value"].as_f64().is_some_and(|v| v > 0.0),
-            "{crit}"
-        );
-        assert!(crit[name]["met"].is_boolean(), "{crit}");
+    for key in ["exec_p50_us", "exec_cpu_p50_us"] {
+        let crit = &report["criteria"][key];
+        for name in [
+            "plant-sim",
+            "state-estimator",
+            "attitude-ctl",
+            "position-ctl",
+        ] {
+            assert!(
+                crit[name]["value"].as_f64().is_some_and(|v| v > 0.0),
+                "{key}: {crit}"
+            );
+            assert!(crit[name]["met"].is_boolean(), "{key}: {crit}");
+        }
+        assert_eq!(crit["plant-sim"]["target"], "<= 15", "{key}: {crit}");
+        assert_eq!(crit["attitude-ctl"]["target"], "<= 10", "{key}: {crit}");
     }
-    assert_eq!(crit["plant-sim"]["target"], "<= 15", "{crit}");
-    assert_eq!(crit["attitude-ctl"]["target"], "<= 10", "{crit}");
     assert!(stdout.contains("framework overhead"), "{stdout}");
     let raw_prefix = format!("{prefix}-raw");
     assert!(

@@ -1,7 +1,8 @@
 //! What profiling adds to one cycle: the records a profiled attitude-ctl makes per cycle
-//! (the cycle's wake-up, exec and period; two input hops; the input age; the end-to-end
-//! latency), with the 10-minute series room `ServiceContext` reserves. Against a cycle's exec
-//! time (`aerograsp profile`'s exec p50) this is the instrumentation's share.
+//! (the cycle's wake-up, exec, CPU time and period; two input hops; the input age; the
+//! end-to-end latency), with the 10-minute series room `ServiceContext` reserves, and the two
+//! reads of the thread's CPU clock a profiled real-time cycle makes. Against a cycle's exec
+//! time (`aerograsp profile`'s exec p50) their sum is the instrumentation's share.
 //! `cargo bench -p aerograsp-profiling`.
 
 use aerograsp_profiling::ProcessProfile;
@@ -28,9 +29,25 @@ fn one_profiled_cycle(bencher: divan::Bencher) {
             black_box(jitter),
             black_box(14_000),
         );
+        p.record_exec_cpu(black_box(12_000 + jitter));
         p.record_hop(state, black_box(48_000 + jitter));
         p.record_hop(setpoint, black_box(90_000 + jitter));
         p.record_input_age(black_box(60_000 + jitter));
         p.record_end_to_end(black_box(200_000 + jitter));
     });
+}
+
+/// One read of `CLOCK_THREAD_CPUTIME_ID` (a system call; a profiled cycle makes two), as
+/// `aerograsp_runtime::clock::thread_cpu_ns` does it.
+#[divan::bench]
+fn thread_cpu_time_read() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the valid timespec we pass.
+    unsafe {
+        libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts);
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }

@@ -11,7 +11,7 @@ pub const HIGHEST_NS: u64 = 60_000_000_000;
 pub const SIGNIFICANT_DIGITS: u8 = 3;
 
 /// Percentiles of a latency distribution, µs.
-#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Default)]
 pub struct Distribution {
     pub p50: f64,
     pub p90: f64,

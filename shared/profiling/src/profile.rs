@@ -26,8 +26,11 @@ pub struct ProcessProfile {
     cycles: u64,
     /// Actual − scheduled start of each cycle.
     wake_latency: LatencyHistogram,
-    /// Work time of each cycle.
+    /// Work time of each cycle (wall time, from start to end: preemption included).
     exec: LatencyHistogram,
+    /// The thread's CPU time in each cycle (preemption excluded; real-time loops only).
+    #[serde(default)]
+    exec_cpu: LatencyHistogram,
     /// Start-to-start delta-t, from the second cycle on.
     period: LatencyHistogram,
     /// Exact sum of all periods, for a mean unaffected by histogram bucketing.
@@ -58,6 +61,7 @@ impl ProcessProfile {
             cycles: 0,
             wake_latency: LatencyHistogram::new(),
             exec: LatencyHistogram::new(),
+            exec_cpu: LatencyHistogram::new(),
             period: LatencyHistogram::new(),
             period_sum_ns: 0,
             input_age: LatencyHistogram::new(),
@@ -92,6 +96,12 @@ impl ProcessProfile {
             }
         }
         self.last_start_ns = Some(start_ns);
+    }
+
+    /// The CPU time the process's thread ran in one cycle (what [`record_cycle`](Self::record_cycle)'s
+    /// exec spans, less the time others ran meanwhile).
+    pub fn record_exec_cpu(&mut self, cpu_ns: u64) {
+        self.exec_cpu.record(cpu_ns);
     }
 
     pub fn record_input_age(&mut self, age_ns: u64) {
@@ -143,6 +153,10 @@ impl ProcessProfile {
         &self.exec
     }
 
+    pub fn exec_cpu(&self) -> &LatencyHistogram {
+        &self.exec_cpu
+    }
+
     pub fn period(&self) -> &LatencyHistogram {
         &self.period
     }
@@ -165,6 +179,7 @@ impl ProcessProfile {
         let mut v: Vec<(String, &LatencyHistogram)> = vec![
             ("wake_latency".into(), &self.wake_latency),
             ("exec".into(), &self.exec),
+            ("exec_cpu".into(), &self.exec_cpu),
             ("period".into(), &self.period),
             ("input_age".into(), &self.input_age),
             ("end_to_end".into(), &self.end_to_end),
@@ -201,6 +216,7 @@ impl ProcessProfile {
         [
             &self.wake_latency,
             &self.exec,
+            &self.exec_cpu,
             &self.period,
             &self.input_age,
             &self.end_to_end,

@@ -14,7 +14,12 @@ pub struct ProcessReport {
     pub rate_hz: f64,
     pub cycles: u64,
     pub wake_latency_us: Distribution,
+    /// Wall time of each cycle, start to end: time others ran meanwhile (preemption) included.
     pub exec_us: Distribution,
+    /// The thread's own CPU time in each cycle (`CLOCK_THREAD_CPUTIME_ID`): the work, without
+    /// preemption. Real-time loops only (count 0 elsewhere); absent from older reports.
+    #[serde(default)]
+    pub exec_cpu_us: Distribution,
     pub period_us: Distribution,
     pub input_age_us: Distribution,
     /// Wake latency of the probe loop(s) at the same rate, if one ran.
@@ -166,6 +171,7 @@ pub fn build_report(
                 cycles: p.cycles(),
                 wake_latency_us: wake,
                 exec_us: p.exec().distribution_us(),
+                exec_cpu_us: p.exec_cpu().distribution_us(),
                 period_us: p.period().distribution_us(),
                 input_age_us: p.input_age().distribution_us(),
                 probe_wake_latency_us: probe_wake,
@@ -244,6 +250,9 @@ pub fn table(report: &Report) -> String {
             "exec",
             &p.exec_us,
         );
+        if p.exec_cpu_us.count > 0 {
+            row(&mut s, "", "exec (cpu)", &p.exec_cpu_us);
+        }
         let mean = match (p.mean_period_us, p.mean_period_error_pct) {
             (Some(m), Some(e)) => format!("  mean {m:.2} ({e:+.3}%)"),
             (Some(m), None) => format!("  mean {m:.2}"),

@@ -118,6 +118,9 @@ fn save_load_round_trip_is_lossless() {
         p.record_hop(est, 70_000 + i);
         p.record_input_age(100_000 + i * 11);
         p.record_end_to_end(300_000 + i * 101);
+        if i % 17 == 0 {
+            p.record_exec_cpu(30_000 + i * 5);
+        }
     }
     p.record_hop(99, 1); // unknown index: counted, not a panic
     p.record_input_age(u64::MAX);
@@ -136,6 +139,7 @@ fn save_load_round_trip_is_lossless() {
     for (a, b) in [
         (p.wake_latency(), q.wake_latency()),
         (p.exec(), q.exec()),
+        (p.exec_cpu(), q.exec_cpu()),
         (p.period(), q.period()),
         (p.input_age(), q.input_age()),
         (p.end_to_end(), q.end_to_end()),
@@ -149,6 +153,22 @@ fn save_load_round_trip_is_lossless() {
         );
     }
     assert_eq!(q.period_series(), p.period_series());
+
+    assert_eq!(q.exec_cpu().count(), 118);
+    assert!(q
+        .histograms()
+        .iter()
+        .any(|(k, h)| k == "exec_cpu" && h.count() == 118));
+
+    // A profile written before the CPU time was recorded loads with an empty one.
+    let mut old: serde_json::Value = serde_json::from_str(&p.to_json().unwrap()).unwrap();
+    old.as_object_mut()
+        .unwrap()
+        .remove("exec_cpu")
+        .expect("the key it had");
+    let older = ProcessProfile::from_json(&old.to_string()).expect("an older profile loads");
+    assert!(older.exec_cpu().is_empty());
+    assert_eq!(older.exec().count(), 2000);
 
     // A loaded profile keeps recording like the original.
     let mut q = q;
@@ -287,6 +307,7 @@ fn report_json_has_the_required_keys_mapping_and_ratio() {
             "cycles",
             "wake_latency_us",
             "exec_us",
+            "exec_cpu_us",
             "period_us",
             "input_age_us",
             "probe_wake_latency_us",
@@ -299,6 +320,7 @@ fn report_json_has_the_required_keys_mapping_and_ratio() {
         for k in [
             "wake_latency_us",
             "exec_us",
+            "exec_cpu_us",
             "period_us",
             "input_age_us",
             "probe_wake_latency_us",

@@ -1,14 +1,25 @@
 //! CLOCK_MONOTONIC time and absolute-deadline sleeping (never `sleep(period)`).
 
+/// CPU time the calling thread has run, ns (`CLOCK_THREAD_CPUTIME_ID`): unlike the monotonic
+/// clock it does not advance while the thread is preempted or asleep. A system call (no vDSO
+/// path), so read only where it is asked for (profiling).
+pub fn thread_cpu_ns() -> u64 {
+    clock_ns(libc::CLOCK_THREAD_CPUTIME_ID)
+}
+
 /// Nanoseconds of CLOCK_MONOTONIC, the real-time ensemble clock shared by every process.
 pub fn monotonic_ns() -> u64 {
+    clock_ns(libc::CLOCK_MONOTONIC)
+}
+
+fn clock_ns(clock: libc::clockid_t) -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
     // SAFETY: clock_gettime writes into the valid timespec we pass.
     unsafe {
-        libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts);
+        libc::clock_gettime(clock, &mut ts);
     }
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }

@@ -27,12 +27,17 @@ use aerograsp_samples::*;
 use anyhow::{bail, Context, Result};
 
 use crate::baton::{Batons, MAX_ROUTE, MEMBER_POLL};
-use crate::clock::{monotonic_ns, Cycle, PeriodicTimer};
+use crate::clock::{monotonic_ns, thread_cpu_ns, Cycle, PeriodicTimer};
 use crate::input::{receive, Receipt, SequenceGuard};
 use crate::liveness::{SupervisorChange, SupervisorLiveness};
 use crate::stats::{CycleStats, FinalStats};
 use crate::trust::{Admission, SupervisorTrust};
 use aerograsp_alloc::InCycle;
+
+/// A profiled real-time loop reads its thread's CPU time on one cycle in this many: a prime,
+/// so the sampled cycles do not lock onto a process's own patterns (an IMU sample every second
+/// plant tick, a pose every fifth estimator cycle). Those cycles' exec includes the two reads.
+pub const CPU_TIME_EVERY: u64 = 17;
 
 /// Heartbeat period, ensemble time.
 const HEARTBEAT_NS: u64 = 100_000_000;
@@ -619,6 +624,7 @@ impl ServiceContext {
         let mut index = 0u64;
         loop {
             let (scheduled, t0) = timer.wait();
+            let cpu0 = self.profiled_cpu_ns(index);
             let _cycle = InCycle::enter();
             if self.should_stop() {
                 return Ok(LoopExit::Stopped);
@@ -633,8 +639,10 @@ impl ServiceContext {
                 since_start_ns: t0.saturating_sub(timer.start_ns()),
             };
             step(self, &cycle)?;
+            // Read inside [t0, t1]: a cycle's CPU time never exceeds its wall time.
+            let cpu = cpu0.map(|c| thread_cpu_ns().saturating_sub(c));
             let t1 = monotonic_ns();
-            self.record_cycle(scheduled, t0, t1, period, budget);
+            self.record_cycle(scheduled, t0, t1, cpu, period, budget);
             self.maybe_heartbeat(t1)?;
             index += 1;
             self.stats.skipped_periods +=
@@ -664,6 +672,7 @@ impl ServiceContext {
             wake.wait(Duration::from_nanos(2 * period), |_| woken = true)?;
             let _cycle = InCycle::enter();
             let t0 = monotonic_ns();
+            let cpu0 = self.profiled_cpu_ns(index);
             if self.should_stop() {
                 return Ok(LoopExit::Stopped);
             }
@@ -678,6 +687,7 @@ impl ServiceContext {
                 since_start_ns: t0.saturating_sub(start),
             };
             step(self, &cycle)?;
+            let cpu = cpu0.map(|c| thread_cpu_ns().saturating_sub(c));
             let t1 = monotonic_ns();
             let scheduled = match (woken, self.trigger_publish_ns) {
                 (true, Some(p)) if p <= t0 => p,
@@ -693,17 +703,37 @@ impl ServiceContext {
                 // in which no cycle ran are misses, though the trigger sample itself is fresh.
                 self.stats.deadline_misses += stalled;
             }
-            self.record_cycle(scheduled, t0, t1, period, budget);
+            self.record_cycle(scheduled, t0, t1, cpu, period, budget);
             self.maybe_heartbeat(t1)?;
             last_start = t0;
             index += 1;
         }
     }
 
-    fn record_cycle(&mut self, scheduled: u64, t0: u64, t1: u64, period: u64, budget: u64) {
+    /// The thread's CPU time at the start of cycle `index`, read only when profiling and then
+    /// on one cycle in [`CPU_TIME_EVERY`]: a read is a system call (0.5 µs here, bench
+    /// `thread_cpu_time_read`), two a cycle would be a tenth of a 10 µs cycle.
+    fn profiled_cpu_ns(&self, index: u64) -> Option<u64> {
+        (self.profile.is_some() && index % CPU_TIME_EVERY == 0).then(thread_cpu_ns)
+    }
+
+    /// One real-time cycle from `t0` to `t1` that ran `cpu_ns` of its thread's CPU time
+    /// (profiling only).
+    fn record_cycle(
+        &mut self,
+        scheduled: u64,
+        t0: u64,
+        t1: u64,
+        cpu_ns: Option<u64>,
+        period: u64,
+        budget: u64,
+    ) {
         self.stats.record(scheduled, t0, t1, period, budget);
         if let Some(p) = self.profile.as_mut() {
             p.record_cycle(t0, t0.saturating_sub(scheduled), t1 - t0);
+            if let Some(cpu) = cpu_ns {
+                p.record_exec_cpu(cpu);
+            }
         }
     }
 

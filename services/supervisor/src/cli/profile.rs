@@ -344,25 +344,31 @@ fn criteria(report: &serde_json::Value, ens: &aerograsp_config::Ensemble) -> ser
             serde_json::Value::Object(relative),
         );
     }
-    // Every service's cycle (plant-sim's is a 1 kHz physics tick with its publishing).
-    let mut exec = serde_json::Map::new();
-    for p in &ens.processes {
-        let e = &report["processes"][&p.name]["exec_us"];
-        let counted = e["count"].as_u64().unwrap_or(0) > 0;
-        if let Some(v) = e["p50"].as_f64().filter(|_| counted) {
-            let limit = if p.service == ServiceKind::PlantSim {
-                15.0
-            } else {
-                10.0
-            };
-            exec.insert(
-                p.name.clone(),
-                json!({"value": v, "target": format!("<= {limit}"), "met": v <= limit}),
-            );
+    // Every service's cycle (plant-sim's is a 1 kHz physics tick with its publishing): its wall
+    // time (`exec_us`, preemption included) and its thread's CPU time (`exec_cpu_us`).
+    for (key, figure) in [
+        ("exec_p50_us", "exec_us"),
+        ("exec_cpu_p50_us", "exec_cpu_us"),
+    ] {
+        let mut exec = serde_json::Map::new();
+        for p in &ens.processes {
+            let e = &report["processes"][&p.name][figure];
+            let counted = e["count"].as_u64().unwrap_or(0) > 0;
+            if let Some(v) = e["p50"].as_f64().filter(|_| counted) {
+                let limit = if p.service == ServiceKind::PlantSim {
+                    15.0
+                } else {
+                    10.0
+                };
+                exec.insert(
+                    p.name.clone(),
+                    json!({"value": v, "target": format!("<= {limit}"), "met": v <= limit}),
+                );
+            }
         }
-    }
-    if !exec.is_empty() {
-        out.insert("exec_p50_us".into(), serde_json::Value::Object(exec));
+        if !exec.is_empty() {
+            out.insert(key.into(), serde_json::Value::Object(exec));
+        }
     }
     let mut periods = serde_json::Map::new();
     for p in &ens.processes {
