@@ -714,7 +714,7 @@ impl ServiceContext {
     /// on one cycle in [`CPU_TIME_EVERY`]: a read is a system call (0.5 µs here, bench
     /// `thread_cpu_time_read`), two a cycle would be a tenth of a 10 µs cycle.
     fn profiled_cpu_ns(&self, index: u64) -> Option<u64> {
-        (self.profile.is_some() && index % CPU_TIME_EVERY == 0).then(thread_cpu_ns)
+        (self.profile.is_some() && index.is_multiple_of(CPU_TIME_EVERY)).then(thread_cpu_ns)
     }
 
     /// One real-time cycle from `t0` to `t1` that ran `cpu_ns` of its thread's CPU time
