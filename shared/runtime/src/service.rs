@@ -37,7 +37,7 @@ use aerograsp_alloc::InCycle;
 /// A profiled real-time loop reads its thread's CPU time on one cycle in this many: a prime,
 /// so the sampled cycles do not lock onto a process's own patterns (an IMU sample every second
 /// plant tick, a pose every fifth estimator cycle). Those cycles' exec includes the two reads.
-pub const CPU_TIME_EVERY: u64 = 17;
+pub const CPU_TIME_EVERY: u64 = 37;
 
 /// Heartbeat period, ensemble time.
 const HEARTBEAT_NS: u64 = 100_000_000;
