@@ -971,8 +971,6 @@ pub(crate) fn fly_and_land(
     })
 }
 
-/// How long the monitor loop may sleep between passes: half the shortest period of a role with
-/// a standby (a hang is acted on within 3 periods of being detectable), else 5 ms.
 /// `[realtime] cpu_dma_latency_us`'s request, held while the guard lives; `None` (with a
 /// warning under `lead`) where the file asks for none or the kernel refuses it: the flight
 /// goes on under the machine's own idle policy, as a refused SCHED_FIFO does.
@@ -1008,6 +1006,8 @@ fn cpu_dma_latency_line(ens: &Ensemble) -> String {
     }
 }
 
+/// How long the monitor loop may sleep between passes: half the shortest period of a role with
+/// a standby (a hang is acted on within 3 periods of being detectable), else 5 ms.
 fn watch_pass_interval(ens: &Ensemble, mode: Mode) -> Duration {
     let shortest = ens
         .processes
