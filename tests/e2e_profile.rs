@@ -54,12 +54,12 @@ fn short_profile_run_writes_a_well_formed_report_and_plots() {
         for k in ["wake_latency_us", "exec_us", "exec_cpu_us", "period_us"] {
             assert!(is_distribution(&p[k]), "{name}.{k}: {}", p[k]);
         }
-        // The thread's CPU time on one cycle in CPU_TIME_EVERY (37), read inside the cycle's
+        // The thread's CPU time on one cycle in CPU_TIME_EVERY, read inside the cycle's
         // wall-time span: never more than the longest cycle.
         let cycles = p["cycles"].as_u64().unwrap();
         assert_eq!(
             p["exec_cpu_us"]["count"].as_u64(),
-            Some(cycles.div_ceil(37)),
+            Some(cycles.div_ceil(aerograsp_runtime::service::CPU_TIME_EVERY)),
             "{name}: {}",
             p["exec_cpu_us"]
         );

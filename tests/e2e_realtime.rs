@@ -46,6 +46,14 @@ fn sigint_stops_everything_cleanly() {
         holds, may_write,
         "the supervisor holds /dev/cpu_dma_latency open while it runs (where writable)"
     );
+    if !may_write {
+        // Refused: said, and the flight goes on.
+        assert!(
+            log.iter()
+                .any(|l| l.contains("realtime.cpu_dma_latency_us = 100") && l.contains("refused")),
+            "{log:#?}"
+        );
+    }
     // SAFETY: SIGINT to the supervisor we spawned.
     unsafe {
         libc::kill(pid as i32, libc::SIGINT);

@@ -1,8 +1,10 @@
-//! What profiling adds to one cycle: the records a profiled attitude-ctl makes per cycle
-//! (the cycle's wake-up, exec, CPU time and period; two input hops; the input age; the
-//! end-to-end latency), with the 10-minute series room `ServiceContext` reserves, and the two
-//! reads of the thread's CPU clock a profiled real-time cycle makes. Against a cycle's exec
-//! time (`aerograsp profile`'s exec p50) their sum is the instrumentation's share.
+//! What profiling adds to a cycle: the records a profiled attitude-ctl makes per cycle (the
+//! cycle's wake-up, exec and period; two input hops; the input age; the end-to-end latency;
+//! here also a CPU time, which the loop records on one cycle in
+//! `aerograsp_runtime::service::CPU_TIME_EVERY`), with the 10-minute series room
+//! `ServiceContext` reserves, and one read of the thread's CPU clock, two of which a sampled
+//! cycle makes. The share of a cycle's exec (`aerograsp profile`'s exec p50) is about
+//! records + 2 × read / CPU_TIME_EVERY.
 //! `cargo bench -p aerograsp-profiling`.
 
 use aerograsp_profiling::ProcessProfile;
@@ -37,7 +39,7 @@ fn one_profiled_cycle(bencher: divan::Bencher) {
     });
 }
 
-/// One read of `CLOCK_THREAD_CPUTIME_ID` (a system call; a profiled cycle makes two), as
+/// One read of `CLOCK_THREAD_CPUTIME_ID` (a system call; a sampled cycle makes two), as
 /// `aerograsp_runtime::clock::thread_cpu_ns` does it.
 #[divan::bench]
 fn thread_cpu_time_read() -> u64 {

@@ -173,7 +173,7 @@ impl ProcessProfile {
         &self.end_to_end
     }
 
-    /// Every histogram with its kind: `wake_latency`, `exec`, `period`, `input_age`,
+    /// Every histogram with its kind: `wake_latency`, `exec`, `exec_cpu`, `period`, `input_age`,
     /// `end_to_end`, and `hop/TOPIC` per hop.
     pub fn histograms(&self) -> Vec<(String, &LatencyHistogram)> {
         let mut v: Vec<(String, &LatencyHistogram)> = vec![

@@ -228,13 +228,11 @@ mod affinity_tests {
 #[derive(Debug)]
 pub struct CpuDmaLatency {
     _file: std::fs::File,
-    /// What was asked for, µs.
+    /// What was asked for, µs (the kernel applies the least of every open request).
     pub requested_us: u32,
-    /// What the kernel holds now (the least of every open request), µs.
-    pub effective_us: u32,
 }
 
-/// The PM QoS device; a path so a test can point elsewhere.
+/// The PM QoS device.
 pub const CPU_DMA_LATENCY: &str = "/dev/cpu_dma_latency";
 
 /// Ask the kernel to hold idle CPUs within `us` µs of waking for as long as the returned
@@ -243,25 +241,16 @@ pub fn hold_cpu_dma_latency(us: u32) -> std::io::Result<CpuDmaLatency> {
     hold_latency_at(std::path::Path::new(CPU_DMA_LATENCY), us)
 }
 
+/// [`hold_cpu_dma_latency`] on the device at `path` (a plain file in the tests).
 fn hold_latency_at(path: &std::path::Path, us: u32) -> std::io::Result<CpuDmaLatency> {
-    use std::io::{Read, Write};
+    use std::io::Write;
     let value = i32::try_from(us).map_err(|_| std::io::Error::other("latency above i32::MAX"))?;
-    let mut file = std::fs::OpenOptions::new()
-        .read(true)
-        .write(true)
-        .open(path)?;
+    let mut file = std::fs::OpenOptions::new().write(true).open(path)?;
     // The device takes a binary s32 (an ASCII hex form exists too; binary is the documented one).
     file.write_all(&value.to_ne_bytes())?;
-    let mut effective = [0u8; 4];
-    let effective_us = match file.read_exact(&mut effective) {
-        Ok(()) => i32::from_ne_bytes(effective).max(0) as u32,
-        // A plain file (tests) reads nothing back: what was written is what holds.
-        Err(_) => us,
-    };
     Ok(CpuDmaLatency {
         _file: file,
         requested_us: us,
-        effective_us,
     })
 }
 

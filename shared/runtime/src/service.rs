@@ -624,8 +624,8 @@ impl ServiceContext {
         let mut index = 0u64;
         loop {
             let (scheduled, t0) = timer.wait();
-            let cpu0 = self.profiled_cpu_ns(index);
             let _cycle = InCycle::enter();
+            let cpu0 = self.profiled_cpu_ns(index);
             if self.should_stop() {
                 return Ok(LoopExit::Stopped);
             }
@@ -711,7 +711,7 @@ impl ServiceContext {
     }
 
     /// The thread's CPU time at the start of cycle `index`, read only when profiling and then
-    /// on one cycle in [`CPU_TIME_EVERY`]: a read is a system call (0.5 µs here, bench
+    /// on one cycle in [`CPU_TIME_EVERY`]: a read is a system call (0.48–0.55 µs here, bench
     /// `thread_cpu_time_read`), two a cycle would be a tenth of a 10 µs cycle.
     fn profiled_cpu_ns(&self, index: u64) -> Option<u64> {
         (self.profile.is_some() && index.is_multiple_of(CPU_TIME_EVERY)).then(thread_cpu_ns)

@@ -135,12 +135,16 @@ fn profile(a: ProfileArgs) -> Result<i32> {
     let mut json = serde_json::to_value(&report)?;
     if let Some(obj) = json.as_object_mut() {
         obj.insert("cyclictest".into(), cyclictest::report(&run_dir));
-        // What the idle CPUs were asked for (null: the machine's own policy): it moves every
-        // wake-up figure here (README "Profiling").
-        obj.insert(
-            "cpu_dma_latency_us".into(),
-            serde_json::json!(ens.realtime.cpu_dma_latency_us),
-        );
+    }
+    // What the idle CPUs were held at (null: the machine's own policy, by the file or because
+    // the request was refused): it moves every wake-up figure here (README "Idle CPUs"). This
+    // hold, taken as the ensemble's ended, is also the raw chain's: a refusal warns, as the
+    // ensemble's did, and the baseline runs without it rather than not at all.
+    let idle_request =
+        crate::ensemble::run::hold_cpu_dma_latency_or_warn(&ens, "aerograsp profile");
+    let held_us = idle_request.as_ref().map(|h| h.requested_us);
+    if let Some(obj) = json.as_object_mut() {
+        obj.insert("cpu_dma_latency_us".into(), serde_json::json!(held_us));
     }
     // Right after the ensemble, on the same CPUs at the same priorities: what the transport
     // alone costs on this machine now.
@@ -150,7 +154,7 @@ fn profile(a: ProfileArgs) -> Result<i32> {
             .prefix
             .clone()
             .unwrap_or_else(|| ens.ensemble.name.clone());
-        match raw_chain(&ens, &run_dir, &prefix, raw_chain_s, &stop) {
+        match raw_chain(&ens, &run_dir, &prefix, raw_chain_s, held_us, &stop) {
             Ok(raw) => {
                 let overhead = framework_overhead(&json, &ens, &raw);
                 if let Some(obj) = json.as_object_mut() {
@@ -434,6 +438,7 @@ fn raw_chain(
     run_dir: &std::path::Path,
     prefix: &str,
     duration_s: f64,
+    cpu_dma_latency_us: Option<u32>,
     stop: &std::sync::atomic::AtomicBool,
 ) -> Result<ipc_bench::chain::ChainReport> {
     use ipc_bench::chain::{ChainConfig, ChainNode, ChainSched};
@@ -480,8 +485,8 @@ fn raw_chain(
             ChainSched::Other
         },
         lock_memory,
-        // The same idle-state request the ensemble ran under (its hold ended with the run).
-        cpu_dma_latency_us: ens.realtime.cpu_dma_latency_us,
+        // The same idle-state request the ensemble ran under, where it could be held.
+        cpu_dma_latency_us,
         plant,
         estimator,
         attitude,

@@ -485,9 +485,10 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
             }
         }
     }
-    // Held for the whole run: the kernel drops the request when the supervisor exits.
+    // Held until this function returns (or, if the supervisor dies, until the kernel closes
+    // the file); `up --adopt` takes it again.
     let _cpu_dma_latency = (mode == Mode::Realtime)
-        .then(|| hold_cpu_dma_latency(&ens, "aerograsp"))
+        .then(|| hold_cpu_dma_latency_or_warn(&ens, "aerograsp"))
         .flatten();
     let stop = stop_flag()?;
     // A new run starts un-stopped (experiments run several ensembles one after another).
@@ -974,7 +975,7 @@ pub(crate) fn fly_and_land(
 /// `[realtime] cpu_dma_latency_us`'s request, held while the guard lives; `None` (with a
 /// warning under `lead`) where the file asks for none or the kernel refuses it: the flight
 /// goes on under the machine's own idle policy, as a refused SCHED_FIFO does.
-pub(crate) fn hold_cpu_dma_latency(
+pub(crate) fn hold_cpu_dma_latency_or_warn(
     ens: &Ensemble,
     lead: &str,
 ) -> Option<aerograsp_runtime::realtime::CpuDmaLatency> {
