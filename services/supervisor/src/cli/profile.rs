@@ -140,8 +140,11 @@ fn profile(a: ProfileArgs) -> Result<i32> {
     // the request was refused): it moves every wake-up figure here (README "Idle CPUs"). This
     // hold, taken as the ensemble's ended, is also the raw chain's: a refusal warns, as the
     // ensemble's did, and the baseline runs without it rather than not at all.
-    let idle_request =
-        crate::ensemble::run::hold_cpu_dma_latency_or_warn(&ens, "aerograsp profile");
+    let idle_request = crate::ensemble::run::hold_cpu_dma_latency_or_warn(
+        &ens,
+        aerograsp_config::Mode::Realtime,
+        "aerograsp profile",
+    );
     let held_us = idle_request.as_ref().map(|h| h.requested_us);
     if let Some(obj) = json.as_object_mut() {
         obj.insert("cpu_dma_latency_us".into(), serde_json::json!(held_us));

@@ -193,9 +193,8 @@ pub fn adopt(a: AdoptOptions) -> Result<Outcome> {
     stop.store(false, Ordering::SeqCst);
     aerograsp_runtime::realtime::ignore_hangup();
     // The dead supervisor's idle-state request died with it; the flight's file still asks.
-    let _cpu_dma_latency = (orphan.start.mode == Mode::Realtime)
-        .then(|| super::run::hold_cpu_dma_latency_or_warn(&ens, "aerograsp"))
-        .flatten();
+    let _cpu_dma_latency =
+        super::run::hold_cpu_dma_latency_or_warn(&ens, orphan.start.mode, "aerograsp");
     // The dead supervisor's ports still count against every service's limits; a clean-up that
     // fails is said, not fatal.
     warn_cleanup(aerograsp_bus::cleanup_dead_nodes(&a.prefix));

@@ -487,9 +487,7 @@ pub fn run(a: RunOptions) -> Result<Outcome> {
     }
     // Held until this function returns (or, if the supervisor dies, until the kernel closes
     // the file); `up --adopt` takes it again.
-    let _cpu_dma_latency = (mode == Mode::Realtime)
-        .then(|| hold_cpu_dma_latency_or_warn(&ens, "aerograsp"))
-        .flatten();
+    let _cpu_dma_latency = hold_cpu_dma_latency_or_warn(&ens, mode, "aerograsp");
     let stop = stop_flag()?;
     // A new run starts un-stopped (experiments run several ensembles one after another).
     stop.store(false, Ordering::SeqCst);
@@ -972,13 +970,18 @@ pub(crate) fn fly_and_land(
     })
 }
 
-/// `[realtime] cpu_dma_latency_us`'s request, held while the guard lives; `None` (with a
-/// warning under `lead`) where the file asks for none or the kernel refuses it: the flight
-/// goes on under the machine's own idle policy, as a refused SCHED_FIFO does.
+/// `[realtime] cpu_dma_latency_us`'s request for a run in `mode`, held while the guard lives;
+/// `None` in lockstep, where the file asks for none, or (with a warning under `lead`) where the
+/// kernel refuses it: the flight goes on under the machine's own idle policy, as a refused
+/// SCHED_FIFO does.
 pub(crate) fn hold_cpu_dma_latency_or_warn(
     ens: &Ensemble,
+    mode: Mode,
     lead: &str,
 ) -> Option<aerograsp_runtime::realtime::CpuDmaLatency> {
+    if mode != Mode::Realtime {
+        return None;
+    }
     let us = ens.realtime.cpu_dma_latency_us?;
     match aerograsp_runtime::realtime::hold_cpu_dma_latency(us) {
         Ok(held) => Some(held),
