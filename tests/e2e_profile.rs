@@ -134,6 +134,23 @@ fn short_profile_run_writes_a_well_formed_report_and_plots() {
         report["cpu_dma_latency_us"]
     );
 
+    // The host's share of the run: the supervisor's /proc/stat readings, every ~100 ms over
+    // the ensemble's run (README "The host's share").
+    let host = &report["host"];
+    let covered = host["covered_s"].as_f64().unwrap_or(0.0);
+    assert!(covered > 2.4, "a 3 s run: {host:#}");
+    assert!(stdout.contains("host: "), "{stdout}");
+    assert!(
+        host["steal_fraction"]
+            .as_f64()
+            .is_some_and(|f| (0.0..=1.0).contains(&f)),
+        "{host:#}"
+    );
+    assert!(
+        host["stalls"].is_array() && host["window_ms"] == 100.0,
+        "{host:#}"
+    );
+
     // cyclictest ran beside the ensemble, at the attitude loop's rate: at the top FIFO
     // priority and at the attitude loop's own scheduling (SCHED_OTHER in the default file).
     let ct = &report["cyclictest"];

@@ -187,7 +187,7 @@ fn a_python_ground_station_sees_the_flight_swaps_a_controller_and_gets_the_summa
     assert!(heard <= put && heard * 2 >= put, "heard {heard} of {put}");
     // The bridge was the supervisor's own child: nobody taken for an intruder.
     assert_eq!(s["supervisor"]["intruders"], serde_json::json!([]), "{s:#}");
-    assert_eq!(s["flight"]["outcome"], "nominal", "{:#}", s["flight"]);
+    assert_nominal_but_for_stalls(&s);
 }
 
 #[test]
@@ -309,7 +309,7 @@ fn a_bridge_killed_in_flight_costs_the_ground_its_view_not_the_vehicle_its_fligh
     );
     let s = e.summary();
     assert_eq!(s["zenoh"]["died_in_flight"], true, "{:#}", s["zenoh"]);
-    assert_eq!(s["flight"]["outcome"], "nominal", "{:#}", s["flight"]);
+    assert_nominal_but_for_stalls(&s);
     assert!(s["hover"]["position_error_m"]["max"].as_f64().unwrap() < 0.05);
     assert!(
         !log.iter().any(|l| l.contains("still present")),

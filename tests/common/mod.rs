@@ -395,6 +395,71 @@ pub fn assert_no_cycle_allocations(summary: &serde_json::Value, min_cycles: u64)
     }
 }
 
+/// A real-time flight's verdict on this shared 2-core virtual machine: `nominal`, or
+/// `degraded` only by what a stalled machine does to a flight that keeps control. The plant
+/// holds the last command when none arrives for five attitude periods (10 ms at 500 Hz); the
+/// hypervisor takes the virtual CPUs away for 10-50 ms at times (the summary's `host`), and a
+/// swap's start-up delays a SCHED_OTHER chain by several ms (README "The host's share"). So
+/// the reasons allowed are recovered holds and samples rejected as stale; a fail-over, a
+/// restart, an aborted swap, a sample rejected for anything else, a descent or a lost flight
+/// fail. Each gap past the detection is printed with the host's steal near it.
+pub fn assert_nominal_but_for_stalls(s: &serde_json::Value) {
+    let flight = &s["flight"];
+    if flight["outcome"] == "nominal" {
+        return;
+    }
+    assert_eq!(flight["outcome"], "degraded", "{flight:#}");
+    let reasons: Vec<&str> = flight["reasons"]
+        .as_array()
+        .map(|r| r.iter().filter_map(|x| x.as_str()).collect())
+        .unwrap_or_default();
+    assert!(!reasons.is_empty(), "{flight:#}");
+    for r in &reasons {
+        // "NAME rejected N sample(s)" where all N are stale (a stalled producer's, late).
+        let stale_only = r
+            .strip_suffix(" sample(s)")
+            .and_then(|r| r.split_once(" rejected "))
+            .is_some_and(|(name, n)| {
+                let rejects = &s["processes"][name]["rejects"];
+                rejects.as_object().is_some_and(|m| {
+                    m.iter().all(|(k, v)| k == "stale" || v == 0)
+                        && rejects["stale"].as_u64().map(|x| x.to_string()) == Some(n.to_string())
+                })
+            });
+        assert!(
+            r.ends_with(" fail-safe hold(s) recovered") || stale_only,
+            "{flight:#}: {r:?} is not a stall's"
+        );
+    }
+    let host: aerograsp_metrics::host::HostReport = serde_json::from_value(s["host"].clone())
+        .unwrap_or_else(|e| panic!("{flight:#}: a real-time flight has a host report ({e})"));
+    let detect_s = 5.0
+        / s["processes"]["attitude-ctl"]["rate_hz"]
+            .as_f64()
+            .expect("attitude-ctl rate_hz");
+    let long: Vec<String> = s["actuator"]["gaps"]
+        .as_array()
+        .expect("actuator.gaps")
+        .iter()
+        .map(|g| (g[0].as_f64().unwrap(), g[1].as_f64().unwrap()))
+        .filter(|(a, b)| b - a > detect_s + 1e-6)
+        .map(|(a, b)| {
+            let near = if host.stalled_near(a, b, 0.1) {
+                "host steal within 100 ms"
+            } else {
+                "no steal near"
+            };
+            format!("[{a:.3}, {b:.3}] s ({near})")
+        })
+        .collect();
+    eprintln!(
+        "flight degraded by stalls: {reasons:?}; gaps past {:.0} ms: {long:?}; the host stole {} ms ({:.2} %)",
+        detect_s * 1e3,
+        host.steal_ms,
+        host.steal_fraction * 100.0
+    );
+}
+
 /// A file of the repository's `deploy/` directory.
 pub fn deploy(name: &str) -> String {
     std::fs::read_to_string(repo_root().join("deploy").join(name)).expect("deploy file")

@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 pub mod flight;
+pub mod host;
 pub use flight::{judge, EnvelopeReport, FlightEnvelope, FlightEvidence, FlightOutcome};
 
 /// One evaluation point.

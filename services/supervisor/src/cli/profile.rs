@@ -135,6 +135,9 @@ fn profile(a: ProfileArgs) -> Result<i32> {
     let mut json = serde_json::to_value(&report)?;
     if let Some(obj) = json.as_object_mut() {
         obj.insert("cyclictest".into(), cyclictest::report(&run_dir));
+        // What the hypervisor took while the ensemble ran: a wake-up figure from a run the
+        // host stole from says as much of the host as of the ensemble (README "The host's share").
+        obj.insert("host".into(), summary["host"].clone());
     }
     // What the idle CPUs were held at (null: the machine's own policy, by the file or because
     // the request was refused): it moves every wake-up figure here (README "Idle CPUs"). This
@@ -179,6 +182,7 @@ fn profile(a: ProfileArgs) -> Result<i32> {
         .with_context(|| format!("writing {}", report_path.display()))?;
     println!("{}", table(&report));
     println!("{}", cyclictest_line(&json["cyclictest"]));
+    println!("{}", host_line(&json["host"]));
     println!("{}", overhead_line(&json["framework_overhead"]));
     println!(
         "criteria (this run): {}",
@@ -210,6 +214,25 @@ fn profile(a: ProfileArgs) -> Result<i32> {
         a.out.display()
     );
     Ok(outcome.code)
+}
+
+/// The host's share of the run, one line.
+fn host_line(host: &serde_json::Value) -> String {
+    match (host["steal_ms"].as_f64(), host["steal_fraction"].as_f64()) {
+        (Some(ms), Some(f)) => format!(
+            "host: stole {ms:.0} ms of CPU time ({:.2} %) during the ensemble's run, {} window(s) of {} ms with steal{}",
+            f * 100.0,
+            host["stalls"].as_array().map_or(0, Vec::len) as u64
+                + host["stalls_truncated"].as_u64().unwrap_or(0),
+            host["window_ms"].as_f64().unwrap_or(0.0),
+            if f >= 0.01 {
+                "; the wake-up figures are the host's as much as the ensemble's"
+            } else {
+                ""
+            }
+        ),
+        _ => "host: no steal figures (no /proc/stat)".to_string(),
+    }
 }
 
 /// Which process publishes each topic, by the services the ensemble runs.

@@ -25,6 +25,7 @@ pub mod cpu_claim;
 pub mod cyclictest;
 pub mod events;
 pub mod ground_link;
+pub mod host_watch;
 pub mod journal;
 pub mod logs;
 pub mod members;

@@ -4,6 +4,7 @@
 //! stop everything on Ctrl-C or at the end, and write the summary. `up`, `profile` and
 //! `experiment` all run through [`run`].
 
+use aerograsp_metrics::FlightOutcome;
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -753,9 +754,16 @@ pub(crate) fn fly_and_land(
             eprintln!("aerograsp: warning: telling systemd we are ready: {e}");
         }
     }
+    // What the host takes from a real-time flight (steal), to tell its stalls from ours.
+    let mut host = (mode == Mode::Realtime)
+        .then(super::host_watch::HostSampler::new)
+        .flatten();
     loop {
         if let Some(n) = notifier.as_mut() {
             n.ping();
+        }
+        if let Some(h) = host.as_mut() {
+            h.pass(sup.mission_now_s(monotonic_ns()));
         }
         if ports.pass(&mut sup)?.is_some() {
             exit_code = 1;
@@ -802,6 +810,9 @@ pub(crate) fn fly_and_land(
         eprintln!();
     }
     let wall_run = t_go.elapsed().as_secs_f64();
+    if let Some(h) = host.as_mut() {
+        h.finish(sup.mission_now_s(monotonic_ns()));
+    }
     if let Some(n) = &notifier {
         let _ = n.send("STOPPING=1\nSTATUS=stopping the ensemble");
     }
@@ -897,6 +908,10 @@ pub(crate) fn fly_and_land(
         "rejects": supervisor_rejects,
         "intruders": intruders,
     });
+    let host_report = host.as_ref().and_then(|h| h.report());
+    if let Some(r) = &host_report {
+        s["host"] = serde_json::to_value(r)?;
+    }
     let software_failed = exit_code == 1;
     let flight = verdict::attach(&mut s, &run_dir, exit_code != 0);
     summary::print_table(&s);
@@ -915,6 +930,14 @@ pub(crate) fn fly_and_land(
             ))
             .unwrap_or_default()
     );
+    // Said where it may explain something: a flight not nominal, or a host taking 1 % or more.
+    if let Some(line) = host_report
+        .as_ref()
+        .filter(|r| flight != FlightOutcome::Nominal || r.steal_fraction >= 0.01)
+        .and_then(super::host_watch::stolen_line)
+    {
+        eprintln!("{line}");
+    }
     if !flight.kept_control() {
         exit_code = verdict::EXIT_FLIGHT_LOST;
     }

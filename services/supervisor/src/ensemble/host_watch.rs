@@ -1,0 +1,86 @@
+//! The supervisor's readings of what the host took from a real-time flight
+//! ([`aerograsp_metrics::host`]): `/proc/stat`'s steal and `/proc/pressure/cpu` once a window,
+//! from the monitor loop. Not in lockstep, whose summary is the same byte for byte whatever
+//! the host does.
+
+use aerograsp_metrics::host::{
+    parse_cpu_pressure, parse_proc_stat, HostCounters, HostReport, HostWatch,
+};
+
+/// The window the stalls are listed in, s: a few attitude fail-safe detections (10 ms each) wide,
+/// and ten ticks of `/proc/stat`'s 10 ms resolution.
+pub const WINDOW_S: f64 = 0.1;
+
+pub(crate) struct HostSampler {
+    watch: HostWatch,
+}
+
+impl HostSampler {
+    /// `None` where `/proc/stat` cannot be read or parsed (not Linux, no procfs): no report.
+    pub(crate) fn new() -> Option<Self> {
+        read_counters()?;
+        // SAFETY: sysconf has no preconditions.
+        let ticks = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+        Some(Self {
+            watch: HostWatch::new(WINDOW_S, if ticks > 0 { ticks as u64 } else { 100 }),
+        })
+    }
+
+    /// A reading if a window has passed at mission time `t_s` (`None`: before the go).
+    pub(crate) fn pass(&mut self, t_s: Option<f64>) {
+        let Some(t) = t_s else { return };
+        if self.watch.due(t) {
+            if let Some(c) = read_counters() {
+                self.watch.sample(t, c);
+            }
+        }
+    }
+
+    /// The last reading, at the end of the flight (a window shorter than the others).
+    pub(crate) fn finish(&mut self, t_s: Option<f64>) {
+        if let (Some(t), Some(c)) = (t_s, read_counters()) {
+            self.watch.sample(t, c);
+        }
+    }
+
+    pub(crate) fn report(&self) -> Option<HostReport> {
+        self.watch.report()
+    }
+}
+
+fn read_counters() -> Option<HostCounters> {
+    let (steal_ticks, total_ticks) = parse_proc_stat(&std::fs::read_to_string("/proc/stat").ok()?)?;
+    let cpu_pressure_us = std::fs::read_to_string("/proc/pressure/cpu")
+        .ok()
+        .and_then(|t| parse_cpu_pressure(&t));
+    Some(HostCounters {
+        steal_ticks,
+        total_ticks,
+        cpu_pressure_us,
+    })
+}
+
+/// The line printed after the verdict of a flight the host stole from (`None`: it stole nothing).
+pub(crate) fn stolen_line(r: &HostReport) -> Option<String> {
+    if r.steal_ms <= 0.0 {
+        return None;
+    }
+    let worst = r
+        .worst
+        .map(|w| {
+            format!(
+                "; worst {:.0} ms in {:.0} ms at t = {:.2} s",
+                w.steal_ms,
+                (w.to_s - w.from_s) * 1000.0,
+                w.from_s
+            )
+        })
+        .unwrap_or_default();
+    Some(format!(
+        "aerograsp: the host stole {:.0} ms of CPU time from this machine during the flight ({:.2} %), in {} window(s) of {:.0} ms{worst} (summary: host)",
+        r.steal_ms,
+        r.steal_fraction * 100.0,
+        r.stalls.len() as u64 + r.stalls_truncated,
+        r.window_ms
+    ))
+}
