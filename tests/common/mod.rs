@@ -395,14 +395,20 @@ pub fn assert_no_cycle_allocations(summary: &serde_json::Value, min_cycles: u64)
     }
 }
 
+/// A host that stole this share of the machine's CPU time over a flight stalls its loops so
+/// often that no count of holds is the software's (seen here: 25-45 % for minutes at a time).
+pub const HOST_STEAL_UNJUDGEABLE: f64 = 0.05;
+
 /// A real-time flight's verdict on this shared 2-core virtual machine: `nominal`, or
 /// `degraded` only by what a stalled machine does to a flight that keeps control. The plant
 /// holds the last command when none arrives for five attitude periods (10 ms at 500 Hz); the
-/// hypervisor takes the virtual CPUs away for 10-50 ms at times (the summary's `host`), and a
-/// swap's start-up delays a SCHED_OTHER chain by several ms (README "The host's share"). So
-/// the reasons allowed are recovered holds and samples rejected as stale; a fail-over, a
-/// restart, an aborted swap, a sample rejected for anything else, a descent or a lost flight
-/// fail. Each gap past the detection is printed with the host's steal near it.
+/// hypervisor takes the virtual CPUs away for 10-50 ms at times (the summary's `host`), and the
+/// machine stalls now and then with no steal to show for it (README "The host's share"). So
+/// the reasons allowed are recovered holds and samples rejected as stale, and at most one hold
+/// with no steal within 100 ms of its gap (a hold at every swap, or a loop that stalls every
+/// second, fails) unless the host stole [`HOST_STEAL_UNJUDGEABLE`] or more. A fail-over, a
+/// restart, an aborted swap, a process failed with nothing in its place, a sample rejected for
+/// anything else, a descent or a lost flight fail.
 pub fn assert_nominal_but_for_stalls(s: &serde_json::Value) {
     let flight = &s["flight"];
     if flight["outcome"] == "nominal" {
@@ -437,26 +443,26 @@ pub fn assert_nominal_but_for_stalls(s: &serde_json::Value) {
         / s["processes"]["attitude-ctl"]["rate_hz"]
             .as_f64()
             .expect("attitude-ctl rate_hz");
-    let long: Vec<String> = s["actuator"]["gaps"]
+    // Gap times are plant-sim's and windows the supervisor's, both from the mission epoch
+    // (a few ms apart at most, well inside the 100 ms margin).
+    let long: Vec<(f64, f64, bool)> = s["actuator"]["gaps"]
         .as_array()
         .expect("actuator.gaps")
         .iter()
         .map(|g| (g[0].as_f64().unwrap(), g[1].as_f64().unwrap()))
         .filter(|(a, b)| b - a > detect_s + 1e-6)
-        .map(|(a, b)| {
-            let near = if host.stalled_near(a, b, 0.1) {
-                "host steal within 100 ms"
-            } else {
-                "no steal near"
-            };
-            format!("[{a:.3}, {b:.3}] s ({near})")
-        })
+        .map(|(a, b)| (a, b, host.stalled_near(a, b, 0.1)))
         .collect();
     eprintln!(
-        "flight degraded by stalls: {reasons:?}; gaps past {:.0} ms: {long:?}; the host stole {} ms ({:.2} %)",
+        "flight degraded by stalls: {reasons:?}; gaps past {:.0} ms (start, end, host steal within 100 ms): {long:?}; the host stole {:.0} ms ({:.2} %)",
         detect_s * 1e3,
         host.steal_ms,
         host.steal_fraction * 100.0
+    );
+    let unexplained = long.iter().filter(|g| !g.2).count();
+    assert!(
+        unexplained <= 1 || host.steal_fraction >= HOST_STEAL_UNJUDGEABLE,
+        "{flight:#}: {unexplained} holds with no host steal near them: {long:?}"
     );
 }
 

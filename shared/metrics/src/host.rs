@@ -11,18 +11,15 @@
 
 use serde::{Deserialize, Serialize};
 
-/// A window with at least this much steal is listed as a stall (one `/proc/stat` tick is 10 ms
-/// at the usual USER_HZ of 100: any nonzero steal in a window).
-pub const STALL_STEAL_MS: f64 = 10.0;
-
 /// At most this many stall windows are listed; the rest are counted (`stalls_truncated`).
 pub const MAX_STALLS: usize = 500;
 
 /// One window in which the host stole CPU time.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct HostStall {
-    /// Mission time of the window's start and end, s.
+    /// Mission time of the window's start, s.
     pub from_s: f64,
+    /// Mission time of the window's end, s.
     pub to_s: f64,
     /// CPU time stolen in the window, summed over the machine's CPUs, ms (10 ms resolution).
     pub steal_ms: f64,
@@ -45,8 +42,9 @@ pub struct HostReport {
     pub cpu_pressure_ms: Option<f64>,
     /// The window that lost the most to steal.
     pub worst: Option<HostStall>,
-    /// Windows with at least [`STALL_STEAL_MS`] stolen, in order.
+    /// Windows with any steal (at least one `/proc/stat` tick), in order.
     pub stalls: Vec<HostStall>,
+    /// Stall windows past [`MAX_STALLS`], counted, not listed.
     pub stalls_truncated: u64,
 }
 
@@ -64,7 +62,8 @@ impl HostReport {
 pub struct HostCounters {
     /// `/proc/stat`'s aggregate steal, ticks of 1/USER_HZ s.
     pub steal_ticks: u64,
-    /// The sum of all of the aggregate line's fields, ticks (the machine's CPU time).
+    /// user + nice + system + idle + iowait + irq + softirq + steal, ticks (the machine's CPU
+    /// time; guest time is already in user).
     pub total_ticks: u64,
     /// `/proc/pressure/cpu` "some" total, µs.
     pub cpu_pressure_us: Option<u64>,
@@ -124,11 +123,16 @@ impl HostWatch {
         self.last.is_none_or(|(t, _)| t_s - t >= self.window_s)
     }
 
+    /// Seconds since the last reading (`None`: none yet).
+    pub fn since_last(&self, t_s: f64) -> Option<f64> {
+        self.last.map(|(t, _)| t_s - t)
+    }
+
     /// A reading at mission time `t_s`; closes the window since the previous one.
     pub fn sample(&mut self, t_s: f64, now: HostCounters) {
         if let Some((t0, before)) = self.last {
-            let steal_ms =
-                now.steal_ticks.saturating_sub(before.steal_ticks) as f64 * self.ms_per_tick;
+            let ticks = now.steal_ticks.saturating_sub(before.steal_ticks);
+            let steal_ms = ticks as f64 * self.ms_per_tick;
             let cpu_pressure_ms = match (before.cpu_pressure_us, now.cpu_pressure_us) {
                 (Some(a), Some(b)) => Some(b.saturating_sub(a) as f64 / 1000.0),
                 _ => None,
@@ -142,7 +146,7 @@ impl HostWatch {
             if steal_ms > 0.0 && self.worst.is_none_or(|x| steal_ms > x.steal_ms) {
                 self.worst = Some(w);
             }
-            if steal_ms >= STALL_STEAL_MS {
+            if ticks > 0 {
                 if self.stalls.len() < MAX_STALLS {
                     self.stalls.push(w);
                 } else {

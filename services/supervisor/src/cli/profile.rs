@@ -231,7 +231,7 @@ fn host_line(host: &serde_json::Value) -> String {
                 ""
             }
         ),
-        _ => "host: no steal figures (no /proc/stat)".to_string(),
+        _ => "host: no report (no /proc/stat, or under two readings)".to_string(),
     }
 }
 

@@ -7,8 +7,8 @@ use aerograsp_metrics::host::{
     parse_cpu_pressure, parse_proc_stat, HostCounters, HostReport, HostWatch,
 };
 
-/// The window the stalls are listed in, s: a few attitude fail-safe detections (10 ms each) wide,
-/// and ten ticks of `/proc/stat`'s 10 ms resolution.
+/// The window the stalls are listed in, s: ten of the plant's fail-safe detections (10 ms each
+/// at 500 Hz) wide, and ten ticks of `/proc/stat`'s 10 ms resolution.
 pub const WINDOW_S: f64 = 0.1;
 
 pub(crate) struct HostSampler {
@@ -36,9 +36,13 @@ impl HostSampler {
         }
     }
 
-    /// The last reading, at the end of the flight (a window shorter than the others).
+    /// The last reading, at the end of the flight (a window shorter than the others; none if
+    /// the last one was under 1 ms ago).
     pub(crate) fn finish(&mut self, t_s: Option<f64>) {
-        if let (Some(t), Some(c)) = (t_s, read_counters()) {
+        let Some(t) = t_s.filter(|&t| self.watch.since_last(t).is_none_or(|d| d >= 1e-3)) else {
+            return;
+        };
+        if let Some(c) = read_counters() {
             self.watch.sample(t, c);
         }
     }
@@ -60,10 +64,10 @@ fn read_counters() -> Option<HostCounters> {
     })
 }
 
-/// The line printed after the verdict of a flight the host stole from (`None`: it stole nothing).
-pub(crate) fn stolen_line(r: &HostReport) -> Option<String> {
+/// The line printed after the verdict: what the host stole over the flight.
+pub(crate) fn stolen_line(r: &HostReport) -> String {
     if r.steal_ms <= 0.0 {
-        return None;
+        return "aerograsp: the host stole no CPU time from this machine during the flight (summary: host)".into();
     }
     let worst = r
         .worst
@@ -76,11 +80,11 @@ pub(crate) fn stolen_line(r: &HostReport) -> Option<String> {
             )
         })
         .unwrap_or_default();
-    Some(format!(
+    format!(
         "aerograsp: the host stole {:.0} ms of CPU time from this machine during the flight ({:.2} %), in {} window(s) of {:.0} ms{worst} (summary: host)",
         r.steal_ms,
         r.steal_fraction * 100.0,
         r.stalls.len() as u64 + r.stalls_truncated,
         r.window_ms
-    ))
+    )
 }

@@ -4,7 +4,6 @@
 //! stop everything on Ctrl-C or at the end, and write the summary. `up`, `profile` and
 //! `experiment` all run through [`run`].
 
-use aerograsp_metrics::FlightOutcome;
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -14,6 +13,7 @@ use std::time::{Duration, Instant};
 
 use aerograsp_bus::{Bus, OutputWatch, Publisher, Subscriber};
 use aerograsp_config::{Ensemble, Mode, PlacementPlan, Sched, DEFAULT_ENSEMBLE, SWAPPABLE_ROLES};
+use aerograsp_metrics::FlightOutcome;
 use aerograsp_protocol::*;
 use aerograsp_runtime::liveness::SUPERVISOR_BEAT_NS;
 use aerograsp_runtime::{monotonic_ns, ServiceArgs};
@@ -934,7 +934,7 @@ pub(crate) fn fly_and_land(
     if let Some(line) = host_report
         .as_ref()
         .filter(|r| flight != FlightOutcome::Nominal || r.steal_fraction >= 0.01)
-        .and_then(super::host_watch::stolen_line)
+        .map(super::host_watch::stolen_line)
     {
         eprintln!("{line}");
     }
