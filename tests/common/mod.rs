@@ -439,10 +439,9 @@ pub fn assert_nominal_but_for_stalls(s: &serde_json::Value) {
     }
     let host: aerograsp_metrics::host::HostReport = serde_json::from_value(s["host"].clone())
         .unwrap_or_else(|e| panic!("{flight:#}: a real-time flight has a host report ({e})"));
-    let detect_s = 5.0
-        / s["processes"]["attitude-ctl"]["rate_hz"]
-            .as_f64()
-            .expect("attitude-ctl rate_hz");
+    let detect_s = s["failsafe"]["detect_s"]
+        .as_f64()
+        .expect("failsafe.detect_s");
     // Gap times are plant-sim's and windows the supervisor's, both from the mission epoch
     // (a few ms apart at most, well inside the 100 ms margin).
     let long: Vec<(f64, f64, bool)> = s["actuator"]["gaps"]

@@ -188,6 +188,8 @@ impl ActuatorGuard {
             "recovered": self.recovered,
             "longest_interruption_s": self.longest_interruption_s,
             "hold_s": self.failsafe.config().hold_s,
+            // How long without a valid command before it holds (five actuator periods).
+            "detect_s": self.detect_ns as f64 * 1e-9,
             "descent_rate_mps": self.failsafe.config().descent_rate_mps,
         })
     }

@@ -14,6 +14,10 @@ use serde::{Deserialize, Serialize};
 /// At most this many stall windows are listed; the rest are counted (`stalls_truncated`).
 pub const MAX_STALLS: usize = 500;
 
+/// A host that stole this share of the CPU over a run is worth a word beside its figures
+/// (`up` after the verdict, `profile` under its table).
+pub const NOTABLE_STEAL_FRACTION: f64 = 0.01;
+
 /// One window in which the host stole CPU time.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct HostStall {
@@ -49,6 +53,32 @@ pub struct HostReport {
 }
 
 impl HostReport {
+    /// "stole N ms of CPU time (F %) in K window(s) of W ms; worst ..." (or "stole no CPU
+    /// time"), for a line that says over what.
+    pub fn describe(&self) -> String {
+        if self.steal_ms <= 0.0 {
+            return "stole no CPU time".into();
+        }
+        let worst = self
+            .worst
+            .map(|w| {
+                format!(
+                    "; worst {:.0} ms in {:.0} ms at t = {:.2} s",
+                    w.steal_ms,
+                    (w.to_s - w.from_s) * 1000.0,
+                    w.from_s
+                )
+            })
+            .unwrap_or_default();
+        format!(
+            "stole {:.0} ms of CPU time ({:.2} %) in {} window(s) of {:.0} ms{worst}",
+            self.steal_ms,
+            self.steal_fraction * 100.0,
+            self.stalls.len() as u64 + self.stalls_truncated,
+            self.window_ms
+        )
+    }
+
     /// Whether a stall window lies within `margin_s` of the interval `[from_s, to_s]`.
     pub fn stalled_near(&self, from_s: f64, to_s: f64, margin_s: f64) -> bool {
         self.stalls
@@ -120,7 +150,7 @@ impl HostWatch {
 
     /// Whether a window has passed since the last reading (or none was taken yet).
     pub fn due(&self, t_s: f64) -> bool {
-        self.last.is_none_or(|(t, _)| t_s - t >= self.window_s)
+        self.since_last(t_s).is_none_or(|d| d >= self.window_s)
     }
 
     /// Seconds since the last reading (`None`: none yet).
@@ -245,6 +275,10 @@ mod tests {
         assert!(r.stalled_near(0.25, 0.26, 0.05));
         assert!(!r.stalled_near(0.45, 0.5, 0.1));
         assert!(r.stalled_near(0.45, 0.5, 0.16));
+        assert_eq!(
+            r.describe(),
+            "stole 40 ms of CPU time (6.67 %) in 2 window(s) of 100 ms; worst 30 ms in 100 ms at t = 0.10 s"
+        );
     }
 
     #[test]

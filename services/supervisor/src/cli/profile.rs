@@ -218,20 +218,18 @@ fn profile(a: ProfileArgs) -> Result<i32> {
 
 /// The host's share of the run, one line.
 fn host_line(host: &serde_json::Value) -> String {
-    match (host["steal_ms"].as_f64(), host["steal_fraction"].as_f64()) {
-        (Some(ms), Some(f)) => format!(
-            "host: stole {ms:.0} ms of CPU time ({:.2} %) during the ensemble's run, {} window(s) of {} ms with steal{}",
-            f * 100.0,
-            host["stalls"].as_array().map_or(0, Vec::len) as u64
-                + host["stalls_truncated"].as_u64().unwrap_or(0),
-            host["window_ms"].as_f64().unwrap_or(0.0),
-            if f >= 0.01 {
+    use aerograsp_metrics::host::{HostReport, NOTABLE_STEAL_FRACTION};
+    match serde_json::from_value::<HostReport>(host.clone()) {
+        Ok(r) => format!(
+            "host: {} during the ensemble's run{}",
+            r.describe(),
+            if r.steal_fraction >= NOTABLE_STEAL_FRACTION {
                 "; the wake-up figures are the host's as much as the ensemble's"
             } else {
                 ""
             }
         ),
-        _ => "host: no report (no /proc/stat, or under two readings)".to_string(),
+        Err(_) => "host: no report (no /proc/stat, or under two readings)".to_string(),
     }
 }
 

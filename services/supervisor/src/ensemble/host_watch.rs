@@ -16,14 +16,14 @@ pub(crate) struct HostSampler {
 }
 
 impl HostSampler {
-    /// `None` where `/proc/stat` cannot be read or parsed (not Linux, no procfs): no report.
-    pub(crate) fn new() -> Option<Self> {
-        read_counters()?;
+    /// Where `/proc/stat` cannot be read or parsed (not Linux, no procfs), no reading is
+    /// taken and there is no report.
+    pub(crate) fn new() -> Self {
         // SAFETY: sysconf has no preconditions.
         let ticks = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
-        Some(Self {
+        Self {
             watch: HostWatch::new(WINDOW_S, if ticks > 0 { ticks as u64 } else { 100 }),
-        })
+        }
     }
 
     /// A reading if a window has passed at mission time `t_s` (`None`: before the go).
@@ -66,25 +66,8 @@ fn read_counters() -> Option<HostCounters> {
 
 /// The line printed after the verdict: what the host stole over the flight.
 pub(crate) fn stolen_line(r: &HostReport) -> String {
-    if r.steal_ms <= 0.0 {
-        return "aerograsp: the host stole no CPU time from this machine during the flight (summary: host)".into();
-    }
-    let worst = r
-        .worst
-        .map(|w| {
-            format!(
-                "; worst {:.0} ms in {:.0} ms at t = {:.2} s",
-                w.steal_ms,
-                (w.to_s - w.from_s) * 1000.0,
-                w.from_s
-            )
-        })
-        .unwrap_or_default();
     format!(
-        "aerograsp: the host stole {:.0} ms of CPU time from this machine during the flight ({:.2} %), in {} window(s) of {:.0} ms{worst} (summary: host)",
-        r.steal_ms,
-        r.steal_fraction * 100.0,
-        r.stalls.len() as u64 + r.stalls_truncated,
-        r.window_ms
+        "aerograsp: the host {} from this machine during the flight (summary: host)",
+        r.describe()
     )
 }

@@ -755,9 +755,7 @@ pub(crate) fn fly_and_land(
         }
     }
     // What the host takes from a real-time flight (steal), to tell its stalls from ours.
-    let mut host = (mode == Mode::Realtime)
-        .then(super::host_watch::HostSampler::new)
-        .flatten();
+    let mut host = (mode == Mode::Realtime).then(super::host_watch::HostSampler::new);
     loop {
         if let Some(n) = notifier.as_mut() {
             n.ping();
@@ -933,7 +931,10 @@ pub(crate) fn fly_and_land(
     // Said where it may explain something: a flight not nominal, or a host taking 1 % or more.
     if let Some(line) = host_report
         .as_ref()
-        .filter(|r| flight != FlightOutcome::Nominal || r.steal_fraction >= 0.01)
+        .filter(|r| {
+            flight != FlightOutcome::Nominal
+                || r.steal_fraction >= aerograsp_metrics::host::NOTABLE_STEAL_FRACTION
+        })
         .map(super::host_watch::stolen_line)
     {
         eprintln!("{line}");
